@@ -1,0 +1,262 @@
+//! Typed configuration of a road segment, with the defaults of `ROAD.md`.
+//!
+//! Every struct is serde-(de)serialisable (TOML), has `Default`, and is checked by
+//! [`SegmentConfig::validate`] before a segment is built.
+
+use crate::dist::Dist;
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+
+/// Geometry and kinematics of the road.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RoadConfig {
+    /// Segment length L, m (paper: 2 km).
+    pub length_m: f32,
+    /// Speed limit, m/s (130 km/h): scales speeds in the observation and fills empty zones.
+    pub speed_limit: f32,
+    /// Vehicle length, m.
+    pub vehicle_length_m: f32,
+    /// Hard speed cap of the integrator, m/s.
+    pub max_speed: f32,
+    /// Seconds between two decisions; the action is held over the sub-steps.
+    pub decision_interval_s: f32,
+    /// Physics sub-steps per decision; collisions are checked at each.
+    pub substeps: u32,
+    /// Acceleration of an action of +1, m/s² (the map is symmetric: −1 brakes as hard).
+    pub max_acceleration: f32,
+    /// Control-zone width is `max(v × zone_headway_s, zone_min_width_m)` (ArchiSim).
+    pub zone_headway_s: f32,
+    /// Smallest control-zone width, m.
+    pub zone_min_width_m: f32,
+}
+
+impl Default for RoadConfig {
+    fn default() -> Self {
+        Self {
+            length_m: 2000.0,
+            speed_limit: 36.11,
+            vehicle_length_m: 5.0,
+            max_speed: 50.0,
+            decision_interval_s: 0.5,
+            substeps: 5,
+            max_acceleration: 5.0,
+            zone_headway_s: 1.5,
+            zone_min_width_m: 10.0,
+        }
+    }
+}
+
+/// When an episode ends (every end is a truncation).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EpisodeConfig {
+    /// Decisions before the time limit (1200 × 0.5 s = 600 s).
+    pub max_decisions: u32,
+    /// The episode ends once the entry has been blocked this long, s.
+    pub entry_blocked_limit_s: f32,
+    /// Below this speed a vehicle counts as standing, m/s.
+    pub standstill_speed: f32,
+    /// The episode ends once every vehicle on the road has stood this long, s.
+    pub standstill_limit_s: f32,
+}
+
+impl Default for EpisodeConfig {
+    fn default() -> Self {
+        Self { max_decisions: 1200, entry_blocked_limit_s: 60.0, standstill_speed: 1.0, standstill_limit_s: 20.0 }
+    }
+}
+
+/// How many vehicles there are and how they enter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrafficConfig {
+    /// Agent slots on the segment; every one enters once per episode, in slot order.
+    pub vehicles: usize,
+    /// Entry speed v_init, m/s (paper: U[28, 36]).
+    pub initial_speed: Dist,
+    /// Entry needs a gap of at least v_init × this headway, s.
+    pub entry_headway_s: Dist,
+    /// Entry also needs the evaluated risk at entry below this.
+    pub entry_max_risk: f32,
+}
+
+impl Default for TrafficConfig {
+    fn default() -> Self {
+        Self {
+            vehicles: 10,
+            initial_speed: Dist::uniform(28.0, 36.0),
+            entry_headway_s: Dist::uniform(1.5, 3.0),
+            entry_max_risk: 1.0,
+        }
+    }
+}
+
+/// The intrinsic motivations, drawn once per agent per episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MotivationConfig {
+    /// Desired speed v* as a factor of the speed limit (paper: N(1, 0.03)).
+    pub desired_speed_factor: Dist,
+    /// Accepted risk δ (U[1, 2]; see ROAD.md on the paper's N(1.5, 2)).
+    pub risk_threshold: Dist,
+}
+
+impl Default for MotivationConfig {
+    fn default() -> Self {
+        Self { desired_speed_factor: Dist::normal(1.0, 0.03), risk_threshold: Dist::uniform(1.0, 2.0) }
+    }
+}
+
+/// Everything one segment needs.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SegmentConfig {
+    /// Geometry and kinematics.
+    pub road: RoadConfig,
+    /// Episode ends.
+    pub episode: EpisodeConfig,
+    /// Vehicles and entry.
+    pub traffic: TrafficConfig,
+    /// Motivations.
+    pub motivation: MotivationConfig,
+}
+
+fn positive(field: &str, v: f32) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::config(field, format!("{v} must be a positive number")))
+    }
+}
+
+impl SegmentConfig {
+    /// The default road with `vehicles` agents.
+    pub fn with_vehicles(vehicles: usize) -> Self {
+        let mut c = Self::default();
+        c.traffic.vehicles = vehicles;
+        c
+    }
+
+    /// Seconds per physics sub-step.
+    pub fn substep_s(&self) -> f32 {
+        self.road.decision_interval_s / self.road.substeps as f32
+    }
+
+    /// Refuses any value that cannot drive a road, naming the field.
+    pub fn validate(&self) -> Result<()> {
+        let r = &self.road;
+        positive("road.length_m", r.length_m)?;
+        positive("road.speed_limit", r.speed_limit)?;
+        positive("road.vehicle_length_m", r.vehicle_length_m)?;
+        positive("road.max_speed", r.max_speed)?;
+        positive("road.decision_interval_s", r.decision_interval_s)?;
+        positive("road.max_acceleration", r.max_acceleration)?;
+        positive("road.zone_headway_s", r.zone_headway_s)?;
+        positive("road.zone_min_width_m", r.zone_min_width_m)?;
+        if r.substeps == 0 {
+            return Err(Error::config("road.substeps", "must be at least 1"));
+        }
+        let e = &self.episode;
+        if e.max_decisions == 0 {
+            return Err(Error::config("episode.max_decisions", "must be at least 1"));
+        }
+        positive("episode.entry_blocked_limit_s", e.entry_blocked_limit_s)?;
+        positive("episode.standstill_limit_s", e.standstill_limit_s)?;
+        if !(e.standstill_speed.is_finite() && e.standstill_speed >= 0.0) {
+            return Err(Error::config("episode.standstill_speed", format!("{} must be ≥ 0", e.standstill_speed)));
+        }
+        let t = &self.traffic;
+        let n = t.vehicles;
+        if n == 0 {
+            return Err(Error::config("traffic.vehicles", "must be at least 1"));
+        }
+        if n > u32::MAX as usize {
+            return Err(Error::config("traffic.vehicles", "too many"));
+        }
+        t.initial_speed.validate_within("traffic.initial_speed", n, 0.0, r.max_speed as f64)?;
+        t.entry_headway_s.validate_within("traffic.entry_headway_s", n, 0.0, f64::MAX)?;
+        positive("traffic.entry_max_risk", t.entry_max_risk)?;
+        let m = &self.motivation;
+        m.desired_speed_factor.validate("motivation.desired_speed_factor", n)?;
+        let (lo, _) = m.desired_speed_factor.support();
+        if lo <= 0.0 {
+            return Err(Error::config(
+                "motivation.desired_speed_factor",
+                format!("draws can be {lo}, but a desired speed must be positive"),
+            ));
+        }
+        m.risk_threshold.validate("motivation.risk_threshold", n)?;
+        let (lo, _) = m.risk_threshold.support();
+        if lo <= 0.0 {
+            return Err(Error::config(
+                "motivation.risk_threshold",
+                format!("draws can be {lo}, but an accepted risk must be positive"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn field_of(c: &SegmentConfig) -> String {
+        match c.validate() {
+            Err(Error::Config { field, .. }) => field,
+            other => panic!("expected a config error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn defaults_are_valid() {
+        SegmentConfig::default().validate().unwrap();
+    }
+
+    #[test]
+    fn bad_values_name_their_field() {
+        let mut c = SegmentConfig::default();
+        c.road.length_m = 0.0;
+        assert_eq!(field_of(&c), "road.length_m");
+        let mut c = SegmentConfig::default();
+        c.road.speed_limit = -3.0;
+        assert_eq!(field_of(&c), "road.speed_limit");
+        let mut c = SegmentConfig::default();
+        c.road.speed_limit = f32::NAN;
+        assert_eq!(field_of(&c), "road.speed_limit");
+        let mut c = SegmentConfig::default();
+        c.traffic.vehicles = 0;
+        assert_eq!(field_of(&c), "traffic.vehicles");
+        let mut c = SegmentConfig::default();
+        c.motivation.risk_threshold = Dist::normal(1.5, f64::NAN);
+        assert_eq!(field_of(&c), "motivation.risk_threshold.std");
+        let mut c = SegmentConfig::default();
+        c.motivation.risk_threshold = Dist::normal(1.5, -1.0);
+        assert_eq!(field_of(&c), "motivation.risk_threshold.std");
+        let mut c = SegmentConfig::default();
+        c.motivation.risk_threshold = Dist::normal(1.5, 2.0); // the paper's text: negative a quarter of the time
+        assert_eq!(field_of(&c), "motivation.risk_threshold");
+        let mut c = SegmentConfig::default();
+        c.motivation.desired_speed_factor = Dist::PerAgent { values: vec![] };
+        assert_eq!(field_of(&c), "motivation.desired_speed_factor.values");
+        let mut c = SegmentConfig::default();
+        c.road.substeps = 0;
+        assert_eq!(field_of(&c), "road.substeps");
+        let mut c = SegmentConfig::default();
+        c.traffic.initial_speed = Dist::uniform(28.0, 80.0);
+        assert_eq!(field_of(&c), "traffic.initial_speed");
+    }
+
+    #[test]
+    fn toml_round_trip_and_unknown_fields() {
+        let c = SegmentConfig::with_vehicles(7);
+        let text = toml::to_string(&c).unwrap();
+        let back: SegmentConfig = toml::from_str(&text).unwrap();
+        assert_eq!(back, c);
+        let partial: SegmentConfig = toml::from_str("[road]\nlength_m = 500.0\n").unwrap();
+        assert_eq!(partial.road.length_m, 500.0);
+        assert_eq!(partial.traffic, TrafficConfig::default());
+        assert!(toml::from_str::<SegmentConfig>("[road]\nlenght_m = 500.0\n").is_err());
+    }
+}

@@ -1,0 +1,36 @@
+//! The road: single-lane segments full of intrinsically motivated drivers (`ROAD.md`).
+//!
+//! Pure, synchronous and deterministic from a seed: no async, no tensors. A [`Segment`] steps all its
+//! vehicles at once from a slice of actions and reports one [`Outcome`] per agent slot; it allocates
+//! nothing per step once built. [`observe`] is the one function that turns a physical
+//! [`DriverState`] into the 11-float observation, for the simulator and the policy service alike.
+//!
+//! # Layout
+//! - [`config`]: typed configs with the defaults of ROAD.md, and `validate()`.
+//! - [`dist`]: distributions as data (fixed, uniform, normal, per-agent).
+//! - [`observation`]: driver state, evaluated risk, reward, the observation function.
+//! - [`segment`]: the segment: entry queue, kinematics, collisions, exits, episode ends.
+//! - [`metrics`]: per-agent and per-segment episode metrics.
+//! - [`idm`]: the Intelligent Driver Model reference driver.
+//! - [`scenario`]: the shipped scenarios.
+
+pub mod config;
+pub mod dist;
+pub mod error;
+pub mod idm;
+pub mod metrics;
+pub mod observation;
+pub mod scenario;
+pub mod segment;
+
+pub use config::{EpisodeConfig, MotivationConfig, RoadConfig, SegmentConfig, TrafficConfig};
+pub use dist::Dist;
+pub use error::{Error, Result};
+pub use idm::Idm;
+pub use metrics::{AgentMetrics, EpisodeMetrics, SegmentMetrics};
+pub use observation::{DriverState, FEATURES, Leader, OBS_DIM, Observation, Risk, ZONES, observe, reward, risk};
+pub use scenario::Scenario;
+pub use segment::{End, Outcome, Segment, StepInfo, VehicleView};
+
+#[cfg(test)]
+mod tests;

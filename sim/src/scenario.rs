@@ -1,0 +1,92 @@
+//! The scenarios the project ships (ROAD.md): a scenario turns a base segment config into the one to run.
+
+use crate::config::SegmentConfig;
+use crate::dist::Dist;
+use crate::error::Error;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::str::FromStr;
+
+/// A shipped scenario.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Scenario {
+    /// N agents, motivations from the configured distributions.
+    Default,
+    /// Paper Figure 7: a 6 km road, 5 agents, each preferring a higher speed than the one ahead;
+    /// δ = 1.5 for the leader and 2.0, 1.8, 1.6, 1.4 for the followers.
+    Heterogeneity,
+    /// Paper Figure 8: accepted risk drawn from U[2, 3] instead of the trained U[1, 2].
+    Genericity,
+    /// The default road driven by IDM vehicles (the human-driver reference).
+    Idm,
+}
+
+/// Desired-speed factors of the heterogeneity scenario, front vehicle first: limit × (0.9 + 0.04·k).
+pub const HETEROGENEITY_SPEED_FACTORS: [f64; 5] = [0.90, 0.94, 0.98, 1.02, 1.06];
+/// Accepted risks of the heterogeneity scenario, front vehicle first.
+pub const HETEROGENEITY_RISK: [f64; 5] = [1.5, 2.0, 1.8, 1.6, 1.4];
+/// Road length of the heterogeneity scenario (2 km is too short for followers to catch up), m.
+pub const HETEROGENEITY_LENGTH_M: f32 = 6000.0;
+
+impl Scenario {
+    /// Every shipped scenario.
+    pub const ALL: [Scenario; 4] = [Scenario::Default, Scenario::Heterogeneity, Scenario::Genericity, Scenario::Idm];
+
+    /// Its name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Scenario::Default => "default",
+            Scenario::Heterogeneity => "heterogeneity",
+            Scenario::Genericity => "genericity",
+            Scenario::Idm => "idm",
+        }
+    }
+
+    /// Whether IDM drives it rather than a policy.
+    pub fn is_idm(self) -> bool {
+        self == Scenario::Idm
+    }
+
+    /// The config this scenario runs, derived from `base` (the training road), with `vehicles` agents
+    /// (the heterogeneity scenario always has 5).
+    pub fn config(self, base: &SegmentConfig, vehicles: usize) -> SegmentConfig {
+        let mut c = base.clone();
+        c.traffic.vehicles = vehicles;
+        match self {
+            Scenario::Default | Scenario::Idm => {}
+            Scenario::Heterogeneity => {
+                c.road.length_m = HETEROGENEITY_LENGTH_M;
+                c.traffic.vehicles = HETEROGENEITY_RISK.len();
+                c.motivation.desired_speed_factor = Dist::PerAgent { values: HETEROGENEITY_SPEED_FACTORS.to_vec() };
+                c.motivation.risk_threshold = Dist::PerAgent { values: HETEROGENEITY_RISK.to_vec() };
+            }
+            Scenario::Genericity => c.motivation.risk_threshold = Dist::uniform(2.0, 3.0),
+        }
+        c
+    }
+}
+
+/// A single agent on the `base` road with fixed motivations: the free-road discrimination check.
+pub fn free_road(base: &SegmentConfig, desired_speed_factor: f64, risk_threshold: f64, initial_speed: f64) -> SegmentConfig {
+    let mut c = base.clone();
+    c.traffic.vehicles = 1;
+    c.traffic.initial_speed = Dist::fixed(initial_speed);
+    c.motivation.desired_speed_factor = Dist::fixed(desired_speed_factor);
+    c.motivation.risk_threshold = Dist::fixed(risk_threshold);
+    c
+}
+
+impl fmt::Display for Scenario {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Scenario {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self, Error> {
+        Scenario::ALL.into_iter().find(|c| c.name() == s).ok_or_else(|| Error::UnknownScenario(s.to_owned()))
+    }
+}

@@ -1,0 +1,538 @@
+//! A single-lane road segment: the entry queue, kinematics with sub-steps, collisions, exits, episode
+//! ends, rewards and observations.
+//!
+//! Vehicles never overtake, so the road is a list of agent slots ordered front to back; the leader of
+//! `road[k]` is `road[k - 1]`. Per-agent state lives in flat vectors indexed by slot, allocated once:
+//! [`Segment::step`] allocates nothing.
+
+use crate::config::SegmentConfig;
+use crate::error::{Error, Result};
+use crate::metrics::{AgentAccumulator, EpisodeMetrics, SegmentAccumulator};
+use crate::observation::{DriverState, LEADERS, Leader, OBS_DIM, Observation, ZONES, observe, risk};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// How an agent's decision ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum End {
+    /// Still on the road: the next observation is where it acts next.
+    Continue,
+    /// Crashed into its leader: no bootstrap (discount 0).
+    Terminated,
+    /// Left the road by exit, by being hit, or by the end of the episode: bootstrap from the next
+    /// observation.
+    Truncated,
+}
+
+/// What one agent slot got from one [`Segment::step`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outcome {
+    /// The agent was on the road and its action was applied. When false, the other fields mean nothing.
+    pub acted: bool,
+    /// Reward of the decision.
+    pub reward: f32,
+    /// How the decision ended.
+    pub end: End,
+    /// Observation after the decision (for a truncation: the state to bootstrap from).
+    pub next_observation: Observation,
+}
+
+impl Outcome {
+    const NONE: Outcome = Outcome { acted: false, reward: 0.0, end: End::Continue, next_observation: [0.0; OBS_DIM] };
+}
+
+/// Summary of one [`Segment::step`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StepInfo {
+    /// Agents whose action was applied.
+    pub acted: usize,
+    /// The episode ended in this step; its metrics are in [`Segment::last_episode`] and the segment has
+    /// already reset (its first vehicle is on the road).
+    pub episode_ended: bool,
+}
+
+/// A vehicle on the road, as a trajectory recorder sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VehicleView {
+    /// Agent slot.
+    pub agent: u32,
+    /// Position of its front, m from the entry.
+    pub x: f32,
+    /// Speed, m/s.
+    pub speed: f32,
+    /// Acceleration commanded for the last decision, m/s².
+    pub acceleration: f32,
+    /// Evaluated risk towards its leader; `None` without one.
+    pub evaluated_risk: Option<f32>,
+    /// v*, m/s.
+    pub desired_speed: f32,
+    /// δ.
+    pub risk_threshold: f32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Status {
+    Queued,
+    Active,
+    Gone,
+}
+
+const KEEP: u8 = 0;
+const CRASHED: u8 = 1;
+const HIT: u8 = 2;
+
+/// One road segment and its agents.
+#[derive(Debug, Clone)]
+pub struct Segment {
+    cfg: SegmentConfig,
+    rng: ChaCha8Rng,
+    status: Vec<Status>,
+    /// Front position, m.
+    x: Vec<f32>,
+    v: Vec<f32>,
+    acc: Vec<f32>,
+    desired: Vec<f32>,
+    delta: Vec<f32>,
+    v_init: Vec<f32>,
+    h_entry: Vec<f32>,
+    /// The driver state of the last evaluation of each vehicle.
+    state: Vec<DriverState>,
+    obs: Vec<Observation>,
+    er: Vec<Option<f32>>,
+    removing: Vec<u8>,
+    /// Agent slots on the road, front to back.
+    road: Vec<u32>,
+    pub(crate) queue_next: usize,
+    outcomes: Vec<Outcome>,
+    pub(crate) agents: Vec<AgentAccumulator>,
+    pub(crate) totals: SegmentAccumulator,
+    decision: u32,
+    blocked: u32,
+    standstill: u32,
+    episode: u64,
+    last_episode: Option<EpisodeMetrics>,
+    blocked_limit: u32,
+    standstill_limit: u32,
+}
+
+const EMPTY_STATE: DriverState = DriverState {
+    speed: 0.0,
+    desired_speed: 0.0,
+    risk_threshold: 0.0,
+    zone_speeds: [None; ZONES],
+    leaders: [None; LEADERS],
+    speed_limit: 1.0,
+};
+
+impl Segment {
+    /// A segment with fresh draws from `seed`; its first vehicle is already on the road.
+    pub fn new(cfg: SegmentConfig, seed: u64) -> Result<Self> {
+        cfg.validate()?;
+        let n = cfg.traffic.vehicles;
+        let decision_s = cfg.road.decision_interval_s;
+        let limit = |s: f32| (s / decision_s).ceil().max(1.0) as u32;
+        let mut seg = Segment {
+            blocked_limit: limit(cfg.episode.entry_blocked_limit_s),
+            standstill_limit: limit(cfg.episode.standstill_limit_s),
+            cfg,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            status: vec![Status::Queued; n],
+            x: vec![0.0; n],
+            v: vec![0.0; n],
+            acc: vec![0.0; n],
+            desired: vec![0.0; n],
+            delta: vec![0.0; n],
+            v_init: vec![0.0; n],
+            h_entry: vec![0.0; n],
+            state: vec![EMPTY_STATE; n],
+            obs: vec![[0.0; OBS_DIM]; n],
+            er: vec![None; n],
+            removing: vec![KEEP; n],
+            road: Vec::with_capacity(n),
+            queue_next: 0,
+            outcomes: vec![Outcome::NONE; n],
+            agents: vec![AgentAccumulator::new(); n],
+            totals: SegmentAccumulator::default(),
+            decision: 0,
+            blocked: 0,
+            standstill: 0,
+            episode: 0,
+            last_episode: None,
+        };
+        seg.start_episode();
+        Ok(seg)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SegmentConfig {
+        &self.cfg
+    }
+
+    /// Agent slots (the length of every per-agent slice).
+    pub fn agents(&self) -> usize {
+        self.status.len()
+    }
+
+    /// Episodes started so far minus one: 0 during the first episode.
+    pub fn episode(&self) -> u64 {
+        self.episode
+    }
+
+    /// Decisions made in the current episode.
+    pub fn decision(&self) -> u32 {
+        self.decision
+    }
+
+    /// Seconds since the current episode started.
+    pub fn time_s(&self) -> f32 {
+        self.decision as f32 * self.cfg.road.decision_interval_s
+    }
+
+    /// Agent slots on the road, front to back: these act in the next step.
+    pub fn active(&self) -> &[u32] {
+        &self.road
+    }
+
+    /// Whether agent slot `i` is on the road.
+    pub fn is_active(&self, i: usize) -> bool {
+        self.status[i] == Status::Active
+    }
+
+    /// The current observation of every slot (meaningful for active slots).
+    pub fn observations(&self) -> &[Observation] {
+        &self.obs
+    }
+
+    /// The current driver state of slot `i` (meaningful when active).
+    pub fn driver_state(&self, i: usize) -> &DriverState {
+        &self.state[i]
+    }
+
+    /// Desired speed and accepted risk of slot `i` this episode.
+    pub fn motivation(&self, i: usize) -> (f32, f32) {
+        (self.desired[i], self.delta[i])
+    }
+
+    /// What every slot got from the last step.
+    pub fn outcomes(&self) -> &[Outcome] {
+        &self.outcomes
+    }
+
+    /// Metrics of the last finished episode.
+    pub fn last_episode(&self) -> Option<&EpisodeMetrics> {
+        self.last_episode.as_ref()
+    }
+
+    /// Vehicles on the road, front to back.
+    pub fn vehicles(&self) -> impl Iterator<Item = VehicleView> + '_ {
+        self.road.iter().map(|&i| {
+            let i = i as usize;
+            VehicleView {
+                agent: i as u32,
+                x: self.x[i],
+                speed: self.v[i],
+                acceleration: self.acc[i],
+                evaluated_risk: self.er[i],
+                desired_speed: self.desired[i],
+                risk_threshold: self.delta[i],
+            }
+        })
+    }
+
+    /// Applies one action per agent slot (`actions[i]` for slot `i`; slots off the road are ignored)
+    /// for one decision interval. Actions outside [−1, 1] are clamped and counted; a NaN action of an
+    /// active slot is refused before anything moves.
+    pub fn step(&mut self, actions: &[f32]) -> Result<StepInfo> {
+        let n = self.agents();
+        if actions.len() != n {
+            return Err(Error::ActionCount { expected: n, got: actions.len() });
+        }
+        if let Some(&i) = self.road.iter().find(|&&i| actions[i as usize].is_nan()) {
+            return Err(Error::NanAction { vehicle: i as usize });
+        }
+        self.outcomes.fill(Outcome::NONE);
+        let max_a = self.cfg.road.max_acceleration;
+        for &i in &self.road {
+            let i = i as usize;
+            let mut u = actions[i];
+            if !(-1.0..=1.0).contains(&u) {
+                u = u.clamp(-1.0, 1.0);
+                self.agents[i].clamped += 1;
+                self.totals.clamped += 1;
+            }
+            self.acc[i] = u * max_a;
+            self.outcomes[i].acted = true;
+        }
+        let acted = self.road.len();
+        self.totals.agent_decisions += acted as u64;
+
+        let dt = self.cfg.substep_s();
+        let v_max = self.cfg.road.max_speed;
+        for _ in 0..self.cfg.road.substeps {
+            for &i in &self.road {
+                let i = i as usize;
+                let (a, v0) = (self.acc[i], self.v[i]);
+                let v1 = v0 + a * dt;
+                if v1 < 0.0 {
+                    self.x[i] += v0 * v0 / (-2.0 * a);
+                    self.v[i] = 0.0;
+                } else {
+                    self.x[i] += v0 * dt + 0.5 * a * dt * dt;
+                    self.v[i] = v1.min(v_max);
+                }
+            }
+            self.resolve_collisions();
+            self.remove_exits();
+            if self.road.is_empty() {
+                break;
+            }
+        }
+
+        let standing = self.cfg.episode.standstill_speed;
+        let mut all_standing = !self.road.is_empty();
+        for k in 0..self.road.len() {
+            let i = self.road[k] as usize;
+            let r = self.refresh(k);
+            self.record(i, r);
+            all_standing &= self.v[i] < standing;
+            self.outcomes[i] = Outcome { acted: true, reward: r, end: End::Continue, next_observation: self.obs[i] };
+        }
+        self.decision += 1;
+        self.standstill = if all_standing { self.standstill + 1 } else { 0 };
+
+        let waiting = self.queue_next < n;
+        let entered = self.try_entry();
+        self.blocked = if waiting && !entered { self.blocked + 1 } else { 0 };
+
+        let ended = (self.queue_next >= n && self.road.is_empty())
+            || self.decision >= self.cfg.episode.max_decisions
+            || self.blocked >= self.blocked_limit
+            || self.standstill >= self.standstill_limit;
+        if ended {
+            for &i in &self.road {
+                let o = &mut self.outcomes[i as usize];
+                if o.acted {
+                    o.end = End::Truncated;
+                }
+            }
+            self.finish_episode();
+            self.episode += 1;
+            self.start_episode();
+        }
+        Ok(StepInfo { acted, episode_ended: ended })
+    }
+
+    /// Rebuilds the driver state, observation and risk of `road[k]`; returns its reward.
+    #[inline]
+    fn refresh(&mut self, k: usize) -> f32 {
+        let i = self.road[k] as usize;
+        let d = self.build_state(k);
+        self.state[i] = d;
+        self.obs[i] = observe(&d);
+        self.er[i] = d.risk().map(|r| r.evaluated);
+        d.reward()
+    }
+
+    #[inline]
+    fn build_state(&self, k: usize) -> DriverState {
+        let road = &self.cfg.road;
+        let len = road.vehicle_length_m;
+        let i = self.road[k] as usize;
+        let (xe, ve) = (self.x[i], self.v[i]);
+        let mut leaders = [None; LEADERS];
+        if k >= 1 {
+            let l1 = self.road[k - 1] as usize;
+            leaders[0] = Some(Leader { gap: self.x[l1] - len - xe, speed: self.v[l1] });
+            if k >= 2 {
+                let l2 = self.road[k - 2] as usize;
+                leaders[1] = Some(Leader { gap: self.x[l2] - len - self.x[l1], speed: self.v[l2] });
+            }
+        }
+        let inv_width = 1.0 / (ve * road.zone_headway_s).max(road.zone_min_width_m);
+        let mut sum = [0.0f32; ZONES];
+        let mut count = [0u32; ZONES];
+        for m in (0..k).rev() {
+            let j = self.road[m] as usize;
+            let z = ((self.x[j] - len - xe).max(0.0) * inv_width) as usize;
+            if z >= ZONES {
+                break;
+            }
+            sum[z] += self.v[j];
+            count[z] += 1;
+        }
+        let mut zone_speeds = [None; ZONES];
+        for z in 0..ZONES {
+            if count[z] > 0 {
+                zone_speeds[z] = Some(sum[z] / count[z] as f32);
+            }
+        }
+        DriverState {
+            speed: ve,
+            desired_speed: self.desired[i],
+            risk_threshold: self.delta[i],
+            zone_speeds,
+            leaders,
+            speed_limit: road.speed_limit,
+        }
+    }
+
+    /// Adds a finished decision of slot `i` (state already refreshed) to the metrics.
+    #[inline]
+    fn record(&mut self, i: usize, r: f32) {
+        let d = &self.state[i];
+        let leader = d.leaders[0].map(|l| (l.gap, l.speed, self.er[i].unwrap_or(0.0)));
+        self.agents[i].record(d.speed, d.desired_speed, d.risk_threshold, r, leader);
+        self.totals.speed_sum += d.speed as f64;
+        self.totals.speed_count += 1;
+    }
+
+    /// Finds every follower whose front passed its leader's rear in this sub-step: the follower crashed
+    /// (r = −1, termination), its leader was hit (truncation); both leave the road.
+    fn resolve_collisions(&mut self) {
+        let len = self.cfg.road.vehicle_length_m;
+        let mut pairs = 0;
+        for k in 1..self.road.len() {
+            let (f, r) = (self.road[k - 1] as usize, self.road[k] as usize);
+            if self.x[f] - len - self.x[r] < 0.0 {
+                self.removing[r] = CRASHED;
+                if self.removing[f] == KEEP {
+                    self.removing[f] = HIT;
+                }
+                pairs += 1;
+            }
+        }
+        if pairs == 0 {
+            return;
+        }
+        self.totals.collisions += pairs;
+        let left_at = self.decision + 1;
+        for k in 0..self.road.len() {
+            let i = self.road[k] as usize;
+            let mark = self.removing[i];
+            if mark == KEEP {
+                continue;
+            }
+            let r = self.refresh(k);
+            let (reward, end) = if mark == CRASHED { (-1.0, End::Terminated) } else { (r, End::Truncated) };
+            self.record(i, reward);
+            self.outcomes[i] = Outcome { acted: true, reward, end, next_observation: self.obs[i] };
+            let acc = &mut self.agents[i];
+            acc.collided = true;
+            acc.left_at = Some(left_at);
+        }
+        let (removing, status) = (&mut self.removing, &mut self.status);
+        self.road.retain(|&i| {
+            let i = i as usize;
+            if removing[i] == KEEP {
+                return true;
+            }
+            removing[i] = KEEP;
+            status[i] = Status::Gone;
+            false
+        });
+    }
+
+    /// Removes the vehicles whose front passed x = L (truncation).
+    fn remove_exits(&mut self) {
+        let length = self.cfg.road.length_m;
+        while let Some(&i) = self.road.first() {
+            let i = i as usize;
+            if self.x[i] < length {
+                break;
+            }
+            let r = self.refresh(0);
+            self.record(i, r);
+            self.outcomes[i] = Outcome { acted: true, reward: r, end: End::Truncated, next_observation: self.obs[i] };
+            let acc = &mut self.agents[i];
+            acc.exited = true;
+            acc.left_at = Some(self.decision + 1);
+            self.totals.exits += 1;
+            self.status[i] = Status::Gone;
+            self.road.remove(0);
+        }
+    }
+
+    /// Lets the next queued vehicle in when the gap behind the last vehicle is at least v_init × h_entry
+    /// and its evaluated risk at entry is below the limit.
+    fn try_entry(&mut self) -> bool {
+        if self.queue_next >= self.agents() {
+            return false;
+        }
+        let i = self.queue_next;
+        let vi = self.v_init[i];
+        if let Some(&j) = self.road.last() {
+            let j = j as usize;
+            let gap = self.x[j] - self.cfg.road.vehicle_length_m;
+            if gap < vi * self.h_entry[i] {
+                return false;
+            }
+            if risk(vi, Leader { gap, speed: self.v[j] }).evaluated >= self.cfg.traffic.entry_max_risk {
+                return false;
+            }
+        }
+        self.x[i] = 0.0;
+        self.v[i] = vi;
+        self.acc[i] = 0.0;
+        self.status[i] = Status::Active;
+        self.road.push(i as u32);
+        self.queue_next += 1;
+        self.agents[i].entered_at = Some(self.decision);
+        self.refresh(self.road.len() - 1);
+        true
+    }
+
+    fn finish_episode(&mut self) {
+        let decision_s = self.cfg.road.decision_interval_s;
+        let mut m = self.last_episode.take().unwrap_or_default();
+        m.episode = self.episode;
+        m.agents.clear();
+        for i in 0..self.agents() {
+            m.agents.push(self.agents[i].finish(i as u32, self.desired[i], self.delta[i], decision_s, self.decision));
+        }
+        m.segment = self.totals.finish(self.decision, decision_s);
+        self.last_episode = Some(m);
+    }
+
+    /// Fresh draws for every slot, everyone queued, the first vehicle on the road.
+    fn start_episode(&mut self) {
+        let limit = self.cfg.road.speed_limit as f64;
+        let (t, m) = (&self.cfg.traffic, &self.cfg.motivation);
+        for i in 0..self.agents() {
+            self.desired[i] = (limit * m.desired_speed_factor.sample(i, &mut self.rng)) as f32;
+            self.delta[i] = m.risk_threshold.sample(i, &mut self.rng) as f32;
+            self.v_init[i] = t.initial_speed.sample(i, &mut self.rng) as f32;
+            self.h_entry[i] = t.entry_headway_s.sample(i, &mut self.rng) as f32;
+            self.status[i] = Status::Queued;
+            self.er[i] = None;
+            self.acc[i] = 0.0;
+            self.agents[i] = AgentAccumulator::new();
+        }
+        self.road.clear();
+        self.queue_next = 0;
+        self.decision = 0;
+        self.blocked = 0;
+        self.standstill = 0;
+        self.totals = SegmentAccumulator::default();
+        self.try_entry();
+    }
+
+    /// Test support: puts `(slot, x, v)` vehicles on the road (front first) and refreshes them.
+    #[cfg(test)]
+    pub(crate) fn test_place(&mut self, vehicles: &[(u32, f32, f32)]) {
+        for s in &mut self.status {
+            *s = Status::Gone;
+        }
+        self.road.clear();
+        for &(i, x, v) in vehicles {
+            self.x[i as usize] = x;
+            self.v[i as usize] = v;
+            self.status[i as usize] = Status::Active;
+            self.agents[i as usize].entered_at = Some(self.decision);
+            self.road.push(i);
+        }
+        self.queue_next = self.agents();
+        for k in 0..self.road.len() {
+            self.refresh(k);
+        }
+    }
+}

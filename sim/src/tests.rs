@@ -1,0 +1,257 @@
+//! Behaviour of the segment against hand-computed cases.
+
+use crate::observation::{Leader, OBS_DIM};
+use crate::segment::{End, Segment};
+use crate::{Dist, Idm, SegmentConfig};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn config(vehicles: usize) -> SegmentConfig {
+    let mut c = SegmentConfig::with_vehicles(vehicles);
+    c.traffic.initial_speed = Dist::fixed(30.0);
+    c.traffic.entry_headway_s = Dist::fixed(2.0);
+    c.motivation.desired_speed_factor = Dist::fixed(1.0);
+    c.motivation.risk_threshold = Dist::fixed(1.5);
+    c
+}
+
+fn close(a: f32, b: f32, tol: f32) -> bool {
+    (a - b).abs() <= tol
+}
+
+#[test]
+fn zone_widths_and_averages() {
+    let mut seg = Segment::new(config(5), 1).unwrap();
+    // Ego (slot 4) at x = 100 m, 20 m/s: zones are max(20 × 1.5, 10) = 30 m wide, from its front.
+    // Rears: slot 3 at 110 (zone 1), slots 2 and 1 at 135 and 137 (zone 2), slot 0 at 295 (beyond zone 4).
+    seg.test_place(&[(0, 300.0, 10.0), (1, 142.0, 26.0), (2, 140.0, 22.0), (3, 115.0, 18.0), (4, 100.0, 20.0)]);
+    let d = seg.driver_state(4);
+    assert_eq!(d.zone_speeds, [Some(18.0), Some(24.0), None, None]);
+    assert_eq!(d.leaders[0], Some(Leader { gap: 10.0, speed: 18.0 }));
+    assert_eq!(d.leaders[1], Some(Leader { gap: 20.0, speed: 22.0 }));
+    let o = seg.observations()[4];
+    let lim = seg.config().road.speed_limit;
+    assert!(close(o[1], 18.0 / lim, 1e-6) && close(o[2], 24.0 / lim, 1e-6) && o[3] == 1.0 && o[4] == 1.0);
+    // A slow ego gets the minimum width of 10 m: slot 3's rear 10 m ahead falls in zone 2.
+    seg.test_place(&[(3, 115.0, 18.0), (4, 100.0, 2.0)]);
+    assert_eq!(seg.driver_state(4).zone_speeds, [None, Some(18.0), None, None]);
+    // A vehicle whose rear lies exactly on a zone boundary belongs to the farther zone.
+    seg.test_place(&[(3, 135.0, 18.0), (4, 100.0, 20.0)]);
+    assert_eq!(seg.driver_state(4).zone_speeds, [None, Some(18.0), None, None]);
+}
+
+#[test]
+fn entry_needs_the_headway_gap_and_low_risk() {
+    let mut seg = Segment::new(config(2), 1).unwrap();
+    assert_eq!(seg.active(), &[0]);
+    // Slot 0 drives at 30 m/s; slot 1 (v_init 30, h_entry 2) needs a gap of 60 m behind its rear,
+    // i.e. slot 0's front at ≥ 65 m: after 4 decisions it is at 60 m, after 5 at 75 m.
+    for k in 1..=5 {
+        seg.step(&[0.0, 0.0]).unwrap();
+        assert_eq!(seg.is_active(1), k == 5, "after decision {k}");
+    }
+    // Same gap, but the leader is slow: ER = 30/65 + 4 × 20/65 ≈ 1.69 ≥ 1 blocks the entry.
+    let mut seg = Segment::new(config(2), 1).unwrap();
+    seg.test_place(&[(0, 65.0, 10.0)]);
+    seg.queue_next = 1;
+    seg.step(&[0.0, 0.0]).unwrap(); // 10 m/s × 0.5 s: front at 70, gap 65
+    assert!(!seg.is_active(1));
+}
+
+#[test]
+fn collision_terminates_the_rear_and_truncates_the_front() {
+    let mut seg = Segment::new(config(3), 1).unwrap();
+    // Slot 0 stands at 50 m; slot 1 comes at 30 m/s with a 5 m gap; slot 2 far behind.
+    seg.test_place(&[(0, 50.0, 0.0), (1, 40.0, 30.0), (2, 0.0, 5.0)]);
+    let info = seg.step(&[0.0, 0.0, 0.0]).unwrap();
+    let o = seg.outcomes();
+    assert_eq!((o[1].reward, o[1].end), (-1.0, End::Terminated));
+    assert_eq!(o[0].end, End::Truncated);
+    assert!(o[0].acted && o[1].acted && o[2].acted);
+    assert_eq!(o[2].end, End::Continue);
+    assert_eq!(seg.active(), &[2]);
+    assert!(!info.episode_ended);
+    // Run the episode out: it ends once slot 2 exits, with one collision and slot 1 scored.
+    let mut ended = None;
+    for _ in 0..1000 {
+        if seg.step(&[0.0, 0.0, 1.0]).unwrap().episode_ended {
+            ended = seg.last_episode().cloned();
+            break;
+        }
+    }
+    let m = ended.expect("the episode ends when every vehicle is gone");
+    assert_eq!(m.segment.collisions, 1);
+    assert_eq!((m.agents[0].collisions, m.agents[1].collisions, m.agents[2].collisions), (1, 1, 0));
+    assert!(m.agents[2].exited && !m.agents[1].exited);
+    assert_eq!(m.agents[1].score, -1.0, "one decision, r = −1");
+    assert_eq!(seg.episode(), 1);
+    assert_eq!(seg.active(), &[0], "the next episode starts with its first vehicle");
+}
+
+#[test]
+fn exit_and_time_limit_are_truncations() {
+    let mut seg = Segment::new(config(2), 1).unwrap();
+    seg.test_place(&[(0, 1999.0, 30.0), (1, 500.0, 30.0)]);
+    let info = seg.step(&[0.0, 0.0]).unwrap();
+    assert_eq!(seg.outcomes()[0].end, End::Truncated);
+    assert!(close(seg.outcomes()[0].reward, (30.0f32 / 36.11).powi(2), 1e-4), "no leader: velocity term only");
+    assert_eq!(seg.outcomes()[1].end, End::Continue);
+    assert!(!info.episode_ended);
+
+    let mut c = config(2);
+    c.episode.max_decisions = 3;
+    let mut seg = Segment::new(c, 1).unwrap();
+    for k in 1..=3 {
+        let info = seg.step(&[0.0, 0.0]).unwrap();
+        assert_eq!(info.episode_ended, k == 3);
+        let want = if k == 3 { End::Truncated } else { End::Continue };
+        assert_eq!(seg.outcomes()[0].end, want);
+    }
+    let m = seg.last_episode().unwrap();
+    assert_eq!(m.segment.decisions, 3);
+    assert_eq!(m.agents[0].score, -1.0, "still on the road at the end");
+    assert_eq!(m.agents[1].score, -1.0, "never entered");
+}
+
+#[test]
+fn standstill_and_blocked_entry_end_the_episode() {
+    let mut seg = Segment::new(config(2), 1).unwrap();
+    let mut ended_at = None;
+    for k in 1..=200 {
+        if seg.step(&[-1.0, -1.0]).unwrap().episode_ended {
+            ended_at = Some(k);
+            break;
+        }
+    }
+    // Slot 0 stops within 6 s; slot 1 can never enter: the blocked-entry rule (60 s = 120 decisions)
+    // ends the episode; the standstill rule (20 s) would too once slot 0 stands.
+    let k = ended_at.expect("a blocked road must end");
+    assert!(k <= 120, "ended after {k} decisions");
+    let m = seg.last_episode().unwrap();
+    assert!(!m.agents[1].entered);
+}
+
+#[test]
+fn nan_actions_are_refused_and_out_of_range_actions_clamped() {
+    let mut seg = Segment::new(config(2), 1).unwrap();
+    let before = seg.clone().vehicles().collect::<Vec<_>>();
+    match seg.step(&[f32::NAN, 0.0]) {
+        Err(crate::Error::NanAction { vehicle }) => assert_eq!(vehicle, 0),
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(seg.vehicles().collect::<Vec<_>>(), before, "nothing moved");
+    // Slot 1 is queued, so its NaN is ignored.
+    seg.step(&[0.0, f32::NAN]).unwrap();
+    assert!(matches!(seg.step(&[0.0]), Err(crate::Error::ActionCount { expected: 2, got: 1 })));
+    seg.step(&[7.0, 0.0]).unwrap();
+    let v = seg.vehicles().next().unwrap();
+    assert_eq!(v.acceleration, 5.0);
+    seg.step(&[f32::NEG_INFINITY, 0.0]).unwrap();
+    assert_eq!(seg.vehicles().next().unwrap().acceleration, -5.0);
+    assert_eq!(seg.agents[0].clamped, 2);
+    assert_eq!(seg.totals.clamped, 2);
+}
+
+#[test]
+fn kinematics_by_hand_and_never_reversing() {
+    let mut seg = Segment::new(config(1), 1).unwrap();
+    seg.test_place(&[(0, 100.0, 10.0)]);
+    seg.step(&[0.4]).unwrap(); // 2 m/s² for 0.5 s: x += 10 × 0.5 + ½ × 2 × 0.25
+    let v = seg.vehicles().next().unwrap();
+    assert!(close(v.x, 105.25, 1e-3) && close(v.speed, 11.0, 1e-4), "{v:?}");
+    seg.test_place(&[(0, 100.0, 1.0)]);
+    seg.step(&[-1.0]).unwrap(); // −5 m/s²: stops after 0.2 s and 0.1 m
+    let v = seg.vehicles().next().unwrap();
+    assert!(close(v.x, 100.1, 1e-4) && v.speed == 0.0, "{v:?}");
+    seg.step(&[-1.0]).unwrap();
+    assert!(close(seg.vehicles().next().unwrap().x, 100.1, 1e-4));
+}
+
+fn trajectory(seed: u64, decisions: usize) -> Vec<(u32, f32, f32)> {
+    let mut c = SegmentConfig::with_vehicles(12);
+    c.road.length_m = 1000.0;
+    let mut seg = Segment::new(c, seed).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xabcdef);
+    let mut out = Vec::new();
+    let mut actions = vec![0.0; 12];
+    for _ in 0..decisions {
+        for a in &mut actions {
+            *a = rng.random_range(-0.6..0.6);
+        }
+        seg.step(&actions).unwrap();
+        out.extend(seg.vehicles().map(|v| (v.agent, v.x, v.speed)));
+    }
+    out
+}
+
+#[test]
+fn same_seed_same_trajectory_other_seed_other_trajectory() {
+    assert_eq!(trajectory(5, 300), trajectory(5, 300));
+    assert_ne!(trajectory(5, 300), trajectory(6, 300));
+}
+
+#[test]
+fn random_decisions_stay_finite() {
+    let mut c = SegmentConfig::with_vehicles(20);
+    c.road.length_m = 800.0;
+    let mut seg = Segment::new(c, 42).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    let mut actions = vec![0.0f32; 20];
+    let (mut decisions, mut episodes, mut terminations) = (0usize, 0, 0);
+    while decisions < 100_000 {
+        for a in &mut actions {
+            *a = rng.random_range(-1.5..1.5);
+        }
+        let info = seg.step(&actions).unwrap();
+        decisions += info.acted;
+        episodes += info.episode_ended as usize;
+        for o in seg.outcomes().iter().filter(|o| o.acted) {
+            assert!(o.reward.is_finite() && (-1.0..=1.0).contains(&o.reward));
+            assert!(o.next_observation.iter().all(|x| x.is_finite()), "{:?}", o.next_observation);
+            terminations += (o.end == End::Terminated) as usize;
+        }
+        for &i in seg.active() {
+            let obs = seg.observations()[i as usize];
+            assert_eq!(obs.len(), OBS_DIM);
+            assert!(obs.iter().all(|x| x.is_finite()));
+        }
+    }
+    assert!(episodes > 10, "{episodes} episodes");
+    assert!(terminations > 0, "random driving should crash sometimes");
+}
+
+#[test]
+fn idm_settles_at_its_desired_speed_on_an_empty_road() {
+    let mut c = config(1);
+    c.road.length_m = 20_000.0;
+    c.traffic.initial_speed = Dist::fixed(28.0);
+    c.motivation.desired_speed_factor = Dist::fixed(33.0 / 36.11);
+    let mut seg = Segment::new(c, 3).unwrap();
+    let idm = Idm::default();
+    for _ in 0..400 {
+        let u = idm.action(seg.driver_state(0), 5.0);
+        seg.step(&[u]).unwrap();
+    }
+    let v = seg.vehicles().next().unwrap();
+    assert!(close(v.speed, v.desired_speed, 0.05), "{} vs v0 {}", v.speed, v.desired_speed);
+}
+
+#[test]
+fn idm_platoon_of_30_finishes_without_collision() {
+    let mut seg = Segment::new(SegmentConfig::with_vehicles(30), 1).unwrap();
+    let idm = Idm::default();
+    let mut actions = vec![0.0; 30];
+    let m = loop {
+        for &i in seg.active() {
+            actions[i as usize] = idm.action(seg.driver_state(i as usize), 5.0);
+        }
+        if seg.step(&actions).unwrap().episode_ended {
+            break seg.last_episode().unwrap().clone();
+        }
+    };
+    assert_eq!(m.segment.collisions, 0);
+    assert!(m.agents.iter().all(|a| a.exited), "every vehicle exits");
+    assert!(m.segment.throughput_per_hour > 0.0 && m.segment.mean_speed > 20.0, "{:?}", m.segment);
+    let mean = m.mean_score();
+    assert!(mean > 0.5 && mean < 0.95, "IDM scores {mean}: below the bar, above nothing");
+}

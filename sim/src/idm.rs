@@ -21,7 +21,13 @@ pub struct Idm {
 
 impl Default for Idm {
     fn default() -> Self {
-        Self { time_headway_s: 1.5, min_gap_m: 2.0, max_acceleration: 1.0, comfortable_deceleration: 1.5, exponent: 4.0 }
+        Self {
+            time_headway_s: 1.5,
+            min_gap_m: 2.0,
+            max_acceleration: 1.0,
+            comfortable_deceleration: 1.5,
+            exponent: 4.0,
+        }
     }
 }
 
@@ -36,7 +42,9 @@ impl Idm {
                 let dv = v - l.speed;
                 let s_star = self.min_gap_m
                     + (v * self.time_headway_s
-                        + v * dv / (2.0 * (self.max_acceleration * self.comfortable_deceleration).sqrt()))
+                        + v * dv
+                            / (2.0
+                                * (self.max_acceleration * self.comfortable_deceleration).sqrt()))
                     .max(0.0);
                 let s = l.gap.max(0.01);
                 (s_star / s).powi(2)

@@ -31,7 +31,12 @@ pub const HETEROGENEITY_LENGTH_M: f32 = 6000.0;
 
 impl Scenario {
     /// Every shipped scenario.
-    pub const ALL: [Scenario; 4] = [Scenario::Default, Scenario::Heterogeneity, Scenario::Genericity, Scenario::Idm];
+    pub const ALL: [Scenario; 4] = [
+        Scenario::Default,
+        Scenario::Heterogeneity,
+        Scenario::Genericity,
+        Scenario::Idm,
+    ];
 
     /// Its name on the command line.
     pub fn name(self) -> &'static str {
@@ -58,8 +63,12 @@ impl Scenario {
             Scenario::Heterogeneity => {
                 c.road.length_m = HETEROGENEITY_LENGTH_M;
                 c.traffic.vehicles = HETEROGENEITY_RISK.len();
-                c.motivation.desired_speed_factor = Dist::PerAgent { values: HETEROGENEITY_SPEED_FACTORS.to_vec() };
-                c.motivation.risk_threshold = Dist::PerAgent { values: HETEROGENEITY_RISK.to_vec() };
+                c.motivation.desired_speed_factor = Dist::PerAgent {
+                    values: HETEROGENEITY_SPEED_FACTORS.to_vec(),
+                };
+                c.motivation.risk_threshold = Dist::PerAgent {
+                    values: HETEROGENEITY_RISK.to_vec(),
+                };
             }
             Scenario::Genericity => c.motivation.risk_threshold = Dist::uniform(2.0, 3.0),
         }
@@ -68,7 +77,12 @@ impl Scenario {
 }
 
 /// A single agent on the `base` road with fixed motivations: the free-road discrimination check.
-pub fn free_road(base: &SegmentConfig, desired_speed_factor: f64, risk_threshold: f64, initial_speed: f64) -> SegmentConfig {
+pub fn free_road(
+    base: &SegmentConfig,
+    desired_speed_factor: f64,
+    risk_threshold: f64,
+    initial_speed: f64,
+) -> SegmentConfig {
     let mut c = base.clone();
     c.traffic.vehicles = 1;
     c.traffic.initial_speed = Dist::fixed(initial_speed);
@@ -87,6 +101,9 @@ impl FromStr for Scenario {
     type Err = Error;
 
     fn from_str(s: &str) -> Result<Self, Error> {
-        Scenario::ALL.into_iter().find(|c| c.name() == s).ok_or_else(|| Error::UnknownScenario(s.to_owned()))
+        Scenario::ALL
+            .into_iter()
+            .find(|c| c.name() == s)
+            .ok_or_else(|| Error::UnknownScenario(s.to_owned()))
     }
 }

@@ -1,0 +1,32 @@
+//! Command-line definitions.
+
+use crate::commands;
+use clap::{Parser, Subcommand};
+
+/// genepi: one shared driving policy for heterogeneous, intrinsically motivated driver agents.
+#[derive(Parser, Debug)]
+#[command(name = "genepi", version, about)]
+pub struct Cli {
+    /// Log filter (tracing's env-filter syntax).
+    #[arg(long, global = true, env = "GENEPI_LOG", default_value = "info")]
+    pub log: String,
+    /// What to run.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Drive one episode of a scenario with IDM drivers and print its metrics.
+    Sim(commands::sim::SimArgs),
+}
+
+impl Cli {
+    /// Runs the chosen subcommand.
+    pub fn run(self) -> anyhow::Result<()> {
+        match self.command {
+            Command::Sim(a) => commands::sim::run(&a),
+        }
+    }
+}

@@ -1,0 +1,13 @@
+//! The `genepi` command line: every role of the system behind one binary.
+//!
+//! # Layout
+//! - [`cli`]: the clap definitions (also used by tests that check deploy files against the parser).
+//! - [`config`]: the run's TOML configuration.
+//! - [`commands`]: one module per subcommand.
+//! - [`table`], [`plot`]: terminal tables and PNG figures.
+
+pub mod cli;
+pub mod commands;
+pub mod config;
+pub mod plot;
+pub mod table;

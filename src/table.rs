@@ -1,0 +1,108 @@
+//! Plain-text tables for the terminal: a header row and right-aligned columns.
+
+use std::fmt::Write;
+
+/// A table being built row by row.
+#[derive(Debug, Clone, Default)]
+pub struct Table {
+    header: Vec<String>,
+    rows: Vec<Vec<String>>,
+}
+
+impl Table {
+    /// A table with these column names.
+    pub fn new<S: Into<String>>(header: impl IntoIterator<Item = S>) -> Self {
+        Self {
+            header: header.into_iter().map(Into::into).collect(),
+            rows: Vec::new(),
+        }
+    }
+
+    /// Appends a row (missing cells are blank, extra cells are an error of the caller).
+    pub fn row<S: Into<String>>(&mut self, cells: impl IntoIterator<Item = S>) {
+        let row: Vec<String> = cells.into_iter().map(Into::into).collect();
+        debug_assert!(row.len() <= self.header.len(), "row longer than the header");
+        self.rows.push(row);
+    }
+
+    /// Rows so far.
+    pub fn len(&self) -> usize {
+        self.rows.len()
+    }
+
+    /// True without rows.
+    pub fn is_empty(&self) -> bool {
+        self.rows.is_empty()
+    }
+
+    /// The table as aligned text, first column left-aligned, the others right-aligned.
+    pub fn render(&self) -> String {
+        let cols = self.header.len();
+        let mut width: Vec<usize> = self.header.iter().map(|h| h.chars().count()).collect();
+        for r in &self.rows {
+            for (k, c) in r.iter().enumerate().take(cols) {
+                width[k] = width[k].max(c.chars().count());
+            }
+        }
+        let mut out = String::new();
+        let line = |out: &mut String, cells: &[String]| {
+            for (k, w) in width.iter().enumerate() {
+                let c = cells.get(k).map(String::as_str).unwrap_or("");
+                let pad = w - c.chars().count();
+                if k > 0 {
+                    out.push_str("  ");
+                }
+                if k == 0 {
+                    let _ = write!(out, "{c}{}", " ".repeat(pad));
+                } else {
+                    let _ = write!(out, "{}{c}", " ".repeat(pad));
+                }
+            }
+            out.push('\n');
+        };
+        line(&mut out, &self.header);
+        let rule: Vec<String> = width.iter().map(|w| "-".repeat(*w)).collect();
+        line(&mut out, &rule);
+        for r in &self.rows {
+            line(&mut out, r);
+        }
+        out
+    }
+
+    /// The table as GitHub markdown.
+    pub fn markdown(&self) -> String {
+        let mut out = format!("| {} |\n", self.header.join(" | "));
+        out.push_str(&format!("|{}\n", "---|".repeat(self.header.len())));
+        for r in &self.rows {
+            out.push_str(&format!("| {} |\n", r.join(" | ")));
+        }
+        out
+    }
+}
+
+/// `Some(x)` with `digits` decimals, `None` as a dash.
+pub fn opt(x: Option<f32>, digits: usize) -> String {
+    x.map_or_else(|| "-".to_owned(), |v| format!("{v:.digits$}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn aligns_columns() {
+        let mut t = Table::new(["agent", "score"]);
+        t.row(["0", "0.95"]);
+        t.row(["10", "-1.00"]);
+        assert_eq!(
+            t.render(),
+            "agent  score\n-----  -----\n0       0.95\n10     -1.00\n"
+        );
+        assert!(
+            t.markdown()
+                .starts_with("| agent | score |\n|---|---|\n| 0 | 0.95 |")
+        );
+        assert_eq!(opt(None, 2), "-");
+        assert_eq!(opt(Some(1.234), 1), "1.2");
+    }
+}

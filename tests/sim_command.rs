@@ -1,0 +1,53 @@
+//! `genepi sim` end to end: metrics, CSV and plot from one seeded IDM episode.
+
+use genepi::commands::sim::{SimArgs, run};
+use genepi_sim::Scenario;
+
+#[test]
+fn sim_writes_trajectories_and_a_plot() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("traj.csv");
+    let png = dir.path().join("ts.png");
+    let args = SimArgs {
+        scenario: Scenario::Idm,
+        vehicles: Some(8),
+        seed: 3,
+        config: None,
+        csv: Some(csv.clone()),
+        plot: Some(png.clone()),
+    };
+    run(&args).unwrap();
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "time_s,vehicle,x_m,speed_mps,acceleration_mps2,evaluated_risk,risk_threshold,desired_speed_mps"
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert!(rows.iter().all(|r| r.len() == 8));
+    let vehicles: std::collections::BTreeSet<&str> = rows.iter().map(|r| r[1]).collect();
+    assert_eq!(vehicles.len(), 8, "every vehicle drove");
+    assert!(
+        rows.iter().any(|r| !r[5].is_empty()),
+        "followers have an evaluated risk"
+    );
+    let png_bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&png_bytes[1..4], b"PNG");
+}
+
+#[test]
+fn sim_refuses_a_bad_config_with_the_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("bad.toml");
+    std::fs::write(&cfg, "[road]\nspeed_limit = -1.0\n").unwrap();
+    let args = SimArgs {
+        scenario: Scenario::Idm,
+        vehicles: None,
+        seed: 1,
+        config: Some(cfg),
+        csv: None,
+        plot: None,
+    };
+    let err = run(&args).unwrap_err().to_string();
+    assert!(err.contains("road.speed_limit"), "{err}");
+}

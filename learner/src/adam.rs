@@ -1,0 +1,225 @@
+//! Adam without weight decay, with global gradient-norm clipping, fused into one in-place pass per
+//! parameter (candle's `AdamW` runs a dozen tensor ops per parameter, hides its moments from
+//! checkpoints, and has no clipping).
+
+use crate::error::{Error, Result};
+use candle_core::backprop::GradStore;
+use candle_core::{CpuStorage, InplaceOp2, Layout, Storage, Tensor, Var};
+use std::cell::RefCell;
+
+/// Adam state of one network's parameters.
+#[derive(Debug, Clone)]
+pub struct Adam {
+    vars: Vec<Var>,
+    /// First moments, one vector per parameter (same order as `vars`).
+    pub m: Vec<Vec<f32>>,
+    /// Second moments.
+    pub v: Vec<Vec<f32>>,
+    /// Updates applied.
+    pub t: u64,
+    /// Learning rate.
+    pub lr: f64,
+    beta1: f64,
+    beta2: f64,
+    eps: f64,
+}
+
+/// Reads a contiguous f32 CPU tensor's values into `f`.
+fn with_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Result<R> {
+    let t = if t.is_contiguous() {
+        t.clone()
+    } else {
+        t.contiguous()?
+    };
+    let (storage, layout) = t.storage_and_layout();
+    match &*storage {
+        Storage::Cpu(CpuStorage::F32(v)) => {
+            let start = layout.start_offset();
+            Ok(f(&v[start..start + t.elem_count()]))
+        }
+        _ => Err(Error::Batch("Adam runs on f32 CPU tensors".into())),
+    }
+}
+
+/// Σx², vectorised: 16 f32 lanes summed separately, then in f64.
+fn sum_squares(xs: &[f32]) -> f64 {
+    pulp::Arch::new().dispatch(|| {
+        let mut lanes = [0.0f32; 16];
+        let chunks = xs.chunks_exact(16);
+        let tail = chunks.remainder();
+        for c in chunks {
+            for (l, x) in lanes.iter_mut().zip(c) {
+                *l += x * x;
+            }
+        }
+        lanes.iter().map(|&l| l as f64).sum::<f64>()
+            + tail.iter().map(|&x| (x as f64) * (x as f64)).sum::<f64>()
+    })
+}
+
+/// Global L2 norm of the gradients of `vars` (missing gradients count as zero).
+pub fn grad_norm(vars: &[Var], grads: &GradStore) -> Result<f64> {
+    let mut sum = 0.0f64;
+    for var in vars {
+        if let Some(g) = grads.get(var.as_tensor()) {
+            sum += with_slice(g, sum_squares)?;
+        }
+    }
+    Ok(sum.sqrt())
+}
+
+struct Update<'a> {
+    m: RefCell<&'a mut [f32]>,
+    v: RefCell<&'a mut [f32]>,
+    /// Gradient scale from clipping.
+    scale: f32,
+    beta1: f32,
+    beta2: f32,
+    /// lr / (1 − β1^t).
+    step: f32,
+    /// 1 / √(1 − β2^t).
+    v_corr: f32,
+    eps: f32,
+}
+
+impl InplaceOp2 for Update<'_> {
+    fn name(&self) -> &'static str {
+        "genepi-adam"
+    }
+
+    fn cpu_fwd(
+        &self,
+        theta: &mut CpuStorage,
+        tl: &Layout,
+        g: &CpuStorage,
+        gl: &Layout,
+    ) -> candle_core::Result<()> {
+        let (CpuStorage::F32(theta), CpuStorage::F32(g)) = (theta, g) else {
+            candle_core::bail!("genepi-adam: f32 tensors only");
+        };
+        if !tl.is_contiguous() || !gl.is_contiguous() {
+            candle_core::bail!("genepi-adam: contiguous tensors only");
+        }
+        let n = tl.shape().elem_count();
+        let theta = &mut theta[tl.start_offset()..tl.start_offset() + n];
+        let g = &g[gl.start_offset()..gl.start_offset() + n];
+        let mut m = self.m.borrow_mut();
+        let mut v = self.v.borrow_mut();
+        let (m, v) = (&mut m[..n], &mut v[..n]);
+        let (b1, b2, s, step, vc, eps) = (
+            self.beta1,
+            self.beta2,
+            self.scale,
+            self.step,
+            self.v_corr,
+            self.eps,
+        );
+        pulp::Arch::new().dispatch(|| {
+            for (((t, &g), m), v) in theta.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+                let gi = g * s;
+                let mi = b1 * *m + (1.0 - b1) * gi;
+                let vi = b2 * *v + (1.0 - b2) * gi * gi;
+                *m = mi;
+                *v = vi;
+                *t -= step * mi / (vi.sqrt() * vc + eps);
+            }
+        });
+        Ok(())
+    }
+}
+
+impl Adam {
+    /// Adam over `vars` with zero moments.
+    pub fn new(vars: Vec<Var>, lr: f64, beta1: f64, beta2: f64, eps: f64) -> Self {
+        let m = vars.iter().map(|v| vec![0.0; v.elem_count()]).collect();
+        let v = vars.iter().map(|v| vec![0.0; v.elem_count()]).collect();
+        Self {
+            vars,
+            m,
+            v,
+            t: 0,
+            lr,
+            beta1,
+            beta2,
+            eps,
+        }
+    }
+
+    /// The parameters it updates.
+    pub fn vars(&self) -> &[Var] {
+        &self.vars
+    }
+
+    /// Clips the gradients of its parameters to global norm `max_norm`, then applies one Adam update
+    /// in place. Returns the norm before clipping.
+    pub fn step(&mut self, grads: &GradStore, max_norm: f64) -> Result<f64> {
+        let norm = grad_norm(&self.vars, grads)?;
+        let scale = if norm > max_norm {
+            (max_norm / norm) as f32
+        } else {
+            1.0
+        };
+        self.t += 1;
+        let t = self.t as i32;
+        let step = (self.lr / (1.0 - self.beta1.powi(t))) as f32;
+        let v_corr = (1.0 / (1.0 - self.beta2.powi(t)).sqrt()) as f32;
+        for (k, var) in self.vars.iter().enumerate() {
+            let Some(g) = grads.get(var.as_tensor()) else {
+                continue;
+            };
+            let g = if g.is_contiguous() {
+                g.clone()
+            } else {
+                g.contiguous()?
+            };
+            let op = Update {
+                m: RefCell::new(&mut self.m[k]),
+                v: RefCell::new(&mut self.v[k]),
+                scale,
+                beta1: self.beta1 as f32,
+                beta2: self.beta2 as f32,
+                step,
+                v_corr,
+                eps: self.eps as f32,
+            };
+            var.as_tensor().inplace_op2(&g, &op)?;
+        }
+        Ok(norm)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+
+    #[test]
+    fn matches_the_adam_formula_and_clips() {
+        let dev = Device::Cpu;
+        let w = Var::from_tensor(&Tensor::new(&[1.0f32, -2.0], &dev).unwrap()).unwrap();
+        let mut adam = Adam::new(vec![w.clone()], 0.1, 0.9, 0.999, 1e-8);
+        // loss = 3·w0 + 4·w1: gradient (3, 4), norm 5.
+        let loss = (w.as_tensor() * &Tensor::new(&[3.0f32, 4.0], &dev).unwrap())
+            .unwrap()
+            .sum_all()
+            .unwrap();
+        let grads = loss.backward().unwrap();
+        let norm = adam.step(&grads, 1.0).unwrap();
+        assert!((norm - 5.0).abs() < 1e-6);
+        // Clipped to norm 1: g = (0.6, 0.8). First Adam step moves each weight by −lr·sign(g).
+        let after: Vec<f32> = w.as_tensor().to_vec1().unwrap();
+        assert!(
+            (after[0] - 0.9).abs() < 1e-5 && (after[1] + 2.1).abs() < 1e-5,
+            "{after:?}"
+        );
+        assert!((adam.m[0][0] - 0.06).abs() < 1e-6 && (adam.v[0][1] - 0.00064).abs() < 1e-8);
+        // Second step without clipping: m = 0.9·0.06 + 0.1·3, v = 0.999·0.00036 + 0.001·9.
+        let grads = loss.backward().unwrap();
+        adam.step(&grads, 100.0).unwrap();
+        let (m, v) = (0.9 * 0.06 + 0.1 * 3.0, 0.999 * 0.00036 + 0.001 * 9.0);
+        let (mh, vh) = (m / (1.0 - 0.81), v / (1.0 - 0.999f64.powi(2)));
+        let want = 0.9 - 0.1 * mh / (vh.sqrt() + 1e-8);
+        let got = w.as_tensor().to_vec1::<f32>().unwrap()[0] as f64;
+        assert!((got - want).abs() < 1e-5, "{got} vs {want}");
+    }
+}

@@ -1,0 +1,255 @@
+//! [`Learner::step`]: one D4PG update of one policy from one batch (D4PG.md), as a handful of batched
+//! tensor operations per network.
+
+use crate::adam::Adam;
+use crate::config::LearnerConfig;
+use crate::error::{Error, Result};
+use crate::projection::project;
+use candle_core::{D, Device, Tensor, Var};
+use candle_nn::ops::{log_softmax, softmax_last_dim};
+use genepi_policy::{NetworkConfig, Policy, PolicySet, Sharing, Support, policy_seed};
+use genepi_proto::Transitions;
+
+/// What one step measured.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StepMetrics {
+    /// The policy updated.
+    pub policy: usize,
+    /// Cross-entropy between the projected target and the critic, batch mean.
+    pub critic_loss: f32,
+    /// `−mean(Q(o, π(o))) + λ·mean(p²)`.
+    pub actor_loss: f32,
+    /// `mean(Q(o, π(o)))`.
+    pub q_mean: f32,
+    /// Gradient norms before clipping.
+    pub critic_grad_norm: f32,
+    /// Gradient norms before clipping.
+    pub actor_grad_norm: f32,
+    /// Per-transition critic loss (a priority for prioritized replay).
+    pub sample_loss: Vec<f32>,
+}
+
+/// One policy's online and target networks and optimisers.
+#[derive(Debug)]
+pub struct PolicyState {
+    /// Online networks.
+    pub online: Policy,
+    /// Target networks (hard copies every `target_update_period` steps, or soft updates).
+    pub target: Policy,
+    /// Adam of the actor's parameters.
+    pub actor_opt: Adam,
+    /// Adam of the critic's parameters.
+    pub critic_opt: Adam,
+    /// Updates applied to this policy.
+    pub steps: u64,
+}
+
+/// The D4PG learner over a policy set.
+#[derive(Debug)]
+pub struct Learner {
+    cfg: LearnerConfig,
+    net: NetworkConfig,
+    sharing: Sharing,
+    agents: usize,
+    support: Support,
+    policies: Vec<PolicyState>,
+    steps: u64,
+    next: usize,
+    device: Device,
+}
+
+fn vars_with_prefix(p: &Policy, prefix: &str) -> Vec<Var> {
+    p.params
+        .with_prefix(prefix)
+        .map(|(_, v)| v.clone())
+        .collect()
+}
+
+impl Learner {
+    /// Fresh networks for `agents` agents (`sharing` decides how many policies), deterministic from
+    /// `seed`; policy k is initialised exactly as [`PolicySet::init`] initialises actor k.
+    pub fn new(
+        cfg: LearnerConfig,
+        net: NetworkConfig,
+        sharing: Sharing,
+        agents: usize,
+        seed: u64,
+    ) -> Result<Self> {
+        cfg.validate()?;
+        net.validate()?;
+        if agents == 0 {
+            return Err(Error::Config {
+                field: "agents".into(),
+                problem: "must be at least 1".into(),
+            });
+        }
+        let device = Device::Cpu;
+        let lr = cfg.learning_rate_for(sharing);
+        let policies = (0..sharing.policies(agents))
+            .map(|k| {
+                let online = Policy::init(&net, policy_seed(seed, k), &device)?;
+                let target = online.deep_clone(&net)?;
+                let adam =
+                    |vars| Adam::new(vars, lr, cfg.adam_beta1, cfg.adam_beta2, cfg.adam_epsilon);
+                Ok(PolicyState {
+                    actor_opt: adam(vars_with_prefix(&online, "actor.")),
+                    critic_opt: adam(vars_with_prefix(&online, "critic.")),
+                    online,
+                    target,
+                    steps: 0,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Self {
+            support: Support::new(&net, &device)?,
+            cfg,
+            net,
+            sharing,
+            agents,
+            policies,
+            steps: 0,
+            next: 0,
+            device,
+        })
+    }
+
+    /// The config.
+    pub fn config(&self) -> &LearnerConfig {
+        &self.cfg
+    }
+
+    /// Network shapes.
+    pub fn network(&self) -> &NetworkConfig {
+        &self.net
+    }
+
+    /// Sharing mode.
+    pub fn sharing(&self) -> Sharing {
+        self.sharing
+    }
+
+    /// Steps applied over every policy.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Policies learned.
+    pub fn policies(&self) -> &[PolicyState] {
+        &self.policies
+    }
+
+    /// The policy the next round-robin step should update (always 0 when shared).
+    pub fn next_policy(&self) -> usize {
+        self.next
+    }
+
+    /// The actors as they are now, for acting.
+    pub fn policy_set(&self) -> Result<PolicySet> {
+        let online: Vec<Policy> = self.policies.iter().map(|p| p.online.clone()).collect();
+        let mut set = PolicySet::from_policies(&self.net, self.sharing, self.agents, &online)?;
+        set.learner_step = self.steps;
+        Ok(set)
+    }
+
+    /// One D4PG update of `policy` from `batch`, with optional importance weights (`[batch]`).
+    ///
+    /// 1. target: `softmax(Z'(o', π'(o')))` on atoms `R + d·z`, projected onto the support;
+    /// 2. critic: cross-entropy between that and `log_softmax(Z(o, u))`;
+    /// 3. actor: `−mean(Q(o, π(o))) + λ·mean(p²)`, gradients into the actor only;
+    /// 4. Adam on each network, gradients clipped to a global norm; both losses use the parameters
+    ///    from before this step;
+    /// 5. target copy every `target_update_period` steps of this policy (or a soft update).
+    pub fn step(
+        &mut self,
+        policy: usize,
+        batch: &Transitions,
+        weights: Option<&[f32]>,
+    ) -> Result<StepMetrics> {
+        let b = batch.len();
+        let (od, ad) = (self.net.observation_dim, self.net.action_dim);
+        if b == 0 {
+            return Err(Error::Batch("empty batch".into()));
+        }
+        if batch.observation_dim != od || batch.action_dim != ad {
+            return Err(Error::Batch(format!(
+                "dimensions {}×{} do not match the networks' {od}×{ad}",
+                batch.observation_dim, batch.action_dim
+            )));
+        }
+        if policy >= self.policies.len() {
+            return Err(Error::Batch(format!(
+                "policy {policy} of {}",
+                self.policies.len()
+            )));
+        }
+        let dev = &self.device;
+        let o = Tensor::from_slice(&batch.observation, (b, od), dev)?;
+        let u = Tensor::from_slice(&batch.action, (b, ad), dev)?;
+        let r = Tensor::from_slice(&batch.reward, (b, 1), dev)?;
+        let d = Tensor::from_slice(&batch.discount, (b, 1), dev)?;
+        let o2 = Tensor::from_slice(&batch.next_observation, (b, od), dev)?;
+        let w = match weights {
+            Some(w) if w.len() == b => Some(Tensor::from_slice(w, b, dev)?),
+            Some(w) => {
+                return Err(Error::Batch(format!(
+                    "{} weights for {b} transitions",
+                    w.len()
+                )));
+            }
+            None => None,
+        };
+        let weighted_mean = |x: &Tensor| -> Result<Tensor> {
+            Ok(match &w {
+                Some(w) => (x * w)?.mean_all()?,
+                None => x.mean_all()?,
+            })
+        };
+        let (cfg, support) = (&self.cfg, &self.support);
+        let p = &mut self.policies[policy];
+
+        // 1. Target distribution (no gradient).
+        let (u2, _) = p.target.actor.forward(&o2)?;
+        let probs2 = softmax_last_dim(&p.target.critic.logits(&o2, &u2)?)?;
+        let target = project(support, &r, &d, &probs2)?.detach();
+
+        // 3. ActorNet loss through a weight-detached critic (from the pre-update parameters).
+        let (a, pre) = p.online.actor.forward(&o)?;
+        let q = support.expectation(&p.online.critic.detached().logits(&o, &a)?)?;
+        let q_mean = q.mean_all()?;
+        let penalty = (pre.sqr()?.mean_all()? * cfg.pre_tanh_penalty)?;
+        let actor_loss = (penalty - &q_mean)?;
+
+        // 2. CriticNet loss.
+        let logp = log_softmax(&p.online.critic.logits(&o, &u)?, D::Minus1)?;
+        let sample_loss = (target * logp)?.sum(D::Minus1)?.neg()?;
+        let critic_loss = weighted_mean(&sample_loss)?;
+
+        // 4. Both updates.
+        let actor_grads = actor_loss.backward()?;
+        let critic_grads = critic_loss.backward()?;
+        let actor_norm = p.actor_opt.step(&actor_grads, cfg.max_grad_norm)?;
+        let critic_norm = p.critic_opt.step(&critic_grads, cfg.max_grad_norm)?;
+        p.steps += 1;
+        self.steps += 1;
+
+        // 5. Targets.
+        match cfg.target_tau {
+            Some(tau) => p.target.params.blend_from(&p.online.params, tau)?,
+            None if p.steps.is_multiple_of(cfg.target_update_period) => {
+                p.target.params.copy_from(&p.online.params)?
+            }
+            None => {}
+        }
+        self.next = (policy + 1) % self.policies.len();
+
+        Ok(StepMetrics {
+            policy,
+            critic_loss: critic_loss.to_scalar()?,
+            actor_loss: actor_loss.to_scalar()?,
+            q_mean: q_mean.to_scalar()?,
+            critic_grad_norm: critic_norm as f32,
+            actor_grad_norm: actor_norm as f32,
+            sample_loss: sample_loss.to_vec1()?,
+        })
+    }
+}

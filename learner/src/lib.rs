@@ -1,0 +1,22 @@
+//! The D4PG learner with parameter sharing (`D4PG.md`).
+//!
+//! [`Learner::step`] is one update of one policy: the categorical target projection, the
+//! cross-entropy critic loss, the actor loss through the critic with the pre-tanh penalty, Adam with
+//! global gradient-norm clipping, and periodic target copies. With `individual` sharing the caller
+//! goes round-robin over the agents' policies ([`Learner::next_policy`]).
+//!
+//! # Layout
+//! - [`config`]: the hyper-parameters, [`LearnerConfig`].
+//! - [`projection`]: the C51 projection.
+//! - [`adam`]: fused in-place Adam with clipping.
+//! - [`learner`]: the step itself, [`Learner`] and [`StepMetrics`].
+
+pub mod adam;
+pub mod config;
+pub mod error;
+pub mod learner;
+pub mod projection;
+
+pub use config::LearnerConfig;
+pub use error::{Error, Result};
+pub use learner::{Learner, PolicyState, StepMetrics};

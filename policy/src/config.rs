@@ -1,0 +1,133 @@
+//! Network and support configuration (D4PG.md).
+
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+
+/// Shapes of the D2RL actor and distributional critic.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NetworkConfig {
+    /// Floats per observation.
+    pub observation_dim: usize,
+    /// Floats per action.
+    pub action_dim: usize,
+    /// Units per hidden layer.
+    pub hidden: usize,
+    /// Hidden layers; the raw input is concatenated to the input of every one after the first (D2RL).
+    pub layers: usize,
+    /// Atoms of the critic's categorical support.
+    pub atoms: usize,
+    /// Smallest atom (rewards in [−1, 1] and 1/(1 − 0.85) ≈ 6.7).
+    pub v_min: f32,
+    /// Largest atom.
+    pub v_max: f32,
+    /// The actor's output layer starts uniform in ±this (near zero, as Acme's D4PG policy head), so that
+    /// the untrained policy keeps its speed rather than braking or flooring it.
+    pub actor_output_init: f32,
+}
+
+impl Default for NetworkConfig {
+    fn default() -> Self {
+        Self {
+            observation_dim: 11,
+            action_dim: 1,
+            hidden: 256,
+            layers: 4,
+            atoms: 51,
+            v_min: -7.0,
+            v_max: 7.0,
+            actor_output_init: 1e-3,
+        }
+    }
+}
+
+impl NetworkConfig {
+    /// Refuses shapes that cannot build a network.
+    pub fn validate(&self) -> Result<()> {
+        let at_least = |field: &str, v: usize, min: usize| {
+            if v >= min {
+                Ok(())
+            } else {
+                Err(Error::Config {
+                    field: field.into(),
+                    problem: format!("{v} is below {min}"),
+                })
+            }
+        };
+        at_least("observation_dim", self.observation_dim, 1)?;
+        at_least("action_dim", self.action_dim, 1)?;
+        at_least("hidden", self.hidden, 1)?;
+        at_least("layers", self.layers, 1)?;
+        at_least("atoms", self.atoms, 2)?;
+        if !(self.v_min.is_finite() && self.v_max.is_finite() && self.v_min < self.v_max) {
+            return Err(Error::Config {
+                field: "v_min".into(),
+                problem: format!(
+                    "the support [{}, {}] must be finite and non-empty",
+                    self.v_min, self.v_max
+                ),
+            });
+        }
+        if !(self.actor_output_init.is_finite() && self.actor_output_init >= 0.0) {
+            return Err(Error::Config {
+                field: "actor_output_init".into(),
+                problem: "must be ≥ 0".into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Parameters of one actor.
+    pub fn actor_parameters(&self) -> usize {
+        dense_parameters(
+            self.observation_dim,
+            self.hidden,
+            self.layers,
+            self.action_dim,
+        )
+    }
+
+    /// Parameters of one critic.
+    pub fn critic_parameters(&self) -> usize {
+        dense_parameters(
+            self.observation_dim + self.action_dim,
+            self.hidden,
+            self.layers,
+            self.atoms,
+        )
+    }
+}
+
+fn dense_parameters(input: usize, hidden: usize, layers: usize, output: usize) -> usize {
+    let first = input * hidden + hidden;
+    let rest = (layers - 1) * ((hidden + input) * hidden + hidden);
+    first + rest + hidden * output + output
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parameter_counts() {
+        let c = NetworkConfig::default();
+        // 11→256, 3 × (267→256), 256→1; the critic on 12 inputs with 51 logits.
+        assert_eq!(
+            c.actor_parameters(),
+            11 * 256 + 256 + 3 * (267 * 256 + 256) + 257
+        );
+        assert_eq!(
+            c.critic_parameters(),
+            12 * 256 + 256 + 3 * (268 * 256 + 256) + 256 * 51 + 51
+        );
+        assert!(
+            NetworkConfig {
+                atoms: 1,
+                ..c.clone()
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(NetworkConfig { v_min: 7.0, ..c }.validate().is_err());
+    }
+}

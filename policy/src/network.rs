@@ -1,0 +1,239 @@
+//! The D2RL ("deep dense") actor and distributional critic, on candle tensors.
+//!
+//! `h1 = relu(W1·x)`, `h_k = relu(W_k·[h_{k−1}, x])` for k ≥ 2, output `W_o·h_L` (Sinha et al. 2020).
+//! The actor squashes its output with tanh; the critic's output are logits over the atoms of a
+//! [`Support`].
+
+use crate::config::NetworkConfig;
+use crate::error::Result;
+use crate::params::Params;
+use candle_core::{D, Device, Tensor};
+use candle_nn::ops::softmax_last_dim;
+use rand_chacha::ChaCha8Rng;
+
+/// `y = x·Wᵀ + b`.
+#[derive(Debug, Clone)]
+pub struct Linear {
+    /// `[out, in]`.
+    pub weight: Tensor,
+    /// `[out]`.
+    pub bias: Tensor,
+}
+
+impl Linear {
+    /// x: `[batch, in]` → `[batch, out]`.
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        Ok(x.matmul(&self.weight.t()?)?.broadcast_add(&self.bias)?)
+    }
+
+    fn detached(&self) -> Self {
+        Self {
+            weight: self.weight.detach(),
+            bias: self.bias.detach(),
+        }
+    }
+}
+
+/// A D2RL network: dense connections from the input to every hidden layer.
+#[derive(Debug, Clone)]
+pub struct DenseNet {
+    hidden: Vec<Linear>,
+    out: Linear,
+}
+
+fn layer_name(prefix: &str, k: usize) -> String {
+    format!("{prefix}.l{}", k + 1)
+}
+
+impl DenseNet {
+    /// Creates its parameters under `prefix` in `params` (PyTorch's default uniform
+    /// ±1/√fan_in; the output layer ±`out_bound` when given) and returns the network on them.
+    pub fn init(
+        params: &mut Params,
+        prefix: &str,
+        (input, hidden, layers, output): (usize, usize, usize, usize),
+        out_bound: Option<f32>,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Self> {
+        let mut linear =
+            |name: String, fan_in: usize, fan_out: usize, bound: Option<f32>| -> Result<Linear> {
+                let b = bound.unwrap_or(1.0 / (fan_in as f32).sqrt());
+                let weight =
+                    params.add_uniform(&format!("{name}.weight"), &[fan_out, fan_in], b, rng)?;
+                let bias = params.add_uniform(&format!("{name}.bias"), &[fan_out], b, rng)?;
+                Ok(Linear {
+                    weight: weight.as_tensor().clone(),
+                    bias: bias.as_tensor().clone(),
+                })
+            };
+        let mut hs = Vec::with_capacity(layers);
+        for k in 0..layers {
+            let fan_in = if k == 0 { input } else { hidden + input };
+            hs.push(linear(layer_name(prefix, k), fan_in, hidden, None)?);
+        }
+        let out = linear(format!("{prefix}.out"), hidden, output, out_bound)?;
+        Ok(Self { hidden: hs, out })
+    }
+
+    /// The network over existing parameters under `prefix`.
+    pub fn from_params(params: &Params, prefix: &str, layers: usize) -> Result<Self> {
+        let linear = |name: String| -> Result<Linear> {
+            Ok(Linear {
+                weight: params.get(&format!("{name}.weight"))?.as_tensor().clone(),
+                bias: params.get(&format!("{name}.bias"))?.as_tensor().clone(),
+            })
+        };
+        let hidden = (0..layers)
+            .map(|k| linear(layer_name(prefix, k)))
+            .collect::<Result<_>>()?;
+        Ok(Self {
+            hidden,
+            out: linear(format!("{prefix}.out"))?,
+        })
+    }
+
+    /// The same network with gradients stopped at its weights (gradients still flow to its input).
+    pub fn detached(&self) -> Self {
+        Self {
+            hidden: self.hidden.iter().map(Linear::detached).collect(),
+            out: self.out.detached(),
+        }
+    }
+
+    /// x: `[batch, in]` → `[batch, out]` (no output activation).
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let mut h = self.hidden[0].forward(x)?.relu()?;
+        for layer in &self.hidden[1..] {
+            h = layer.forward(&Tensor::cat(&[&h, x], 1)?)?.relu()?;
+        }
+        self.out.forward(&h)
+    }
+}
+
+/// π(o) → u ∈ [−1, 1].
+#[derive(Debug, Clone)]
+pub struct ActorNet {
+    net: DenseNet,
+}
+
+impl ActorNet {
+    /// Creates the actor's parameters under `prefix` (e.g. `actor`).
+    pub fn init(
+        params: &mut Params,
+        prefix: &str,
+        cfg: &NetworkConfig,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Self> {
+        let shape = (cfg.observation_dim, cfg.hidden, cfg.layers, cfg.action_dim);
+        Ok(Self {
+            net: DenseNet::init(params, prefix, shape, Some(cfg.actor_output_init), rng)?,
+        })
+    }
+
+    /// The actor over existing parameters.
+    pub fn from_params(params: &Params, prefix: &str, cfg: &NetworkConfig) -> Result<Self> {
+        Ok(Self {
+            net: DenseNet::from_params(params, prefix, cfg.layers)?,
+        })
+    }
+
+    /// obs: `[batch, obs_dim]` → (action `[batch, act_dim]` = tanh(pre), pre-activation `[batch, act_dim]`).
+    pub fn forward(&self, obs: &Tensor) -> Result<(Tensor, Tensor)> {
+        let pre = self.net.forward(obs)?;
+        Ok((pre.tanh()?, pre))
+    }
+
+    /// Noise-free actions for `n` observations laid out row-major in `obs`.
+    pub fn act(&self, obs: &[f32], n: usize, device: &Device) -> Result<Vec<f32>> {
+        if n == 0 {
+            return Ok(Vec::new());
+        }
+        let x = Tensor::from_slice(obs, (n, obs.len() / n), device)?;
+        Ok(self.forward(&x)?.0.flatten_all()?.to_vec1()?)
+    }
+}
+
+/// Z(o, u) → logits over the support's atoms.
+#[derive(Debug, Clone)]
+pub struct CriticNet {
+    net: DenseNet,
+}
+
+impl CriticNet {
+    /// Creates the critic's parameters under `prefix` (e.g. `critic`).
+    pub fn init(
+        params: &mut Params,
+        prefix: &str,
+        cfg: &NetworkConfig,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Self> {
+        let shape = (
+            cfg.observation_dim + cfg.action_dim,
+            cfg.hidden,
+            cfg.layers,
+            cfg.atoms,
+        );
+        Ok(Self {
+            net: DenseNet::init(params, prefix, shape, None, rng)?,
+        })
+    }
+
+    /// The critic over existing parameters.
+    pub fn from_params(params: &Params, prefix: &str, cfg: &NetworkConfig) -> Result<Self> {
+        Ok(Self {
+            net: DenseNet::from_params(params, prefix, cfg.layers)?,
+        })
+    }
+
+    /// The same critic with gradients stopped at its weights.
+    pub fn detached(&self) -> Self {
+        Self {
+            net: self.net.detached(),
+        }
+    }
+
+    /// obs: `[batch, obs_dim]`, action: `[batch, act_dim]` → logits `[batch, atoms]`.
+    pub fn logits(&self, obs: &Tensor, action: &Tensor) -> Result<Tensor> {
+        self.net.forward(&Tensor::cat(&[obs, action], 1)?)
+    }
+}
+
+/// The fixed categorical support z_1..z_n, evenly spaced on [v_min, v_max].
+#[derive(Debug, Clone)]
+pub struct Support {
+    /// `[atoms]`.
+    pub atoms: Tensor,
+    /// Smallest atom.
+    pub v_min: f32,
+    /// Largest atom.
+    pub v_max: f32,
+    /// Number of atoms.
+    pub n: usize,
+}
+
+impl Support {
+    /// The support of `cfg`.
+    pub fn new(cfg: &NetworkConfig, device: &Device) -> Result<Self> {
+        let n = cfg.atoms;
+        let step = (cfg.v_max - cfg.v_min) / (n - 1) as f32;
+        let values: Vec<f32> = (0..n).map(|i| cfg.v_min + step * i as f32).collect();
+        Ok(Self {
+            atoms: Tensor::from_vec(values, n, device)?,
+            v_min: cfg.v_min,
+            v_max: cfg.v_max,
+            n,
+        })
+    }
+
+    /// Distance between two atoms.
+    pub fn delta(&self) -> f32 {
+        (self.v_max - self.v_min) / (self.n - 1) as f32
+    }
+
+    /// logits: `[batch, atoms]` → Q = Σ softmax(logits)·z, `[batch]`.
+    pub fn expectation(&self, logits: &Tensor) -> Result<Tensor> {
+        Ok(softmax_last_dim(logits)?
+            .broadcast_mul(&self.atoms)?
+            .sum(D::Minus1)?)
+    }
+}

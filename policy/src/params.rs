@@ -1,0 +1,193 @@
+//! Named network parameters: candle `Var`s in a map sorted by name, initialised from a seed, and
+//! (de)serialised as safetensors.
+
+use crate::error::{Error, Result};
+use candle_core::{DType, Device, Tensor, Var};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use std::collections::{BTreeMap, HashMap};
+
+/// Parameters by name (`actor.l1.weight`, …), in sorted order.
+#[derive(Debug, Clone)]
+pub struct Params {
+    vars: BTreeMap<String, Var>,
+    device: Device,
+}
+
+impl Params {
+    /// No parameters yet, on `device`.
+    pub fn new(device: &Device) -> Self {
+        Self {
+            vars: BTreeMap::new(),
+            device: device.clone(),
+        }
+    }
+
+    /// The device.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// Adds `name` with `shape`, drawn uniformly from `[−bound, bound]` by `rng`.
+    pub fn add_uniform(
+        &mut self,
+        name: &str,
+        shape: &[usize],
+        bound: f32,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Var> {
+        let n: usize = shape.iter().product();
+        let values: Vec<f32> = if bound > 0.0 {
+            (0..n).map(|_| rng.random_range(-bound..=bound)).collect()
+        } else {
+            vec![0.0; n]
+        };
+        let var = Var::from_tensor(&Tensor::from_vec(values, shape, &self.device)?)?;
+        if self.vars.insert(name.to_owned(), var.clone()).is_some() {
+            return Err(Error::Config {
+                field: name.into(),
+                problem: "parameter defined twice".into(),
+            });
+        }
+        Ok(var)
+    }
+
+    /// The parameter `name`.
+    pub fn get(&self, name: &str) -> Result<&Var> {
+        self.vars
+            .get(name)
+            .ok_or_else(|| Error::Mismatch(format!("no parameter {name:?}")))
+    }
+
+    /// Every parameter, sorted by name.
+    pub fn iter(&self) -> impl Iterator<Item = (&String, &Var)> {
+        self.vars.iter()
+    }
+
+    /// The parameters whose name starts with `prefix`, sorted by name.
+    pub fn with_prefix<'a>(
+        &'a self,
+        prefix: &'a str,
+    ) -> impl Iterator<Item = (&'a String, &'a Var)> + 'a {
+        self.vars
+            .range(prefix.to_owned()..)
+            .take_while(move |(k, _)| k.starts_with(prefix))
+    }
+
+    /// The parameters whose name starts with `prefix`, sharing their storage.
+    pub fn subset(&self, prefix: &str) -> Params {
+        let vars = self
+            .with_prefix(prefix)
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect();
+        Params {
+            vars,
+            device: self.device.clone(),
+        }
+    }
+
+    /// Number of scalar parameters.
+    pub fn count(&self) -> usize {
+        self.vars.values().map(|v| v.elem_count()).sum()
+    }
+
+    /// A copy with its own storage.
+    pub fn deep_clone(&self) -> Result<Params> {
+        let mut vars = BTreeMap::new();
+        for (k, v) in &self.vars {
+            vars.insert(k.clone(), Var::from_tensor(&v.as_tensor().copy()?)?);
+        }
+        Ok(Params {
+            vars,
+            device: self.device.clone(),
+        })
+    }
+
+    /// Overwrites every parameter with `other`'s value of the same name (in place: networks built on
+    /// these parameters see the new values). Names and shapes must match.
+    pub fn copy_from(&self, other: &Params) -> Result<()> {
+        if self.vars.len() != other.vars.len() {
+            return Err(Error::Mismatch(format!(
+                "{} parameters vs {}",
+                self.vars.len(),
+                other.vars.len()
+            )));
+        }
+        for (k, v) in &self.vars {
+            v.set(other.get(k)?.as_tensor())?;
+        }
+        Ok(())
+    }
+
+    /// Soft update `θ ← (1 − τ)·θ + τ·θ_other`.
+    pub fn blend_from(&self, other: &Params, tau: f64) -> Result<()> {
+        for (k, v) in &self.vars {
+            let o = other.get(k)?.as_tensor();
+            v.set(&((v.as_tensor() * (1.0 - tau))? + (o * tau)?)?)?;
+        }
+        Ok(())
+    }
+
+    /// Overwrites parameters from named tensors: every parameter must be present under
+    /// `rename(name)` with the same shape. Extra tensors are an error too.
+    pub fn load(
+        &self,
+        tensors: &HashMap<String, Tensor>,
+        rename: impl Fn(&str) -> String,
+    ) -> Result<()> {
+        let mut used = 0;
+        for (k, v) in &self.vars {
+            let key = rename(k);
+            let t = tensors
+                .get(&key)
+                .ok_or_else(|| Error::Mismatch(format!("missing tensor {key:?}")))?;
+            if t.dims() != v.dims() {
+                return Err(Error::Mismatch(format!(
+                    "{key:?} has shape {:?}, expected {:?}",
+                    t.dims(),
+                    v.dims()
+                )));
+            }
+            v.set(&t.to_dtype(DType::F32)?.to_device(&self.device)?)?;
+            used += 1;
+        }
+        if used != tensors.len() {
+            let mut extra: Vec<&String> = tensors
+                .keys()
+                .filter(|k| !self.vars.keys().any(|n| &rename(n) == *k))
+                .collect();
+            extra.sort();
+            return Err(Error::Mismatch(format!("unexpected tensors {extra:?}")));
+        }
+        Ok(())
+    }
+}
+
+/// Serialises named tensors with string metadata as safetensors bytes.
+pub fn to_safetensors(
+    tensors: &BTreeMap<String, Tensor>,
+    metadata: &BTreeMap<String, String>,
+) -> Result<Vec<u8>> {
+    let meta: HashMap<String, String> = metadata
+        .iter()
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
+    let data: Vec<(&String, &Tensor)> = tensors.iter().collect();
+    Ok(safetensors::tensor::serialize(data, Some(meta))?)
+}
+
+/// Reads safetensors bytes into named tensors on `device`, with their metadata.
+pub fn from_safetensors(
+    bytes: &[u8],
+    device: &Device,
+) -> Result<(HashMap<String, Tensor>, BTreeMap<String, String>)> {
+    let (_, header) = safetensors::SafeTensors::read_metadata(bytes)?;
+    let metadata = header
+        .metadata()
+        .clone()
+        .unwrap_or_default()
+        .into_iter()
+        .collect();
+    let tensors = candle_core::safetensors::load_buffer(bytes, device)?;
+    Ok((tensors, metadata))
+}

@@ -4,12 +4,8 @@
 use prost::Message;
 use std::{env, fs, path::PathBuf};
 
-const PROTOS: &[&str] = &[
-    "genepi/v1/transitions.proto",
-    "genepi/v1/replay.proto",
-    "genepi/v1/learner.proto",
-    "genepi/v1/policy.proto",
-];
+const PROTOS: &[&str] =
+    &["genepi/v1/transitions.proto", "genepi/v1/replay.proto", "genepi/v1/learner.proto", "genepi/v1/policy.proto"];
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     for proto in PROTOS {
@@ -18,8 +14,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let fds = protox::compile(PROTOS, ["."])?;
     let out = PathBuf::from(env::var_os("OUT_DIR").ok_or("OUT_DIR is not set")?);
     fs::write(out.join("genepi_descriptor.bin"), fds.encode_to_vec())?;
-    tonic_prost_build::configure()
-        .bytes(".genepi.v1.PolicySnapshot.weights")
-        .compile_fds(fds)?;
+    tonic_prost_build::configure().bytes(".genepi.v1.PolicySnapshot.weights").compile_fds(fds)?;
     Ok(())
 }

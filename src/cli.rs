@@ -18,6 +18,8 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Subcommand, Debug)]
 pub enum Command {
+    /// Train the shared policy (or the per-agent baseline) in one process and write a run folder.
+    Train(commands::train::TrainArgs),
     /// Drive one episode of a scenario with IDM drivers and print its metrics.
     Sim(commands::sim::SimArgs),
 }
@@ -26,6 +28,7 @@ impl Cli {
     /// Runs the chosen subcommand.
     pub fn run(self) -> anyhow::Result<()> {
         match self.command {
+            Command::Train(a) => commands::train::run(&a),
             Command::Sim(a) => commands::sim::run(&a),
         }
     }

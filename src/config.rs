@@ -1,41 +1,141 @@
 //! The run configuration: one TOML file whose sections are the typed configs of each part.
 //!
 //! ```toml
+//! [run]
+//! agents = 10
+//! sharing = "shared"
 //! [road]
 //! length_m = 2000.0
-//! [traffic]
-//! vehicles = 10
 //! [motivation]
 //! risk_threshold = { kind = "uniform", low = 1.0, high = 2.0 }
+//! [learner]
+//! batch_size = 64
+//! [replay]
+//! capacity = 50000
 //! ```
 //! Every section and field is optional (defaults of ROAD.md and D4PG.md); unknown names are refused.
+//! Command-line flags override the file.
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
+use genepi_actor::{ActorConfig, EvalConfig};
+use genepi_learner::LearnerConfig;
+use genepi_policy::{NetworkConfig, Sharing};
+use genepi_replay::{RateLimiterConfig, SamplerConfig, TableConfig};
 use genepi_sim::{EpisodeConfig, Idm, MotivationConfig, RoadConfig, SegmentConfig, TrafficConfig};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+
+/// What a training run is: how many agents, how they share, its seed and its limits.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunConfig {
+    /// Learning agents.
+    pub agents: usize,
+    /// `shared` (one policy, GENEPI) or `individual` (one per agent, the paper's baseline).
+    pub sharing: Sharing,
+    /// Seed of every draw: networks, roads, noise, sampling.
+    pub seed: u64,
+    /// Wall-clock limit, minutes.
+    pub max_minutes: f64,
+    /// End the run at the first passing evaluation round.
+    pub stop_on_convergence: bool,
+    /// End the run when the policy also discriminates (instead of at convergence).
+    pub stop_on_discrimination: bool,
+    /// The learner publishes its actors' weights every this many steps.
+    pub publish_every_steps: u64,
+    /// Transitions an actor gathers per policy before inserting them into replay.
+    pub insert_batch: usize,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            agents: 10,
+            sharing: Sharing::Shared,
+            seed: 1,
+            max_minutes: 10.0,
+            stop_on_convergence: true,
+            stop_on_discrimination: false,
+            publish_every_steps: 10,
+            insert_batch: 16,
+        }
+    }
+}
+
+/// Replay settings of a run; each table gets them (one table for `shared`, one per agent for
+/// `individual`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReplayConfig {
+    /// Transitions per table (paper: 5·10⁴).
+    pub capacity: usize,
+    /// How items are drawn.
+    pub sampler: SamplerConfig,
+    /// Remove an item once sampled this many times.
+    pub max_times_sampled: Option<u32>,
+    /// Minimum size and samples-per-insert ratio.
+    pub rate_limiter: RateLimiterConfig,
+}
+
+impl Default for ReplayConfig {
+    fn default() -> Self {
+        let t = TableConfig::default();
+        Self {
+            capacity: t.capacity,
+            sampler: t.sampler,
+            max_times_sampled: t.max_times_sampled,
+            rate_limiter: t.rate_limiter,
+        }
+    }
+}
+
+impl ReplayConfig {
+    /// The table config for table `name` of the road's dimensions.
+    pub fn table(&self, name: String, net: &NetworkConfig) -> TableConfig {
+        TableConfig {
+            name,
+            capacity: self.capacity,
+            observation_dim: net.observation_dim,
+            action_dim: net.action_dim,
+            sampler: self.sampler.clone(),
+            max_times_sampled: self.max_times_sampled,
+            rate_limiter: self.rate_limiter.clone(),
+        }
+    }
+}
 
 /// Everything a run reads from its TOML file.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
+    /// Agents, sharing, seed, limits.
+    pub run: RunConfig,
     /// Geometry and kinematics.
     pub road: RoadConfig,
     /// Episode ends.
     pub episode: EpisodeConfig,
-    /// Vehicles and entry.
+    /// Vehicles and entry (`vehicles` is set from the run's agents).
     pub traffic: TrafficConfig,
     /// Intrinsic motivations.
     pub motivation: MotivationConfig,
     /// The IDM reference driver.
     pub idm: Idm,
+    /// Network shapes.
+    pub network: NetworkConfig,
+    /// The D4PG learner.
+    pub learner: LearnerConfig,
+    /// Replay tables.
+    pub replay: ReplayConfig,
+    /// Acting.
+    pub actor: ActorConfig,
+    /// Evaluation rounds.
+    pub eval: EvalConfig,
 }
 
 impl Config {
     /// Reads and parses a TOML file (not yet validated).
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("reading config {}", path.display()))?;
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading config {}", path.display()))?;
         toml::from_str(&text).with_context(|| format!("parsing config {}", path.display()))
     }
 
@@ -53,6 +153,38 @@ impl Config {
             motivation: self.motivation.clone(),
         }
     }
+
+    /// Checks every section of a training run before anything starts.
+    pub fn validate_training(&self) -> Result<()> {
+        let r = &self.run;
+        if r.agents == 0 {
+            bail!("invalid config: run.agents: must be at least 1");
+        }
+        if !(r.max_minutes.is_finite() && r.max_minutes > 0.0) {
+            bail!("invalid config: run.max_minutes: {} must be a positive number", r.max_minutes);
+        }
+        if r.publish_every_steps == 0 {
+            bail!("invalid config: run.publish_every_steps: must be at least 1");
+        }
+        if r.insert_batch == 0 {
+            bail!("invalid config: run.insert_batch: must be at least 1");
+        }
+        let mut seg = self.segment();
+        seg.traffic.vehicles = r.agents.min(self.actor.max_vehicles_per_segment);
+        seg.validate()?;
+        self.network.validate()?;
+        if self.network.observation_dim != genepi_sim::OBS_DIM || self.network.action_dim != 1 {
+            bail!(
+                "invalid config: network.observation_dim/action_dim: the road has {} observation floats and 1 action",
+                genepi_sim::OBS_DIM
+            );
+        }
+        self.learner.validate()?;
+        self.actor.validate()?;
+        self.eval.validate()?;
+        self.replay.table(r.sharing.table_name(0), &self.network).validate()?;
+        Ok(())
+    }
 }
 
 #[cfg(test)]
@@ -61,11 +193,28 @@ mod tests {
 
     #[test]
     fn sections_are_optional_and_unknown_names_refused() {
-        let c: Config = toml::from_str("[traffic]\nvehicles = 30\n").unwrap();
+        let c: Config =
+            toml::from_str("[traffic]\nvehicles = 30\n[run]\nagents = 3\nsharing = \"individual\"\n").unwrap();
         assert_eq!(c.segment().traffic.vehicles, 30);
+        assert_eq!(c.run.agents, 3);
+        assert_eq!(c.run.sharing, Sharing::Individual);
         assert_eq!(c.road, RoadConfig::default());
         assert!(toml::from_str::<Config>("[trafic]\nvehicles = 30\n").is_err());
         let text = toml::to_string(&Config::default()).unwrap();
         assert_eq!(toml::from_str::<Config>(&text).unwrap(), Config::default());
+        Config::default().validate_training().unwrap();
+    }
+
+    #[test]
+    fn training_validation_names_the_field() {
+        let mut c = Config::default();
+        c.run.agents = 0;
+        assert!(c.validate_training().unwrap_err().to_string().contains("run.agents"));
+        let mut c = Config::default();
+        c.learner.batch_size = 0;
+        assert!(c.validate_training().unwrap_err().to_string().contains("batch_size"));
+        let mut c = Config::default();
+        c.replay.rate_limiter.error_buffer = 1.0;
+        assert!(c.validate_training().unwrap_err().to_string().contains("error_buffer"));
     }
 }

@@ -2,20 +2,61 @@
 
 use clap::Parser;
 use genepi::cli::Cli;
+use std::process::ExitCode;
 use tracing_subscriber::EnvFilter;
 
-fn main() -> std::process::ExitCode {
-    let cli = Cli::parse();
-    let filter = EnvFilter::try_new(&cli.log).unwrap_or_else(|_| EnvFilter::new("info"));
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .init();
-    match cli.run() {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
+/// candle sizes its CPU pools (elementwise ops, matmul parallelism) from these variables, once per
+/// process. One thread per role is fastest for these network sizes on 2 cores, and leaves the other
+/// core to the actors; a user who sets them keeps their values.
+const THREAD_ENV: [(&str, &str); 2] = [("CANDLE_NUM_THREADS", "1"), ("RAYON_NUM_THREADS", "1")];
+
+/// Re-runs this program with the thread variables set when some are missing (setting them in-process
+/// would need `unsafe`). Returns the exit code to use when it did.
+fn with_thread_env() -> Option<ExitCode> {
+    if THREAD_ENV.iter().all(|(k, _)| std::env::var_os(k).is_some()) {
+        return None;
+    }
+    let exe = std::env::current_exe().ok()?;
+    let mut cmd = std::process::Command::new(exe);
+    cmd.args(std::env::args_os().skip(1));
+    for (k, v) in THREAD_ENV {
+        if std::env::var_os(k).is_none() {
+            cmd.env(k, v);
+        }
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::process::CommandExt;
+        let err = cmd.exec();
+        eprintln!("warning: could not re-run with {THREAD_ENV:?}: {err}; continuing with candle's defaults");
+        None
+    }
+    #[cfg(not(unix))]
+    {
+        match cmd.status() {
+            Ok(s) => Some(ExitCode::from(s.code().unwrap_or(1) as u8)),
+            Err(_) => None,
         }
     }
 }
+
+fn main() -> ExitCode {
+    if let Some(code) = with_thread_env() {
+        return code;
+    }
+    let cli = Cli::parse();
+    let filter = EnvFilter::try_new(&cli.log).unwrap_or_else(|_| EnvFilter::new("info"));
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
+    match cli.run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// mimalloc: candle allocates a fresh buffer per tensor op; glibc returns large ones to the kernel and
+/// pays page faults on every learner step.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;

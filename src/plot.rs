@@ -23,10 +23,7 @@ pub fn ensure_font() -> Result<()> {
     static FONT: OnceLock<Result<(), String>> = OnceLock::new();
     FONT.get_or_init(|| {
         let env = std::env::var("GENEPI_FONT").ok();
-        let candidates = env
-            .iter()
-            .map(String::as_str)
-            .chain(FONT_CANDIDATES.iter().copied());
+        let candidates = env.iter().map(String::as_str).chain(FONT_CANDIDATES.iter().copied());
         for path in candidates {
             if let Ok(bytes) = std::fs::read(path) {
                 let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
@@ -35,11 +32,9 @@ pub fn ensure_font() -> Result<()> {
                 }
             }
         }
-        Err(
-            "no TrueType font found for plot labels: set GENEPI_FONT to a .ttf file \
+        Err("no TrueType font found for plot labels: set GENEPI_FONT to a .ttf file \
              (on Debian: apt-get install fonts-dejavu-core)"
-                .to_owned(),
-        )
+            .to_owned())
     })
     .clone()
     .map_err(|e| anyhow!(e))
@@ -51,28 +46,14 @@ pub type Trajectory = Vec<(f32, f32, f32)>;
 /// Speed colour: red when standing, through yellow, to green at `v_ref` and blue above.
 pub fn speed_colour(v: f32, v_ref: f32) -> HSLColor {
     let f = (v / v_ref).clamp(0.0, 1.25) as f64;
-    let hue = if f <= 1.0 {
-        0.33 * f
-    } else {
-        0.33 + (f - 1.0) / 0.25 * 0.27
-    };
+    let hue = if f <= 1.0 { 0.33 * f } else { 0.33 + (f - 1.0) / 0.25 * 0.27 };
     HSLColor(hue, 0.85, 0.45)
 }
 
 /// Time–space diagram: position against time, one line per vehicle, coloured by speed.
-pub fn time_space(
-    path: &Path,
-    title: &str,
-    trajectories: &[Trajectory],
-    road_length: f32,
-    v_ref: f32,
-) -> Result<()> {
+pub fn time_space(path: &Path, title: &str, trajectories: &[Trajectory], road_length: f32, v_ref: f32) -> Result<()> {
     ensure_font()?;
-    let t_max = trajectories
-        .iter()
-        .flat_map(|t| t.last())
-        .map(|p| p.0)
-        .fold(1.0f32, f32::max);
+    let t_max = trajectories.iter().flat_map(|t| t.last()).map(|p| p.0).fold(1.0f32, f32::max);
     let root = BitMapBackend::new(path, (1200, 760)).into_drawing_area();
     root.fill(&WHITE)?;
     let (main, bar) = root.split_horizontally(1080);
@@ -92,22 +73,15 @@ pub fn time_space(
     for tr in trajectories {
         chart.draw_series(tr.windows(2).map(|w| {
             let colour = speed_colour(0.5 * (w[0].2 + w[1].2), v_ref);
-            PathElement::new(
-                vec![(w[0].0, w[0].1), (w[1].0, w[1].1)],
-                colour.stroke_width(2),
-            )
+            PathElement::new(vec![(w[0].0, w[0].1), (w[1].0, w[1].1)], colour.stroke_width(2))
         }))?;
     }
     colour_bar(&bar, v_ref)?;
-    root.present()
-        .with_context(|| format!("writing {}", path.display()))?;
+    root.present().with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
 
-fn colour_bar<DB: DrawingBackend>(
-    area: &DrawingArea<DB, plotters::coord::Shift>,
-    v_ref: f32,
-) -> Result<()>
+fn colour_bar<DB: DrawingBackend>(area: &DrawingArea<DB, plotters::coord::Shift>, v_ref: f32) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
@@ -132,10 +106,7 @@ where
     c.draw_series((0..steps).map(|k| {
         let v0 = top * k as f32 / steps as f32;
         let v1 = top * (k + 1) as f32 / steps as f32;
-        Rectangle::new(
-            [(0.0, v0), (1.0, v1)],
-            speed_colour(0.5 * (v0 + v1), v_ref).filled(),
-        )
+        Rectangle::new([(0.0, v0), (1.0, v1)], speed_colour(0.5 * (v0 + v1), v_ref).filled())
     }))
     .map_err(|e| anyhow!("{e}"))?;
     Ok(())

@@ -12,10 +12,7 @@ pub struct Table {
 impl Table {
     /// A table with these column names.
     pub fn new<S: Into<String>>(header: impl IntoIterator<Item = S>) -> Self {
-        Self {
-            header: header.into_iter().map(Into::into).collect(),
-            rows: Vec::new(),
-        }
+        Self { header: header.into_iter().map(Into::into).collect(), rows: Vec::new() }
     }
 
     /// Appends a row (missing cells are blank, extra cells are an error of the caller).
@@ -94,14 +91,8 @@ mod tests {
         let mut t = Table::new(["agent", "score"]);
         t.row(["0", "0.95"]);
         t.row(["10", "-1.00"]);
-        assert_eq!(
-            t.render(),
-            "agent  score\n-----  -----\n0       0.95\n10     -1.00\n"
-        );
-        assert!(
-            t.markdown()
-                .starts_with("| agent | score |\n|---|---|\n| 0 | 0.95 |")
-        );
+        assert_eq!(t.render(), "agent  score\n-----  -----\n0       0.95\n10     -1.00\n");
+        assert!(t.markdown().starts_with("| agent | score |\n|---|---|\n| 0 | 0.95 |"));
         assert_eq!(opt(None, 2), "-");
         assert_eq!(opt(Some(1.234), 1), "1.2");
     }

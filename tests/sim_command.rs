@@ -27,10 +27,7 @@ fn sim_writes_trajectories_and_a_plot() {
     assert!(rows.iter().all(|r| r.len() == 8));
     let vehicles: std::collections::BTreeSet<&str> = rows.iter().map(|r| r[1]).collect();
     assert_eq!(vehicles.len(), 8, "every vehicle drove");
-    assert!(
-        rows.iter().any(|r| !r[5].is_empty()),
-        "followers have an evaluated risk"
-    );
+    assert!(rows.iter().any(|r| !r[5].is_empty()), "followers have an evaluated risk");
     let png_bytes = std::fs::read(&png).unwrap();
     assert_eq!(&png_bytes[1..4], b"PNG");
 }
@@ -40,14 +37,7 @@ fn sim_refuses_a_bad_config_with_the_field() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = dir.path().join("bad.toml");
     std::fs::write(&cfg, "[road]\nspeed_limit = -1.0\n").unwrap();
-    let args = SimArgs {
-        scenario: Scenario::Idm,
-        vehicles: None,
-        seed: 1,
-        config: Some(cfg),
-        csv: None,
-        plot: None,
-    };
+    let args = SimArgs { scenario: Scenario::Idm, vehicles: None, seed: 1, config: Some(cfg), csv: None, plot: None };
     let err = run(&args).unwrap_err().to_string();
     assert!(err.contains("road.speed_limit"), "{err}");
 }

@@ -32,21 +32,11 @@ pub fn random_batch(n: usize, seed: u64) -> Transitions {
 }
 
 fn bench(c: &mut Criterion) {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build()
-        .unwrap();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
     let mut g = c.benchmark_group("learner");
     g.throughput(Throughput::Elements(1));
     let batch = random_batch(64, 1);
-    let mut learner = Learner::new(
-        LearnerConfig::default(),
-        NetworkConfig::default(),
-        Sharing::Shared,
-        10,
-        1,
-    )
-    .unwrap();
+    let mut learner = Learner::new(LearnerConfig::default(), NetworkConfig::default(), Sharing::Shared, 10, 1).unwrap();
     g.bench_function("d4pg_step_batch64_1thread", |b| {
         b.iter(|| pool.install(|| learner.step(0, &batch, None).unwrap()))
     });

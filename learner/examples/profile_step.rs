@@ -8,10 +8,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 fn main() {
-    let steps: usize = std::env::args()
-        .nth(1)
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(300);
+    let steps: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(300);
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut t = Transitions::with_capacity(11, 1, 64);
     for _ in 0..64 {
@@ -27,18 +24,8 @@ fn main() {
         })
         .unwrap();
     }
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build()
-        .unwrap();
-    let mut learner = Learner::new(
-        LearnerConfig::default(),
-        NetworkConfig::default(),
-        Sharing::Shared,
-        10,
-        1,
-    )
-    .unwrap();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let mut learner = Learner::new(LearnerConfig::default(), NetworkConfig::default(), Sharing::Shared, 10, 1).unwrap();
     let start = std::time::Instant::now();
     pool.install(|| {
         for _ in 0..steps {
@@ -46,11 +33,7 @@ fn main() {
         }
     });
     let dt = start.elapsed().as_secs_f64();
-    println!(
-        "{steps} steps in {dt:.2} s: {:.2} ms/step, {:.0} steps/s",
-        1e3 * dt / steps as f64,
-        steps as f64 / dt
-    );
+    println!("{steps} steps in {dt:.2} s: {:.2} ms/step, {:.0} steps/s", 1e3 * dt / steps as f64, steps as f64 / dt);
 }
 
 #[global_allocator]

@@ -26,11 +26,7 @@ pub struct Adam {
 
 /// Reads a contiguous f32 CPU tensor's values into `f`.
 fn with_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Result<R> {
-    let t = if t.is_contiguous() {
-        t.clone()
-    } else {
-        t.contiguous()?
-    };
+    let t = if t.is_contiguous() { t.clone() } else { t.contiguous()? };
     let (storage, layout) = t.storage_and_layout();
     match &*storage {
         Storage::Cpu(CpuStorage::F32(v)) => {
@@ -41,21 +37,29 @@ fn with_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Result<R> {
     }
 }
 
-/// Σx², vectorised: 16 f32 lanes summed separately, then in f64.
+/// Σx², vectorised, in f64 so that squares of tiny gradients stay normal numbers (subnormal
+/// arithmetic is two orders of magnitude slower).
 fn sum_squares(xs: &[f32]) -> f64 {
     pulp::Arch::new().dispatch(|| {
-        let mut lanes = [0.0f32; 16];
-        let chunks = xs.chunks_exact(16);
+        let mut lanes = [0.0f64; 8];
+        let chunks = xs.chunks_exact(8);
         let tail = chunks.remainder();
         for c in chunks {
-            for (l, x) in lanes.iter_mut().zip(c) {
+            for (l, &x) in lanes.iter_mut().zip(c) {
+                let x = x as f64;
                 *l += x * x;
             }
         }
-        lanes.iter().map(|&l| l as f64).sum::<f64>()
-            + tail.iter().map(|&x| (x as f64) * (x as f64)).sum::<f64>()
+        lanes.iter().sum::<f64>() + tail.iter().map(|&x| (x as f64) * (x as f64)).sum::<f64>()
     })
 }
+
+/// Gradients below this magnitude count as zero, and moments below [`MOMENT_FLOOR`] are flushed to
+/// zero: otherwise their products decay into subnormal floats, whose arithmetic stalls the CPU (a
+/// learner step took 35 % longer). Neither changes an update measurably: weights are ~1e-2.
+const GRAD_FLOOR: f32 = 1e-15;
+/// See [`GRAD_FLOOR`].
+const MOMENT_FLOOR: f32 = 1e-30;
 
 /// Global L2 norm of the gradients of `vars` (missing gradients count as zero).
 pub fn grad_norm(vars: &[Var], grads: &GradStore) -> Result<f64> {
@@ -87,13 +91,7 @@ impl InplaceOp2 for Update<'_> {
         "genepi-adam"
     }
 
-    fn cpu_fwd(
-        &self,
-        theta: &mut CpuStorage,
-        tl: &Layout,
-        g: &CpuStorage,
-        gl: &Layout,
-    ) -> candle_core::Result<()> {
+    fn cpu_fwd(&self, theta: &mut CpuStorage, tl: &Layout, g: &CpuStorage, gl: &Layout) -> candle_core::Result<()> {
         let (CpuStorage::F32(theta), CpuStorage::F32(g)) = (theta, g) else {
             candle_core::bail!("genepi-adam: f32 tensors only");
         };
@@ -106,19 +104,15 @@ impl InplaceOp2 for Update<'_> {
         let mut m = self.m.borrow_mut();
         let mut v = self.v.borrow_mut();
         let (m, v) = (&mut m[..n], &mut v[..n]);
-        let (b1, b2, s, step, vc, eps) = (
-            self.beta1,
-            self.beta2,
-            self.scale,
-            self.step,
-            self.v_corr,
-            self.eps,
-        );
+        let (b1, b2, s, step, vc, eps) = (self.beta1, self.beta2, self.scale, self.step, self.v_corr, self.eps);
         pulp::Arch::new().dispatch(|| {
             for (((t, &g), m), v) in theta.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
                 let gi = g * s;
+                let gi = if gi.abs() < GRAD_FLOOR { 0.0 } else { gi };
                 let mi = b1 * *m + (1.0 - b1) * gi;
                 let vi = b2 * *v + (1.0 - b2) * gi * gi;
+                let mi = if mi.abs() < MOMENT_FLOOR { 0.0 } else { mi };
+                let vi = if vi < MOMENT_FLOOR { 0.0 } else { vi };
                 *m = mi;
                 *v = vi;
                 *t -= step * mi / (vi.sqrt() * vc + eps);
@@ -133,16 +127,7 @@ impl Adam {
     pub fn new(vars: Vec<Var>, lr: f64, beta1: f64, beta2: f64, eps: f64) -> Self {
         let m = vars.iter().map(|v| vec![0.0; v.elem_count()]).collect();
         let v = vars.iter().map(|v| vec![0.0; v.elem_count()]).collect();
-        Self {
-            vars,
-            m,
-            v,
-            t: 0,
-            lr,
-            beta1,
-            beta2,
-            eps,
-        }
+        Self { vars, m, v, t: 0, lr, beta1, beta2, eps }
     }
 
     /// The parameters it updates.
@@ -154,11 +139,7 @@ impl Adam {
     /// in place. Returns the norm before clipping.
     pub fn step(&mut self, grads: &GradStore, max_norm: f64) -> Result<f64> {
         let norm = grad_norm(&self.vars, grads)?;
-        let scale = if norm > max_norm {
-            (max_norm / norm) as f32
-        } else {
-            1.0
-        };
+        let scale = if norm > max_norm { (max_norm / norm) as f32 } else { 1.0 };
         self.t += 1;
         let t = self.t as i32;
         let step = (self.lr / (1.0 - self.beta1.powi(t))) as f32;
@@ -167,11 +148,7 @@ impl Adam {
             let Some(g) = grads.get(var.as_tensor()) else {
                 continue;
             };
-            let g = if g.is_contiguous() {
-                g.clone()
-            } else {
-                g.contiguous()?
-            };
+            let g = if g.is_contiguous() { g.clone() } else { g.contiguous()? };
             let op = Update {
                 m: RefCell::new(&mut self.m[k]),
                 v: RefCell::new(&mut self.v[k]),
@@ -199,19 +176,13 @@ mod tests {
         let w = Var::from_tensor(&Tensor::new(&[1.0f32, -2.0], &dev).unwrap()).unwrap();
         let mut adam = Adam::new(vec![w.clone()], 0.1, 0.9, 0.999, 1e-8);
         // loss = 3·w0 + 4·w1: gradient (3, 4), norm 5.
-        let loss = (w.as_tensor() * &Tensor::new(&[3.0f32, 4.0], &dev).unwrap())
-            .unwrap()
-            .sum_all()
-            .unwrap();
+        let loss = (w.as_tensor() * &Tensor::new(&[3.0f32, 4.0], &dev).unwrap()).unwrap().sum_all().unwrap();
         let grads = loss.backward().unwrap();
         let norm = adam.step(&grads, 1.0).unwrap();
         assert!((norm - 5.0).abs() < 1e-6);
         // Clipped to norm 1: g = (0.6, 0.8). First Adam step moves each weight by −lr·sign(g).
         let after: Vec<f32> = w.as_tensor().to_vec1().unwrap();
-        assert!(
-            (after[0] - 0.9).abs() < 1e-5 && (after[1] + 2.1).abs() < 1e-5,
-            "{after:?}"
-        );
+        assert!((after[0] - 0.9).abs() < 1e-5 && (after[1] + 2.1).abs() < 1e-5, "{after:?}");
         assert!((adam.m[0][0] - 0.06).abs() < 1e-6 && (adam.v[0][1] - 0.00064).abs() < 1e-8);
         // Second step without clipping: m = 0.9·0.06 + 0.1·3, v = 0.999·0.00036 + 0.001·9.
         let grads = loss.backward().unwrap();

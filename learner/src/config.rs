@@ -58,12 +58,7 @@ impl LearnerConfig {
 
     /// Refuses values that cannot train.
     pub fn validate(&self) -> Result<()> {
-        let bad = |field: &str, problem: String| {
-            Err(Error::Config {
-                field: field.into(),
-                problem,
-            })
-        };
+        let bad = |field: &str, problem: String| Err(Error::Config { field: field.into(), problem });
         if self.batch_size == 0 {
             return bad("batch_size", "must be at least 1".into());
         }
@@ -72,25 +67,16 @@ impl LearnerConfig {
         {
             return bad("learning_rate", format!("{lr} must be a positive number"));
         }
-        for (f, v) in [
-            ("adam_beta1", self.adam_beta1),
-            ("adam_beta2", self.adam_beta2),
-        ] {
+        for (f, v) in [("adam_beta1", self.adam_beta1), ("adam_beta2", self.adam_beta2)] {
             if !(0.0..1.0).contains(&v) {
                 return bad(f, format!("{v} must be in [0, 1)"));
             }
         }
         if !(self.adam_epsilon.is_finite() && self.adam_epsilon > 0.0) {
-            return bad(
-                "adam_epsilon",
-                format!("{} must be positive", self.adam_epsilon),
-            );
+            return bad("adam_epsilon", format!("{} must be positive", self.adam_epsilon));
         }
         if !(self.max_grad_norm.is_finite() && self.max_grad_norm > 0.0) {
-            return bad(
-                "max_grad_norm",
-                format!("{} must be positive", self.max_grad_norm),
-            );
+            return bad("max_grad_norm", format!("{} must be positive", self.max_grad_norm));
         }
         if self.target_update_period == 0 {
             return bad("target_update_period", "must be at least 1".into());
@@ -101,10 +87,7 @@ impl LearnerConfig {
             return bad("target_tau", format!("{t} must be in (0, 1]"));
         }
         if !(self.pre_tanh_penalty.is_finite() && self.pre_tanh_penalty >= 0.0) {
-            return bad(
-                "pre_tanh_penalty",
-                format!("{} must be ≥ 0", self.pre_tanh_penalty),
-            );
+            return bad("pre_tanh_penalty", format!("{} must be ≥ 0", self.pre_tanh_penalty));
         }
         if self.threads == 0 {
             return bad("threads", "must be at least 1".into());

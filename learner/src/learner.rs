@@ -5,8 +5,8 @@ use crate::adam::Adam;
 use crate::config::LearnerConfig;
 use crate::error::{Error, Result};
 use crate::projection::project;
-use candle_core::{D, Device, Tensor, Var};
-use candle_nn::ops::{log_softmax, softmax_last_dim};
+use candle_core::{Device, Tensor, Var};
+use candle_nn::ops::softmax_last_dim;
 use genepi_policy::{NetworkConfig, Policy, PolicySet, Sharing, Support, policy_seed};
 use genepi_proto::Transitions;
 
@@ -59,29 +59,17 @@ pub struct Learner {
 }
 
 fn vars_with_prefix(p: &Policy, prefix: &str) -> Vec<Var> {
-    p.params
-        .with_prefix(prefix)
-        .map(|(_, v)| v.clone())
-        .collect()
+    p.params.with_prefix(prefix).map(|(_, v)| v.clone()).collect()
 }
 
 impl Learner {
     /// Fresh networks for `agents` agents (`sharing` decides how many policies), deterministic from
     /// `seed`; policy k is initialised exactly as [`PolicySet::init`] initialises actor k.
-    pub fn new(
-        cfg: LearnerConfig,
-        net: NetworkConfig,
-        sharing: Sharing,
-        agents: usize,
-        seed: u64,
-    ) -> Result<Self> {
+    pub fn new(cfg: LearnerConfig, net: NetworkConfig, sharing: Sharing, agents: usize, seed: u64) -> Result<Self> {
         cfg.validate()?;
         net.validate()?;
         if agents == 0 {
-            return Err(Error::Config {
-                field: "agents".into(),
-                problem: "must be at least 1".into(),
-            });
+            return Err(Error::Config { field: "agents".into(), problem: "must be at least 1".into() });
         }
         let device = Device::Cpu;
         let lr = cfg.learning_rate_for(sharing);
@@ -89,8 +77,7 @@ impl Learner {
             .map(|k| {
                 let online = Policy::init(&net, policy_seed(seed, k), &device)?;
                 let target = online.deep_clone(&net)?;
-                let adam =
-                    |vars| Adam::new(vars, lr, cfg.adam_beta1, cfg.adam_beta2, cfg.adam_epsilon);
+                let adam = |vars| Adam::new(vars, lr, cfg.adam_beta1, cfg.adam_beta2, cfg.adam_epsilon);
                 Ok(PolicyState {
                     actor_opt: adam(vars_with_prefix(&online, "actor.")),
                     critic_opt: adam(vars_with_prefix(&online, "critic.")),
@@ -143,6 +130,11 @@ impl Learner {
         self.next
     }
 
+    /// Makes `policy` the next one to update (round-robin continues from there).
+    pub fn skip_to(&mut self, policy: usize) {
+        self.next = policy % self.policies.len();
+    }
+
     /// The actors as they are now, for acting.
     pub fn policy_set(&self) -> Result<PolicySet> {
         let online: Vec<Policy> = self.policies.iter().map(|p| p.online.clone()).collect();
@@ -159,12 +151,7 @@ impl Learner {
     /// 4. Adam on each network, gradients clipped to a global norm; both losses use the parameters
     ///    from before this step;
     /// 5. target copy every `target_update_period` steps of this policy (or a soft update).
-    pub fn step(
-        &mut self,
-        policy: usize,
-        batch: &Transitions,
-        weights: Option<&[f32]>,
-    ) -> Result<StepMetrics> {
+    pub fn step(&mut self, policy: usize, batch: &Transitions, weights: Option<&[f32]>) -> Result<StepMetrics> {
         let b = batch.len();
         let (od, ad) = (self.net.observation_dim, self.net.action_dim);
         if b == 0 {
@@ -177,10 +164,7 @@ impl Learner {
             )));
         }
         if policy >= self.policies.len() {
-            return Err(Error::Batch(format!(
-                "policy {policy} of {}",
-                self.policies.len()
-            )));
+            return Err(Error::Batch(format!("policy {policy} of {}", self.policies.len())));
         }
         let dev = &self.device;
         let o = Tensor::from_slice(&batch.observation, (b, od), dev)?;
@@ -191,10 +175,7 @@ impl Learner {
         let w = match weights {
             Some(w) if w.len() == b => Some(Tensor::from_slice(w, b, dev)?),
             Some(w) => {
-                return Err(Error::Batch(format!(
-                    "{} weights for {b} transitions",
-                    w.len()
-                )));
+                return Err(Error::Batch(format!("{} weights for {b} transitions", w.len())));
             }
             None => None,
         };
@@ -220,8 +201,7 @@ impl Learner {
         let actor_loss = (penalty - &q_mean)?;
 
         // 2. CriticNet loss.
-        let logp = log_softmax(&p.online.critic.logits(&o, &u)?, D::Minus1)?;
-        let sample_loss = (target * logp)?.sum(D::Minus1)?.neg()?;
+        let sample_loss = genepi_policy::ops::cross_entropy(&p.online.critic.logits(&o, &u)?, &target)?;
         let critic_loss = weighted_mean(&sample_loss)?;
 
         // 4. Both updates.
@@ -235,9 +215,7 @@ impl Learner {
         // 5. Targets.
         match cfg.target_tau {
             Some(tau) => p.target.params.blend_from(&p.online.params, tau)?,
-            None if p.steps.is_multiple_of(cfg.target_update_period) => {
-                p.target.params.copy_from(&p.online.params)?
-            }
+            None if p.steps.is_multiple_of(cfg.target_update_period) => p.target.params.copy_from(&p.online.params)?,
             None => {}
         }
         self.next = (policy + 1) % self.policies.len();
@@ -251,5 +229,34 @@ impl Learner {
             actor_grad_norm: actor_norm as f32,
             sample_loss: sample_loss.to_vec1()?,
         })
+    }
+}
+
+#[cfg(test)]
+mod probe {
+    use super::*;
+    use candle_core::Tensor;
+
+    #[test]
+    fn actor_gradient_reaches_the_actor() {
+        let dev = Device::Cpu;
+        let net = NetworkConfig::default();
+        let p = Policy::init(&net, 1, &dev).unwrap();
+        let o = Tensor::rand(0f32, 1.5, (8, 11), &dev).unwrap();
+        let (a, _pre) = p.actor.forward(&o).unwrap();
+        let support = Support::new(&net, &dev).unwrap();
+        let q = support.expectation(&p.critic.detached().logits(&o, &a).unwrap()).unwrap();
+        let loss = q.mean_all().unwrap().neg().unwrap();
+        let grads = loss.backward().unwrap();
+        let mut found = 0;
+        for (name, v) in p.params.with_prefix("actor.") {
+            let g = grads.get(v.as_tensor());
+            eprintln!("{name}: {:?}", g.map(|g| g.sqr().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap()));
+            found += g.is_some() as usize;
+        }
+        for (name, v) in p.params.with_prefix("critic.") {
+            assert!(grads.get(v.as_tensor()).is_none(), "{name} got a gradient");
+        }
+        assert!(found > 0);
     }
 }

@@ -34,19 +34,11 @@ impl CustomOp3 for Project {
         p: &CpuStorage,
         pl: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let (r, d, p) = (
-            f32s(r, rl, "reward")?,
-            f32s(d, dl, "discount")?,
-            f32s(p, pl, "probs")?,
-        );
+        let (r, d, p) = (f32s(r, rl, "reward")?, f32s(d, dl, "discount")?, f32s(p, pl, "probs")?);
         let n = self.atoms;
         let b = r.len();
         if d.len() != b || p.len() != b * n {
-            candle_core::bail!(
-                "projection: {b} rewards, {} discounts, {} probabilities",
-                d.len(),
-                p.len()
-            );
+            candle_core::bail!("projection: {b} rewards, {} discounts, {} probabilities", d.len(), p.len());
         }
         let mut out = vec![0.0f32; b * n];
         let last = (n - 1) as f32;
@@ -77,23 +69,9 @@ impl CustomOp3 for Project {
 /// units of atoms. The result carries no gradient.
 ///
 /// reward: `[batch, 1]`, discount: `[batch, 1]`, probs: `[batch, atoms]` → `[batch, atoms]`.
-pub fn project(
-    support: &Support,
-    reward: &Tensor,
-    discount: &Tensor,
-    probs: &Tensor,
-) -> Result<Tensor> {
-    let op = Project {
-        v_min: support.v_min,
-        v_max: support.v_max,
-        delta: support.delta(),
-        atoms: support.n,
-    };
-    let (r, d, p) = (
-        reward.detach().contiguous()?,
-        discount.detach().contiguous()?,
-        probs.detach().contiguous()?,
-    );
+pub fn project(support: &Support, reward: &Tensor, discount: &Tensor, probs: &Tensor) -> Result<Tensor> {
+    let op = Project { v_min: support.v_min, v_max: support.v_max, delta: support.delta(), atoms: support.n };
+    let (r, d, p) = (reward.detach().contiguous()?, discount.detach().contiguous()?, probs.detach().contiguous()?);
     Ok(r.apply_op3_no_bwd(&d, &p, &op)?)
 }
 
@@ -105,12 +83,7 @@ mod tests {
 
     /// Support {−2, −1, 0, 1, 2}.
     fn support() -> Support {
-        let cfg = NetworkConfig {
-            atoms: 5,
-            v_min: -2.0,
-            v_max: 2.0,
-            ..Default::default()
-        };
+        let cfg = NetworkConfig { atoms: 5, v_min: -2.0, v_max: 2.0, ..Default::default() };
         Support::new(&cfg, &Device::Cpu).unwrap()
     }
 
@@ -119,12 +92,7 @@ mod tests {
         let r = Tensor::new(&[[r]], &dev).unwrap();
         let d = Tensor::new(&[[d]], &dev).unwrap();
         let p = Tensor::new(&[p], &dev).unwrap();
-        project(&support(), &r, &d, &p)
-            .unwrap()
-            .squeeze(0)
-            .unwrap()
-            .to_vec1()
-            .unwrap()
+        project(&support(), &r, &d, &p).unwrap().squeeze(0).unwrap().to_vec1().unwrap()
     }
 
     fn close(a: &[f32], b: &[f32]) -> bool {

@@ -48,10 +48,7 @@ impl NetworkConfig {
             if v >= min {
                 Ok(())
             } else {
-                Err(Error::Config {
-                    field: field.into(),
-                    problem: format!("{v} is below {min}"),
-                })
+                Err(Error::Config { field: field.into(), problem: format!("{v} is below {min}") })
             }
         };
         at_least("observation_dim", self.observation_dim, 1)?;
@@ -62,39 +59,23 @@ impl NetworkConfig {
         if !(self.v_min.is_finite() && self.v_max.is_finite() && self.v_min < self.v_max) {
             return Err(Error::Config {
                 field: "v_min".into(),
-                problem: format!(
-                    "the support [{}, {}] must be finite and non-empty",
-                    self.v_min, self.v_max
-                ),
+                problem: format!("the support [{}, {}] must be finite and non-empty", self.v_min, self.v_max),
             });
         }
         if !(self.actor_output_init.is_finite() && self.actor_output_init >= 0.0) {
-            return Err(Error::Config {
-                field: "actor_output_init".into(),
-                problem: "must be ≥ 0".into(),
-            });
+            return Err(Error::Config { field: "actor_output_init".into(), problem: "must be ≥ 0".into() });
         }
         Ok(())
     }
 
     /// Parameters of one actor.
     pub fn actor_parameters(&self) -> usize {
-        dense_parameters(
-            self.observation_dim,
-            self.hidden,
-            self.layers,
-            self.action_dim,
-        )
+        dense_parameters(self.observation_dim, self.hidden, self.layers, self.action_dim)
     }
 
     /// Parameters of one critic.
     pub fn critic_parameters(&self) -> usize {
-        dense_parameters(
-            self.observation_dim + self.action_dim,
-            self.hidden,
-            self.layers,
-            self.atoms,
-        )
+        dense_parameters(self.observation_dim + self.action_dim, self.hidden, self.layers, self.atoms)
     }
 }
 
@@ -112,22 +93,9 @@ mod tests {
     fn parameter_counts() {
         let c = NetworkConfig::default();
         // 11→256, 3 × (267→256), 256→1; the critic on 12 inputs with 51 logits.
-        assert_eq!(
-            c.actor_parameters(),
-            11 * 256 + 256 + 3 * (267 * 256 + 256) + 257
-        );
-        assert_eq!(
-            c.critic_parameters(),
-            12 * 256 + 256 + 3 * (268 * 256 + 256) + 256 * 51 + 51
-        );
-        assert!(
-            NetworkConfig {
-                atoms: 1,
-                ..c.clone()
-            }
-            .validate()
-            .is_err()
-        );
+        assert_eq!(c.actor_parameters(), 11 * 256 + 256 + 3 * (267 * 256 + 256) + 257);
+        assert_eq!(c.critic_parameters(), 12 * 256 + 256 + 3 * (268 * 256 + 256) + 256 * 51 + 51);
+        assert!(NetworkConfig { atoms: 1, ..c.clone() }.validate().is_err());
         assert!(NetworkConfig { v_min: 7.0, ..c }.validate().is_err());
     }
 }

@@ -3,6 +3,7 @@
 //!
 //! # Layout
 //! - [`config`]: the shapes and the support, [`NetworkConfig`].
+//! - [`ops`]: fused categorical expectation and cross-entropy, with backward passes.
 //! - [`params`]: named candle `Var`s, seeded initialisation, safetensors.
 //! - [`network`]: the networks, [`ActorNet`], [`CriticNet`] and [`Support`].
 //! - [`set`]: [`Policy`] (a learner's online networks), [`PolicySet`] (the actors that drive agents),
@@ -11,6 +12,7 @@
 pub mod config;
 pub mod error;
 pub mod network;
+pub mod ops;
 pub mod params;
 pub mod set;
 

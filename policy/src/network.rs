@@ -7,8 +7,7 @@
 use crate::config::NetworkConfig;
 use crate::error::Result;
 use crate::params::Params;
-use candle_core::{D, Device, Tensor};
-use candle_nn::ops::softmax_last_dim;
+use candle_core::{Device, Tensor};
 use rand_chacha::ChaCha8Rng;
 
 /// `y = x·Wᵀ + b`.
@@ -27,10 +26,7 @@ impl Linear {
     }
 
     fn detached(&self) -> Self {
-        Self {
-            weight: self.weight.detach(),
-            bias: self.bias.detach(),
-        }
+        Self { weight: self.weight.detach(), bias: self.bias.detach() }
     }
 }
 
@@ -55,17 +51,12 @@ impl DenseNet {
         out_bound: Option<f32>,
         rng: &mut ChaCha8Rng,
     ) -> Result<Self> {
-        let mut linear =
-            |name: String, fan_in: usize, fan_out: usize, bound: Option<f32>| -> Result<Linear> {
-                let b = bound.unwrap_or(1.0 / (fan_in as f32).sqrt());
-                let weight =
-                    params.add_uniform(&format!("{name}.weight"), &[fan_out, fan_in], b, rng)?;
-                let bias = params.add_uniform(&format!("{name}.bias"), &[fan_out], b, rng)?;
-                Ok(Linear {
-                    weight: weight.as_tensor().clone(),
-                    bias: bias.as_tensor().clone(),
-                })
-            };
+        let mut linear = |name: String, fan_in: usize, fan_out: usize, bound: Option<f32>| -> Result<Linear> {
+            let b = bound.unwrap_or(1.0 / (fan_in as f32).sqrt());
+            let weight = params.add_uniform(&format!("{name}.weight"), &[fan_out, fan_in], b, rng)?;
+            let bias = params.add_uniform(&format!("{name}.bias"), &[fan_out], b, rng)?;
+            Ok(Linear { weight: weight.as_tensor().clone(), bias: bias.as_tensor().clone() })
+        };
         let mut hs = Vec::with_capacity(layers);
         for k in 0..layers {
             let fan_in = if k == 0 { input } else { hidden + input };
@@ -83,21 +74,13 @@ impl DenseNet {
                 bias: params.get(&format!("{name}.bias"))?.as_tensor().clone(),
             })
         };
-        let hidden = (0..layers)
-            .map(|k| linear(layer_name(prefix, k)))
-            .collect::<Result<_>>()?;
-        Ok(Self {
-            hidden,
-            out: linear(format!("{prefix}.out"))?,
-        })
+        let hidden = (0..layers).map(|k| linear(layer_name(prefix, k))).collect::<Result<_>>()?;
+        Ok(Self { hidden, out: linear(format!("{prefix}.out"))? })
     }
 
     /// The same network with gradients stopped at its weights (gradients still flow to its input).
     pub fn detached(&self) -> Self {
-        Self {
-            hidden: self.hidden.iter().map(Linear::detached).collect(),
-            out: self.out.detached(),
-        }
+        Self { hidden: self.hidden.iter().map(Linear::detached).collect(), out: self.out.detached() }
     }
 
     /// x: `[batch, in]` → `[batch, out]` (no output activation).
@@ -118,23 +101,14 @@ pub struct ActorNet {
 
 impl ActorNet {
     /// Creates the actor's parameters under `prefix` (e.g. `actor`).
-    pub fn init(
-        params: &mut Params,
-        prefix: &str,
-        cfg: &NetworkConfig,
-        rng: &mut ChaCha8Rng,
-    ) -> Result<Self> {
+    pub fn init(params: &mut Params, prefix: &str, cfg: &NetworkConfig, rng: &mut ChaCha8Rng) -> Result<Self> {
         let shape = (cfg.observation_dim, cfg.hidden, cfg.layers, cfg.action_dim);
-        Ok(Self {
-            net: DenseNet::init(params, prefix, shape, Some(cfg.actor_output_init), rng)?,
-        })
+        Ok(Self { net: DenseNet::init(params, prefix, shape, Some(cfg.actor_output_init), rng)? })
     }
 
     /// The actor over existing parameters.
     pub fn from_params(params: &Params, prefix: &str, cfg: &NetworkConfig) -> Result<Self> {
-        Ok(Self {
-            net: DenseNet::from_params(params, prefix, cfg.layers)?,
-        })
+        Ok(Self { net: DenseNet::from_params(params, prefix, cfg.layers)? })
     }
 
     /// obs: `[batch, obs_dim]` → (action `[batch, act_dim]` = tanh(pre), pre-activation `[batch, act_dim]`).
@@ -161,35 +135,19 @@ pub struct CriticNet {
 
 impl CriticNet {
     /// Creates the critic's parameters under `prefix` (e.g. `critic`).
-    pub fn init(
-        params: &mut Params,
-        prefix: &str,
-        cfg: &NetworkConfig,
-        rng: &mut ChaCha8Rng,
-    ) -> Result<Self> {
-        let shape = (
-            cfg.observation_dim + cfg.action_dim,
-            cfg.hidden,
-            cfg.layers,
-            cfg.atoms,
-        );
-        Ok(Self {
-            net: DenseNet::init(params, prefix, shape, None, rng)?,
-        })
+    pub fn init(params: &mut Params, prefix: &str, cfg: &NetworkConfig, rng: &mut ChaCha8Rng) -> Result<Self> {
+        let shape = (cfg.observation_dim + cfg.action_dim, cfg.hidden, cfg.layers, cfg.atoms);
+        Ok(Self { net: DenseNet::init(params, prefix, shape, None, rng)? })
     }
 
     /// The critic over existing parameters.
     pub fn from_params(params: &Params, prefix: &str, cfg: &NetworkConfig) -> Result<Self> {
-        Ok(Self {
-            net: DenseNet::from_params(params, prefix, cfg.layers)?,
-        })
+        Ok(Self { net: DenseNet::from_params(params, prefix, cfg.layers)? })
     }
 
     /// The same critic with gradients stopped at its weights.
     pub fn detached(&self) -> Self {
-        Self {
-            net: self.net.detached(),
-        }
+        Self { net: self.net.detached() }
     }
 
     /// obs: `[batch, obs_dim]`, action: `[batch, act_dim]` → logits `[batch, atoms]`.
@@ -203,6 +161,8 @@ impl CriticNet {
 pub struct Support {
     /// `[atoms]`.
     pub atoms: Tensor,
+    /// The atoms' values.
+    pub values: Vec<f32>,
     /// Smallest atom.
     pub v_min: f32,
     /// Largest atom.
@@ -217,12 +177,7 @@ impl Support {
         let n = cfg.atoms;
         let step = (cfg.v_max - cfg.v_min) / (n - 1) as f32;
         let values: Vec<f32> = (0..n).map(|i| cfg.v_min + step * i as f32).collect();
-        Ok(Self {
-            atoms: Tensor::from_vec(values, n, device)?,
-            v_min: cfg.v_min,
-            v_max: cfg.v_max,
-            n,
-        })
+        Ok(Self { atoms: Tensor::from_slice(&values, n, device)?, values, v_min: cfg.v_min, v_max: cfg.v_max, n })
     }
 
     /// Distance between two atoms.
@@ -230,10 +185,8 @@ impl Support {
         (self.v_max - self.v_min) / (self.n - 1) as f32
     }
 
-    /// logits: `[batch, atoms]` → Q = Σ softmax(logits)·z, `[batch]`.
+    /// logits: `[batch, atoms]` → Q = Σ softmax(logits)·z, `[batch]` (differentiable in the logits).
     pub fn expectation(&self, logits: &Tensor) -> Result<Tensor> {
-        Ok(softmax_last_dim(logits)?
-            .broadcast_mul(&self.atoms)?
-            .sum(D::Minus1)?)
+        crate::ops::expectation(logits, &self.values)
     }
 }

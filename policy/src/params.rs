@@ -17,10 +17,7 @@ pub struct Params {
 impl Params {
     /// No parameters yet, on `device`.
     pub fn new(device: &Device) -> Self {
-        Self {
-            vars: BTreeMap::new(),
-            device: device.clone(),
-        }
+        Self { vars: BTreeMap::new(), device: device.clone() }
     }
 
     /// The device.
@@ -29,34 +26,20 @@ impl Params {
     }
 
     /// Adds `name` with `shape`, drawn uniformly from `[−bound, bound]` by `rng`.
-    pub fn add_uniform(
-        &mut self,
-        name: &str,
-        shape: &[usize],
-        bound: f32,
-        rng: &mut ChaCha8Rng,
-    ) -> Result<Var> {
+    pub fn add_uniform(&mut self, name: &str, shape: &[usize], bound: f32, rng: &mut ChaCha8Rng) -> Result<Var> {
         let n: usize = shape.iter().product();
-        let values: Vec<f32> = if bound > 0.0 {
-            (0..n).map(|_| rng.random_range(-bound..=bound)).collect()
-        } else {
-            vec![0.0; n]
-        };
+        let values: Vec<f32> =
+            if bound > 0.0 { (0..n).map(|_| rng.random_range(-bound..=bound)).collect() } else { vec![0.0; n] };
         let var = Var::from_tensor(&Tensor::from_vec(values, shape, &self.device)?)?;
         if self.vars.insert(name.to_owned(), var.clone()).is_some() {
-            return Err(Error::Config {
-                field: name.into(),
-                problem: "parameter defined twice".into(),
-            });
+            return Err(Error::Config { field: name.into(), problem: "parameter defined twice".into() });
         }
         Ok(var)
     }
 
     /// The parameter `name`.
     pub fn get(&self, name: &str) -> Result<&Var> {
-        self.vars
-            .get(name)
-            .ok_or_else(|| Error::Mismatch(format!("no parameter {name:?}")))
+        self.vars.get(name).ok_or_else(|| Error::Mismatch(format!("no parameter {name:?}")))
     }
 
     /// Every parameter, sorted by name.
@@ -65,25 +48,14 @@ impl Params {
     }
 
     /// The parameters whose name starts with `prefix`, sorted by name.
-    pub fn with_prefix<'a>(
-        &'a self,
-        prefix: &'a str,
-    ) -> impl Iterator<Item = (&'a String, &'a Var)> + 'a {
-        self.vars
-            .range(prefix.to_owned()..)
-            .take_while(move |(k, _)| k.starts_with(prefix))
+    pub fn with_prefix<'a>(&'a self, prefix: &'a str) -> impl Iterator<Item = (&'a String, &'a Var)> + 'a {
+        self.vars.range(prefix.to_owned()..).take_while(move |(k, _)| k.starts_with(prefix))
     }
 
     /// The parameters whose name starts with `prefix`, sharing their storage.
     pub fn subset(&self, prefix: &str) -> Params {
-        let vars = self
-            .with_prefix(prefix)
-            .map(|(k, v)| (k.clone(), v.clone()))
-            .collect();
-        Params {
-            vars,
-            device: self.device.clone(),
-        }
+        let vars = self.with_prefix(prefix).map(|(k, v)| (k.clone(), v.clone())).collect();
+        Params { vars, device: self.device.clone() }
     }
 
     /// Number of scalar parameters.
@@ -97,21 +69,14 @@ impl Params {
         for (k, v) in &self.vars {
             vars.insert(k.clone(), Var::from_tensor(&v.as_tensor().copy()?)?);
         }
-        Ok(Params {
-            vars,
-            device: self.device.clone(),
-        })
+        Ok(Params { vars, device: self.device.clone() })
     }
 
     /// Overwrites every parameter with `other`'s value of the same name (in place: networks built on
     /// these parameters see the new values). Names and shapes must match.
     pub fn copy_from(&self, other: &Params) -> Result<()> {
         if self.vars.len() != other.vars.len() {
-            return Err(Error::Mismatch(format!(
-                "{} parameters vs {}",
-                self.vars.len(),
-                other.vars.len()
-            )));
+            return Err(Error::Mismatch(format!("{} parameters vs {}", self.vars.len(), other.vars.len())));
         }
         for (k, v) in &self.vars {
             v.set(other.get(k)?.as_tensor())?;
@@ -130,32 +95,20 @@ impl Params {
 
     /// Overwrites parameters from named tensors: every parameter must be present under
     /// `rename(name)` with the same shape. Extra tensors are an error too.
-    pub fn load(
-        &self,
-        tensors: &HashMap<String, Tensor>,
-        rename: impl Fn(&str) -> String,
-    ) -> Result<()> {
+    pub fn load(&self, tensors: &HashMap<String, Tensor>, rename: impl Fn(&str) -> String) -> Result<()> {
         let mut used = 0;
         for (k, v) in &self.vars {
             let key = rename(k);
-            let t = tensors
-                .get(&key)
-                .ok_or_else(|| Error::Mismatch(format!("missing tensor {key:?}")))?;
+            let t = tensors.get(&key).ok_or_else(|| Error::Mismatch(format!("missing tensor {key:?}")))?;
             if t.dims() != v.dims() {
-                return Err(Error::Mismatch(format!(
-                    "{key:?} has shape {:?}, expected {:?}",
-                    t.dims(),
-                    v.dims()
-                )));
+                return Err(Error::Mismatch(format!("{key:?} has shape {:?}, expected {:?}", t.dims(), v.dims())));
             }
             v.set(&t.to_dtype(DType::F32)?.to_device(&self.device)?)?;
             used += 1;
         }
         if used != tensors.len() {
-            let mut extra: Vec<&String> = tensors
-                .keys()
-                .filter(|k| !self.vars.keys().any(|n| &rename(n) == *k))
-                .collect();
+            let mut extra: Vec<&String> =
+                tensors.keys().filter(|k| !self.vars.keys().any(|n| &rename(n) == *k)).collect();
             extra.sort();
             return Err(Error::Mismatch(format!("unexpected tensors {extra:?}")));
         }
@@ -164,30 +117,16 @@ impl Params {
 }
 
 /// Serialises named tensors with string metadata as safetensors bytes.
-pub fn to_safetensors(
-    tensors: &BTreeMap<String, Tensor>,
-    metadata: &BTreeMap<String, String>,
-) -> Result<Vec<u8>> {
-    let meta: HashMap<String, String> = metadata
-        .iter()
-        .map(|(k, v)| (k.clone(), v.clone()))
-        .collect();
+pub fn to_safetensors(tensors: &BTreeMap<String, Tensor>, metadata: &BTreeMap<String, String>) -> Result<Vec<u8>> {
+    let meta: HashMap<String, String> = metadata.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
     let data: Vec<(&String, &Tensor)> = tensors.iter().collect();
     Ok(safetensors::tensor::serialize(data, Some(meta))?)
 }
 
 /// Reads safetensors bytes into named tensors on `device`, with their metadata.
-pub fn from_safetensors(
-    bytes: &[u8],
-    device: &Device,
-) -> Result<(HashMap<String, Tensor>, BTreeMap<String, String>)> {
+pub fn from_safetensors(bytes: &[u8], device: &Device) -> Result<(HashMap<String, Tensor>, BTreeMap<String, String>)> {
     let (_, header) = safetensors::SafeTensors::read_metadata(bytes)?;
-    let metadata = header
-        .metadata()
-        .clone()
-        .unwrap_or_default()
-        .into_iter()
-        .collect();
+    let metadata = header.metadata().clone().unwrap_or_default().into_iter().collect();
     let tensors = candle_core::safetensors::load_buffer(bytes, device)?;
     Ok((tensors, metadata))
 }

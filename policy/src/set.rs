@@ -42,6 +42,14 @@ impl Sharing {
         }
     }
 
+    /// The replay table that holds policy `k`'s transitions: `shared`, or `agent-<k>`.
+    pub fn table_name(self, k: usize) -> String {
+        match self {
+            Sharing::Shared => "shared".to_owned(),
+            Sharing::Individual => format!("agent-{k}"),
+        }
+    }
+
     /// Its name.
     pub fn name(self) -> &'static str {
         match self {
@@ -64,9 +72,7 @@ impl FromStr for Sharing {
         match s {
             "shared" => Ok(Sharing::Shared),
             "individual" => Ok(Sharing::Individual),
-            _ => Err(Error::Input(format!(
-                "unknown sharing {s:?} (expected shared or individual)"
-            ))),
+            _ => Err(Error::Input(format!("unknown sharing {s:?} (expected shared or individual)"))),
         }
     }
 }
@@ -99,22 +105,14 @@ impl Policy {
         let mut params = Params::new(device);
         let actor = ActorNet::init(&mut params, "actor", cfg, &mut rng)?;
         let critic = CriticNet::init(&mut params, "critic", cfg, &mut rng)?;
-        Ok(Self {
-            params,
-            actor,
-            critic,
-        })
+        Ok(Self { params, actor, critic })
     }
 
     /// Networks over existing parameters (for target copies).
     pub fn from_params(params: Params, cfg: &NetworkConfig) -> Result<Self> {
         let actor = ActorNet::from_params(&params, "actor", cfg)?;
         let critic = CriticNet::from_params(&params, "critic", cfg)?;
-        Ok(Self {
-            params,
-            actor,
-            critic,
-        })
+        Ok(Self { params, actor, critic })
     }
 
     /// An independent copy (its own storage).
@@ -143,51 +141,24 @@ pub struct PolicySet {
 impl PolicySet {
     /// Untrained actors for `agents` agents, deterministic from `seed` (policy k uses the same seed
     /// as the learner's policy k, so both start identical).
-    pub fn init(
-        cfg: &NetworkConfig,
-        sharing: Sharing,
-        agents: usize,
-        seed: u64,
-        device: &Device,
-    ) -> Result<Self> {
+    pub fn init(cfg: &NetworkConfig, sharing: Sharing, agents: usize, seed: u64, device: &Device) -> Result<Self> {
         cfg.validate()?;
         if agents == 0 {
-            return Err(Error::Config {
-                field: "agents".into(),
-                problem: "must be at least 1".into(),
-            });
+            return Err(Error::Config { field: "agents".into(), problem: "must be at least 1".into() });
         }
         let actors = (0..sharing.policies(agents))
             .map(|k| {
-                let params = Policy::init(cfg, policy_seed(seed, k), device)?
-                    .params
-                    .subset("actor.");
+                let params = Policy::init(cfg, policy_seed(seed, k), device)?.params.subset("actor.");
                 let actor = ActorNet::from_params(&params, "actor", cfg)?;
                 Ok((params, actor))
             })
             .collect::<Result<_>>()?;
-        Ok(Self {
-            cfg: cfg.clone(),
-            sharing,
-            agents,
-            actors,
-            version: 0,
-            learner_step: 0,
-            device: device.clone(),
-        })
+        Ok(Self { cfg: cfg.clone(), sharing, agents, actors, version: 0, learner_step: 0, device: device.clone() })
     }
 
     /// The set of the given learner policies' actors (copies of their current weights).
-    pub fn from_policies(
-        cfg: &NetworkConfig,
-        sharing: Sharing,
-        agents: usize,
-        policies: &[Policy],
-    ) -> Result<Self> {
-        let device = policies
-            .first()
-            .map(|p| p.params.device().clone())
-            .unwrap_or(Device::Cpu);
+    pub fn from_policies(cfg: &NetworkConfig, sharing: Sharing, agents: usize, policies: &[Policy]) -> Result<Self> {
+        let device = policies.first().map(|p| p.params.device().clone()).unwrap_or(Device::Cpu);
         let mut actors = Vec::with_capacity(policies.len());
         for p in policies {
             let copy = p.params.subset("actor.").deep_clone()?;
@@ -195,20 +166,9 @@ impl PolicySet {
             actors.push((copy, actor));
         }
         if actors.len() != sharing.policies(agents) {
-            return Err(Error::Mismatch(format!(
-                "{} policies for {agents} {sharing} agents",
-                actors.len()
-            )));
+            return Err(Error::Mismatch(format!("{} policies for {agents} {sharing} agents", actors.len())));
         }
-        Ok(Self {
-            cfg: cfg.clone(),
-            sharing,
-            agents,
-            actors,
-            version: 0,
-            learner_step: 0,
-            device,
-        })
+        Ok(Self { cfg: cfg.clone(), sharing, agents, actors, version: 0, learner_step: 0, device })
     }
 
     /// Network shapes.
@@ -262,10 +222,7 @@ impl PolicySet {
             return Ok(());
         }
         if let Some(&a) = agents.iter().find(|&&a| a as usize >= self.agents) {
-            return Err(Error::Input(format!(
-                "agent {a} is outside this set's {} agents",
-                self.agents
-            )));
+            return Err(Error::Input(format!("agent {a} is outside this set's {} agents", self.agents)));
         }
         match self.sharing {
             Sharing::Shared => {
@@ -277,9 +234,7 @@ impl PolicySet {
                 let ad = self.cfg.action_dim;
                 let mut rows: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
                 for (i, &a) in agents.iter().enumerate() {
-                    rows.entry(self.sharing.policy_of(a as usize))
-                        .or_default()
-                        .push(i);
+                    rows.entry(self.sharing.policy_of(a as usize)).or_default().push(i);
                 }
                 let mut buf = Vec::new();
                 for (k, idx) in rows {
@@ -313,41 +268,26 @@ impl PolicySet {
         meta.insert("sharing".to_owned(), self.sharing.name().to_owned());
         meta.insert("agents".to_owned(), self.agents.to_string());
         meta.insert("policies".to_owned(), self.actors.len().to_string());
-        meta.insert(
-            "network".to_owned(),
-            serde_json::to_string(&self.cfg).map_err(|e| Error::Weights(e.to_string()))?,
-        );
+        meta.insert("network".to_owned(), serde_json::to_string(&self.cfg).map_err(|e| Error::Weights(e.to_string()))?);
         to_safetensors(&tensors, &meta)
     }
 
     /// Reads a set written by [`PolicySet::to_bytes`], checking its format and every tensor's shape.
     pub fn from_bytes(bytes: &[u8], device: &Device) -> Result<Self> {
         let (tensors, meta) = from_safetensors(bytes, device)?;
-        let get = |k: &str| {
-            meta.get(k)
-                .ok_or_else(|| Error::Mismatch(format!("metadata has no {k:?}")))
-        };
+        let get = |k: &str| meta.get(k).ok_or_else(|| Error::Mismatch(format!("metadata has no {k:?}")));
         if get("format")? != FORMAT {
-            return Err(Error::Mismatch(format!(
-                "format {:?}, expected {FORMAT:?}",
-                get("format")?
-            )));
+            return Err(Error::Mismatch(format!("format {:?}, expected {FORMAT:?}", get("format")?)));
         }
         let parse = |k: &str| -> Result<u64> {
-            get(k)?
-                .parse()
-                .map_err(|_| Error::Mismatch(format!("metadata {k:?} is not a number")))
+            get(k)?.parse().map_err(|_| Error::Mismatch(format!("metadata {k:?} is not a number")))
         };
-        let cfg: NetworkConfig =
-            serde_json::from_str(get("network")?).map_err(|e| Error::Mismatch(e.to_string()))?;
+        let cfg: NetworkConfig = serde_json::from_str(get("network")?).map_err(|e| Error::Mismatch(e.to_string()))?;
         let sharing: Sharing = get("sharing")?.parse()?;
         let agents = parse("agents")? as usize;
         let mut set = Self::init(&cfg, sharing, agents, 0, device)?;
         if parse("policies")? as usize != set.len() {
-            return Err(Error::Mismatch(format!(
-                "{} policies for {agents} {sharing} agents",
-                get("policies")?
-            )));
+            return Err(Error::Mismatch(format!("{} policies for {agents} {sharing} agents", get("policies")?)));
         }
         set.load_tensors(&tensors)?;
         set.version = parse("version")?;
@@ -359,9 +299,7 @@ impl PolicySet {
     pub fn update_from_bytes(&mut self, bytes: &[u8]) -> Result<()> {
         let other = Self::from_bytes(bytes, &self.device)?;
         if other.cfg != self.cfg || other.sharing != self.sharing || other.agents != self.agents {
-            return Err(Error::Mismatch(
-                "the snapshot is for other networks or agents".into(),
-            ));
+            return Err(Error::Mismatch("the snapshot is for other networks or agents".into()));
         }
         *self = other;
         Ok(())
@@ -371,19 +309,13 @@ impl PolicySet {
         let mut expected = 0;
         for (k, (params, _)) in self.actors.iter().enumerate() {
             let prefix = format!("policy.{k}.");
-            let mine: std::collections::HashMap<String, Tensor> = tensors
-                .iter()
-                .filter(|(n, _)| n.starts_with(&prefix))
-                .map(|(n, t)| (n.clone(), t.clone()))
-                .collect();
+            let mine: std::collections::HashMap<String, Tensor> =
+                tensors.iter().filter(|(n, _)| n.starts_with(&prefix)).map(|(n, t)| (n.clone(), t.clone())).collect();
             expected += mine.len();
             params.load(&mine, |n| format!("{prefix}{n}"))?;
         }
         if expected != tensors.len() {
-            return Err(Error::Mismatch(format!(
-                "{} tensors belong to no policy",
-                tensors.len() - expected
-            )));
+            return Err(Error::Mismatch(format!("{} tensors belong to no policy", tensors.len() - expected)));
         }
         Ok(())
     }

@@ -18,10 +18,7 @@ pub struct WireError {
 impl WireError {
     /// A refusal of `field` because of `problem`.
     pub fn new(field: impl Into<String>, problem: impl Into<String>) -> Self {
-        Self {
-            field: field.into(),
-            problem: problem.into(),
-        }
+        Self { field: field.into(), problem: problem.into() }
     }
 }
 
@@ -117,11 +114,7 @@ impl Transitions {
     pub fn push(&mut self, t: TransitionRef<'_>) -> Result<(), WireError> {
         check_len("observation", t.observation.len(), self.observation_dim)?;
         check_len("action", t.action.len(), self.action_dim)?;
-        check_len(
-            "next_observation",
-            t.next_observation.len(),
-            self.observation_dim,
-        )?;
+        check_len("next_observation", t.next_observation.len(), self.observation_dim)?;
         self.observation.extend_from_slice(t.observation);
         self.action.extend_from_slice(t.action);
         self.reward.push(t.reward);
@@ -159,18 +152,10 @@ impl Transitions {
             return Err(WireError::new("action_dim", "must be at least 1"));
         }
         let n = self.reward.len();
-        check_len(
-            "observation",
-            self.observation.len(),
-            n * self.observation_dim,
-        )?;
+        check_len("observation", self.observation.len(), n * self.observation_dim)?;
         check_len("action", self.action.len(), n * self.action_dim)?;
         check_len("discount", self.discount.len(), n)?;
-        check_len(
-            "next_observation",
-            self.next_observation.len(),
-            n * self.observation_dim,
-        )?;
+        check_len("next_observation", self.next_observation.len(), n * self.observation_dim)?;
         check_len("agent_id", self.agent_id.len(), n)?;
         check_len("policy_version", self.policy_version.len(), n)?;
         check_finite("observation", &self.observation)?;
@@ -179,10 +164,7 @@ impl Transitions {
         check_finite("next_observation", &self.next_observation)?;
         for (i, d) in self.discount.iter().enumerate() {
             if !(0.0..=1.0).contains(d) {
-                return Err(WireError::new(
-                    format!("discount[{i}]"),
-                    format!("{d} is outside [0, 1]"),
-                ));
+                return Err(WireError::new(format!("discount[{i}]"), format!("{d} is outside [0, 1]")));
             }
         }
         Ok(())
@@ -284,23 +266,13 @@ impl SampleInfo {
 }
 
 fn check_len(field: &str, got: usize, want: usize) -> Result<(), WireError> {
-    if got == want {
-        Ok(())
-    } else {
-        Err(WireError::new(
-            field,
-            format!("has {got} values, expected {want}"),
-        ))
-    }
+    if got == want { Ok(()) } else { Err(WireError::new(field, format!("has {got} values, expected {want}"))) }
 }
 
 fn check_finite(field: &str, values: &[f32]) -> Result<(), WireError> {
     match values.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
-        Some(i) => Err(WireError::new(
-            format!("{field}[{i}]"),
-            format!("{} is not finite", values[i]),
-        )),
+        Some(i) => Err(WireError::new(format!("{field}[{i}]"), format!("{} is not finite", values[i]))),
     }
 }
 
@@ -391,10 +363,7 @@ mod tests {
 
         let mut wire = sample(0).to_proto("t");
         wire.observation_dim = 0;
-        assert_eq!(
-            Transitions::try_from(wire).unwrap_err().field,
-            "observation_dim"
-        );
+        assert_eq!(Transitions::try_from(wire).unwrap_err().field, "observation_dim");
 
         let status = tonic::Status::from(WireError::new("action", "has 3 values, expected 4"));
         assert_eq!(status.code(), tonic::Code::InvalidArgument);
@@ -437,10 +406,7 @@ mod tests {
     fn descriptor_set_names_the_services() {
         let text = String::from_utf8_lossy(crate::FILE_DESCRIPTOR_SET);
         for name in ["Replay", "Learner", "Policy", "DriverState", "ActRequest"] {
-            assert!(
-                text.contains(name),
-                "{name} missing from the descriptor set"
-            );
+            assert!(text.contains(name), "{name} missing from the descriptor set");
         }
     }
 }

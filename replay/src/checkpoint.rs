@@ -65,10 +65,7 @@ pub struct Header {
 }
 
 fn err(path: &Path, problem: impl Into<String>) -> Error {
-    Error::Checkpoint {
-        path: path.display().to_string(),
-        problem: problem.into(),
-    }
+    Error::Checkpoint { path: path.display().to_string(), problem: problem.into() }
 }
 
 fn hex(bytes: &[u8]) -> String {
@@ -111,10 +108,7 @@ pub fn encode(table: &Table) -> Vec<u8> {
     out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
     out.extend_from_slice(&(json.len() as u32).to_le_bytes());
     out.extend_from_slice(&json);
-    let put_f32 = |out: &mut Vec<u8>, xs: &[f32]| {
-        xs.iter()
-            .for_each(|x| out.extend_from_slice(&x.to_le_bytes()))
-    };
+    let put_f32 = |out: &mut Vec<u8>, xs: &[f32]| xs.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes()));
     for &s in &slots {
         out.extend_from_slice(&core.key[s].to_le_bytes());
     }
@@ -192,39 +186,19 @@ impl<'a> Reader<'a> {
     }
 
     fn u32s(&mut self, n: usize) -> Option<Vec<u32>> {
-        Some(
-            self.take(n.checked_mul(4)?)?
-                .chunks_exact(4)
-                .map(|c| u32::from_le_bytes(c.try_into().unwrap()))
-                .collect(),
-        )
+        Some(self.take(n.checked_mul(4)?)?.chunks_exact(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())).collect())
     }
 
     fn u64s(&mut self, n: usize) -> Option<Vec<u64>> {
-        Some(
-            self.take(n.checked_mul(8)?)?
-                .chunks_exact(8)
-                .map(|c| u64::from_le_bytes(c.try_into().unwrap()))
-                .collect(),
-        )
+        Some(self.take(n.checked_mul(8)?)?.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap())).collect())
     }
 
     fn f32s(&mut self, n: usize) -> Option<Vec<f32>> {
-        Some(
-            self.take(n.checked_mul(4)?)?
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-                .collect(),
-        )
+        Some(self.take(n.checked_mul(4)?)?.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect())
     }
 
     fn f64s(&mut self, n: usize) -> Option<Vec<f64>> {
-        Some(
-            self.take(n.checked_mul(8)?)?
-                .chunks_exact(8)
-                .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
-                .collect(),
-        )
+        Some(self.take(n.checked_mul(8)?)?.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect())
     }
 }
 
@@ -240,34 +214,19 @@ pub fn decode(bytes: &[u8], cfg: &TableConfig, path: &Path) -> Result<Table> {
     }
     let version = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
     if version != FORMAT_VERSION {
-        return Err(err(
-            path,
-            format!("format version {version}, this build reads {FORMAT_VERSION}"),
-        ));
+        return Err(err(path, format!("format version {version}, this build reads {FORMAT_VERSION}")));
     }
     let (body, tail) = bytes.split_at(bytes.len() - 4);
     let stored = u32::from_le_bytes(tail.try_into().unwrap());
     if crc32fast::hash(body) != stored {
-        return Err(err(
-            path,
-            "checksum mismatch: the file is corrupt or truncated",
-        ));
+        return Err(err(path, "checksum mismatch: the file is corrupt or truncated"));
     }
-    let mut r = Reader {
-        bytes: body,
-        at: 12,
-    };
-    let hlen = r
-        .u32s(1)
-        .ok_or_else(|| err(path, "truncated header length"))?[0] as usize;
+    let mut r = Reader { bytes: body, at: 12 };
+    let hlen = r.u32s(1).ok_or_else(|| err(path, "truncated header length"))?[0] as usize;
     let json = r.take(hlen).ok_or_else(|| err(path, "truncated header"))?;
-    let h: Header =
-        serde_json::from_slice(json).map_err(|e| err(path, format!("bad header: {e}")))?;
+    let h: Header = serde_json::from_slice(json).map_err(|e| err(path, format!("bad header: {e}")))?;
     if h.table.name != cfg.name {
-        return Err(err(
-            path,
-            format!("holds table {:?}, expected {:?}", h.table.name, cfg.name),
-        ));
+        return Err(err(path, format!("holds table {:?}, expected {:?}", h.table.name, cfg.name)));
     }
     if (h.table.observation_dim, h.table.action_dim) != (cfg.observation_dim, cfg.action_dim) {
         return Err(err(
@@ -280,10 +239,7 @@ pub fn decode(bytes: &[u8], cfg: &TableConfig, path: &Path) -> Result<Table> {
     }
     let n = usize::try_from(h.items).map_err(|_| err(path, "item count too large"))?;
     if n > cfg.capacity {
-        return Err(err(
-            path,
-            format!("{n} items do not fit the capacity {}", cfg.capacity),
-        ));
+        return Err(err(path, format!("{n} items do not fit the capacity {}", cfg.capacity)));
     }
     let (od, ad) = (cfg.observation_dim, cfg.action_dim);
     let short = || err(path, "truncated item columns");
@@ -298,19 +254,13 @@ pub fn decode(bytes: &[u8], cfg: &TableConfig, path: &Path) -> Result<Table> {
     let times = r.u32s(n).ok_or_else(short)?;
     let prio = r.f64s(n).ok_or_else(short)?;
     if r.at != body.len() {
-        return Err(err(
-            path,
-            format!("{} unexpected bytes after the columns", body.len() - r.at),
-        ));
+        return Err(err(path, format!("{} unexpected bytes after the columns", body.len() - r.at)));
     }
     if keys.windows(2).any(|w| w[0] >= w[1]) || keys.last().is_some_and(|&k| k >= h.next_key) {
         return Err(err(path, "keys are not increasing below next_key"));
     }
     let seed = unhex(&h.rng_seed).ok_or_else(|| err(path, "bad rng_seed"))?;
-    let word_pos: u128 = h
-        .rng_word_pos
-        .parse()
-        .map_err(|_| err(path, "bad rng_word_pos"))?;
+    let word_pos: u128 = h.rng_word_pos.parse().map_err(|_| err(path, "bad rng_word_pos"))?;
     let mut rng = <ChaCha8Rng as rand::SeedableRng>::from_seed(seed);
     rng.set_stream(h.rng_stream);
     rng.set_word_pos(word_pos);

@@ -24,10 +24,7 @@ pub enum SamplerConfig {
 impl SamplerConfig {
     /// The prioritized sampler with the defaults of D4PG.md (α = 0.6, β = 0.4).
     pub fn prioritized() -> Self {
-        SamplerConfig::Prioritized {
-            alpha: 0.6,
-            beta: 0.4,
-        }
+        SamplerConfig::Prioritized { alpha: 0.6, beta: 0.4 }
     }
 
     /// `uniform` or `prioritized`.
@@ -48,7 +45,8 @@ impl SamplerConfig {
 pub struct RateLimiterConfig {
     /// Samples wait until the table holds this many items (D4PG.md: learning starts at 1,000).
     pub min_size_to_sample: u64,
-    /// Target samples per inserted item; `None` limits nothing beyond the minimum size.
+    /// Target samples per inserted item; `None` (0 in a file) limits nothing beyond the minimum size.
+    #[serde(serialize_with = "ratio_out", deserialize_with = "ratio_in")]
     pub samples_per_insert: Option<f64>,
     /// Half-width of the allowed band around the target, in samples.
     pub error_buffer: f64,
@@ -57,34 +55,30 @@ pub struct RateLimiterConfig {
 impl Default for RateLimiterConfig {
     fn default() -> Self {
         // Acme's D4PG: error buffer = min size × 0.1 × samples per insert.
-        Self {
-            min_size_to_sample: 1000,
-            samples_per_insert: Some(8.0),
-            error_buffer: 800.0,
-        }
+        Self { min_size_to_sample: 1000, samples_per_insert: Some(8.0), error_buffer: 800.0 }
     }
+}
+
+fn ratio_out<S: serde::Serializer>(v: &Option<f64>, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_f64(v.unwrap_or(0.0))
+}
+
+fn ratio_in<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
+    let v = f64::deserialize(d)?;
+    Ok((v != 0.0).then_some(v))
 }
 
 impl RateLimiterConfig {
     /// Only a minimum size, no ratio.
     pub fn min_size(min_size_to_sample: u64) -> Self {
-        Self {
-            min_size_to_sample,
-            samples_per_insert: None,
-            error_buffer: 0.0,
-        }
+        Self { min_size_to_sample, samples_per_insert: None, error_buffer: 0.0 }
     }
 
     /// A ratio with Acme's error buffer of `min_size × 0.1 × samples_per_insert` (at least
     /// `samples_per_insert + 1`, the narrowest band that cannot deadlock).
     pub fn ratio(min_size_to_sample: u64, samples_per_insert: f64) -> Self {
-        let error_buffer =
-            (min_size_to_sample as f64 * 0.1 * samples_per_insert).max(samples_per_insert + 1.0);
-        Self {
-            min_size_to_sample,
-            samples_per_insert: Some(samples_per_insert),
-            error_buffer,
-        }
+        let error_buffer = (min_size_to_sample as f64 * 0.1 * samples_per_insert).max(samples_per_insert + 1.0);
+        Self { min_size_to_sample, samples_per_insert: Some(samples_per_insert), error_buffer }
     }
 }
 
@@ -132,10 +126,7 @@ impl TableConfig {
             return Err(Error::config("capacity", "must be at least 1"));
         }
         if self.capacity > u32::MAX as usize {
-            return Err(Error::config(
-                "capacity",
-                format!("{} is above {}", self.capacity, u32::MAX),
-            ));
+            return Err(Error::config("capacity", format!("{} is above {}", self.capacity, u32::MAX)));
         }
         if self.observation_dim == 0 {
             return Err(Error::config("observation_dim", "must be at least 1"));
@@ -145,30 +136,18 @@ impl TableConfig {
         }
         if let SamplerConfig::Prioritized { alpha, beta } = self.sampler {
             if !(alpha.is_finite() && alpha >= 0.0) {
-                return Err(Error::config(
-                    "sampler.alpha",
-                    format!("{alpha} must be a number ≥ 0"),
-                ));
+                return Err(Error::config("sampler.alpha", format!("{alpha} must be a number ≥ 0")));
             }
             if !(beta.is_finite() && (0.0..=1.0).contains(&beta)) {
-                return Err(Error::config(
-                    "sampler.beta",
-                    format!("{beta} must be in [0, 1]"),
-                ));
+                return Err(Error::config("sampler.beta", format!("{beta} must be in [0, 1]")));
             }
         }
         if self.max_times_sampled == Some(0) {
-            return Err(Error::config(
-                "max_times_sampled",
-                "must be at least 1 (or absent)",
-            ));
+            return Err(Error::config("max_times_sampled", "must be at least 1 (or absent)"));
         }
         let rl = &self.rate_limiter;
         if rl.min_size_to_sample == 0 {
-            return Err(Error::config(
-                "rate_limiter.min_size_to_sample",
-                "must be at least 1",
-            ));
+            return Err(Error::config("rate_limiter.min_size_to_sample", "must be at least 1"));
         }
         if rl.min_size_to_sample > self.capacity as u64 {
             return Err(Error::config(
@@ -187,10 +166,7 @@ impl TableConfig {
                 ));
             }
             if !(rl.error_buffer.is_finite() && rl.error_buffer >= 0.0) {
-                return Err(Error::config(
-                    "rate_limiter.error_buffer",
-                    format!("{} must be ≥ 0", rl.error_buffer),
-                ));
+                return Err(Error::config("rate_limiter.error_buffer", format!("{} must be ≥ 0", rl.error_buffer)));
             }
             // Both blocked needs diff > max_diff − SPI and diff < min_diff + 1: impossible iff
             // max_diff − min_diff = 2·error_buffer ≥ SPI + 1.
@@ -236,22 +212,18 @@ mod tests {
         let mut c = TableConfig::default();
         c.rate_limiter.samples_per_insert = Some(0.0);
         assert_eq!(field_of(&c), "rate_limiter.samples_per_insert");
-        let c = TableConfig {
-            capacity: 0,
-            ..Default::default()
-        };
+        let c = TableConfig { capacity: 0, ..Default::default() };
         assert_eq!(field_of(&c), "capacity");
-        let mut c = TableConfig {
-            sampler: SamplerConfig::Prioritized {
-                alpha: 0.6,
-                beta: 1.5,
-            },
-            ..Default::default()
-        };
+        let mut c = TableConfig { sampler: SamplerConfig::Prioritized { alpha: 0.6, beta: 1.5 }, ..Default::default() };
         assert_eq!(field_of(&c), "sampler.beta");
         c.sampler = SamplerConfig::prioritized();
         c.max_times_sampled = Some(0);
         assert_eq!(field_of(&c), "max_times_sampled");
         assert!(RateLimiterConfig::ratio(10, 8.0).error_buffer >= 9.0);
+        // 0 in a file means no ratio, and survives a round trip.
+        let r: RateLimiterConfig = toml::from_str("samples_per_insert = 0.0").unwrap();
+        assert_eq!(r.samples_per_insert, None);
+        let back: RateLimiterConfig = toml::from_str(&toml::to_string(&r).unwrap()).unwrap();
+        assert_eq!(back, r);
     }
 }

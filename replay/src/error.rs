@@ -25,9 +25,7 @@ pub enum Error {
     #[error("no table named {0:?}")]
     UnknownTable(String),
     /// The rate limiter kept the call waiting past its timeout.
-    #[error(
-        "{op} waited {waited:?} on the rate limiter of table {table:?} ({state}); {done} of {wanted} done"
-    )]
+    #[error("{op} waited {waited:?} on the rate limiter of table {table:?} ({state}); {done} of {wanted} done")]
     Timeout {
         /// `insert` or `sample`.
         op: &'static str,
@@ -58,27 +56,18 @@ pub enum Error {
 impl Error {
     /// A refusal of input field `field`.
     pub fn invalid(field: impl Into<String>, problem: impl Into<String>) -> Self {
-        Error::InvalidArgument {
-            field: field.into(),
-            problem: problem.into(),
-        }
+        Error::InvalidArgument { field: field.into(), problem: problem.into() }
     }
 
     /// A refusal of config field `field`.
     pub fn config(field: impl Into<String>, problem: impl Into<String>) -> Self {
-        Error::Config {
-            field: field.into(),
-            problem: problem.into(),
-        }
+        Error::Config { field: field.into(), problem: problem.into() }
     }
 }
 
 impl From<genepi_proto::WireError> for Error {
     fn from(e: genepi_proto::WireError) -> Self {
-        Error::InvalidArgument {
-            field: e.field,
-            problem: e.problem,
-        }
+        Error::InvalidArgument { field: e.field, problem: e.problem }
     }
 }
 

@@ -20,13 +20,7 @@ pub struct RateLimiter {
 impl RateLimiter {
     /// A fresh limiter.
     pub fn new(cfg: RateLimiterConfig) -> Self {
-        Self {
-            cfg,
-            inserts: 0,
-            samples: 0,
-            insert_waits: 0,
-            sample_waits: 0,
-        }
+        Self { cfg, inserts: 0, samples: 0, insert_waits: 0, sample_waits: 0 }
     }
 
     /// Its configuration.
@@ -63,9 +57,7 @@ impl RateLimiter {
     pub fn can_insert(&self, size: usize) -> bool {
         match self.cfg.samples_per_insert {
             None => true,
-            Some(spi) => {
-                (size as u64) < self.cfg.min_size_to_sample || self.diff() + spi <= self.max_diff()
-            }
+            Some(spi) => (size as u64) < self.cfg.min_size_to_sample || self.diff() + spi <= self.max_diff(),
         }
     }
 
@@ -73,6 +65,21 @@ impl RateLimiter {
     pub fn can_sample(&self, size: usize) -> bool {
         (size as u64) >= self.cfg.min_size_to_sample
             && (self.cfg.samples_per_insert.is_none() || self.diff() - 1.0 >= self.min_diff())
+    }
+
+    /// Whether `n` more items may be sampled at once from a table of `size` items.
+    pub fn can_sample_n(&self, size: usize, n: usize) -> bool {
+        (size as u64) >= self.cfg.min_size_to_sample
+            && (self.cfg.samples_per_insert.is_none() || self.diff() - n as f64 >= self.min_diff())
+    }
+
+    /// Whether waiting for a whole batch of `n` samples can never deadlock: the band must hold
+    /// `samples_per_insert + n`.
+    pub fn batch_fits(&self, n: usize) -> bool {
+        match self.cfg.samples_per_insert {
+            None => true,
+            Some(spi) => self.max_diff() - self.min_diff() >= spi + n as f64,
+        }
     }
 
     /// A one-line description of the state, for timeouts and logs.
@@ -101,10 +108,7 @@ mod tests {
         });
         assert!(!l.can_sample(0));
         for size in 0..3 {
-            assert!(
-                l.can_insert(size),
-                "below the minimum size inserts are free"
-            );
+            assert!(l.can_insert(size), "below the minimum size inserts are free");
             l.inserts += 1;
         }
         assert_eq!(l.diff(), 6.0);

@@ -12,10 +12,7 @@ impl SumTree {
     /// A tree of `capacity` zero leaves.
     pub fn new(capacity: usize) -> Self {
         let leaves = capacity.max(1).next_power_of_two();
-        Self {
-            nodes: vec![0.0; 2 * leaves],
-            leaves,
-        }
+        Self { nodes: vec![0.0; 2 * leaves], leaves }
     }
 
     /// Sum of every leaf.

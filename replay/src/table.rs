@@ -114,8 +114,7 @@ pub(crate) struct Core {
 impl Core {
     pub fn new(cfg: TableConfig, rng: ChaCha8Rng) -> Self {
         let (c, od, ad) = (cfg.capacity, cfg.observation_dim, cfg.action_dim);
-        let tree =
-            matches!(cfg.sampler, SamplerConfig::Prioritized { .. }).then(|| SumTree::new(c));
+        let tree = matches!(cfg.sampler, SamplerConfig::Prioritized { .. }).then(|| SumTree::new(c));
         Core {
             limiter: RateLimiter::new(cfg.rate_limiter.clone()),
             obs: vec![0.0; c * od],
@@ -159,19 +158,13 @@ impl Core {
         if batch.observation_dim != self.cfg.observation_dim {
             return Err(Error::invalid(
                 "observation_dim",
-                format!(
-                    "is {}, table {:?} holds {}",
-                    batch.observation_dim, self.cfg.name, self.cfg.observation_dim
-                ),
+                format!("is {}, table {:?} holds {}", batch.observation_dim, self.cfg.name, self.cfg.observation_dim),
             ));
         }
         if batch.action_dim != self.cfg.action_dim {
             return Err(Error::invalid(
                 "action_dim",
-                format!(
-                    "is {}, table {:?} holds {}",
-                    batch.action_dim, self.cfg.name, self.cfg.action_dim
-                ),
+                format!("is {}, table {:?} holds {}", batch.action_dim, self.cfg.name, self.cfg.action_dim),
             ));
         }
         batch.validate()?;
@@ -227,17 +220,14 @@ impl Core {
         // Entries of items removed by max_times_sampled pile up only until here.
         if self.fifo.len() > 2 * self.cfg.capacity.max(16) {
             let (key, live) = (&self.key, &self.live);
-            self.fifo
-                .retain(|&(k, s)| live[s as usize] && key[s as usize] == k);
+            self.fifo.retain(|&(k, s)| live[s as usize] && key[s as usize] == k);
         }
     }
 
     fn set_priority(&mut self, slot: usize, priority: f64) {
         self.priority[slot] = priority;
         self.max_priority = self.max_priority.max(priority);
-        if let (Some(tree), SamplerConfig::Prioritized { alpha, .. }) =
-            (&mut self.tree, &self.cfg.sampler)
-        {
+        if let (Some(tree), SamplerConfig::Prioritized { alpha, .. }) = (&mut self.tree, &self.cfg.sampler) {
             tree.set(slot, priority.powf(*alpha));
         }
     }
@@ -280,19 +270,12 @@ impl Core {
                     let p = tree.get(slot) / total;
                     (slot, p, (n * p).powf(-beta))
                 }
-                _ => (
-                    self.members[self.rng.random_range(0..self.members.len())] as usize,
-                    1.0 / n,
-                    1.0,
-                ),
+                _ => (self.members[self.rng.random_range(0..self.members.len())] as usize, 1.0 / n, 1.0),
             };
             let t = &mut out.transitions;
-            t.observation
-                .extend_from_slice(&self.obs[slot * od..(slot + 1) * od]);
-            t.action
-                .extend_from_slice(&self.act[slot * ad..(slot + 1) * ad]);
-            t.next_observation
-                .extend_from_slice(&self.next_obs[slot * od..(slot + 1) * od]);
+            t.observation.extend_from_slice(&self.obs[slot * od..(slot + 1) * od]);
+            t.action.extend_from_slice(&self.act[slot * ad..(slot + 1) * ad]);
+            t.next_observation.extend_from_slice(&self.next_obs[slot * od..(slot + 1) * od]);
             t.reward.push(self.rew[slot]);
             t.discount.push(self.disc[slot]);
             t.agent_id.push(self.agent[slot]);
@@ -303,11 +286,7 @@ impl Core {
             self.times_sampled[slot] += 1;
             self.limiter.samples += 1;
             self.sampled += 1;
-            if self
-                .cfg
-                .max_times_sampled
-                .is_some_and(|m| self.times_sampled[slot] >= m)
-            {
+            if self.cfg.max_times_sampled.is_some_and(|m| self.times_sampled[slot] >= m) {
                 self.remove_slot(slot);
             }
         }
@@ -322,10 +301,7 @@ impl Core {
 
     /// Live slots, oldest first.
     pub fn live_slots(&self) -> impl Iterator<Item = usize> + '_ {
-        self.fifo
-            .iter()
-            .filter(|&&(k, s)| self.live[s as usize] && self.key[s as usize] == k)
-            .map(|&(_, s)| s as usize)
+        self.fifo.iter().filter(|&&(k, s)| self.live[s as usize] && self.key[s as usize] == k).map(|&(_, s)| s as usize)
     }
 
     /// One stored item, borrowed.
@@ -366,10 +342,7 @@ impl Table {
     /// An empty table; `seed` drives its sampler.
     pub fn new(cfg: TableConfig, seed: u64) -> Result<Self> {
         cfg.validate()?;
-        Ok(Self::from_core(Core::new(
-            cfg,
-            ChaCha8Rng::seed_from_u64(seed),
-        )))
+        Ok(Self::from_core(Core::new(cfg, ChaCha8Rng::seed_from_u64(seed))))
     }
 
     pub(crate) fn from_core(core: Core) -> Self {
@@ -420,22 +393,8 @@ impl Table {
         self.wake();
     }
 
-    fn timeout(
-        &self,
-        op: &'static str,
-        core: &Core,
-        waited: Duration,
-        done: usize,
-        wanted: usize,
-    ) -> Error {
-        Error::Timeout {
-            op,
-            table: self.name.clone(),
-            waited,
-            state: core.limiter.describe(core.size),
-            done,
-            wanted,
-        }
+    fn timeout(&self, op: &'static str, core: &Core, waited: Duration, done: usize, wanted: usize) -> Error {
+        Error::Timeout { op, table: self.name.clone(), waited, state: core.limiter.describe(core.size), done, wanted }
     }
 
     /// Inserts every row of `batch`, waiting on the rate limiter as needed (at most `timeout`; `None`
@@ -464,25 +423,13 @@ impl Table {
                 waited = true;
             }
             core = match timeout {
-                None => self
-                    .changed
-                    .wait(core)
-                    .unwrap_or_else(PoisonError::into_inner),
+                None => self.changed.wait(core).unwrap_or_else(PoisonError::into_inner),
                 Some(t) => {
                     let left = t.saturating_sub(start.elapsed());
                     if left.is_zero() {
-                        return Err(self.timeout(
-                            "insert",
-                            &core,
-                            start.elapsed(),
-                            done,
-                            batch.len(),
-                        ));
+                        return Err(self.timeout("insert", &core, start.elapsed(), done, batch.len()));
                     }
-                    self.changed
-                        .wait_timeout(core, left)
-                        .unwrap_or_else(PoisonError::into_inner)
-                        .0
+                    self.changed.wait_timeout(core, left).unwrap_or_else(PoisonError::into_inner).0
                 }
             };
         }
@@ -490,12 +437,7 @@ impl Table {
 
     /// Draws `batch_size` items into `out` (cleared first, allocations kept), waiting on the rate
     /// limiter as needed (at most `timeout`).
-    pub fn sample_into(
-        &self,
-        batch_size: usize,
-        out: &mut SampledBatch,
-        timeout: Option<Duration>,
-    ) -> Result<()> {
+    pub fn sample_into(&self, batch_size: usize, out: &mut SampledBatch, timeout: Option<Duration>) -> Result<()> {
         let start = Instant::now();
         let mut core = self.lock();
         out.clear(core.cfg.observation_dim, core.cfg.action_dim);
@@ -521,27 +463,90 @@ impl Table {
                 waited = true;
             }
             core = match timeout {
-                None => self
-                    .changed
-                    .wait(core)
-                    .unwrap_or_else(PoisonError::into_inner),
+                None => self.changed.wait(core).unwrap_or_else(PoisonError::into_inner),
                 Some(t) => {
                     let left = t.saturating_sub(start.elapsed());
                     if left.is_zero() {
-                        return Err(self.timeout(
-                            "sample",
-                            &core,
-                            start.elapsed(),
-                            out.len(),
-                            batch_size,
-                        ));
+                        return Err(self.timeout("sample", &core, start.elapsed(), out.len(), batch_size));
                     }
-                    self.changed
-                        .wait_timeout(core, left)
-                        .unwrap_or_else(PoisonError::into_inner)
-                        .0
+                    self.changed.wait_timeout(core, left).unwrap_or_else(PoisonError::into_inner).0
                 }
             };
+        }
+    }
+
+    /// Inserts rows `from..` of `batch` while the rate limiter allows, waiting at most `timeout` for
+    /// room; returns the first row not inserted (`batch.len()` when done). Unlike [`Table::insert`],
+    /// running out of time is not an error: the caller keeps the rest. The batch is checked whole when
+    /// `from` is 0.
+    pub fn insert_some(&self, batch: &Transitions, from: usize, timeout: Duration) -> Result<usize> {
+        let start = Instant::now();
+        let mut core = self.lock();
+        if from == 0 {
+            core.check(batch)?;
+        }
+        let mut done = from.min(batch.len());
+        let mut waited = false;
+        loop {
+            let next = core.insert_some(batch, done);
+            if next > done {
+                done = next;
+                self.wake();
+            }
+            if done == batch.len() {
+                return Ok(done);
+            }
+            if core.closed {
+                return Err(Error::Closed(self.name.clone()));
+            }
+            let left = timeout.saturating_sub(start.elapsed());
+            if left.is_zero() {
+                return Ok(done);
+            }
+            if !waited {
+                core.limiter.insert_waits += 1;
+                waited = true;
+            }
+            core = self.changed.wait_timeout(core, left).unwrap_or_else(PoisonError::into_inner).0;
+        }
+    }
+
+    /// Draws a whole batch of `batch_size` items into `out` once the rate limiter admits all of them
+    /// at once, waiting at most `timeout`; returns false (nothing drawn) when time runs out. A batch
+    /// size whose wait could deadlock the limiter is refused.
+    pub fn try_sample_into(&self, batch_size: usize, out: &mut SampledBatch, timeout: Duration) -> Result<bool> {
+        let start = Instant::now();
+        let mut core = self.lock();
+        out.clear(core.cfg.observation_dim, core.cfg.action_dim);
+        if batch_size == 0 {
+            return Err(Error::invalid("batch_size", "must be at least 1"));
+        }
+        if !core.limiter.batch_fits(batch_size) {
+            return Err(Error::invalid(
+                "batch_size",
+                format!("{batch_size} does not fit the rate limiter's band: waiting for it could deadlock"),
+            ));
+        }
+        let mut waited = false;
+        loop {
+            if core.size > 0 && core.limiter.can_sample_n(core.size, batch_size) {
+                core.sample_some(out, batch_size);
+                self.wake();
+                normalise(&mut out.weights);
+                return Ok(true);
+            }
+            if core.closed {
+                return Err(Error::Closed(self.name.clone()));
+            }
+            let left = timeout.saturating_sub(start.elapsed());
+            if left.is_zero() {
+                return Ok(false);
+            }
+            if !waited {
+                core.limiter.sample_waits += 1;
+                waited = true;
+            }
+            core = self.changed.wait_timeout(core, left).unwrap_or_else(PoisonError::into_inner).0;
         }
     }
 
@@ -553,11 +558,7 @@ impl Table {
     }
 
     /// [`Table::insert`] for async callers: waits without blocking the executor.
-    pub async fn insert_async(
-        &self,
-        batch: &Transitions,
-        timeout: Option<Duration>,
-    ) -> Result<usize> {
+    pub async fn insert_async(&self, batch: &Transitions, timeout: Option<Duration>) -> Result<usize> {
         let deadline = timeout.map(|t| tokio::time::Instant::now() + t);
         let start = Instant::now();
         let mut done = 0;
@@ -641,13 +642,7 @@ impl Table {
                     waited = true;
                 }
                 if deadline.is_some_and(|d| tokio::time::Instant::now() >= d) {
-                    return Err(self.timeout(
-                        "sample",
-                        &core,
-                        start.elapsed(),
-                        out.len(),
-                        batch_size,
-                    ));
+                    return Err(self.timeout("sample", &core, start.elapsed(), out.len(), batch_size));
                 }
             }
             match deadline {
@@ -663,15 +658,9 @@ impl Table {
     /// how many changed. Only prioritized tables take priorities.
     pub fn update_priorities(&self, keys: &[u64], priorities: &[f64]) -> Result<usize> {
         if keys.len() != priorities.len() {
-            return Err(Error::invalid(
-                "priority",
-                format!("has {} values for {} keys", priorities.len(), keys.len()),
-            ));
+            return Err(Error::invalid("priority", format!("has {} values for {} keys", priorities.len(), keys.len())));
         }
-        if let Some(i) = priorities
-            .iter()
-            .position(|p| !(p.is_finite() && *p >= 0.0))
-        {
+        if let Some(i) = priorities.iter().position(|p| !(p.is_finite() && *p >= 0.0)) {
             return Err(Error::invalid(
                 format!("priority[{i}]"),
                 format!("{} must be a finite number ≥ 0", priorities[i]),
@@ -679,10 +668,7 @@ impl Table {
         }
         let mut core = self.lock();
         if !matches!(core.cfg.sampler, SamplerConfig::Prioritized { .. }) {
-            return Err(Error::invalid(
-                "table",
-                format!("{:?} samples uniformly: priorities do not apply", self.name),
-            ));
+            return Err(Error::invalid("table", format!("{:?} samples uniformly: priorities do not apply", self.name)));
         }
         let mut updated = 0;
         for (&k, &p) in keys.iter().zip(priorities) {
@@ -697,13 +683,11 @@ impl Table {
     /// Every stored item, oldest first, with its key and times sampled (for tests and tools).
     pub fn items(&self) -> (Transitions, Vec<u64>, Vec<u32>) {
         let core = self.lock();
-        let mut t =
-            Transitions::with_capacity(core.cfg.observation_dim, core.cfg.action_dim, core.size);
+        let mut t = Transitions::with_capacity(core.cfg.observation_dim, core.cfg.action_dim, core.size);
         let mut keys = Vec::with_capacity(core.size);
         let mut times = Vec::with_capacity(core.size);
         for s in core.live_slots() {
-            t.push(core.item(s))
-                .expect("stored rows have the table's dimensions");
+            t.push(core.item(s)).expect("stored rows have the table's dimensions");
             keys.push(core.key[s]);
             times.push(core.times_sampled[s]);
         }

@@ -61,11 +61,7 @@ fn uniform_sampling_reaches_every_item() {
         t.sample_into(16, &mut out, None).unwrap();
         assert_eq!(out.len(), 16);
         assert!(out.weights.iter().all(|&w| w == 1.0));
-        assert!(
-            out.probabilities
-                .iter()
-                .all(|&p| (p - 1.0 / 50.0).abs() < 1e-12)
-        );
+        assert!(out.probabilities.iter().all(|&p| (p - 1.0 / 50.0).abs() < 1e-12));
         for (i, &k) in out.keys.iter().enumerate() {
             seen[k as usize] += 1;
             // The sampled row is the stored item of that key.
@@ -78,19 +74,12 @@ fn uniform_sampling_reaches_every_item() {
 #[test]
 fn prioritized_frequencies_match_priorities_and_weights_are_right() {
     let cfg = TableConfig {
-        sampler: SamplerConfig::Prioritized {
-            alpha: 1.0,
-            beta: 1.0,
-        },
+        sampler: SamplerConfig::Prioritized { alpha: 1.0, beta: 1.0 },
         ..config(4, RateLimiterConfig::min_size(1))
     };
     let t = Table::new(cfg, 3).unwrap();
     t.insert(&batch(0, 4), None).unwrap();
-    assert_eq!(
-        t.update_priorities(&[0, 1, 2, 3, 99], &[1.0, 2.0, 3.0, 4.0, 5.0])
-            .unwrap(),
-        4
-    );
+    assert_eq!(t.update_priorities(&[0, 1, 2, 3, 99], &[1.0, 2.0, 3.0, 4.0, 5.0]).unwrap(), 4);
     let mut counts: HashMap<u64, usize> = HashMap::new();
     let mut out = SampledBatch::default();
     let draws = 40_000;
@@ -111,17 +100,11 @@ fn prioritized_frequencies_match_priorities_and_weights_are_right() {
         let f = counts[&k] as f64 / draws as f64;
         let p = (k + 1) as f64 / 10.0;
         // 4 σ of a binomial proportion at 40k draws is below 0.01.
-        assert!(
-            (f - p).abs() < 0.01,
-            "key {k}: frequency {f}, priority share {p}"
-        );
+        assert!((f - p).abs() < 0.01, "key {k}: frequency {f}, priority share {p}");
     }
     // Alpha flattens: α = 0 is uniform.
     let cfg = TableConfig {
-        sampler: SamplerConfig::Prioritized {
-            alpha: 0.0,
-            beta: 0.4,
-        },
+        sampler: SamplerConfig::Prioritized { alpha: 0.0, beta: 0.4 },
         ..config(4, RateLimiterConfig::min_size(1))
     };
     let t = Table::new(cfg, 3).unwrap();
@@ -134,17 +117,8 @@ fn prioritized_frequencies_match_priorities_and_weights_are_right() {
 #[test]
 fn priority_updates_are_checked() {
     let t = Table::new(config(4, RateLimiterConfig::min_size(1)), 1).unwrap();
-    assert!(
-        matches!(
-            t.update_priorities(&[0], &[1.0]),
-            Err(Error::InvalidArgument { .. })
-        ),
-        "uniform table"
-    );
-    let cfg = TableConfig {
-        sampler: SamplerConfig::prioritized(),
-        ..config(4, RateLimiterConfig::min_size(1))
-    };
+    assert!(matches!(t.update_priorities(&[0], &[1.0]), Err(Error::InvalidArgument { .. })), "uniform table");
+    let cfg = TableConfig { sampler: SamplerConfig::prioritized(), ..config(4, RateLimiterConfig::min_size(1)) };
     let t = Table::new(cfg, 1).unwrap();
     match t.update_priorities(&[0, 1], &[1.0, f64::NAN]) {
         Err(Error::InvalidArgument { field, .. }) => assert_eq!(field, "priority[1]"),
@@ -155,15 +129,11 @@ fn priority_updates_are_checked() {
 
 #[test]
 fn max_times_sampled_removes_items() {
-    let cfg = TableConfig {
-        max_times_sampled: Some(2),
-        ..config(10, RateLimiterConfig::min_size(1))
-    };
+    let cfg = TableConfig { max_times_sampled: Some(2), ..config(10, RateLimiterConfig::min_size(1)) };
     let t = Table::new(cfg, 4).unwrap();
     t.insert(&batch(0, 3), None).unwrap();
     let mut out = SampledBatch::default();
-    t.sample_into(6, &mut out, Some(Duration::from_millis(100)))
-        .unwrap();
+    t.sample_into(6, &mut out, Some(Duration::from_millis(100))).unwrap();
     assert_eq!(t.size(), 0, "3 items × 2 samples each");
     let mut per_key: HashMap<u64, usize> = HashMap::new();
     for &k in &out.keys {
@@ -172,9 +142,7 @@ fn max_times_sampled_removes_items() {
     assert!(per_key.values().all(|&c| c == 2), "{per_key:?}");
     // With nothing left, a sample waits and times out with a clear error.
     match t.sample_into(1, &mut out, Some(Duration::from_millis(20))) {
-        Err(Error::Timeout {
-            op, done, wanted, ..
-        }) => assert_eq!((op, done, wanted), ("sample", 0, 1)),
+        Err(Error::Timeout { op, done, wanted, .. }) => assert_eq!((op, done, wanted), ("sample", 0, 1)),
         other => panic!("{other:?}"),
     }
     // Removed items' FIFO entries do not grow memory: many insert/sample rounds stay bounded.
@@ -188,11 +156,7 @@ fn max_times_sampled_removes_items() {
 #[test]
 fn limiter_blocks_and_unblocks_at_the_band_edges() {
     // SPI 1, min size 2, error buffer 1: band [1, 3].
-    let lim = RateLimiterConfig {
-        min_size_to_sample: 2,
-        samples_per_insert: Some(1.0),
-        error_buffer: 1.0,
-    };
+    let lim = RateLimiterConfig { min_size_to_sample: 2, samples_per_insert: Some(1.0), error_buffer: 1.0 };
     let t = Arc::new(Table::new(config(100, lim), 5).unwrap());
     let short = Some(Duration::from_millis(30));
     match t.sample_into(1, &mut SampledBatch::default(), short) {
@@ -201,30 +165,19 @@ fn limiter_blocks_and_unblocks_at_the_band_edges() {
     }
     t.insert(&batch(0, 3), short).unwrap(); // 2 free below min size, then diff 2 → 3
     match t.insert(&batch(3, 1), short) {
-        Err(Error::Timeout {
-            op: "insert",
-            done: 0,
-            ..
-        }) => {}
+        Err(Error::Timeout { op: "insert", done: 0, .. }) => {}
         other => panic!("diff 3 + 1 > 3 must block: {other:?}"),
     }
     let status: tonic::Status = t.insert(&batch(3, 1), short).unwrap_err().into();
     assert_eq!(status.code(), tonic::Code::DeadlineExceeded);
-    assert!(
-        status.message().contains("rate limiter"),
-        "{}",
-        status.message()
-    );
+    assert!(status.message().contains("rate limiter"), "{}", status.message());
     // A blocked insert is released by a sample from another thread.
     let t2 = Arc::clone(&t);
-    let inserter =
-        std::thread::spawn(move || t2.insert(&batch(3, 1), Some(Duration::from_secs(10))));
+    let inserter = std::thread::spawn(move || t2.insert(&batch(3, 1), Some(Duration::from_secs(10))));
     std::thread::sleep(Duration::from_millis(20));
-    t.sample_into(1, &mut SampledBatch::default(), short)
-        .unwrap(); // diff 3 → 2
+    t.sample_into(1, &mut SampledBatch::default(), short).unwrap(); // diff 3 → 2
     assert_eq!(inserter.join().unwrap().unwrap(), 1); // diff 2 → 3
-    t.sample_into(2, &mut SampledBatch::default(), short)
-        .unwrap(); // diff 3 → 1
+    t.sample_into(2, &mut SampledBatch::default(), short).unwrap(); // diff 3 → 1
     match t.sample_into(1, &mut SampledBatch::default(), short) {
         Err(Error::Timeout { op: "sample", .. }) => {}
         other => panic!("diff 1 − 1 < 1 must block: {other:?}"),
@@ -233,15 +186,9 @@ fn limiter_blocks_and_unblocks_at_the_band_edges() {
     assert!(info.limiter.insert_waits >= 3 && info.limiter.sample_waits >= 2);
     // A batch larger than the band goes through item by item as samples make room.
     let t2 = Arc::clone(&t);
-    let sampler = std::thread::spawn(move || {
-        t2.sample_into(
-            8,
-            &mut SampledBatch::default(),
-            Some(Duration::from_secs(10)),
-        )
-    });
-    t.insert(&batch(10, 8), Some(Duration::from_secs(10)))
-        .unwrap();
+    let sampler =
+        std::thread::spawn(move || t2.sample_into(8, &mut SampledBatch::default(), Some(Duration::from_secs(10))));
+    t.insert(&batch(10, 8), Some(Duration::from_secs(10))).unwrap();
     sampler.join().unwrap().unwrap();
 }
 
@@ -251,19 +198,14 @@ async fn async_waits_unblock_without_blocking_the_runtime() {
     let t2 = Arc::clone(&t);
     let sampler = tokio::spawn(async move {
         let mut out = SampledBatch::default();
-        t2.sample_async(4, &mut out, Some(Duration::from_secs(10)))
-            .await
-            .map(|_| out.len())
+        t2.sample_async(4, &mut out, Some(Duration::from_secs(10))).await.map(|_| out.len())
     });
     tokio::time::sleep(Duration::from_millis(20)).await;
     t.insert_async(&batch(0, 4), None).await.unwrap();
     assert_eq!(sampler.await.unwrap().unwrap(), 4);
     let mut out = SampledBatch::default();
     t.close();
-    assert!(matches!(
-        t.sample_async(200, &mut out, None).await,
-        Err(Error::Closed(_)) | Ok(())
-    ));
+    assert!(matches!(t.sample_async(200, &mut out, None).await, Err(Error::Closed(_)) | Ok(())));
 }
 
 #[test]
@@ -301,19 +243,11 @@ fn bad_batches_store_nothing() {
 fn checkpoint_round_trip_restores_items_counters_and_samples_at_once() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("t.replay");
-    let lim = RateLimiterConfig {
-        min_size_to_sample: 5,
-        samples_per_insert: Some(1.0),
-        error_buffer: 4.0,
-    };
-    let cfg = TableConfig {
-        sampler: SamplerConfig::prioritized(),
-        ..config(8, lim)
-    };
+    let lim = RateLimiterConfig { min_size_to_sample: 5, samples_per_insert: Some(1.0), error_buffer: 4.0 };
+    let cfg = TableConfig { sampler: SamplerConfig::prioritized(), ..config(8, lim) };
     let t = Table::new(cfg.clone(), 9).unwrap();
     for r in 0..6 {
-        t.insert(&batch(2 * r, 2), Some(Duration::from_secs(1)))
-            .unwrap();
+        t.insert(&batch(2 * r, 2), Some(Duration::from_secs(1))).unwrap();
         let _ = t.sample(2, Some(Duration::from_millis(5)));
     }
     t.update_priorities(&[6, 7], &[3.0, 0.5]).unwrap();
@@ -322,10 +256,7 @@ fn checkpoint_round_trip_restores_items_counters_and_samples_at_once() {
     let restored = checkpoint::read(&path, &cfg).unwrap();
     assert_eq!(restored.items(), t.items(), "items, keys and times sampled");
     let (a, b) = (t.info(), restored.info());
-    assert_eq!(
-        (a.size, a.inserted, a.sampled, a.removed),
-        (b.size, b.inserted, b.sampled, b.removed)
-    );
+    assert_eq!((a.size, a.inserted, a.sampled, a.removed), (b.size, b.inserted, b.sampled, b.removed));
     assert_eq!(a.limiter, b.limiter);
     // Checkpoint bytes are a pure function of the state.
     assert_eq!(checkpoint::encode(&t), checkpoint::encode(&restored));
@@ -337,16 +268,8 @@ fn checkpoint_round_trip_restores_items_counters_and_samples_at_once() {
         assert_eq!(y.transitions.get(i).unwrap(), stored.get(at).unwrap());
     }
     let c = restored.lock();
-    let priority_of = |key: u64| {
-        c.live_slots()
-            .find(|&s| c.key[s] == key)
-            .map(|s| c.priority[s])
-    };
-    assert_eq!(
-        (priority_of(6), priority_of(7)),
-        (Some(3.0), Some(0.5)),
-        "priorities survive the restore"
-    );
+    let priority_of = |key: u64| c.live_slots().find(|&s| c.key[s] == key).map(|s| c.priority[s]);
+    assert_eq!((priority_of(6), priority_of(7)), (Some(3.0), Some(0.5)), "priorities survive the restore");
 }
 
 #[test]
@@ -375,24 +298,32 @@ fn corrupt_truncated_or_mismatched_checkpoints_are_refused() {
     let mut magic = good.clone();
     magic[0] = b'X';
     check(&magic, "magic");
-    let other = TableConfig {
-        observation_dim: 3,
-        ..cfg.clone()
-    };
-    assert!(matches!(
-        checkpoint::decode(&good, &other, &path),
-        Err(Error::Checkpoint { .. })
-    ));
-    let small = TableConfig {
-        capacity: 2,
-        ..cfg.clone()
-    };
-    assert!(matches!(
-        checkpoint::decode(&good, &small, &path),
-        Err(Error::Checkpoint { .. })
-    ));
-    assert!(
-        !dir.path().join("t.tmp").exists(),
-        "no temporary file left behind"
-    );
+    let other = TableConfig { observation_dim: 3, ..cfg.clone() };
+    assert!(matches!(checkpoint::decode(&good, &other, &path), Err(Error::Checkpoint { .. })));
+    let small = TableConfig { capacity: 2, ..cfg.clone() };
+    assert!(matches!(checkpoint::decode(&good, &small, &path), Err(Error::Checkpoint { .. })));
+    assert!(!dir.path().join("t.tmp").exists(), "no temporary file left behind");
+}
+
+#[test]
+fn partial_inserts_and_whole_batch_samples() {
+    // SPI 1, min size 2, error buffer 4: band [−2, 6].
+    let lim = RateLimiterConfig { min_size_to_sample: 2, samples_per_insert: Some(1.0), error_buffer: 4.0 };
+    let t = Table::new(config(100, lim), 7).unwrap();
+    let b = batch(0, 10);
+    // 2 free inserts below the minimum size, then diff 2 → 6: 4 more.
+    let next = t.insert_some(&b, 0, Duration::from_millis(5)).unwrap();
+    assert_eq!(next, 6);
+    let mut out = SampledBatch::default();
+    // A batch of 8 could wait forever in a band of 8 with SPI 1: refused up front.
+    assert!(matches!(t.try_sample_into(8, &mut out, Duration::ZERO), Err(Error::InvalidArgument { .. })));
+    // diff 6 − 5 ≥ −2: admitted whole; another 5 would leave the band, so nothing is drawn.
+    assert!(t.try_sample_into(5, &mut out, Duration::ZERO).unwrap());
+    assert_eq!(out.len(), 5);
+    assert!(!t.try_sample_into(5, &mut out, Duration::from_millis(5)).unwrap());
+    assert!(out.is_empty());
+    assert_eq!(t.info().sampled, 5);
+    // The rest of the batch goes in from where it stopped.
+    assert_eq!(t.insert_some(&b, next, Duration::from_millis(5)).unwrap(), 10);
+    assert_eq!(t.items().0.agent_id, (0..10).collect::<Vec<u32>>());
 }

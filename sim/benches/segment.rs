@@ -25,14 +25,9 @@ fn warm(n: usize) -> (Segment, Vec<Vec<f32>>, u64) {
         seg.step(&zero).unwrap();
     }
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let actions: Vec<Vec<f32>> = (0..STEPS)
-        .map(|_| (0..n).map(|_| rng.random_range(-0.05..0.05)).collect())
-        .collect();
+    let actions: Vec<Vec<f32>> = (0..STEPS).map(|_| (0..n).map(|_| rng.random_range(-0.05..0.05)).collect()).collect();
     let mut probe = seg.clone();
-    let decisions: u64 = actions
-        .iter()
-        .map(|a| probe.step(a).unwrap().acted as u64)
-        .sum();
+    let decisions: u64 = actions.iter().map(|a| probe.step(a).unwrap().acted as u64).sum();
     (seg, actions, decisions)
 }
 

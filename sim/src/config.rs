@@ -63,12 +63,7 @@ pub struct EpisodeConfig {
 
 impl Default for EpisodeConfig {
     fn default() -> Self {
-        Self {
-            max_decisions: 1200,
-            entry_blocked_limit_s: 60.0,
-            standstill_speed: 1.0,
-            standstill_limit_s: 20.0,
-        }
+        Self { max_decisions: 1200, entry_blocked_limit_s: 60.0, standstill_speed: 1.0, standstill_limit_s: 20.0 }
     }
 }
 
@@ -109,10 +104,7 @@ pub struct MotivationConfig {
 
 impl Default for MotivationConfig {
     fn default() -> Self {
-        Self {
-            desired_speed_factor: Dist::normal(1.0, 0.03),
-            risk_threshold: Dist::uniform(1.0, 2.0),
-        }
+        Self { desired_speed_factor: Dist::normal(1.0, 0.03), risk_threshold: Dist::uniform(1.0, 2.0) }
     }
 }
 
@@ -131,14 +123,7 @@ pub struct SegmentConfig {
 }
 
 fn positive(field: &str, v: f32) -> Result<()> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(Error::config(
-            field,
-            format!("{v} must be a positive number"),
-        ))
-    }
+    if v.is_finite() && v > 0.0 { Ok(()) } else { Err(Error::config(field, format!("{v} must be a positive number"))) }
 }
 
 impl SegmentConfig {
@@ -175,10 +160,7 @@ impl SegmentConfig {
         positive("episode.entry_blocked_limit_s", e.entry_blocked_limit_s)?;
         positive("episode.standstill_limit_s", e.standstill_limit_s)?;
         if !(e.standstill_speed.is_finite() && e.standstill_speed >= 0.0) {
-            return Err(Error::config(
-                "episode.standstill_speed",
-                format!("{} must be ≥ 0", e.standstill_speed),
-            ));
+            return Err(Error::config("episode.standstill_speed", format!("{} must be ≥ 0", e.standstill_speed)));
         }
         let t = &self.traffic;
         let n = t.vehicles;
@@ -188,14 +170,11 @@ impl SegmentConfig {
         if n > u32::MAX as usize {
             return Err(Error::config("traffic.vehicles", "too many"));
         }
-        t.initial_speed
-            .validate_within("traffic.initial_speed", n, 0.0, r.max_speed as f64)?;
-        t.entry_headway_s
-            .validate_within("traffic.entry_headway_s", n, 0.0, f64::MAX)?;
+        t.initial_speed.validate_within("traffic.initial_speed", n, 0.0, r.max_speed as f64)?;
+        t.entry_headway_s.validate_within("traffic.entry_headway_s", n, 0.0, f64::MAX)?;
         positive("traffic.entry_max_risk", t.entry_max_risk)?;
         let m = &self.motivation;
-        m.desired_speed_factor
-            .validate("motivation.desired_speed_factor", n)?;
+        m.desired_speed_factor.validate("motivation.desired_speed_factor", n)?;
         let (lo, _) = m.desired_speed_factor.support();
         if lo <= 0.0 {
             return Err(Error::config(

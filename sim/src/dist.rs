@@ -56,12 +56,7 @@ impl Dist {
 
     /// Normal with mean and standard deviation, unclipped.
     pub fn normal(mean: f64, std: f64) -> Self {
-        Dist::Normal {
-            mean,
-            std,
-            min: None,
-            max: None,
-        }
+        Dist::Normal { mean, std, min: None, max: None }
     }
 
     /// Always `value`.
@@ -80,12 +75,7 @@ impl Dist {
                     rng.random_range(*low..=*high)
                 }
             }
-            Dist::Normal {
-                mean,
-                std,
-                min,
-                max,
-            } => {
+            Dist::Normal { mean, std, min, max } => {
                 let z: f64 = rng.sample(StandardNormal);
                 let z = z.clamp(-NORMAL_TRUNCATION_SIGMAS, NORMAL_TRUNCATION_SIGMAS);
                 let mut v = mean + std * z;
@@ -106,23 +96,16 @@ impl Dist {
         match self {
             Dist::Fixed { value } => (*value, *value),
             Dist::Uniform { low, high } => (*low, *high),
-            Dist::Normal {
-                mean,
-                std,
-                min,
-                max,
-            } => {
+            Dist::Normal { mean, std, min, max } => {
                 let lo = mean - NORMAL_TRUNCATION_SIGMAS * std;
                 let hi = mean + NORMAL_TRUNCATION_SIGMAS * std;
                 let lo = min.map_or(lo, |m| lo.max(m));
                 let hi = max.map_or(hi, |m| hi.min(m));
                 (lo.min(hi), hi)
             }
-            Dist::PerAgent { values } => values
-                .iter()
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
-                    (lo.min(*v), hi.max(*v))
-                }),
+            Dist::PerAgent { values } => {
+                values.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(*v), hi.max(*v)))
+            }
         }
     }
 
@@ -132,10 +115,7 @@ impl Dist {
             if v.is_finite() {
                 Ok(())
             } else {
-                Err(Error::config(
-                    format!("{field}.{name}"),
-                    format!("{v} is not a finite number"),
-                ))
+                Err(Error::config(format!("{field}.{name}"), format!("{v} is not a finite number")))
             }
         };
         match self {
@@ -144,26 +124,15 @@ impl Dist {
                 finite("low", *low)?;
                 finite("high", *high)?;
                 if low > high {
-                    return Err(Error::config(
-                        field,
-                        format!("low {low} is above high {high}"),
-                    ));
+                    return Err(Error::config(field, format!("low {low} is above high {high}")));
                 }
                 Ok(())
             }
-            Dist::Normal {
-                mean,
-                std,
-                min,
-                max,
-            } => {
+            Dist::Normal { mean, std, min, max } => {
                 finite("mean", *mean)?;
                 finite("std", *std)?;
                 if *std < 0.0 {
-                    return Err(Error::config(
-                        format!("{field}.std"),
-                        format!("{std} is negative"),
-                    ));
+                    return Err(Error::config(format!("{field}.std"), format!("{std} is negative")));
                 }
                 if let Some(m) = min {
                     finite("min", *m)?;
@@ -180,10 +149,7 @@ impl Dist {
             }
             Dist::PerAgent { values } => {
                 if values.is_empty() {
-                    return Err(Error::config(
-                        format!("{field}.values"),
-                        "the per-agent list is empty",
-                    ));
+                    return Err(Error::config(format!("{field}.values"), "the per-agent list is empty"));
                 }
                 if values.len() != vehicles {
                     return Err(Error::config(
@@ -225,16 +191,9 @@ mod tests {
         for d in [
             Dist::uniform(1.0, 2.0),
             Dist::normal(1.0, 0.03),
-            Dist::Normal {
-                mean: 0.0,
-                std: 1.0,
-                min: Some(-0.5),
-                max: Some(0.5),
-            },
+            Dist::Normal { mean: 0.0, std: 1.0, min: Some(-0.5), max: Some(0.5) },
             Dist::fixed(1.5),
-            Dist::PerAgent {
-                values: vec![2.0, 1.8, 1.6],
-            },
+            Dist::PerAgent { values: vec![2.0, 1.8, 1.6] },
         ] {
             let (lo, hi) = d.support();
             for k in 0..2000 {
@@ -264,12 +223,7 @@ mod tests {
             (Dist::normal(1.0, f64::NAN), "x.std"),
             (Dist::uniform(2.0, 1.0), "x"),
             (Dist::PerAgent { values: vec![] }, "x.values"),
-            (
-                Dist::PerAgent {
-                    values: vec![1.0, 2.0],
-                },
-                "x.values",
-            ),
+            (Dist::PerAgent { values: vec![1.0, 2.0] }, "x.values"),
             (Dist::fixed(f64::INFINITY), "x.value"),
         ];
         for (d, field) in cases {
@@ -278,16 +232,8 @@ mod tests {
                 other => panic!("{d:?} gave {other:?}"),
             }
         }
-        assert!(
-            Dist::uniform(1.0, 2.0)
-                .validate_within("x", 1, 0.5, 3.0)
-                .is_ok()
-        );
-        assert!(
-            Dist::uniform(-1.0, 2.0)
-                .validate_within("x", 1, 0.0, 3.0)
-                .is_err()
-        );
+        assert!(Dist::uniform(1.0, 2.0).validate_within("x", 1, 0.5, 3.0).is_ok());
+        assert!(Dist::uniform(-1.0, 2.0).validate_within("x", 1, 0.0, 3.0).is_err());
     }
 
     #[test]
@@ -299,11 +245,6 @@ mod tests {
         let w: W = toml::from_str("d = { kind = \"uniform\", low = 1.0, high = 2.0 }").unwrap();
         assert_eq!(w.d, Dist::uniform(1.0, 2.0));
         let w: W = toml::from_str("d = { kind = \"per_agent\", values = [2.0, 1.8] }").unwrap();
-        assert_eq!(
-            w.d,
-            Dist::PerAgent {
-                values: vec![2.0, 1.8]
-            }
-        );
+        assert_eq!(w.d, Dist::PerAgent { values: vec![2.0, 1.8] });
     }
 }

@@ -33,10 +33,7 @@ pub enum Error {
 impl Error {
     /// A refusal of config field `field`.
     pub fn config(field: impl Into<String>, problem: impl Into<String>) -> Self {
-        Error::Config {
-            field: field.into(),
-            problem: problem.into(),
-        }
+        Error::Config { field: field.into(), problem: problem.into() }
     }
 }
 

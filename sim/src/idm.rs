@@ -42,9 +42,7 @@ impl Idm {
                 let dv = v - l.speed;
                 let s_star = self.min_gap_m
                     + (v * self.time_headway_s
-                        + v * dv
-                            / (2.0
-                                * (self.max_acceleration * self.comfortable_deceleration).sqrt()))
+                        + v * dv / (2.0 * (self.max_acceleration * self.comfortable_deceleration).sqrt()))
                     .max(0.0);
                 let s = l.gap.max(0.01);
                 (s_star / s).powi(2)

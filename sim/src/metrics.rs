@@ -76,10 +76,7 @@ impl EpisodeMetrics {
 
     /// Worst agent score.
     pub fn worst_score(&self) -> f32 {
-        self.agents
-            .iter()
-            .map(|a| a.score)
-            .fold(f32::INFINITY, f32::min)
+        self.agents.iter().map(|a| a.score).fold(f32::INFINITY, f32::min)
     }
 }
 
@@ -102,22 +99,12 @@ pub(crate) struct AgentAccumulator {
 
 impl AgentAccumulator {
     pub fn new() -> Self {
-        Self {
-            min_ttc: f32::INFINITY,
-            ..Self::default()
-        }
+        Self { min_ttc: f32::INFINITY, ..Self::default() }
     }
 
     /// One decision that ended in a state with speed `v`, reward `r`, and the leader's gap and speed.
     #[inline]
-    pub fn record(
-        &mut self,
-        v: f32,
-        desired: f32,
-        risk_threshold: f32,
-        r: f32,
-        leader: Option<(f32, f32, f32)>,
-    ) {
+    pub fn record(&mut self, v: f32, desired: f32, risk_threshold: f32, r: f32, leader: Option<(f32, f32, f32)>) {
         self.decisions += 1;
         self.reward_sum += r as f64;
         self.speed_error_sum += (v - desired).abs() as f64;
@@ -135,21 +122,11 @@ impl AgentAccumulator {
         }
     }
 
-    pub fn finish(
-        &self,
-        agent: u32,
-        desired: f32,
-        risk_threshold: f32,
-        decision_s: f32,
-        end: u32,
-    ) -> AgentMetrics {
+    pub fn finish(&self, agent: u32, desired: f32, risk_threshold: f32, decision_s: f32, end: u32) -> AgentMetrics {
         let n = self.decisions.max(1) as f64;
         let left = self.exited || self.collided;
-        let score = if self.entered_at.is_some() && left && self.decisions > 0 {
-            (self.reward_sum / n) as f32
-        } else {
-            -1.0
-        };
+        let score =
+            if self.entered_at.is_some() && left && self.decisions > 0 { (self.reward_sum / n) as f32 } else { -1.0 };
         let trip = match self.entered_at {
             Some(a) => (self.left_at.unwrap_or(end) - a) as f32 * decision_s,
             None => 0.0,
@@ -188,16 +165,8 @@ impl SegmentAccumulator {
     pub fn finish(&self, decisions: u32, decision_s: f32) -> SegmentMetrics {
         let duration = decisions as f32 * decision_s;
         SegmentMetrics {
-            mean_speed: if self.speed_count > 0 {
-                (self.speed_sum / self.speed_count as f64) as f32
-            } else {
-                0.0
-            },
-            throughput_per_hour: if duration > 0.0 {
-                self.exits as f32 * 3600.0 / duration
-            } else {
-                0.0
-            },
+            mean_speed: if self.speed_count > 0 { (self.speed_sum / self.speed_count as f64) as f32 } else { 0.0 },
+            throughput_per_hour: if duration > 0.0 { self.exits as f32 * 3600.0 / duration } else { 0.0 },
             collisions: self.collisions,
             duration_s: duration,
             decisions,

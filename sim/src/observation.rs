@@ -28,38 +28,14 @@ pub type Observation = [f32; OBS_DIM];
 /// Name and scaling of every observation feature, in order.
 pub const FEATURES: [(&str, &str); OBS_DIM] = [
     ("speed", "speed / speed_limit"),
-    (
-        "zone_1_speed",
-        "mean speed in control zone 1 (speed limit when empty) / speed_limit",
-    ),
-    (
-        "zone_2_speed",
-        "mean speed in control zone 2 (speed limit when empty) / speed_limit",
-    ),
-    (
-        "zone_3_speed",
-        "mean speed in control zone 3 (speed limit when empty) / speed_limit",
-    ),
-    (
-        "zone_4_speed",
-        "mean speed in control zone 4 (speed limit when empty) / speed_limit",
-    ),
-    (
-        "leader_1_ithw",
-        "speed / max(gap_1, 0.1), clipped to [0, 5]; 0 without a leader",
-    ),
-    (
-        "leader_1_ittc",
-        "(speed - leader_1.speed) / max(gap_1, 0.1), clipped to [-5, 5]; 0 without a leader",
-    ),
-    (
-        "leader_2_ithw",
-        "leader_1.speed / max(gap_2, 0.1), clipped to [0, 5]; 0 without a second leader",
-    ),
-    (
-        "leader_2_ittc",
-        "(leader_1.speed - leader_2.speed) / max(gap_2, 0.1), clipped to [-5, 5]; 0 without",
-    ),
+    ("zone_1_speed", "mean speed in control zone 1 (speed limit when empty) / speed_limit"),
+    ("zone_2_speed", "mean speed in control zone 2 (speed limit when empty) / speed_limit"),
+    ("zone_3_speed", "mean speed in control zone 3 (speed limit when empty) / speed_limit"),
+    ("zone_4_speed", "mean speed in control zone 4 (speed limit when empty) / speed_limit"),
+    ("leader_1_ithw", "speed / max(gap_1, 0.1), clipped to [0, 5]; 0 without a leader"),
+    ("leader_1_ittc", "(speed - leader_1.speed) / max(gap_1, 0.1), clipped to [-5, 5]; 0 without a leader"),
+    ("leader_2_ithw", "leader_1.speed / max(gap_2, 0.1), clipped to [0, 5]; 0 without a second leader"),
+    ("leader_2_ittc", "(leader_1.speed - leader_2.speed) / max(gap_2, 0.1), clipped to [-5, 5]; 0 without"),
     ("desired_speed", "desired_speed / speed_limit"),
     ("risk_threshold", "accepted risk delta, as is"),
 ];
@@ -108,11 +84,7 @@ pub fn risk(speed: f32, leader: Leader) -> Risk {
     let s = leader.gap.max(GAP_EPSILON_M);
     let ithw = speed / s;
     let ittc = (speed - leader.speed) / s;
-    Risk {
-        ithw,
-        ittc,
-        evaluated: ithw + TTC_WEIGHT * ittc.max(0.0),
-    }
+    Risk { ithw, ittc, evaluated: ithw + TTC_WEIGHT * ittc.max(0.0) }
 }
 
 impl DriverState {
@@ -125,30 +97,16 @@ impl DriverState {
     /// The reward of this state (see [`reward`]).
     #[inline]
     pub fn reward(&self) -> f32 {
-        reward(
-            self.speed,
-            self.desired_speed,
-            self.risk_threshold,
-            self.risk().map(|r| r.evaluated),
-        )
+        reward(self.speed, self.desired_speed, self.risk_threshold, self.risk().map(|r| r.evaluated))
     }
 }
 
 /// `r = clamp(R_velocity + R_safe, −1, 1)` with `R_velocity = (min(v, v*) / max(v, v*))²` and
 /// `R_safe = δ − ER` when `ER > δ`, else 0 (no leader: no risk term).
 #[inline]
-pub fn reward(
-    speed: f32,
-    desired_speed: f32,
-    risk_threshold: f32,
-    evaluated_risk: Option<f32>,
-) -> f32 {
+pub fn reward(speed: f32, desired_speed: f32, risk_threshold: f32, evaluated_risk: Option<f32>) -> f32 {
     let hi = speed.max(desired_speed);
-    let ratio = if hi > 0.0 {
-        speed.min(desired_speed) / hi
-    } else {
-        1.0
-    };
+    let ratio = if hi > 0.0 { speed.min(desired_speed) / hi } else { 1.0 };
     let r_velocity = ratio * ratio;
     let r_safe = match evaluated_risk {
         Some(er) if er > risk_threshold => risk_threshold - er,
@@ -192,45 +150,21 @@ mod tests {
     #[test]
     fn evaluated_risk_and_reward_by_hand() {
         // Ego 30 m/s, leader 20 m ahead at 25 m/s: ithw 1.5, ittc 0.25, ER 1.5 + 4 × 0.25 = 2.5.
-        let r = risk(
-            30.0,
-            Leader {
-                gap: 20.0,
-                speed: 25.0,
-            },
-        );
-        assert!(
-            close(r.ithw, 1.5) && close(r.ittc, 0.25) && close(r.evaluated, 2.5),
-            "{r:?}"
-        );
+        let r = risk(30.0, Leader { gap: 20.0, speed: 25.0 });
+        assert!(close(r.ithw, 1.5) && close(r.ittc, 0.25) && close(r.evaluated, 2.5), "{r:?}");
         // δ = 1.5, v* = 30: r = 1 + (1.5 − 2.5) = 0.
         assert!(close(reward(30.0, 30.0, 1.5, Some(r.evaluated)), 0.0));
         // Below its threshold, only the velocity term: (27/30)² = 0.81.
         assert!(close(reward(27.0, 30.0, 3.0, Some(2.5)), 0.81));
         // Faster than desired is penalised symmetrically: (30/33)².
-        assert!(close(
-            reward(33.0, 30.0, 1.5, None),
-            (30.0f32 / 33.0).powi(2)
-        ));
+        assert!(close(reward(33.0, 30.0, 1.5, None), (30.0f32 / 33.0).powi(2)));
         // An opening gap has no TTC term.
-        let r = risk(
-            20.0,
-            Leader {
-                gap: 40.0,
-                speed: 25.0,
-            },
-        );
+        let r = risk(20.0, Leader { gap: 40.0, speed: 25.0 });
         assert!(close(r.evaluated, 0.5) && close(r.ittc, -0.125));
         // Rewards are clamped to [−1, 1].
         assert_eq!(reward(30.0, 30.0, 1.0, Some(10.0)), -1.0);
         // A tiny gap is floored at ε.
-        let r = risk(
-            1.0,
-            Leader {
-                gap: 0.0,
-                speed: 1.0,
-            },
-        );
+        let r = risk(1.0, Leader { gap: 0.0, speed: 1.0 });
         assert!(close(r.ithw, 10.0));
     }
 
@@ -241,64 +175,19 @@ mod tests {
             desired_speed: 36.0,
             risk_threshold: 1.7,
             zone_speeds: [Some(25.0), None, Some(31.0), None],
-            leaders: [
-                Some(Leader {
-                    gap: 20.0,
-                    speed: 25.0,
-                }),
-                Some(Leader {
-                    gap: 50.0,
-                    speed: 30.0,
-                }),
-            ],
+            leaders: [Some(Leader { gap: 20.0, speed: 25.0 }), Some(Leader { gap: 50.0, speed: 30.0 })],
             speed_limit: 36.0,
         };
         let o = observe(&d);
-        let want = [
-            30.0 / 36.0,
-            25.0 / 36.0,
-            1.0,
-            31.0 / 36.0,
-            1.0,
-            1.5,
-            0.25,
-            0.5,
-            -0.1,
-            1.0,
-            1.7,
-        ];
+        let want = [30.0 / 36.0, 25.0 / 36.0, 1.0, 31.0 / 36.0, 1.0, 1.5, 0.25, 0.5, -0.1, 1.0, 1.7];
         for k in 0..OBS_DIM {
-            assert!(
-                close(o[k], want[k]),
-                "feature {k} ({}): {} vs {}",
-                FEATURES[k].0,
-                o[k],
-                want[k]
-            );
+            assert!(close(o[k], want[k]), "feature {k} ({}): {} vs {}", FEATURES[k].0, o[k], want[k]);
         }
         // Clipping, and no leader 2 without leader 1.
-        let d2 = DriverState {
-            leaders: [
-                Some(Leader {
-                    gap: 1.0,
-                    speed: 0.0,
-                }),
-                None,
-            ],
-            ..d
-        };
+        let d2 = DriverState { leaders: [Some(Leader { gap: 1.0, speed: 0.0 }), None], ..d };
         let o2 = observe(&d2);
         assert_eq!((o2[5], o2[6], o2[7], o2[8]), (5.0, 5.0, 0.0, 0.0));
-        let d3 = DriverState {
-            leaders: [
-                None,
-                Some(Leader {
-                    gap: 1.0,
-                    speed: 0.0,
-                }),
-            ],
-            ..d
-        };
+        let d3 = DriverState { leaders: [None, Some(Leader { gap: 1.0, speed: 0.0 })], ..d };
         assert_eq!(&observe(&d3)[5..9], &[0.0; 4]);
     }
 }

@@ -31,12 +31,7 @@ pub const HETEROGENEITY_LENGTH_M: f32 = 6000.0;
 
 impl Scenario {
     /// Every shipped scenario.
-    pub const ALL: [Scenario; 4] = [
-        Scenario::Default,
-        Scenario::Heterogeneity,
-        Scenario::Genericity,
-        Scenario::Idm,
-    ];
+    pub const ALL: [Scenario; 4] = [Scenario::Default, Scenario::Heterogeneity, Scenario::Genericity, Scenario::Idm];
 
     /// Its name on the command line.
     pub fn name(self) -> &'static str {
@@ -63,12 +58,8 @@ impl Scenario {
             Scenario::Heterogeneity => {
                 c.road.length_m = HETEROGENEITY_LENGTH_M;
                 c.traffic.vehicles = HETEROGENEITY_RISK.len();
-                c.motivation.desired_speed_factor = Dist::PerAgent {
-                    values: HETEROGENEITY_SPEED_FACTORS.to_vec(),
-                };
-                c.motivation.risk_threshold = Dist::PerAgent {
-                    values: HETEROGENEITY_RISK.to_vec(),
-                };
+                c.motivation.desired_speed_factor = Dist::PerAgent { values: HETEROGENEITY_SPEED_FACTORS.to_vec() };
+                c.motivation.risk_threshold = Dist::PerAgent { values: HETEROGENEITY_RISK.to_vec() };
             }
             Scenario::Genericity => c.motivation.risk_threshold = Dist::uniform(2.0, 3.0),
         }
@@ -101,9 +92,6 @@ impl FromStr for Scenario {
     type Err = Error;
 
     fn from_str(s: &str) -> Result<Self, Error> {
-        Scenario::ALL
-            .into_iter()
-            .find(|c| c.name() == s)
-            .ok_or_else(|| Error::UnknownScenario(s.to_owned()))
+        Scenario::ALL.into_iter().find(|c| c.name() == s).ok_or_else(|| Error::UnknownScenario(s.to_owned()))
     }
 }

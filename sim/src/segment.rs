@@ -8,9 +8,7 @@
 use crate::config::SegmentConfig;
 use crate::error::{Error, Result};
 use crate::metrics::{AgentAccumulator, EpisodeMetrics, SegmentAccumulator};
-use crate::observation::{
-    DriverState, LEADERS, Leader, OBS_DIM, Observation, ZONES, observe, risk,
-};
+use crate::observation::{DriverState, LEADERS, Leader, OBS_DIM, Observation, ZONES, observe, risk};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -40,12 +38,7 @@ pub struct Outcome {
 }
 
 impl Outcome {
-    const NONE: Outcome = Outcome {
-        acted: false,
-        reward: 0.0,
-        end: End::Continue,
-        next_observation: [0.0; OBS_DIM],
-    };
+    const NONE: Outcome = Outcome { acted: false, reward: 0.0, end: End::Continue, next_observation: [0.0; OBS_DIM] };
 }
 
 /// Summary of one [`Segment::step`].
@@ -252,15 +245,10 @@ impl Segment {
     pub fn step(&mut self, actions: &[f32]) -> Result<StepInfo> {
         let n = self.agents();
         if actions.len() != n {
-            return Err(Error::ActionCount {
-                expected: n,
-                got: actions.len(),
-            });
+            return Err(Error::ActionCount { expected: n, got: actions.len() });
         }
         if let Some(&i) = self.road.iter().find(|&&i| actions[i as usize].is_nan()) {
-            return Err(Error::NanAction {
-                vehicle: i as usize,
-            });
+            return Err(Error::NanAction { vehicle: i as usize });
         }
         self.outcomes.fill(Outcome::NONE);
         let max_a = self.cfg.road.max_acceleration;
@@ -307,23 +295,14 @@ impl Segment {
             let r = self.refresh(k);
             self.record(i, r);
             all_standing &= self.v[i] < standing;
-            self.outcomes[i] = Outcome {
-                acted: true,
-                reward: r,
-                end: End::Continue,
-                next_observation: self.obs[i],
-            };
+            self.outcomes[i] = Outcome { acted: true, reward: r, end: End::Continue, next_observation: self.obs[i] };
         }
         self.decision += 1;
         self.standstill = if all_standing { self.standstill + 1 } else { 0 };
 
         let waiting = self.queue_next < n;
         let entered = self.try_entry();
-        self.blocked = if waiting && !entered {
-            self.blocked + 1
-        } else {
-            0
-        };
+        self.blocked = if waiting && !entered { self.blocked + 1 } else { 0 };
 
         let ended = (self.queue_next >= n && self.road.is_empty())
             || self.decision >= self.cfg.episode.max_decisions
@@ -340,10 +319,7 @@ impl Segment {
             self.episode += 1;
             self.start_episode();
         }
-        Ok(StepInfo {
-            acted,
-            episode_ended: ended,
-        })
+        Ok(StepInfo { acted, episode_ended: ended })
     }
 
     /// Rebuilds the driver state, observation and risk of `road[k]`; returns its reward.
@@ -366,16 +342,10 @@ impl Segment {
         let mut leaders = [None; LEADERS];
         if k >= 1 {
             let l1 = self.road[k - 1] as usize;
-            leaders[0] = Some(Leader {
-                gap: self.x[l1] - len - xe,
-                speed: self.v[l1],
-            });
+            leaders[0] = Some(Leader { gap: self.x[l1] - len - xe, speed: self.v[l1] });
             if k >= 2 {
                 let l2 = self.road[k - 2] as usize;
-                leaders[1] = Some(Leader {
-                    gap: self.x[l2] - len - self.x[l1],
-                    speed: self.v[l2],
-                });
+                leaders[1] = Some(Leader { gap: self.x[l2] - len - self.x[l1], speed: self.v[l2] });
             }
         }
         let inv_width = 1.0 / (ve * road.zone_headway_s).max(road.zone_min_width_m);
@@ -443,18 +413,9 @@ impl Segment {
                 continue;
             }
             let r = self.refresh(k);
-            let (reward, end) = if mark == CRASHED {
-                (-1.0, End::Terminated)
-            } else {
-                (r, End::Truncated)
-            };
+            let (reward, end) = if mark == CRASHED { (-1.0, End::Terminated) } else { (r, End::Truncated) };
             self.record(i, reward);
-            self.outcomes[i] = Outcome {
-                acted: true,
-                reward,
-                end,
-                next_observation: self.obs[i],
-            };
+            self.outcomes[i] = Outcome { acted: true, reward, end, next_observation: self.obs[i] };
             let acc = &mut self.agents[i];
             acc.collided = true;
             acc.left_at = Some(left_at);
@@ -481,12 +442,7 @@ impl Segment {
             }
             let r = self.refresh(0);
             self.record(i, r);
-            self.outcomes[i] = Outcome {
-                acted: true,
-                reward: r,
-                end: End::Truncated,
-                next_observation: self.obs[i],
-            };
+            self.outcomes[i] = Outcome { acted: true, reward: r, end: End::Truncated, next_observation: self.obs[i] };
             let acc = &mut self.agents[i];
             acc.exited = true;
             acc.left_at = Some(self.decision + 1);
@@ -510,16 +466,7 @@ impl Segment {
             if gap < vi * self.h_entry[i] {
                 return false;
             }
-            if risk(
-                vi,
-                Leader {
-                    gap,
-                    speed: self.v[j],
-                },
-            )
-            .evaluated
-                >= self.cfg.traffic.entry_max_risk
-            {
+            if risk(vi, Leader { gap, speed: self.v[j] }).evaluated >= self.cfg.traffic.entry_max_risk {
                 return false;
             }
         }
@@ -540,13 +487,7 @@ impl Segment {
         m.episode = self.episode;
         m.agents.clear();
         for i in 0..self.agents() {
-            m.agents.push(self.agents[i].finish(
-                i as u32,
-                self.desired[i],
-                self.delta[i],
-                decision_s,
-                self.decision,
-            ));
+            m.agents.push(self.agents[i].finish(i as u32, self.desired[i], self.delta[i], decision_s, self.decision));
         }
         m.segment = self.totals.finish(self.decision, decision_s);
         self.last_episode = Some(m);

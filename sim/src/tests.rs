@@ -24,49 +24,20 @@ fn zone_widths_and_averages() {
     let mut seg = Segment::new(config(5), 1).unwrap();
     // Ego (slot 4) at x = 100 m, 20 m/s: zones are max(20 × 1.5, 10) = 30 m wide, from its front.
     // Rears: slot 3 at 110 (zone 1), slots 2 and 1 at 135 and 137 (zone 2), slot 0 at 295 (beyond zone 4).
-    seg.test_place(&[
-        (0, 300.0, 10.0),
-        (1, 142.0, 26.0),
-        (2, 140.0, 22.0),
-        (3, 115.0, 18.0),
-        (4, 100.0, 20.0),
-    ]);
+    seg.test_place(&[(0, 300.0, 10.0), (1, 142.0, 26.0), (2, 140.0, 22.0), (3, 115.0, 18.0), (4, 100.0, 20.0)]);
     let d = seg.driver_state(4);
     assert_eq!(d.zone_speeds, [Some(18.0), Some(24.0), None, None]);
-    assert_eq!(
-        d.leaders[0],
-        Some(Leader {
-            gap: 10.0,
-            speed: 18.0
-        })
-    );
-    assert_eq!(
-        d.leaders[1],
-        Some(Leader {
-            gap: 20.0,
-            speed: 22.0
-        })
-    );
+    assert_eq!(d.leaders[0], Some(Leader { gap: 10.0, speed: 18.0 }));
+    assert_eq!(d.leaders[1], Some(Leader { gap: 20.0, speed: 22.0 }));
     let o = seg.observations()[4];
     let lim = seg.config().road.speed_limit;
-    assert!(
-        close(o[1], 18.0 / lim, 1e-6)
-            && close(o[2], 24.0 / lim, 1e-6)
-            && o[3] == 1.0
-            && o[4] == 1.0
-    );
+    assert!(close(o[1], 18.0 / lim, 1e-6) && close(o[2], 24.0 / lim, 1e-6) && o[3] == 1.0 && o[4] == 1.0);
     // A slow ego gets the minimum width of 10 m: slot 3's rear 10 m ahead falls in zone 2.
     seg.test_place(&[(3, 115.0, 18.0), (4, 100.0, 2.0)]);
-    assert_eq!(
-        seg.driver_state(4).zone_speeds,
-        [None, Some(18.0), None, None]
-    );
+    assert_eq!(seg.driver_state(4).zone_speeds, [None, Some(18.0), None, None]);
     // A vehicle whose rear lies exactly on a zone boundary belongs to the farther zone.
     seg.test_place(&[(3, 135.0, 18.0), (4, 100.0, 20.0)]);
-    assert_eq!(
-        seg.driver_state(4).zone_speeds,
-        [None, Some(18.0), None, None]
-    );
+    assert_eq!(seg.driver_state(4).zone_speeds, [None, Some(18.0), None, None]);
 }
 
 #[test]
@@ -110,22 +81,11 @@ fn collision_terminates_the_rear_and_truncates_the_front() {
     }
     let m = ended.expect("the episode ends when every vehicle is gone");
     assert_eq!(m.segment.collisions, 1);
-    assert_eq!(
-        (
-            m.agents[0].collisions,
-            m.agents[1].collisions,
-            m.agents[2].collisions
-        ),
-        (1, 1, 0)
-    );
+    assert_eq!((m.agents[0].collisions, m.agents[1].collisions, m.agents[2].collisions), (1, 1, 0));
     assert!(m.agents[2].exited && !m.agents[1].exited);
     assert_eq!(m.agents[1].score, -1.0, "one decision, r = −1");
     assert_eq!(seg.episode(), 1);
-    assert_eq!(
-        seg.active(),
-        &[0],
-        "the next episode starts with its first vehicle"
-    );
+    assert_eq!(seg.active(), &[0], "the next episode starts with its first vehicle");
 }
 
 #[test]
@@ -134,10 +94,7 @@ fn exit_and_time_limit_are_truncations() {
     seg.test_place(&[(0, 1999.0, 30.0), (1, 500.0, 30.0)]);
     let info = seg.step(&[0.0, 0.0]).unwrap();
     assert_eq!(seg.outcomes()[0].end, End::Truncated);
-    assert!(
-        close(seg.outcomes()[0].reward, (30.0f32 / 36.11).powi(2), 1e-4),
-        "no leader: velocity term only"
-    );
+    assert!(close(seg.outcomes()[0].reward, (30.0f32 / 36.11).powi(2), 1e-4), "no leader: velocity term only");
     assert_eq!(seg.outcomes()[1].end, End::Continue);
     assert!(!info.episode_ended);
 
@@ -147,11 +104,7 @@ fn exit_and_time_limit_are_truncations() {
     for k in 1..=3 {
         let info = seg.step(&[0.0, 0.0]).unwrap();
         assert_eq!(info.episode_ended, k == 3);
-        let want = if k == 3 {
-            End::Truncated
-        } else {
-            End::Continue
-        };
+        let want = if k == 3 { End::Truncated } else { End::Continue };
         assert_eq!(seg.outcomes()[0].end, want);
     }
     let m = seg.last_episode().unwrap();
@@ -189,13 +142,7 @@ fn nan_actions_are_refused_and_out_of_range_actions_clamped() {
     assert_eq!(seg.vehicles().collect::<Vec<_>>(), before, "nothing moved");
     // Slot 1 is queued, so its NaN is ignored.
     seg.step(&[0.0, f32::NAN]).unwrap();
-    assert!(matches!(
-        seg.step(&[0.0]),
-        Err(crate::Error::ActionCount {
-            expected: 2,
-            got: 1
-        })
-    ));
+    assert!(matches!(seg.step(&[0.0]), Err(crate::Error::ActionCount { expected: 2, got: 1 })));
     seg.step(&[7.0, 0.0]).unwrap();
     let v = seg.vehicles().next().unwrap();
     assert_eq!(v.acceleration, 5.0);
@@ -211,10 +158,7 @@ fn kinematics_by_hand_and_never_reversing() {
     seg.test_place(&[(0, 100.0, 10.0)]);
     seg.step(&[0.4]).unwrap(); // 2 m/s² for 0.5 s: x += 10 × 0.5 + ½ × 2 × 0.25
     let v = seg.vehicles().next().unwrap();
-    assert!(
-        close(v.x, 105.25, 1e-3) && close(v.speed, 11.0, 1e-4),
-        "{v:?}"
-    );
+    assert!(close(v.x, 105.25, 1e-3) && close(v.speed, 11.0, 1e-4), "{v:?}");
     seg.test_place(&[(0, 100.0, 1.0)]);
     seg.step(&[-1.0]).unwrap(); // −5 m/s²: stops after 0.2 s and 0.1 m
     let v = seg.vehicles().next().unwrap();
@@ -263,11 +207,7 @@ fn random_decisions_stay_finite() {
         episodes += info.episode_ended as usize;
         for o in seg.outcomes().iter().filter(|o| o.acted) {
             assert!(o.reward.is_finite() && (-1.0..=1.0).contains(&o.reward));
-            assert!(
-                o.next_observation.iter().all(|x| x.is_finite()),
-                "{:?}",
-                o.next_observation
-            );
+            assert!(o.next_observation.iter().all(|x| x.is_finite()), "{:?}", o.next_observation);
             terminations += (o.end == End::Terminated) as usize;
         }
         for &i in seg.active() {
@@ -293,12 +233,7 @@ fn idm_settles_at_its_desired_speed_on_an_empty_road() {
         seg.step(&[u]).unwrap();
     }
     let v = seg.vehicles().next().unwrap();
-    assert!(
-        close(v.speed, v.desired_speed, 0.05),
-        "{} vs v0 {}",
-        v.speed,
-        v.desired_speed
-    );
+    assert!(close(v.speed, v.desired_speed, 0.05), "{} vs v0 {}", v.speed, v.desired_speed);
 }
 
 #[test]
@@ -316,14 +251,7 @@ fn idm_platoon_of_30_finishes_without_collision() {
     };
     assert_eq!(m.segment.collisions, 0);
     assert!(m.agents.iter().all(|a| a.exited), "every vehicle exits");
-    assert!(
-        m.segment.throughput_per_hour > 0.0 && m.segment.mean_speed > 20.0,
-        "{:?}",
-        m.segment
-    );
+    assert!(m.segment.throughput_per_hour > 0.0 && m.segment.mean_speed > 20.0, "{:?}", m.segment);
     let mean = m.mean_score();
-    assert!(
-        mean > 0.5 && mean < 0.95,
-        "IDM scores {mean}: below the bar, above nothing"
-    );
+    assert!(mean > 0.5 && mean < 0.95, "IDM scores {mean}: below the bar, above nothing");
 }

@@ -43,8 +43,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
     let max_a = seg.config().road.max_acceleration;
     let mut csv = match &args.csv {
         Some(p) => {
-            let f =
-                std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?;
+            let f = std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?;
             let mut w = std::io::BufWriter::new(f);
             writeln!(
                 w,
@@ -61,9 +60,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
         for v in seg.vehicles() {
             trajectories[v.agent as usize].push((t, v.x, v.speed));
             if let Some(w) = csv.as_mut() {
-                let er = v
-                    .evaluated_risk
-                    .map_or(String::new(), |e| format!("{e:.4}"));
+                let er = v.evaluated_risk.map_or(String::new(), |e| format!("{e:.4}"));
                 writeln!(
                     w,
                     "{t:.1},{},{:.3},{:.3},{:.3},{er},{:.3},{:.3}",
@@ -75,19 +72,13 @@ pub fn run(args: &SimArgs) -> Result<()> {
             actions[i as usize] = cfg.idm.action(seg.driver_state(i as usize), max_a);
         }
         if seg.step(&actions)?.episode_ended {
-            break seg
-                .last_episode()
-                .cloned()
-                .context("a finished episode has metrics")?;
+            break seg.last_episode().cloned().context("a finished episode has metrics")?;
         }
     };
     if let Some(mut w) = csv {
         w.flush()?;
     }
-    println!(
-        "scenario {} (IDM drivers), {n} vehicles, seed {}\n",
-        args.scenario, args.seed
-    );
+    println!("scenario {} (IDM drivers), {n} vehicles, seed {}\n", args.scenario, args.seed);
     print!("{}", agent_table(&metrics).render());
     println!();
     print!("{}", segment_table(&metrics).render());
@@ -95,17 +86,8 @@ pub fn run(args: &SimArgs) -> Result<()> {
         println!("\ntrajectories written to {}", p.display());
     }
     if let Some(p) = &args.plot {
-        let title = format!(
-            "{} scenario, IDM drivers, {n} vehicles, seed {}",
-            args.scenario, args.seed
-        );
-        plot::time_space(
-            p,
-            &title,
-            &trajectories,
-            seg.config().road.length_m,
-            seg.config().road.speed_limit,
-        )?;
+        let title = format!("{} scenario, IDM drivers, {n} vehicles, seed {}", args.scenario, args.seed);
+        plot::time_space(p, &title, &trajectories, seg.config().road.length_m, seg.config().road.speed_limit)?;
         println!("time–space diagram written to {}", p.display());
     }
     Ok(())
@@ -146,25 +128,13 @@ pub fn agent_table(m: &EpisodeMetrics) -> Table {
 pub fn segment_table(m: &EpisodeMetrics) -> Table {
     let s = &m.segment;
     let mut t = Table::new(["segment", "value"]);
-    t.row([
-        "mean speed (m/s)".to_owned(),
-        format!("{:.2}", s.mean_speed),
-    ]);
-    t.row([
-        "throughput (veh/h)".to_owned(),
-        format!("{:.0}", s.throughput_per_hour),
-    ]);
+    t.row(["mean speed (m/s)".to_owned(), format!("{:.2}", s.mean_speed)]);
+    t.row(["throughput (veh/h)".to_owned(), format!("{:.0}", s.throughput_per_hour)]);
     t.row(["collisions".to_owned(), s.collisions.to_string()]);
     t.row(["duration (s)".to_owned(), format!("{:.1}", s.duration_s)]);
     t.row(["agent decisions".to_owned(), s.agent_decisions.to_string()]);
     t.row(["clamped actions".to_owned(), s.clamped_actions.to_string()]);
-    t.row([
-        "mean agent score".to_owned(),
-        format!("{:.3}", m.mean_score()),
-    ]);
-    t.row([
-        "worst agent score".to_owned(),
-        format!("{:.3}", m.worst_score()),
-    ]);
+    t.row(["mean agent score".to_owned(), format!("{:.3}", m.mean_score())]);
+    t.row(["worst agent score".to_owned(), format!("{:.3}", m.worst_score())]);
     t
 }

@@ -1,0 +1,236 @@
+//! [`Actor`]: road segments driven by a local copy of the policy set plus Gaussian exploration noise,
+//! every vehicle of every segment in one batched forward pass per decision, and an N-step writer per
+//! agent.
+
+use crate::error::{Error, Result};
+use crate::layout::{segment_seed, segment_sizes};
+use crate::nstep::{Decision, NStepWriter};
+use genepi_policy::PolicySet;
+use genepi_proto::Transitions;
+use genepi_sim::{EpisodeMetrics, OBS_DIM, Segment, SegmentConfig};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+/// Acting settings (D4PG.md).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ActorConfig {
+    /// Standard deviation of the Gaussian noise added to u before clipping to [−1, 1].
+    pub sigma: f32,
+    /// N of the N-step returns.
+    pub n_step: usize,
+    /// γ (paper: 0.85).
+    pub discount: f32,
+    /// Vehicles per segment at most; more agents spread over more segments.
+    pub max_vehicles_per_segment: usize,
+}
+
+impl Default for ActorConfig {
+    fn default() -> Self {
+        Self { sigma: 0.3, n_step: 5, discount: 0.85, max_vehicles_per_segment: 100 }
+    }
+}
+
+impl ActorConfig {
+    /// Refuses values that cannot act.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &str, problem: String| Err(Error::Config { field: field.into(), problem });
+        if !(self.sigma.is_finite() && self.sigma >= 0.0) {
+            return bad("sigma", format!("{} must be ≥ 0", self.sigma));
+        }
+        if self.n_step == 0 {
+            return bad("n_step", "must be at least 1".into());
+        }
+        if !(self.discount.is_finite() && (0.0..=1.0).contains(&self.discount)) {
+            return bad("discount", format!("{} must be in [0, 1]", self.discount));
+        }
+        if self.max_vehicles_per_segment == 0 {
+            return bad("max_vehicles_per_segment", "must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+/// The acting loop of one actor: its segments, its agents' writers, and the transitions they wrote.
+#[derive(Debug)]
+pub struct Actor {
+    cfg: ActorConfig,
+    segments: Vec<Segment>,
+    /// Global agent id of slot 0 of each segment.
+    offsets: Vec<u32>,
+    first_agent: u32,
+    writers: Vec<NStepWriter>,
+    policy: PolicySet,
+    rng: ChaCha8Rng,
+    // Per-decision scratch, reused.
+    ids: Vec<u32>,
+    places: Vec<(usize, usize)>,
+    obs: Vec<f32>,
+    act: Vec<f32>,
+    seg_actions: Vec<Vec<f32>>,
+    /// Written transitions per policy of the set, waiting to be sent.
+    pending: Vec<Transitions>,
+    episodes: Vec<EpisodeMetrics>,
+    decisions: u64,
+}
+
+impl Actor {
+    /// An actor for agents `first_agent .. first_agent + agents` of a run whose segments look like
+    /// `segment`, driven by `policy` (which covers every agent of the run); `seed` drives its roads and
+    /// noise.
+    pub fn new(
+        cfg: ActorConfig,
+        segment: &SegmentConfig,
+        first_agent: u32,
+        agents: usize,
+        policy: PolicySet,
+        seed: u64,
+    ) -> Result<Self> {
+        cfg.validate()?;
+        if agents == 0 {
+            return Err(Error::Config { field: "agents".into(), problem: "must be at least 1".into() });
+        }
+        if first_agent as usize + agents > policy.agents() {
+            return Err(Error::Config {
+                field: "agents".into(),
+                problem: format!("agents {first_agent}.. + {agents} exceed the policy set's {}", policy.agents()),
+            });
+        }
+        let mut segments = Vec::new();
+        let mut offsets = Vec::new();
+        let mut next = first_agent;
+        for (i, size) in segment_sizes(agents, cfg.max_vehicles_per_segment).into_iter().enumerate() {
+            let mut c = segment.clone();
+            c.traffic.vehicles = size;
+            segments.push(Segment::new(c, segment_seed(seed, i))?);
+            offsets.push(next);
+            next += size as u32;
+        }
+        let writers = (0..agents as u32).map(|a| NStepWriter::new(first_agent + a, cfg.n_step, cfg.discount)).collect();
+        let seg_actions = segments.iter().map(|s| vec![0.0; s.agents()]).collect();
+        let pending = (0..policy.len()).map(|_| Transitions::with_capacity(OBS_DIM, 1, 256)).collect();
+        Ok(Self {
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x0A17_0000_0000_0001),
+            cfg,
+            segments,
+            offsets,
+            first_agent,
+            writers,
+            policy,
+            ids: Vec::with_capacity(agents),
+            places: Vec::with_capacity(agents),
+            obs: Vec::with_capacity(agents * OBS_DIM),
+            act: Vec::with_capacity(agents),
+            seg_actions,
+            pending,
+            episodes: Vec::new(),
+            decisions: 0,
+        })
+    }
+
+    /// The policy set it acts with.
+    pub fn policy(&self) -> &PolicySet {
+        &self.policy
+    }
+
+    /// Replaces the policy set (a newer version from the learner).
+    pub fn set_policy(&mut self, policy: PolicySet) -> Result<()> {
+        if policy.agents() != self.policy.agents() || policy.len() != self.policy.len() {
+            return Err(Error::Config { field: "policy".into(), problem: "the new set is for other agents".into() });
+        }
+        self.policy = policy;
+        Ok(())
+    }
+
+    /// Agent decisions made so far.
+    pub fn decisions(&self) -> u64 {
+        self.decisions
+    }
+
+    /// Its segments.
+    pub fn segments(&self) -> &[Segment] {
+        &self.segments
+    }
+
+    /// One decision on every segment: one batched forward pass for every vehicle on the road, noise,
+    /// the physics, and the N-step writers. Returns the agent decisions made.
+    pub fn step(&mut self) -> Result<usize> {
+        self.ids.clear();
+        self.places.clear();
+        self.obs.clear();
+        for (s, seg) in self.segments.iter().enumerate() {
+            for &slot in seg.active() {
+                self.ids.push(self.offsets[s] + slot);
+                self.places.push((s, slot as usize));
+                self.obs.extend_from_slice(&seg.observations()[slot as usize]);
+            }
+        }
+        let n = self.ids.len();
+        self.act.resize(n, 0.0);
+        self.policy.act(&self.obs, &self.ids, &mut self.act)?;
+        let sigma = self.cfg.sigma;
+        for (i, &(s, slot)) in self.places.iter().enumerate() {
+            let z: f32 = self.rng.sample(StandardNormal);
+            let u = (self.act[i] + sigma * z).clamp(-1.0, 1.0);
+            self.act[i] = u;
+            self.seg_actions[s][slot] = u;
+        }
+        for (s, seg) in self.segments.iter_mut().enumerate() {
+            let info = seg.step(&self.seg_actions[s])?;
+            if info.episode_ended
+                && let Some(m) = seg.last_episode()
+            {
+                let mut m = m.clone();
+                for a in &mut m.agents {
+                    a.agent += self.offsets[s];
+                }
+                self.episodes.push(m);
+            }
+        }
+        let version = self.policy.version;
+        let sharing = self.policy.sharing();
+        for (i, &(s, slot)) in self.places.iter().enumerate() {
+            let o = self.segments[s].outcomes()[slot];
+            if !o.acted {
+                continue;
+            }
+            let agent = self.ids[i];
+            let obs: &[f32; OBS_DIM] = self.obs[i * OBS_DIM..(i + 1) * OBS_DIM].try_into().expect("one row");
+            let out = &mut self.pending[sharing.policy_of(agent as usize)];
+            let d = Decision {
+                obs,
+                action: self.act[i],
+                version,
+                reward: o.reward,
+                end: o.end,
+                next_obs: &o.next_observation,
+            };
+            self.writers[(agent - self.first_agent) as usize].push(d, out);
+        }
+        self.decisions += n as u64;
+        Ok(n)
+    }
+
+    /// Transitions written for policy `k` and not yet taken.
+    pub fn pending(&self, k: usize) -> &Transitions {
+        &self.pending[k]
+    }
+
+    /// Transitions waiting, over every policy.
+    pub fn pending_len(&self) -> usize {
+        self.pending.iter().map(Transitions::len).sum()
+    }
+
+    /// Takes the transitions written for policy `k`, leaving an empty batch with the same capacity.
+    pub fn take_pending(&mut self, k: usize) -> Transitions {
+        let cap = self.pending[k].reward.capacity().max(64);
+        std::mem::replace(&mut self.pending[k], Transitions::with_capacity(OBS_DIM, 1, cap))
+    }
+
+    /// Episodes finished since the last call, with global agent ids.
+    pub fn take_episodes(&mut self) -> Vec<EpisodeMetrics> {
+        std::mem::take(&mut self.episodes)
+    }
+}

@@ -1,0 +1,335 @@
+//! The [`Evaluator`]: noise-free rounds on fixed evaluation seeds, the convergence criterion and the
+//! discrimination checks of ROAD.md. It writes nothing to replay.
+
+use crate::error::{Error, Result};
+use crate::layout::{segment_seed, segment_sizes};
+use genepi_policy::PolicySet;
+use genepi_sim::scenario::{HETEROGENEITY_RISK, free_road};
+use genepi_sim::{EpisodeMetrics, OBS_DIM, Scenario, Segment, SegmentConfig};
+use serde::{Deserialize, Serialize};
+
+/// Evaluation settings (ROAD.md, "What converged means").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EvalConfig {
+    /// Evaluation seeds, never used for training (training segments draw 64-bit hashed seeds).
+    pub seeds: Vec<u64>,
+    /// Seconds of wall time between the end of one round and the start of the next.
+    pub every_s: f64,
+    /// A round passes when every episode is collision-free with a mean agent score at least this.
+    pub pass_score: f32,
+    /// Run the discrimination checks at every round once converged.
+    pub discrimination: bool,
+    /// Heterogeneity: decisions with a leader ahead over which each follower's ER is averaged.
+    pub risk_window_decisions: usize,
+    /// Heterogeneity: a follower's mean ER must lie in [δ − below, δ + above].
+    pub risk_band_below: f32,
+    /// See `risk_band_below`.
+    pub risk_band_above: f32,
+    /// Free road: desired-speed factors of the single agent.
+    pub free_road_factors: Vec<f64>,
+    /// Free road: accepted risk of the single agent.
+    pub free_road_risk: f64,
+    /// Free road: entry speed, m/s.
+    pub free_road_initial_speed: f64,
+    /// Free road: the settled speed is the mean over this last part of the trip, s.
+    pub settle_s: f32,
+    /// Free road: the slope of settled speed on v* must lie in [min, max].
+    pub slope_min: f32,
+    /// See `slope_min`.
+    pub slope_max: f32,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        Self {
+            seeds: vec![9_000_001, 9_000_002, 9_000_003, 9_000_004, 9_000_005],
+            every_s: 5.0,
+            pass_score: 0.9,
+            discrimination: true,
+            risk_window_decisions: 60,
+            risk_band_below: 0.3,
+            risk_band_above: 0.1,
+            free_road_factors: vec![0.94, 0.97, 1.00, 1.03, 1.06],
+            free_road_risk: 1.5,
+            free_road_initial_speed: 30.0,
+            settle_s: 20.0,
+            slope_min: 0.8,
+            slope_max: 1.2,
+        }
+    }
+}
+
+impl EvalConfig {
+    /// Refuses settings that cannot evaluate.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &str, problem: &str| Err(Error::Config { field: field.into(), problem: problem.into() });
+        if self.seeds.is_empty() {
+            return bad("seeds", "needs at least one evaluation seed");
+        }
+        if !(self.every_s.is_finite() && self.every_s >= 0.0) {
+            return bad("every_s", "must be ≥ 0");
+        }
+        if self.free_road_factors.len() < 2 {
+            return bad("free_road_factors", "needs at least two desired speeds to fit a slope");
+        }
+        if self.risk_window_decisions == 0 {
+            return bad("risk_window_decisions", "must be at least 1");
+        }
+        Ok(())
+    }
+}
+
+/// One evaluation round.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RoundResult {
+    /// Mean over seeds of the mean agent score.
+    pub mean_score: f32,
+    /// Worst agent score of any seed.
+    pub worst_score: f32,
+    /// Collisions over every seed.
+    pub collisions: u32,
+    /// Every seed's episode collision-free with a mean score ≥ the bar.
+    pub passed: bool,
+    /// Agent decisions the round took.
+    pub decisions: u64,
+}
+
+/// The discrimination checks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Discrimination {
+    /// Heterogeneity: each follower's δ.
+    pub follower_risk_threshold: Vec<f32>,
+    /// Heterogeneity: each follower's mean ER over its last decisions with a leader (`None`: it never
+    /// had one).
+    pub follower_mean_risk: Vec<Option<f32>>,
+    /// Every follower's mean ER lies in its band.
+    pub in_band: bool,
+    /// The followers' mean ERs are ordered as their δ.
+    pub ordered: bool,
+    /// Free road: desired speeds, m/s.
+    pub free_road_desired: Vec<f32>,
+    /// Free road: settled speeds, m/s (`None`: it never finished its trip).
+    pub free_road_speed: Vec<Option<f32>>,
+    /// Least-squares slope of settled speed on desired speed.
+    pub slope: Option<f32>,
+    /// Both checks pass.
+    pub passed: bool,
+}
+
+/// Runs `segments` noise-free, one batched forward pass per decision over all of them, until each has
+/// finished its first episode. `offsets[i]` is the agent id of slot 0 of segment i (taken modulo the
+/// set's agents). After each decision that did not end segment i's episode, `observe(i, segment)`
+/// sees the state. Returns each segment's episode metrics.
+pub fn rollout(
+    segments: &mut [Segment],
+    offsets: &[u32],
+    policy: &PolicySet,
+    mut observe: impl FnMut(usize, &Segment),
+) -> Result<Vec<EpisodeMetrics>> {
+    let mut done: Vec<Option<EpisodeMetrics>> = vec![None; segments.len()];
+    let mut actions: Vec<Vec<f32>> = segments.iter().map(|s| vec![0.0; s.agents()]).collect();
+    let (mut ids, mut places, mut obs, mut act) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let agents = policy.agents() as u32;
+    while done.iter().any(Option::is_none) {
+        ids.clear();
+        places.clear();
+        obs.clear();
+        for (s, seg) in segments.iter().enumerate() {
+            if done[s].is_some() {
+                continue;
+            }
+            for &slot in seg.active() {
+                ids.push((offsets[s] + slot) % agents);
+                places.push((s, slot as usize));
+                obs.extend_from_slice(&seg.observations()[slot as usize]);
+            }
+        }
+        act.resize(ids.len(), 0.0);
+        policy.act(&obs, &ids, &mut act)?;
+        for (i, &(s, slot)) in places.iter().enumerate() {
+            actions[s][slot] = act[i];
+        }
+        for (s, seg) in segments.iter_mut().enumerate() {
+            if done[s].is_some() {
+                continue;
+            }
+            if seg.step(&actions[s])?.episode_ended {
+                done[s] = seg.last_episode().cloned();
+            } else {
+                observe(s, seg);
+            }
+        }
+    }
+    debug_assert!(obs.len() % OBS_DIM == 0);
+    Ok(done.into_iter().map(|m| m.expect("every segment finished")).collect())
+}
+
+/// Evaluates policies on the training scenario.
+#[derive(Debug, Clone)]
+pub struct Evaluator {
+    cfg: EvalConfig,
+    segment: SegmentConfig,
+    agents: usize,
+    max_per_segment: usize,
+}
+
+impl Evaluator {
+    /// An evaluator of a run of `agents` agents on segments like `segment` (at most `max_per_segment`
+    /// vehicles each, as in training).
+    pub fn new(cfg: EvalConfig, segment: SegmentConfig, agents: usize, max_per_segment: usize) -> Result<Self> {
+        cfg.validate()?;
+        segment.validate()?;
+        Ok(Self { cfg, segment, agents, max_per_segment })
+    }
+
+    /// The config.
+    pub fn config(&self) -> &EvalConfig {
+        &self.cfg
+    }
+
+    /// The training scenario's segments for evaluation seed `seed`, with their agent offsets.
+    pub fn segments(&self, seed: u64) -> Result<(Vec<Segment>, Vec<u32>)> {
+        let mut segs = Vec::new();
+        let mut offsets = Vec::new();
+        let mut next = 0u32;
+        for (i, size) in segment_sizes(self.agents, self.max_per_segment).into_iter().enumerate() {
+            let mut c = self.segment.clone();
+            c.traffic.vehicles = size;
+            segs.push(Segment::new(c, segment_seed(seed, i))?);
+            offsets.push(next);
+            next += size as u32;
+        }
+        Ok((segs, offsets))
+    }
+
+    /// One noise-free round over every evaluation seed, all segments batched together.
+    pub fn round(&self, policy: &PolicySet) -> Result<RoundResult> {
+        let mut segs = Vec::new();
+        let mut offsets = Vec::new();
+        let mut seed_of = Vec::new();
+        for (k, &seed) in self.cfg.seeds.iter().enumerate() {
+            let (s, o) = self.segments(seed)?;
+            seed_of.extend(std::iter::repeat_n(k, s.len()));
+            segs.extend(s);
+            offsets.extend(o);
+        }
+        let episodes = rollout(&mut segs, &offsets, policy, |_, _| {})?;
+        let n_seeds = self.cfg.seeds.len();
+        let (mut sums, mut counts, mut collisions) =
+            (vec![0.0f64; n_seeds], vec![0usize; n_seeds], vec![0u32; n_seeds]);
+        let mut worst = f32::INFINITY;
+        let mut decisions = 0;
+        for (m, &k) in episodes.iter().zip(&seed_of) {
+            for a in &m.agents {
+                sums[k] += a.score as f64;
+                counts[k] += 1;
+                worst = worst.min(a.score);
+            }
+            collisions[k] += m.segment.collisions;
+            decisions += m.segment.agent_decisions;
+        }
+        let means: Vec<f32> = sums.iter().zip(&counts).map(|(s, &c)| (s / c.max(1) as f64) as f32).collect();
+        let passed = means.iter().zip(&collisions).all(|(&m, &c)| c == 0 && m >= self.cfg.pass_score);
+        Ok(RoundResult {
+            mean_score: means.iter().sum::<f32>() / n_seeds as f32,
+            worst_score: worst,
+            collisions: collisions.iter().sum(),
+            passed,
+            decisions,
+        })
+    }
+
+    /// The heterogeneity and free-road checks (ROAD.md, "Discriminates").
+    pub fn discrimination(&self, policy: &PolicySet) -> Result<Discrimination> {
+        let seed = self.cfg.seeds[0];
+        let decision_s = self.segment.road.decision_interval_s;
+        // Heterogeneity: followers' ER while a leader is ahead.
+        let het = Scenario::Heterogeneity.config(&self.segment, HETEROGENEITY_RISK.len());
+        let mut risks: Vec<Vec<f32>> = vec![Vec::new(); het.traffic.vehicles];
+        let mut segs = vec![Segment::new(het, seed)?];
+        // Free road: one agent per desired speed.
+        let factors = &self.cfg.free_road_factors;
+        for &f in factors {
+            let c = free_road(&self.segment, f, self.cfg.free_road_risk, self.cfg.free_road_initial_speed);
+            segs.push(Segment::new(c, seed)?);
+        }
+        let mut speeds: Vec<Vec<f32>> = vec![Vec::new(); factors.len()];
+        let offsets = vec![0u32; segs.len()];
+        rollout(&mut segs, &offsets, policy, |s, seg| {
+            for v in seg.vehicles() {
+                if s == 0 {
+                    if let Some(er) = v.evaluated_risk {
+                        risks[v.agent as usize].push(er);
+                    }
+                } else {
+                    speeds[s - 1].push(v.speed);
+                }
+            }
+        })?;
+        let window = self.cfg.risk_window_decisions;
+        let follower_risk_threshold: Vec<f32> = HETEROGENEITY_RISK[1..].iter().map(|&d| d as f32).collect();
+        let follower_mean_risk: Vec<Option<f32>> = risks[1..]
+            .iter()
+            .map(|r| {
+                let tail = &r[r.len().saturating_sub(window)..];
+                (!tail.is_empty()).then(|| tail.iter().sum::<f32>() / tail.len() as f32)
+            })
+            .collect();
+        let in_band = follower_mean_risk
+            .iter()
+            .zip(&follower_risk_threshold)
+            .all(|(r, &d)| r.is_some_and(|r| r >= d - self.cfg.risk_band_below && r <= d + self.cfg.risk_band_above));
+        let ordered =
+            follower_mean_risk.windows(2).zip(follower_risk_threshold.windows(2)).all(|(r, d)| match (r[0], r[1]) {
+                (Some(a), Some(b)) => (a - b) * (d[0] - d[1]) > 0.0,
+                _ => false,
+            });
+        let settle = (self.cfg.settle_s / decision_s).round().max(1.0) as usize;
+        let limit = self.segment.road.speed_limit;
+        let free_road_desired: Vec<f32> = factors.iter().map(|&f| (f * limit as f64) as f32).collect();
+        let free_road_speed: Vec<Option<f32>> = speeds
+            .iter()
+            .map(|v| {
+                let tail = &v[v.len().saturating_sub(settle)..];
+                (v.len() >= settle).then(|| tail.iter().sum::<f32>() / tail.len() as f32)
+            })
+            .collect();
+        let slope = regression_slope(&free_road_desired, &free_road_speed);
+        let slope_ok = slope.is_some_and(|s| s >= self.cfg.slope_min && s <= self.cfg.slope_max);
+        Ok(Discrimination {
+            follower_risk_threshold,
+            follower_mean_risk,
+            in_band,
+            ordered,
+            free_road_desired,
+            free_road_speed,
+            slope,
+            passed: in_band && ordered && slope_ok,
+        })
+    }
+}
+
+/// Least-squares slope of `y` on `x`; `None` if a `y` is missing or `x` has no spread.
+pub fn regression_slope(x: &[f32], y: &[Option<f32>]) -> Option<f32> {
+    let ys: Vec<f32> = y.iter().copied().collect::<Option<_>>()?;
+    let n = x.len() as f64;
+    let mx = x.iter().map(|&v| v as f64).sum::<f64>() / n;
+    let my = ys.iter().map(|&v| v as f64).sum::<f64>() / n;
+    let sxx: f64 = x.iter().map(|&v| (v as f64 - mx).powi(2)).sum();
+    let sxy: f64 = x.iter().zip(&ys).map(|(&a, &b)| (a as f64 - mx) * (b as f64 - my)).sum();
+    (sxx > 0.0).then(|| (sxy / sxx) as f32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn slope_by_hand() {
+        let x = [1.0, 2.0, 3.0];
+        assert_eq!(regression_slope(&x, &[Some(2.0), Some(4.0), Some(6.0)]), Some(2.0));
+        assert_eq!(regression_slope(&x, &[Some(1.0), None, Some(3.0)]), None);
+        assert_eq!(regression_slope(&[1.0, 1.0], &[Some(1.0), Some(2.0)]), None);
+    }
+}

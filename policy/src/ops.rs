@@ -1,0 +1,233 @@
+//! Fused CPU ops with their own backward passes, for the two categorical reductions of D4PG:
+//! the critic's expected value `Q = Σ softmax(l)·z` and the cross-entropy `−Σ m·log_softmax(l)`.
+//!
+//! Each replaces a chain of softmax, product and sum tensors (and their backward graph) with one op;
+//! candle's own `softmax_last_dim` has no backward pass, so it cannot carry the actor's gradient.
+
+use crate::error::Result;
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Shape, Tensor};
+
+fn f32s<'a>(s: &'a CpuStorage, l: &Layout, op: &str) -> candle_core::Result<&'a [f32]> {
+    match (s, l.contiguous_offsets()) {
+        (CpuStorage::F32(v), Some((a, b))) => Ok(&v[a..b]),
+        _ => candle_core::bail!("{op}: expects contiguous f32 tensors"),
+    }
+}
+
+fn rows(l: &Layout, n: usize, op: &str) -> candle_core::Result<usize> {
+    match l.dims() {
+        [b, k] if *k == n => Ok(*b),
+        d => candle_core::bail!("{op}: expects [batch, {n}], got {d:?}"),
+    }
+}
+
+/// Softmax of one row into `out`; returns log Σ exp.
+fn softmax_row(l: &[f32], out: &mut [f32]) -> f32 {
+    let max = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let mut sum = 0.0;
+    for (o, &x) in out.iter_mut().zip(l) {
+        *o = (x - max).exp();
+        sum += *o;
+    }
+    let inv = 1.0 / sum;
+    for o in out.iter_mut() {
+        *o *= inv;
+    }
+    max + sum.ln()
+}
+
+/// `q_b = Σ_j softmax(l_b)_j · z_j`.
+struct Expectation {
+    atoms: Vec<f32>,
+}
+
+impl CustomOp1 for Expectation {
+    fn name(&self) -> &'static str {
+        "categorical-expectation"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let n = self.atoms.len();
+        let b = rows(l, n, self.name())?;
+        let logits = f32s(s, l, self.name())?;
+        let mut p = vec![0.0; n];
+        let q: Vec<f32> = logits
+            .chunks_exact(n)
+            .map(|row| {
+                softmax_row(row, &mut p);
+                p.iter().zip(&self.atoms).map(|(a, z)| a * z).sum()
+            })
+            .collect();
+        Ok((CpuStorage::F32(q), Shape::from(b)))
+    }
+
+    fn bwd(&self, arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        // ∂q/∂l_j = p_j (z_j − q)
+        let op = ExpectationGrad { atoms: self.atoms.clone() };
+        Ok(Some(arg.contiguous()?.apply_op3_no_bwd(&res.contiguous()?, &grad_res.contiguous()?, &op)?))
+    }
+}
+
+struct ExpectationGrad {
+    atoms: Vec<f32>,
+}
+
+impl CustomOp3 for ExpectationGrad {
+    fn name(&self) -> &'static str {
+        "categorical-expectation-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let n = self.atoms.len();
+        let b = rows(l1, n, self.name())?;
+        let (logits, q, g) = (f32s(s1, l1, self.name())?, f32s(s2, l2, self.name())?, f32s(s3, l3, self.name())?);
+        let mut out = vec![0.0; b * n];
+        for (r, (row, o)) in logits.chunks_exact(n).zip(out.chunks_exact_mut(n)).enumerate() {
+            softmax_row(row, o);
+            for (oj, z) in o.iter_mut().zip(&self.atoms) {
+                *oj *= g[r] * (z - q[r]);
+            }
+        }
+        Ok((CpuStorage::F32(out), Shape::from((b, n))))
+    }
+}
+
+/// `loss_b = −Σ_j m_bj · log_softmax(l_b)_j`; no gradient to the target `m`.
+struct CrossEntropy;
+
+impl CustomOp2 for CrossEntropy {
+    fn name(&self) -> &'static str {
+        "softmax-cross-entropy"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let n = *l1.dims().last().unwrap_or(&0);
+        let b = rows(l1, n, self.name())?;
+        if l2.dims() != l1.dims() {
+            candle_core::bail!("{}: target {:?} vs logits {:?}", self.name(), l2.dims(), l1.dims());
+        }
+        let (logits, target) = (f32s(s1, l1, self.name())?, f32s(s2, l2, self.name())?);
+        let loss: Vec<f32> = logits
+            .chunks_exact(n)
+            .zip(target.chunks_exact(n))
+            .map(|(l, m)| {
+                let max = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let lse = max + l.iter().map(|x| (x - max).exp()).sum::<f32>().ln();
+                l.iter().zip(m).map(|(x, mj)| mj * (lse - x)).sum()
+            })
+            .collect();
+        Ok((CpuStorage::F32(loss), Shape::from(b)))
+    }
+
+    fn bwd(
+        &self,
+        logits: &Tensor,
+        target: &Tensor,
+        _res: &Tensor,
+        grad_res: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        // ∂loss/∂l_j = softmax(l)_j · Σm − m_j
+        let g =
+            logits.contiguous()?.apply_op3_no_bwd(&target.contiguous()?, &grad_res.contiguous()?, &CrossEntropyGrad)?;
+        Ok((Some(g), None))
+    }
+}
+
+struct CrossEntropyGrad;
+
+impl CustomOp3 for CrossEntropyGrad {
+    fn name(&self) -> &'static str {
+        "softmax-cross-entropy-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let n = *l1.dims().last().unwrap_or(&0);
+        let b = rows(l1, n, self.name())?;
+        let (logits, target, g) = (f32s(s1, l1, self.name())?, f32s(s2, l2, self.name())?, f32s(s3, l3, self.name())?);
+        let mut out = vec![0.0; b * n];
+        for (r, ((l, m), o)) in
+            logits.chunks_exact(n).zip(target.chunks_exact(n)).zip(out.chunks_exact_mut(n)).enumerate()
+        {
+            softmax_row(l, o);
+            let mass: f32 = m.iter().sum();
+            for (oj, mj) in o.iter_mut().zip(m) {
+                *oj = g[r] * (*oj * mass - mj);
+            }
+        }
+        Ok((CpuStorage::F32(out), Shape::from((b, n))))
+    }
+}
+
+/// logits: `[batch, atoms]` → `Σ_j softmax(logits)_j · atoms_j`, `[batch]`, differentiable in `logits`.
+pub fn expectation(logits: &Tensor, atoms: &[f32]) -> Result<Tensor> {
+    Ok(logits.contiguous()?.apply_op1(Expectation { atoms: atoms.to_vec() })?)
+}
+
+/// logits, target: `[batch, atoms]` → `−Σ_j target_j · log_softmax(logits)_j`, `[batch]`,
+/// differentiable in `logits` only.
+pub fn cross_entropy(logits: &Tensor, target: &Tensor) -> Result<Tensor> {
+    Ok(logits.contiguous()?.apply_op2(&target.detach().contiguous()?, CrossEntropy)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{D, Device, Var};
+    use candle_nn::ops::{log_softmax, softmax};
+
+    fn close(a: &Tensor, b: &Tensor) -> bool {
+        let d: f32 = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar().unwrap();
+        d < 1e-5
+    }
+
+    #[test]
+    fn match_the_composite_ops_in_value_and_gradient() {
+        let dev = Device::Cpu;
+        let atoms: Vec<f32> = (0..7).map(|i| -3.0 + i as f32).collect();
+        let z = Tensor::new(atoms.as_slice(), &dev).unwrap();
+        let l = Var::from_tensor(&(Tensor::randn(0f32, 2.0, (5, 7), &dev).unwrap())).unwrap();
+        let m = softmax(&Tensor::randn(0f32, 1.0, (5, 7), &dev).unwrap(), D::Minus1).unwrap();
+        let w = Tensor::new(&[1.0f32, -2.0, 0.5, 3.0, 0.1], &dev).unwrap();
+
+        let q = expectation(l.as_tensor(), &atoms).unwrap();
+        let q_ref = softmax(l.as_tensor(), D::Minus1).unwrap().broadcast_mul(&z).unwrap().sum(D::Minus1).unwrap();
+        assert!(close(&q, &q_ref));
+        let g = (&q * &w).unwrap().sum_all().unwrap().backward().unwrap();
+        let g_ref = (&q_ref * &w).unwrap().sum_all().unwrap().backward().unwrap();
+        assert!(close(g.get(l.as_tensor()).unwrap(), g_ref.get(l.as_tensor()).unwrap()));
+
+        let ce = cross_entropy(l.as_tensor(), &m).unwrap();
+        let ce_ref = (m.clone() * log_softmax(l.as_tensor(), D::Minus1).unwrap())
+            .unwrap()
+            .sum(D::Minus1)
+            .unwrap()
+            .neg()
+            .unwrap();
+        assert!(close(&ce, &ce_ref));
+        let g = (&ce * &w).unwrap().sum_all().unwrap().backward().unwrap();
+        let g_ref = (&ce_ref * &w).unwrap().sum_all().unwrap().backward().unwrap();
+        assert!(close(g.get(l.as_tensor()).unwrap(), g_ref.get(l.as_tensor()).unwrap()));
+    }
+}

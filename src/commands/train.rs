@@ -1,0 +1,143 @@
+//! `genepi train`: trains the shared policy (or the per-agent baseline) in one process and writes a run
+//! folder.
+
+use crate::config::Config;
+use crate::run::fresh_run_dir;
+use crate::train::{Progress, train};
+use anyhow::Result;
+use genepi_policy::Sharing;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Flags of `genepi train` (each overrides the TOML config).
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct TrainArgs {
+    /// Learning agents (default 10).
+    #[arg(long)]
+    pub agents: Option<usize>,
+    /// `shared` (GENEPI, default) or `individual` (one policy per agent).
+    #[arg(long)]
+    pub sharing: Option<Sharing>,
+    /// Seed of every draw (default 1).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Wall-clock limit in minutes (default 10).
+    #[arg(long)]
+    pub max_minutes: Option<f64>,
+    /// Seconds between evaluation rounds (default 5).
+    #[arg(long)]
+    pub eval_every_s: Option<f64>,
+    /// Run folder (default: a fresh folder under runs/).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// TOML config for everything else.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Keep training past convergence until the policy discriminates motivations (ROAD.md).
+    #[arg(long)]
+    pub stop_on_discrimination: bool,
+    /// Keep training until the time limit.
+    #[arg(long, conflicts_with = "stop_on_discrimination")]
+    pub no_stop: bool,
+    /// No progress bar (log lines instead).
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl TrainArgs {
+    /// The config file with these flags applied.
+    pub fn resolve(&self) -> Result<Config> {
+        let mut cfg = Config::load_or_default(self.config.as_deref())?;
+        let r = &mut cfg.run;
+        if let Some(a) = self.agents {
+            r.agents = a;
+        }
+        if let Some(s) = self.sharing {
+            r.sharing = s;
+        }
+        if let Some(s) = self.seed {
+            r.seed = s;
+        }
+        if let Some(m) = self.max_minutes {
+            r.max_minutes = m;
+        }
+        if self.stop_on_discrimination {
+            r.stop_on_discrimination = true;
+        }
+        if self.no_stop {
+            r.stop_on_convergence = false;
+            r.stop_on_discrimination = false;
+        }
+        if let Some(e) = self.eval_every_s {
+            cfg.eval.every_s = e;
+        }
+        cfg.validate_training()?;
+        Ok(cfg)
+    }
+}
+
+fn describe(p: &Progress, last: &mut (f64, u64, u64)) -> String {
+    let dt = (p.elapsed_s - last.0).max(1e-3);
+    let sps = (p.learner_steps - last.1) as f64 / dt;
+    let dps = (p.decisions - last.2) as f64 / dt;
+    *last = (p.elapsed_s, p.learner_steps, p.decisions);
+    let eval = match &p.latest {
+        Some(e) => {
+            let d = match &e.discrimination {
+                Some(d) => format!(" slope {}", d.slope.map_or("-".into(), |s| format!("{s:.2}"))),
+                None => String::new(),
+            };
+            format!(
+                "eval@{}: mean {:.3} worst {:.3} coll {}{}{}",
+                e.learner_step,
+                e.round.mean_score,
+                e.round.worst_score,
+                e.round.collisions,
+                if e.round.passed { " PASS" } else { "" },
+                d
+            )
+        }
+        None => "eval: -".into(),
+    };
+    format!("step {} ({sps:.0}/s) | {:.0} decisions/s | replay {} | {eval}", p.learner_steps, dps, p.replay_size)
+}
+
+/// Runs `genepi train`.
+pub fn run(args: &TrainArgs) -> Result<()> {
+    let cfg = args.resolve()?;
+    let out = args.out.clone().unwrap_or_else(|| fresh_run_dir(std::path::Path::new("runs"), &cfg));
+    tracing::info!(agents = cfg.run.agents, sharing = %cfg.run.sharing, seed = cfg.run.seed, out = %out.display(), "training");
+    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
+    bar.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}").expect("a valid template"));
+    bar.enable_steady_tick(Duration::from_millis(200));
+    let mut last = (0.0, 0, 0);
+    let mut last_log = 0.0;
+    let quiet = args.quiet || bar.is_hidden();
+    let summary = train(&cfg, &out, |p| {
+        if p.elapsed_s - last.0 >= 1.0 || last.0 == 0.0 {
+            let msg = describe(p, &mut last);
+            if quiet && p.elapsed_s - last_log >= 10.0 {
+                tracing::info!("{msg}");
+                last_log = p.elapsed_s;
+            }
+            bar.set_message(msg);
+        }
+    })?;
+    bar.finish_and_clear();
+    let opt = |x: Option<f64>| x.map_or("not reached".into(), |v| format!("{v:.1} s"));
+    let steps = |x: Option<u64>| x.map_or(String::new(), |v| format!(" ({v} learner steps)"));
+    println!("run folder: {}", out.display());
+    println!("stopped by: {}", summary.stopped_by);
+    println!("convergence: {}{}", opt(summary.time_to_convergence_s), steps(summary.steps_to_convergence));
+    println!("discrimination: {}{}", opt(summary.time_to_discrimination_s), steps(summary.steps_to_discrimination));
+    println!(
+        "learner steps {}, agent decisions {}, {:.1} s; last round: mean {:.3}, worst {:.3}",
+        summary.learner_steps,
+        summary.decisions,
+        summary.wall_time_s,
+        summary.last_mean_score.unwrap_or(f32::NAN),
+        summary.last_worst_score.unwrap_or(f32::NAN)
+    );
+    Ok(())
+}

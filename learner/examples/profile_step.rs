@@ -24,7 +24,8 @@ fn main() {
         })
         .unwrap();
     }
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let threads = std::env::var("RAYON_NUM_THREADS").ok().and_then(|s| s.parse().ok()).unwrap_or(1);
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
     let mut learner = Learner::new(LearnerConfig::default(), NetworkConfig::default(), Sharing::Shared, 10, 1).unwrap();
     let start = std::time::Instant::now();
     pool.install(|| {

@@ -6,14 +6,16 @@
 
 use crate::config::NetworkConfig;
 use crate::error::Result;
+use crate::ops::{Activation, bias_act};
 use crate::params::Params;
 use candle_core::{Device, Tensor};
 use rand_chacha::ChaCha8Rng;
 
-/// `y = x·Wᵀ + b`.
+/// `y = x·W + b`.
 #[derive(Debug, Clone)]
 pub struct Linear {
-    /// `[out, in]`.
+    /// `[in, out]`: stored transposed relative to PyTorch, so that neither the forward pass nor the
+    /// backward pass needs a transpose node (and its gradient accumulation).
     pub weight: Tensor,
     /// `[out]`.
     pub bias: Tensor,
@@ -22,7 +24,12 @@ pub struct Linear {
 impl Linear {
     /// x: `[batch, in]` → `[batch, out]`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(x.matmul(&self.weight.t()?)?.broadcast_add(&self.bias)?)
+        self.forward_act(x, Activation::Linear)
+    }
+
+    /// x: `[batch, in]` → `act(x·W + b)`, `[batch, out]`, the bias and activation fused into one op.
+    pub fn forward_act(&self, x: &Tensor, act: Activation) -> Result<Tensor> {
+        bias_act(&x.matmul(&self.weight)?, &self.bias, act)
     }
 
     fn detached(&self) -> Self {
@@ -53,7 +60,7 @@ impl DenseNet {
     ) -> Result<Self> {
         let mut linear = |name: String, fan_in: usize, fan_out: usize, bound: Option<f32>| -> Result<Linear> {
             let b = bound.unwrap_or(1.0 / (fan_in as f32).sqrt());
-            let weight = params.add_uniform(&format!("{name}.weight"), &[fan_out, fan_in], b, rng)?;
+            let weight = params.add_uniform(&format!("{name}.weight"), &[fan_in, fan_out], b, rng)?;
             let bias = params.add_uniform(&format!("{name}.bias"), &[fan_out], b, rng)?;
             Ok(Linear { weight: weight.as_tensor().clone(), bias: bias.as_tensor().clone() })
         };
@@ -85,9 +92,9 @@ impl DenseNet {
 
     /// x: `[batch, in]` → `[batch, out]` (no output activation).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let mut h = self.hidden[0].forward(x)?.relu()?;
+        let mut h = self.hidden[0].forward_act(x, Activation::Relu)?;
         for layer in &self.hidden[1..] {
-            h = layer.forward(&Tensor::cat(&[&h, x], 1)?)?.relu()?;
+            h = layer.forward_act(&Tensor::cat(&[&h, x], 1)?, Activation::Relu)?;
         }
         self.out.forward(&h)
     }

@@ -231,3 +231,145 @@ mod tests {
         assert!(close(g.get(l.as_tensor()).unwrap(), g_ref.get(l.as_tensor()).unwrap()));
     }
 }
+
+/// An activation fused into [`bias_act`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Activation {
+    /// `max(x, 0)`.
+    Relu,
+    /// Identity.
+    Linear,
+}
+
+/// `y = act(x + b)` row by row.
+struct BiasAct(Activation);
+
+impl CustomOp2 for BiasAct {
+    fn name(&self) -> &'static str {
+        "bias-act"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let n = l2.shape().elem_count();
+        let b = rows(l1, n, self.name())?;
+        let (x, bias) = (f32s(s1, l1, self.name())?, f32s(s2, l2, self.name())?);
+        let mut y = vec![0.0f32; b * n];
+        let relu = self.0 == Activation::Relu;
+        for (yr, xr) in y.chunks_exact_mut(n).zip(x.chunks_exact(n)) {
+            for ((yj, &xj), &bj) in yr.iter_mut().zip(xr).zip(bias) {
+                let v = xj + bj;
+                *yj = if relu { v.max(0.0) } else { v };
+            }
+        }
+        Ok((CpuStorage::F32(y), Shape::from((b, n))))
+    }
+
+    fn bwd(
+        &self,
+        _x: &Tensor,
+        _b: &Tensor,
+        res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        let gx = match self.0 {
+            Activation::Linear => grad.contiguous()?,
+            Activation::Relu => res.contiguous()?.apply_op2_no_bwd(&grad.contiguous()?, &ReluGrad)?,
+        };
+        // candle's sum over dim 0 walks the rows with a stride; a row-wise accumulation is ~10× faster.
+        let gb = gx.apply_op1_no_bwd(&ColumnSum)?;
+        Ok((Some(gx), Some(gb)))
+    }
+}
+
+/// `[batch, n]` → `[n]`: Σ over rows.
+struct ColumnSum;
+
+impl CustomOp1 for ColumnSum {
+    fn name(&self) -> &'static str {
+        "column-sum"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let n = *l.dims().last().unwrap_or(&0);
+        let _ = rows(l, n, self.name())?;
+        let x = f32s(s, l, self.name())?;
+        let mut out = vec![0.0f32; n];
+        for row in x.chunks_exact(n) {
+            for (o, &v) in out.iter_mut().zip(row) {
+                *o += v;
+            }
+        }
+        Ok((CpuStorage::F32(out), Shape::from(n)))
+    }
+}
+
+/// `g · [y > 0]`.
+struct ReluGrad;
+
+impl CustomOp2 for ReluGrad {
+    fn name(&self) -> &'static str {
+        "relu-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let (y, g) = (f32s(s1, l1, self.name())?, f32s(s2, l2, self.name())?);
+        if y.len() != g.len() {
+            candle_core::bail!("relu-grad: {} outputs, {} gradients", y.len(), g.len());
+        }
+        let out: Vec<f32> = y.iter().zip(g).map(|(&y, &g)| if y > 0.0 { g } else { 0.0 }).collect();
+        Ok((CpuStorage::F32(out), l1.shape().clone()))
+    }
+}
+
+/// x: `[batch, n]`, bias: `[n]` → `act(x + bias)`, `[batch, n]`, differentiable in both (one op
+/// instead of a broadcast add and an activation, and one backward op instead of five).
+pub fn bias_act(x: &Tensor, bias: &Tensor, act: Activation) -> Result<Tensor> {
+    Ok(x.contiguous()?.apply_op2(&bias.contiguous()?, BiasAct(act))?)
+}
+
+#[cfg(test)]
+mod fused_tests {
+    use super::*;
+    use candle_core::{Device, Var};
+
+    #[test]
+    fn bias_act_matches_the_composite_ops() {
+        let dev = Device::Cpu;
+        let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (6, 5), &dev).unwrap()).unwrap();
+        let b = Var::from_tensor(&Tensor::randn(0f32, 1.0, 5, &dev).unwrap()).unwrap();
+        let w = Tensor::randn(0f32, 1.0, (6, 5), &dev).unwrap();
+        for (act, reference) in [
+            (Activation::Relu, x.as_tensor().broadcast_add(b.as_tensor()).unwrap().relu().unwrap()),
+            (Activation::Linear, x.as_tensor().broadcast_add(b.as_tensor()).unwrap()),
+        ] {
+            let y = bias_act(x.as_tensor(), b.as_tensor(), act).unwrap();
+            let d: f32 = (&y - &reference).unwrap().abs().unwrap().max_all().unwrap().to_scalar().unwrap();
+            assert!(d < 1e-6);
+            let g = (&y * &w).unwrap().sum_all().unwrap().backward().unwrap();
+            let r = (&reference * &w).unwrap().sum_all().unwrap().backward().unwrap();
+            for v in [&x, &b] {
+                let d: f32 = (g.get(v.as_tensor()).unwrap() - r.get(v.as_tensor()).unwrap())
+                    .unwrap()
+                    .abs()
+                    .unwrap()
+                    .max_all()
+                    .unwrap()
+                    .to_scalar()
+                    .unwrap();
+                assert!(d < 1e-5, "{act:?}");
+            }
+        }
+    }
+}

@@ -231,32 +231,3 @@ impl Learner {
         })
     }
 }
-
-#[cfg(test)]
-mod probe {
-    use super::*;
-    use candle_core::Tensor;
-
-    #[test]
-    fn actor_gradient_reaches_the_actor() {
-        let dev = Device::Cpu;
-        let net = NetworkConfig::default();
-        let p = Policy::init(&net, 1, &dev).unwrap();
-        let o = Tensor::rand(0f32, 1.5, (8, 11), &dev).unwrap();
-        let (a, _pre) = p.actor.forward(&o).unwrap();
-        let support = Support::new(&net, &dev).unwrap();
-        let q = support.expectation(&p.critic.detached().logits(&o, &a).unwrap()).unwrap();
-        let loss = q.mean_all().unwrap().neg().unwrap();
-        let grads = loss.backward().unwrap();
-        let mut found = 0;
-        for (name, v) in p.params.with_prefix("actor.") {
-            let g = grads.get(v.as_tensor());
-            eprintln!("{name}: {:?}", g.map(|g| g.sqr().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap()));
-            found += g.is_some() as usize;
-        }
-        for (name, v) in p.params.with_prefix("critic.") {
-            assert!(grads.get(v.as_tensor()).is_none(), "{name} got a gradient");
-        }
-        assert!(found > 0);
-    }
-}

@@ -20,3 +20,6 @@ pub mod projection;
 pub use config::LearnerConfig;
 pub use error::{Error, Result};
 pub use learner::{Learner, PolicyState, StepMetrics};
+
+#[cfg(test)]
+mod tests;

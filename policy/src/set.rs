@@ -121,8 +121,22 @@ impl Policy {
     }
 }
 
-/// Metadata keys of a policy file.
+/// The format tag of a policy file.
 const FORMAT: &str = "genepi.policy.v1";
+/// The one safetensors metadata key of a policy file; its value is a JSON [`Header`].
+const META_KEY: &str = "genepi";
+
+/// What a policy file says about its tensors.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Header {
+    format: String,
+    version: u64,
+    learner_step: u64,
+    sharing: Sharing,
+    agents: usize,
+    policies: usize,
+    network: NetworkConfig,
+}
 
 /// The actor networks of a run and which agent each drives, at one version.
 #[derive(Debug, Clone)]
@@ -261,37 +275,37 @@ impl PolicySet {
                 tensors.insert(format!("policy.{k}.{name}"), var.as_tensor().clone());
             }
         }
+        let header = Header {
+            format: FORMAT.to_owned(),
+            version: self.version,
+            learner_step: self.learner_step,
+            sharing: self.sharing,
+            agents: self.agents,
+            policies: self.actors.len(),
+            network: self.cfg.clone(),
+        };
+        // One metadata entry: safetensors keeps metadata in a hash map, whose order would make the
+        // bytes differ from run to run.
         let mut meta = BTreeMap::new();
-        meta.insert("format".to_owned(), FORMAT.to_owned());
-        meta.insert("version".to_owned(), self.version.to_string());
-        meta.insert("learner_step".to_owned(), self.learner_step.to_string());
-        meta.insert("sharing".to_owned(), self.sharing.name().to_owned());
-        meta.insert("agents".to_owned(), self.agents.to_string());
-        meta.insert("policies".to_owned(), self.actors.len().to_string());
-        meta.insert("network".to_owned(), serde_json::to_string(&self.cfg).map_err(|e| Error::Weights(e.to_string()))?);
+        meta.insert(META_KEY.to_owned(), serde_json::to_string(&header).map_err(|e| Error::Weights(e.to_string()))?);
         to_safetensors(&tensors, &meta)
     }
 
     /// Reads a set written by [`PolicySet::to_bytes`], checking its format and every tensor's shape.
     pub fn from_bytes(bytes: &[u8], device: &Device) -> Result<Self> {
         let (tensors, meta) = from_safetensors(bytes, device)?;
-        let get = |k: &str| meta.get(k).ok_or_else(|| Error::Mismatch(format!("metadata has no {k:?}")));
-        if get("format")? != FORMAT {
-            return Err(Error::Mismatch(format!("format {:?}, expected {FORMAT:?}", get("format")?)));
+        let json = meta.get(META_KEY).ok_or_else(|| Error::Mismatch(format!("metadata has no {META_KEY:?} entry")))?;
+        let h: Header = serde_json::from_str(json).map_err(|e| Error::Mismatch(format!("bad metadata: {e}")))?;
+        if h.format != FORMAT {
+            return Err(Error::Mismatch(format!("format {:?}, expected {FORMAT:?}", h.format)));
         }
-        let parse = |k: &str| -> Result<u64> {
-            get(k)?.parse().map_err(|_| Error::Mismatch(format!("metadata {k:?} is not a number")))
-        };
-        let cfg: NetworkConfig = serde_json::from_str(get("network")?).map_err(|e| Error::Mismatch(e.to_string()))?;
-        let sharing: Sharing = get("sharing")?.parse()?;
-        let agents = parse("agents")? as usize;
-        let mut set = Self::init(&cfg, sharing, agents, 0, device)?;
-        if parse("policies")? as usize != set.len() {
-            return Err(Error::Mismatch(format!("{} policies for {agents} {sharing} agents", get("policies")?)));
+        let mut set = Self::init(&h.network, h.sharing, h.agents, 0, device)?;
+        if h.policies != set.len() {
+            return Err(Error::Mismatch(format!("{} policies for {} {} agents", h.policies, h.agents, h.sharing)));
         }
         set.load_tensors(&tensors)?;
-        set.version = parse("version")?;
-        set.learner_step = parse("learner_step")?;
+        set.version = h.version;
+        set.learner_step = h.learner_step;
         Ok(set)
     }
 
@@ -318,5 +332,72 @@ impl PolicySet {
             return Err(Error::Mismatch(format!("{} tensors belong to no policy", tensors.len() - expected)));
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn actions_stay_in_the_unit_interval_even_for_wild_inputs() {
+        let dev = Device::Cpu;
+        let mut cfg = NetworkConfig::default();
+        cfg.actor_output_init = 1.0; // a large output layer, so that tanh saturates
+        let set = PolicySet::init(&cfg, Sharing::Shared, 4, 3, &dev).unwrap();
+        let obs: Vec<f32> = (0..4 * 11).map(|i| if i % 2 == 0 { 1e4 } else { -1e4 }).collect();
+        let mut u = vec![0.0; 4];
+        set.act(&obs, &[0, 1, 2, 3], &mut u).unwrap();
+        assert!(u.iter().all(|x| x.is_finite() && (-1.0..=1.0).contains(x)), "{u:?}");
+    }
+
+    #[test]
+    fn save_load_round_trip_gives_identical_actions() {
+        let dev = Device::Cpu;
+        let cfg = NetworkConfig::default();
+        for sharing in [Sharing::Shared, Sharing::Individual] {
+            let mut set = PolicySet::init(&cfg, sharing, 3, 11, &dev).unwrap();
+            set.version = 42;
+            set.learner_step = 4200;
+            let bytes = set.to_bytes().unwrap();
+            let back = PolicySet::from_bytes(&bytes, &dev).unwrap();
+            assert_eq!((back.version, back.learner_step, back.sharing(), back.agents()), (42, 4200, sharing, 3));
+            let obs: Vec<f32> = (0..3 * 11).map(|i| (i as f32 * 0.37).sin()).collect();
+            let (mut a, mut b) = (vec![0.0; 3], vec![0.0; 3]);
+            set.act(&obs, &[0, 1, 2], &mut a).unwrap();
+            back.act(&obs, &[0, 1, 2], &mut b).unwrap();
+            assert_eq!(a, b, "{sharing}");
+        }
+    }
+
+    #[test]
+    fn initialisation_is_deterministic_from_the_seed() {
+        let dev = Device::Cpu;
+        let cfg = NetworkConfig::default();
+        let bytes = |seed| PolicySet::init(&cfg, Sharing::Shared, 1, seed, &dev).unwrap().to_bytes().unwrap();
+        assert_eq!(bytes(5), bytes(5));
+        assert_ne!(bytes(5), bytes(6));
+        // Individual policies differ from each other.
+        let set = PolicySet::init(&cfg, Sharing::Individual, 2, 5, &dev).unwrap();
+        let obs = vec![0.5f32; 2 * 11];
+        let mut u = vec![0.0; 2];
+        set.act(&obs, &[0, 1], &mut u).unwrap();
+        assert_ne!(u[0], u[1]);
+    }
+
+    #[test]
+    fn mismatched_weights_are_refused() {
+        let dev = Device::Cpu;
+        let set = PolicySet::init(&NetworkConfig::default(), Sharing::Shared, 2, 1, &dev).unwrap();
+        let bytes = set.to_bytes().unwrap();
+        assert!(PolicySet::from_bytes(&bytes[..bytes.len() / 2], &dev).is_err(), "truncated");
+        assert!(PolicySet::from_bytes(b"not safetensors", &dev).is_err());
+        let small =
+            PolicySet::init(&NetworkConfig { hidden: 8, ..Default::default() }, Sharing::Shared, 2, 1, &dev).unwrap();
+        let mut target = set.clone();
+        assert!(target.update_from_bytes(&small.to_bytes().unwrap()).is_err(), "other shapes");
+        let mut out = vec![0.0; 1];
+        assert!(set.act(&[0.0; 11], &[5], &mut out).is_err(), "agent outside the set");
+        assert!(set.act(&[0.0; 10], &[0], &mut out).is_err(), "short observation");
     }
 }

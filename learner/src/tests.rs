@@ -1,0 +1,133 @@
+//! Behaviour of the learner step on fixed batches.
+
+use crate::{Learner, LearnerConfig};
+use genepi_policy::{NetworkConfig, Sharing};
+use genepi_proto::Transitions;
+use genepi_proto::transitions::TransitionRef;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// A batch whose one-step reward peaks at action 0.5: `r = 1 − |u − 0.5|`, terminal.
+fn batch(n: usize, seed: u64) -> Transitions {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut t = Transitions::with_capacity(11, 1, n);
+    for _ in 0..n {
+        let o: Vec<f32> = (0..11).map(|_| rng.random_range(0.0..1.5)).collect();
+        let u: f32 = rng.random_range(-1.0..1.0);
+        t.push(TransitionRef {
+            observation: &o,
+            action: &[u],
+            reward: 1.0 - (u - 0.5).abs(),
+            discount: 0.0,
+            next_observation: &o,
+            agent_id: 0,
+            policy_version: 0,
+        })
+        .unwrap();
+    }
+    t
+}
+
+fn learner(cfg: LearnerConfig) -> Learner {
+    Learner::new(cfg, NetworkConfig::default(), Sharing::Shared, 1, 3).unwrap()
+}
+
+fn flat(l: &Learner, prefix: &str, target: bool) -> Vec<f32> {
+    let p = &l.policies()[0];
+    let params = if target { &p.target.params } else { &p.online.params };
+    params
+        .with_prefix(prefix)
+        .flat_map(|(_, v)| v.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap())
+        .collect()
+}
+
+#[test]
+fn critic_and_actor_losses_fall_on_a_fixed_batch() {
+    let b = batch(64, 1);
+    let mut l = learner(LearnerConfig::default());
+    let first = l.step(0, &b, None).unwrap();
+    let mut last = first.clone();
+    for _ in 0..200 {
+        last = l.step(0, &b, None).unwrap();
+    }
+    assert!(last.critic_loss < 0.5 * first.critic_loss, "critic {} → {}", first.critic_loss, last.critic_loss);
+    assert!(last.actor_loss < first.actor_loss - 0.3, "actor {} → {}", first.actor_loss, last.actor_loss);
+    // The actor moved towards the best action 0.5.
+    let set = l.policy_set().unwrap();
+    let mut u = vec![0.0; 64];
+    set.act(&b.observation, &[0; 64], &mut u).unwrap();
+    let mean = u.iter().sum::<f32>() / 64.0;
+    assert!((mean - 0.5).abs() < 0.2, "mean action {mean}");
+}
+
+#[test]
+fn clipping_bounds_the_gradient_norm() {
+    let b = batch(64, 2);
+    // Adam's first moment after one step is (1 − β1)·g, with g the clipped gradient.
+    let mut l = learner(LearnerConfig { max_grad_norm: 1e-3, ..Default::default() });
+    let m = l.step(0, &b, None).unwrap();
+    assert!(m.critic_grad_norm > 1e-2 && m.actor_grad_norm > 1e-3, "clipping must be active: {m:?}");
+    let moment_norm = |l: &Learner, critic: bool| {
+        let p = &l.policies()[0];
+        let opt = if critic { &p.critic_opt } else { &p.actor_opt };
+        opt.m.iter().flatten().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt()
+    };
+    for critic in [true, false] {
+        let clipped = moment_norm(&l, critic) / 0.1;
+        assert!((clipped - 1e-3).abs() < 1e-6, "clipped norm {clipped}");
+    }
+    // Unclipped, the moment carries the full norm.
+    let mut l = learner(LearnerConfig { max_grad_norm: 1e9, ..Default::default() });
+    let m = l.step(0, &b, None).unwrap();
+    let full = moment_norm(&l, true) / 0.1;
+    assert!((full - m.critic_grad_norm as f64).abs() < 1e-3 * full, "{full} vs {}", m.critic_grad_norm);
+}
+
+#[test]
+fn targets_change_only_at_the_copy_period() {
+    let b = batch(64, 3);
+    let mut l = learner(LearnerConfig { target_update_period: 3, ..Default::default() });
+    let initial = flat(&l, "critic.", true);
+    assert_eq!(initial, flat(&l, "critic.", false), "targets start as copies");
+    for step in 1..=7u64 {
+        let before = flat(&l, "", true);
+        l.step(0, &b, None).unwrap();
+        let after = flat(&l, "", true);
+        if step % 3 == 0 {
+            assert_ne!(before, after, "step {step} copies");
+            assert_eq!(after, flat(&l, "", false), "step {step}: target = online");
+        } else {
+            assert_eq!(before, after, "step {step} leaves the targets alone");
+        }
+    }
+}
+
+#[test]
+fn individual_sharing_goes_round_robin_over_one_policy_per_agent() {
+    let b = batch(16, 4);
+    let mut l = Learner::new(LearnerConfig::default(), NetworkConfig::default(), Sharing::Individual, 3, 1).unwrap();
+    assert_eq!(l.policies().len(), 3);
+    let mut seen = Vec::new();
+    for _ in 0..6 {
+        let k = l.next_policy();
+        seen.push(l.step(k, &b, None).unwrap().policy);
+    }
+    assert_eq!(seen, vec![0, 1, 2, 0, 1, 2]);
+    assert!(l.policies().iter().all(|p| p.steps == 2));
+    assert_eq!(l.config().learning_rate_for(Sharing::Individual), 3e-4);
+    // Different seeds per agent: the three start apart.
+    let set = l.policy_set().unwrap();
+    assert_eq!(set.len(), 3);
+    assert!(l.step(3, &b, None).is_err(), "no policy 3");
+}
+
+#[test]
+fn bad_batches_are_refused() {
+    let mut l = learner(LearnerConfig::default());
+    assert!(l.step(0, &Transitions::with_capacity(11, 1, 0), None).is_err());
+    let mut wrong = batch(4, 5);
+    wrong.observation_dim = 10;
+    assert!(l.step(0, &wrong, None).is_err());
+    assert!(l.step(0, &batch(4, 5), Some(&[1.0; 3])).is_err());
+    assert_eq!(l.steps(), 0);
+}

@@ -342,8 +342,8 @@ mod tests {
     #[test]
     fn actions_stay_in_the_unit_interval_even_for_wild_inputs() {
         let dev = Device::Cpu;
-        let mut cfg = NetworkConfig::default();
-        cfg.actor_output_init = 1.0; // a large output layer, so that tanh saturates
+        // A large output layer, so that tanh saturates.
+        let cfg = NetworkConfig { actor_output_init: 1.0, ..Default::default() };
         let set = PolicySet::init(&cfg, Sharing::Shared, 4, 3, &dev).unwrap();
         let obs: Vec<f32> = (0..4 * 11).map(|i| if i % 2 == 0 { 1e4 } else { -1e4 }).collect();
         let mut u = vec![0.0; 4];

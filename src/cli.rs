@@ -22,6 +22,8 @@ pub enum Command {
     Train(commands::train::TrainArgs),
     /// Drive one episode of a scenario with IDM drivers and print its metrics.
     Sim(commands::sim::SimArgs),
+    /// Measure the figures of BENCHMARKS.md.
+    Bench(commands::bench::BenchArgs),
 }
 
 impl Cli {
@@ -30,6 +32,7 @@ impl Cli {
         match self.command {
             Command::Train(a) => commands::train::run(&a),
             Command::Sim(a) => commands::sim::run(&a),
+            Command::Bench(a) => commands::bench::run(&a),
         }
     }
 }

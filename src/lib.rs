@@ -12,5 +12,6 @@ pub mod commands;
 pub mod config;
 pub mod plot;
 pub mod run;
+pub mod shutdown;
 pub mod table;
 pub mod train;

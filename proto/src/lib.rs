@@ -8,8 +8,10 @@
 //! - [`pb`]: the generated messages, clients and servers.
 //! - [`transitions`]: [`Transitions`], the columnar domain batch, and its checked conversions to and
 //!   from [`pb::TransitionBatch`].
+//! - [`grpc`]: message limits, reflection and health shared by every server.
 //! - [`FILE_DESCRIPTOR_SET`]: the encoded descriptors, for server reflection.
 
+pub mod grpc;
 pub mod transitions;
 
 pub use transitions::{Transitions, WireError};

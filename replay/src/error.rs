@@ -40,6 +40,9 @@ pub enum Error {
         /// Items asked for.
         wanted: usize,
     },
+    /// No replay shard could be reached.
+    #[error("replay unavailable: {0}")]
+    Unavailable(String),
     /// The table was closed while the call waited.
     #[error("table {0:?} is closed")]
     Closed(String),
@@ -79,7 +82,7 @@ impl From<Error> for tonic::Status {
             Error::InvalidArgument { .. } | Error::Config { .. } => Status::invalid_argument(msg),
             Error::UnknownTable(_) => Status::not_found(msg),
             Error::Timeout { .. } => Status::deadline_exceeded(msg),
-            Error::Closed(_) => Status::unavailable(msg),
+            Error::Closed(_) | Error::Unavailable(_) => Status::unavailable(msg),
             Error::Checkpoint { .. } => Status::internal(msg),
         }
     }

@@ -2,7 +2,9 @@
 //!
 //! A [`Table`] is a fixed-capacity columnar store with a sampler (uniform or prioritized), FIFO
 //! removal, an optional `max_times_sampled` remover and a rate limiter with Reverb's semantics. It is
-//! a plain library type, usable in-process from threads and tasks, and checkpointed atomically.
+//! a plain library type, usable in-process from threads and tasks, and checkpointed atomically. The
+//! `Replay` gRPC service serves named tables of one shard; the sharded client spreads inserts over
+//! shards and merges their sample streams.
 //!
 //! # Layout
 //! - [`config`]: table, sampler and rate-limiter configs, with `validate()` (deadlocks refused).
@@ -10,16 +12,24 @@
 //! - [`limiter`]: the rate limiter's counters and admission rules.
 //! - [`sum_tree`]: the prioritized sampler's tree.
 //! - [`checkpoint`]: the versioned, checksummed checkpoint format.
+//! - [`service`]: the `Replay` gRPC service; [`server`]: a shard as a process role (table
+//!   declarations, restore, periodic and final checkpoints, health, reflection).
+//! - [`client`]: the sharded client of actors and learners.
 //! - [`error`]: [`Error`] and its mapping to gRPC status codes.
 
 pub mod checkpoint;
+pub mod client;
 pub mod config;
 pub mod error;
 pub mod limiter;
+pub mod server;
+pub mod service;
 pub mod sum_tree;
 pub mod table;
 
+pub use client::{ClientConfig, ShardedClient, ShardedSampler};
 pub use config::{RateLimiterConfig, SamplerConfig, TableConfig};
+pub use server::{ReplayServerConfig, TableSet, TableSpec, serve};
 pub use error::{Error, Result};
 pub use limiter::RateLimiter;
 pub use table::{SampledBatch, Table, TableInfo};

@@ -387,6 +387,11 @@ impl Table {
         }
     }
 
+    /// Counts a batch refused before it reached the table (malformed on the wire).
+    pub fn count_rejected(&self) {
+        self.lock().rejected += 1;
+    }
+
     /// Ends every waiting and future call with [`Error::Closed`].
     pub fn close(&self) {
         self.lock().closed = true;

@@ -1,0 +1,306 @@
+//! The sharded client of actors and learners: inserts spread over S shards, samples merged from all
+//! of them. A shard that fails is skipped, retried with exponential backoff and logged; the others
+//! carry on.
+
+use crate::error::{Error, Result};
+use crate::table::SampledBatch;
+use genepi_proto::grpc::MAX_MESSAGE_BYTES;
+use genepi_proto::pb::replay_client::ReplayClient;
+use genepi_proto::transitions::SampleInfo;
+use genepi_proto::{Transitions, pb};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
+use tonic::transport::{Channel, Endpoint};
+
+/// Retry and timeout settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClientConfig {
+    /// Deadline of one Insert or UpdatePriorities call.
+    pub rpc_timeout: Duration,
+    /// First wait before retrying a failed shard; doubles per failure.
+    pub backoff_min: Duration,
+    /// Longest wait between retries.
+    pub backoff_max: Duration,
+}
+
+impl Default for ClientConfig {
+    fn default() -> Self {
+        Self { rpc_timeout: Duration::from_secs(30), backoff_min: Duration::from_millis(100), backoff_max: Duration::from_secs(5) }
+    }
+}
+
+#[derive(Debug, Default)]
+struct Health {
+    failures: u32,
+    retry_at: Option<Instant>,
+}
+
+/// One shard: its address, a channel that reconnects by itself, and its failure state.
+#[derive(Debug)]
+pub struct Shard {
+    addr: String,
+    client: ReplayClient<Channel>,
+    health: Mutex<Health>,
+}
+
+/// Whether a failure says the shard is unreachable (rather than that the request was bad).
+fn is_transport(s: &tonic::Status) -> bool {
+    matches!(s.code(), tonic::Code::Unavailable | tonic::Code::Unknown | tonic::Code::Cancelled | tonic::Code::Internal)
+        || (s.code() == tonic::Code::DeadlineExceeded && !s.message().contains("rate limiter"))
+}
+
+impl Shard {
+    fn new(addr: String, channel: Channel) -> Self {
+        let client =
+            ReplayClient::new(channel).max_decoding_message_size(MAX_MESSAGE_BYTES).max_encoding_message_size(MAX_MESSAGE_BYTES);
+        Self { addr, client, health: Mutex::new(Health::default()) }
+    }
+
+    /// Its address.
+    pub fn addr(&self) -> &str {
+        &self.addr
+    }
+
+    fn health(&self) -> std::sync::MutexGuard<'_, Health> {
+        self.health.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    /// Not in a backoff period.
+    pub fn available(&self) -> bool {
+        self.health().retry_at.is_none_or(|t| Instant::now() >= t)
+    }
+
+    fn failed(&self, cfg: &ClientConfig, what: &str, err: &tonic::Status) {
+        let mut h = self.health();
+        h.failures = h.failures.saturating_add(1);
+        let wait = cfg.backoff_min.saturating_mul(1 << h.failures.min(16).saturating_sub(1)).min(cfg.backoff_max);
+        h.retry_at = Some(Instant::now() + wait);
+        if h.failures == 1 {
+            tracing::warn!(shard = %self.addr, %what, code = ?err.code(), error = %err.message(), "replay shard failed; skipping it");
+        } else {
+            tracing::debug!(shard = %self.addr, failures = h.failures, ?wait, "replay shard still failing");
+        }
+    }
+
+    fn succeeded(&self) {
+        let mut h = self.health();
+        if h.failures > 0 {
+            tracing::info!(shard = %self.addr, after_failures = h.failures, "replay shard is back");
+        }
+        *h = Health::default();
+    }
+}
+
+/// A client over every replay shard of a run.
+#[derive(Debug, Clone)]
+pub struct ShardedClient {
+    shards: Arc<Vec<Shard>>,
+    next: Arc<AtomicUsize>,
+    cfg: ClientConfig,
+}
+
+impl ShardedClient {
+    /// Lazy channels to `addrs` (`http://host:port`); nothing connects until the first call.
+    pub fn connect_lazy(addrs: &[String], cfg: ClientConfig) -> Result<Self> {
+        if addrs.is_empty() {
+            return Err(Error::config("replay", "needs at least one shard address"));
+        }
+        let mut shards = Vec::new();
+        for a in addrs {
+            let ep = Endpoint::from_shared(a.clone()).map_err(|e| Error::config("replay", format!("{a:?}: {e}")))?;
+            let ep = ep.connect_timeout(Duration::from_secs(2)).tcp_nodelay(true);
+            shards.push(Shard::new(a.clone(), ep.connect_lazy()));
+        }
+        Ok(Self::from_shards(shards, cfg))
+    }
+
+    /// A client over channels made elsewhere (in-process connectors), named for logs.
+    pub fn from_channels(channels: Vec<(String, Channel)>, cfg: ClientConfig) -> Self {
+        Self::from_shards(channels.into_iter().map(|(a, c)| Shard::new(a, c)).collect(), cfg)
+    }
+
+    fn from_shards(shards: Vec<Shard>, cfg: ClientConfig) -> Self {
+        Self { shards: Arc::new(shards), next: Arc::new(AtomicUsize::new(0)), cfg }
+    }
+
+    /// The shards.
+    pub fn shards(&self) -> &[Shard] {
+        &self.shards
+    }
+
+    /// Inserts `batch` into `table` on one shard, round-robin, skipping shards in backoff and moving
+    /// on when one fails. Returns the shard that stored it. Bad input is returned at once (no other
+    /// shard would take it); `Unavailable` means no shard could be reached.
+    pub async fn insert(&self, table: &str, batch: &Transitions) -> Result<usize> {
+        let n = self.shards.len();
+        let start = self.next.fetch_add(1, Ordering::Relaxed);
+        let msg = batch.to_proto(table);
+        let mut last = None;
+        for k in 0..n {
+            let i = (start + k) % n;
+            let shard = &self.shards[i];
+            if !shard.available() {
+                continue;
+            }
+            let mut client = shard.client.clone();
+            let mut req = tonic::Request::new(tokio_stream::once(msg.clone()));
+            req.set_timeout(self.cfg.rpc_timeout);
+            match client.insert(req).await {
+                Ok(_) => {
+                    shard.succeeded();
+                    return Ok(i);
+                }
+                Err(s) if is_transport(&s) => {
+                    shard.failed(&self.cfg, "insert", &s);
+                    last = Some(s);
+                }
+                Err(s) => return Err(status_to_error(s)),
+            }
+        }
+        Err(Error::Unavailable(match last {
+            Some(s) => format!("every shard failed, last: {}", s.message()),
+            None => "every shard is in backoff".into(),
+        }))
+    }
+
+    /// Sets priorities on the shard that sampled the keys.
+    pub async fn update_priorities(&self, shard: usize, table: &str, keys: &[u64], priorities: &[f64]) -> Result<u64> {
+        let s = self.shards.get(shard).ok_or_else(|| Error::invalid("shard", format!("no shard {shard}")))?;
+        let mut client = s.client.clone();
+        let mut req =
+            tonic::Request::new(pb::UpdatePrioritiesRequest { table: table.into(), key: keys.to_vec(), priority: priorities.to_vec() });
+        req.set_timeout(self.cfg.rpc_timeout);
+        match client.update_priorities(req).await {
+            Ok(r) => Ok(r.into_inner().updated),
+            Err(st) if is_transport(&st) => {
+                s.failed(&self.cfg, "update_priorities", &st);
+                Err(Error::Unavailable(st.message().into()))
+            }
+            Err(st) => Err(status_to_error(st)),
+        }
+    }
+
+    /// `Info` of every shard (an error for the unreachable ones).
+    pub async fn info(&self) -> Vec<(String, std::result::Result<pb::InfoResponse, tonic::Status>)> {
+        let mut out = Vec::new();
+        for s in self.shards.iter() {
+            let mut client = s.client.clone();
+            let mut req = tonic::Request::new(pb::InfoRequest {});
+            req.set_timeout(Duration::from_secs(2));
+            out.push((s.addr.clone(), client.info(req).await.map(tonic::Response::into_inner)));
+        }
+        out
+    }
+
+    /// Streams batches of `table` from every shard into one queue of `prefetch` batches; each shard's
+    /// stream is reopened with backoff when it fails. Dropping the sampler stops it.
+    pub fn sampler(&self, table: &str, batch_size: usize, prefetch: usize) -> ShardedSampler {
+        let (tx, rx) = mpsc::channel(prefetch.max(1));
+        let tasks = (0..self.shards.len())
+            .map(|i| {
+                let (client, tx, table) = (self.clone(), tx.clone(), table.to_owned());
+                tokio::spawn(async move { client.sample_shard(i, table, batch_size as u32, tx).await })
+            })
+            .collect();
+        ShardedSampler { rx, tasks }
+    }
+
+    async fn sample_shard(&self, i: usize, table: String, batch_size: u32, tx: mpsc::Sender<(usize, SampledBatch)>) {
+        let shard = &self.shards[i];
+        loop {
+            if tx.is_closed() {
+                return;
+            }
+            if shard.available() {
+                let mut client = shard.client.clone();
+                let req = pb::SampleRequest { table: table.clone(), batch_size, num_batches: 0, timeout_ms: 0, prefetch: 2 };
+                match client.sample(req).await {
+                    Ok(resp) => {
+                        let mut stream = resp.into_inner();
+                        loop {
+                            match stream.message().await {
+                                Ok(Some(m)) => {
+                                    shard.succeeded();
+                                    let batch = match SampleInfo::split(m) {
+                                        Ok((transitions, info)) => SampledBatch {
+                                            transitions,
+                                            keys: info.key,
+                                            probabilities: info.probability,
+                                            weights: info.weight,
+                                        },
+                                        Err(e) => {
+                                            tracing::error!(shard = %shard.addr, error = %e, "malformed sampled batch");
+                                            break;
+                                        }
+                                    };
+                                    if tx.send((i, batch)).await.is_err() {
+                                        return;
+                                    }
+                                }
+                                Ok(None) => {
+                                    shard.failed(&self.cfg, "sample", &tonic::Status::unavailable("the stream ended"));
+                                    break;
+                                }
+                                Err(s) => {
+                                    shard.failed(&self.cfg, "sample", &s);
+                                    break;
+                                }
+                            }
+                        }
+                    }
+                    Err(s) => shard.failed(&self.cfg, "sample", &s),
+                }
+            }
+            let wait = shard.health().retry_at.map_or(self.cfg.backoff_min, |t| t.saturating_duration_since(Instant::now()));
+            tokio::select! {
+                _ = tokio::time::sleep(wait.max(Duration::from_millis(10))) => {}
+                _ = tx.closed() => return,
+            }
+        }
+    }
+}
+
+fn status_to_error(s: tonic::Status) -> Error {
+    match s.code() {
+        tonic::Code::NotFound => Error::UnknownTable(s.message().into()),
+        tonic::Code::DeadlineExceeded => Error::Unavailable(s.message().into()),
+        _ => Error::InvalidArgument { field: format!("{:?}", s.code()), problem: s.message().into() },
+    }
+}
+
+/// Merged sample streams of every shard.
+#[derive(Debug)]
+pub struct ShardedSampler {
+    rx: mpsc::Receiver<(usize, SampledBatch)>,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+}
+
+impl ShardedSampler {
+    /// The next batch and the shard it came from; `None` once stopped.
+    pub async fn next(&mut self) -> Option<(usize, SampledBatch)> {
+        self.rx.recv().await
+    }
+
+    /// The next batch, waiting at most `timeout`, for threads outside the runtime.
+    pub fn next_blocking(&mut self, timeout: Duration) -> Option<(usize, SampledBatch)> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            match self.rx.try_recv() {
+                Ok(b) => return Some(b),
+                Err(mpsc::error::TryRecvError::Disconnected) => return None,
+                Err(mpsc::error::TryRecvError::Empty) if Instant::now() >= deadline => return None,
+                Err(mpsc::error::TryRecvError::Empty) => std::thread::sleep(Duration::from_micros(200)),
+            }
+        }
+    }
+}
+
+impl Drop for ShardedSampler {
+    fn drop(&mut self) {
+        for t in &self.tasks {
+            t.abort();
+        }
+    }
+}

@@ -1,0 +1,283 @@
+//! One replay shard as a process role: tables declared by configuration, restored from checkpoints
+//! at start, checkpointed periodically and at shutdown, served over gRPC with health and reflection.
+
+use crate::checkpoint;
+use crate::config::{RateLimiterConfig, SamplerConfig, TableConfig};
+use crate::error::{Error, Result};
+use crate::service::ReplayService;
+use crate::table::Table;
+use genepi_proto::grpc::{MAX_MESSAGE_BYTES, health_reporter, reflection};
+use genepi_proto::pb::replay_server::ReplayServer;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::future::Future;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::net::TcpListener;
+
+/// Tables declared by one line of configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TableSpec {
+    /// The table's name; a name ending in `*` declares `count` tables with the star replaced by
+    /// `0 … count − 1` (`agent-*` with count 10: `agent-0` … `agent-9`, the per-agent baseline).
+    pub name: String,
+    /// Tables a `*` name declares.
+    pub count: Option<usize>,
+    /// Items per table.
+    pub capacity: usize,
+    /// Floats per observation.
+    pub observation_dim: usize,
+    /// Floats per action.
+    pub action_dim: usize,
+    /// How items are drawn.
+    pub sampler: SamplerConfig,
+    /// Remove items after this many samples.
+    pub max_times_sampled: Option<u32>,
+    /// Minimum size and samples-per-insert ratio.
+    pub rate_limiter: RateLimiterConfig,
+}
+
+impl Default for TableSpec {
+    fn default() -> Self {
+        let t = TableConfig::default();
+        Self {
+            name: t.name,
+            count: None,
+            capacity: t.capacity,
+            observation_dim: t.observation_dim,
+            action_dim: t.action_dim,
+            sampler: t.sampler,
+            max_times_sampled: t.max_times_sampled,
+            rate_limiter: t.rate_limiter,
+        }
+    }
+}
+
+impl TableSpec {
+    /// The table configs this line declares.
+    pub fn expand(&self) -> Result<Vec<TableConfig>> {
+        let one = |name: String| TableConfig {
+            name,
+            capacity: self.capacity,
+            observation_dim: self.observation_dim,
+            action_dim: self.action_dim,
+            sampler: self.sampler.clone(),
+            max_times_sampled: self.max_times_sampled,
+            rate_limiter: self.rate_limiter.clone(),
+        };
+        match (self.name.strip_suffix('*'), self.count) {
+            (Some(prefix), Some(n)) if n > 0 => Ok((0..n).map(|k| one(format!("{prefix}{k}"))).collect()),
+            (Some(_), _) => Err(Error::config("tables.count", format!("{:?} needs a count of at least 1", self.name))),
+            (None, Some(_)) => Err(Error::config("tables.count", format!("{:?} has no `*` to number", self.name))),
+            (None, None) => Ok(vec![one(self.name.clone())]),
+        }
+    }
+}
+
+/// Settings of one replay shard.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReplayServerConfig {
+    /// The tables.
+    pub tables: Vec<TableSpec>,
+    /// Where checkpoints live (`<dir>/<table>.replay`); none: no checkpoints.
+    pub checkpoint_dir: Option<PathBuf>,
+    /// Seconds between periodic checkpoints; 0 checkpoints only on request and at shutdown.
+    pub checkpoint_interval_s: f64,
+    /// How long one inserted batch may wait on a rate limiter before the call ends with
+    /// DEADLINE_EXCEEDED, ms.
+    pub insert_timeout_ms: u64,
+    /// Largest message accepted or sent, bytes (larger ones get RESOURCE_EXHAUSTED).
+    pub max_message_bytes: usize,
+    /// Seed of the samplers.
+    pub seed: u64,
+}
+
+impl Default for ReplayServerConfig {
+    fn default() -> Self {
+        Self {
+            tables: vec![TableSpec::default()],
+            checkpoint_dir: None,
+            checkpoint_interval_s: 0.0,
+            insert_timeout_ms: 30_000,
+            max_message_bytes: MAX_MESSAGE_BYTES,
+            seed: 1,
+        }
+    }
+}
+
+impl ReplayServerConfig {
+    /// Every table config, checked; names must be unique.
+    pub fn table_configs(&self) -> Result<Vec<TableConfig>> {
+        let mut all = Vec::new();
+        for spec in &self.tables {
+            all.extend(spec.expand()?);
+        }
+        if all.is_empty() {
+            return Err(Error::config("tables", "declares no table"));
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        for t in &all {
+            t.validate()?;
+            if !seen.insert(t.name.clone()) {
+                return Err(Error::config("tables.name", format!("{:?} is declared twice", t.name)));
+            }
+        }
+        Ok(all)
+    }
+
+    /// Refuses settings that cannot serve.
+    pub fn validate(&self) -> Result<()> {
+        self.table_configs()?;
+        if !(self.checkpoint_interval_s.is_finite() && self.checkpoint_interval_s >= 0.0) {
+            return Err(Error::config("checkpoint_interval_s", "must be ≥ 0"));
+        }
+        if self.checkpoint_interval_s > 0.0 && self.checkpoint_dir.is_none() {
+            return Err(Error::config("checkpoint_interval_s", "needs a checkpoint_dir"));
+        }
+        if self.max_message_bytes < 1024 {
+            return Err(Error::config("max_message_bytes", "must be at least 1024"));
+        }
+        Ok(())
+    }
+}
+
+/// The tables of one shard, by name.
+#[derive(Debug)]
+pub struct TableSet {
+    tables: BTreeMap<String, Arc<Table>>,
+    dir: Option<PathBuf>,
+}
+
+fn checkpoint_path(dir: &Path, name: &str) -> PathBuf {
+    dir.join(format!("{name}.replay"))
+}
+
+impl TableSet {
+    /// Builds the configured tables, restoring each from its checkpoint when one exists (a corrupt
+    /// checkpoint is an error: the shard refuses to start rather than lose or half-load data).
+    pub fn open(cfg: &ReplayServerConfig) -> Result<Self> {
+        cfg.validate()?;
+        let mut tables = BTreeMap::new();
+        for (k, t) in cfg.table_configs()?.into_iter().enumerate() {
+            let restored = match &cfg.checkpoint_dir {
+                Some(dir) if checkpoint_path(dir, &t.name).exists() => {
+                    let table = checkpoint::read(&checkpoint_path(dir, &t.name), &t)?;
+                    tracing::info!(table = %t.name, items = table.size(), "restored from checkpoint");
+                    Some(table)
+                }
+                _ => None,
+            };
+            let table = match restored {
+                Some(t) => t,
+                None => Table::new(t.clone(), cfg.seed.wrapping_add(k as u64))?,
+            };
+            tables.insert(t.name.clone(), Arc::new(table));
+        }
+        Ok(Self { tables, dir: cfg.checkpoint_dir.clone() })
+    }
+
+    /// Tables built in memory (no checkpoints).
+    pub fn from_tables(tables: Vec<Arc<Table>>) -> Self {
+        Self { tables: tables.into_iter().map(|t| (t.name().to_owned(), t)).collect(), dir: None }
+    }
+
+    /// The table `name`.
+    pub fn get(&self, name: &str) -> Result<&Arc<Table>> {
+        self.tables.get(name).ok_or_else(|| Error::UnknownTable(name.to_owned()))
+    }
+
+    /// Every table, by name.
+    pub fn iter(&self) -> impl Iterator<Item = &Arc<Table>> {
+        self.tables.values()
+    }
+
+    /// Writes every table's checkpoint; returns the files and the items written.
+    pub fn checkpoint(&self) -> Result<(Vec<PathBuf>, u64)> {
+        let dir = self.dir.as_ref().ok_or_else(|| Error::Checkpoint {
+            path: String::new(),
+            problem: "no checkpoint_dir is configured".into(),
+        })?;
+        let mut paths = Vec::new();
+        let mut items = 0;
+        for (name, t) in &self.tables {
+            let p = checkpoint_path(dir, name);
+            items += checkpoint::write(t, &p)?;
+            paths.push(p);
+        }
+        Ok((paths, items))
+    }
+
+    /// Whether checkpoints are configured.
+    pub fn checkpoints(&self) -> bool {
+        self.dir.is_some()
+    }
+
+    /// Closes every table: waiting calls end.
+    pub fn close(&self) {
+        for t in self.tables.values() {
+            t.close();
+        }
+    }
+}
+
+/// Serves `tables` on `listener` until `shutdown` resolves: stops accepting, ends sample streams,
+/// closes the tables, and writes a final checkpoint when checkpoints are configured.
+pub async fn serve(
+    cfg: &ReplayServerConfig,
+    tables: Arc<TableSet>,
+    listener: TcpListener,
+    shutdown: impl Future<Output = ()> + Send,
+) -> Result<()> {
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let service = ReplayService::new(tables.clone(), Duration::from_millis(cfg.insert_timeout_ms), stop_rx.clone());
+    let max = cfg.max_message_bytes;
+    let (health, health_service) = health_reporter();
+    health.set_serving::<ReplayServer<ReplayService>>().await;
+    let reflection = reflection().map_err(|e| Error::config("reflection", e.to_string()))?;
+    let periodic = (cfg.checkpoint_interval_s > 0.0).then(|| {
+        let tables = tables.clone();
+        let every = Duration::from_secs_f64(cfg.checkpoint_interval_s);
+        let mut stop = stop_rx.clone();
+        tokio::spawn(async move {
+            loop {
+                tokio::select! {
+                    _ = tokio::time::sleep(every) => {}
+                    _ = stop.changed() => break,
+                }
+                let t = tables.clone();
+                match tokio::task::spawn_blocking(move || t.checkpoint()).await {
+                    Ok(Ok((_, items))) => tracing::info!(items, "periodic checkpoint written"),
+                    Ok(Err(e)) => tracing::error!(error = %e, "periodic checkpoint failed"),
+                    Err(e) => tracing::error!(error = %e, "periodic checkpoint task failed"),
+                }
+            }
+        })
+    });
+    let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
+    let server = tonic::transport::Server::builder()
+        .add_service(health_service)
+        .add_service(reflection)
+        .add_service(ReplayServer::new(service).max_decoding_message_size(max).max_encoding_message_size(max))
+        .serve_with_incoming_shutdown(incoming, async move {
+            shutdown.await;
+            // End the sample streams so that the server can finish (tonic waits for open streams).
+            let _ = stop_tx.send(true);
+        });
+    let result = server.await.map_err(|e| Error::config("listen", e.to_string()));
+    tables.close();
+    if let Some(p) = periodic {
+        p.abort();
+    }
+    if tables.checkpoints() {
+        let t = tables.clone();
+        match tokio::task::spawn_blocking(move || t.checkpoint()).await {
+            Ok(Ok((paths, items))) => tracing::info!(items, files = paths.len(), "final checkpoint written"),
+            Ok(Err(e)) => return Err(e),
+            Err(e) => return Err(Error::config("checkpoint", e.to_string())),
+        }
+    }
+    result
+}

@@ -1,0 +1,120 @@
+//! `genepi replay`: one replay shard (tables, samplers, rate limiters, checkpoints) over gRPC.
+
+use anyhow::{Context, Result};
+use genepi_replay::{RateLimiterConfig, ReplayServerConfig, SamplerConfig, TableSet, TableSpec, serve};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// Flags of `genepi replay` (each overrides the TOML file).
+#[derive(clap::Args, Debug, Clone)]
+pub struct ReplayArgs {
+    /// Address to serve on.
+    #[arg(long, env = "GENEPI_REPLAY_LISTEN", default_value = "127.0.0.1:50051")]
+    pub listen: SocketAddr,
+    /// TOML file of the shard: `tables = [...]`, `checkpoint_dir`, `checkpoint_interval_s`, ...
+    #[arg(long, env = "GENEPI_REPLAY_CONFIG")]
+    pub config: Option<PathBuf>,
+    /// Tables: a name (`shared`) or a numbered pattern (`agent-*:10`), comma-separated.
+    #[arg(long, value_delimiter = ',', env = "GENEPI_REPLAY_TABLES")]
+    pub tables: Vec<String>,
+    /// Items per table.
+    #[arg(long)]
+    pub capacity: Option<usize>,
+    /// `uniform` or `prioritized` (α 0.6, β 0.4).
+    #[arg(long)]
+    pub sampler: Option<String>,
+    /// Samples wait until a table holds this many items.
+    #[arg(long)]
+    pub min_size: Option<u64>,
+    /// Target samples per inserted item (0: no ratio).
+    #[arg(long)]
+    pub samples_per_insert: Option<f64>,
+    /// Half-width of the allowed band, in samples.
+    #[arg(long)]
+    pub error_buffer: Option<f64>,
+    /// Checkpoint directory (restored at start, written at SIGTERM).
+    #[arg(long, env = "GENEPI_REPLAY_CHECKPOINT_DIR")]
+    pub checkpoint_dir: Option<PathBuf>,
+    /// Seconds between periodic checkpoints (0: only on request and at shutdown).
+    #[arg(long)]
+    pub checkpoint_interval_s: Option<f64>,
+    /// Sampler seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+impl ReplayArgs {
+    /// The shard's config: the file, then the flags.
+    pub fn resolve(&self) -> Result<ReplayServerConfig> {
+        let mut cfg: ReplayServerConfig = match &self.config {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+                toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?
+            }
+            None => ReplayServerConfig::default(),
+        };
+        let template = cfg.tables.first().cloned().unwrap_or_default();
+        if !self.tables.is_empty() {
+            cfg.tables = self
+                .tables
+                .iter()
+                .map(|t| {
+                    let (name, count) = match t.split_once(':') {
+                        Some((n, c)) => (n, Some(c.parse().with_context(|| format!("--tables {t:?}: bad count"))?)),
+                        None => (t.as_str(), None),
+                    };
+                    Ok(TableSpec { name: name.to_owned(), count, ..template.clone() })
+                })
+                .collect::<Result<_>>()?;
+        }
+        for spec in &mut cfg.tables {
+            if let Some(c) = self.capacity {
+                spec.capacity = c;
+            }
+            if let Some(s) = &self.sampler {
+                spec.sampler = match s.as_str() {
+                    "uniform" => SamplerConfig::Uniform,
+                    "prioritized" => SamplerConfig::prioritized(),
+                    other => anyhow::bail!("--sampler {other:?}: expected uniform or prioritized"),
+                };
+            }
+            let rl: &mut RateLimiterConfig = &mut spec.rate_limiter;
+            if let Some(m) = self.min_size {
+                rl.min_size_to_sample = m;
+            }
+            if let Some(r) = self.samples_per_insert {
+                rl.samples_per_insert = (r != 0.0).then_some(r);
+            }
+            if let Some(e) = self.error_buffer {
+                rl.error_buffer = e;
+            }
+        }
+        if let Some(d) = &self.checkpoint_dir {
+            cfg.checkpoint_dir = Some(d.clone());
+        }
+        if let Some(i) = self.checkpoint_interval_s {
+            cfg.checkpoint_interval_s = i;
+        }
+        if let Some(s) = self.seed {
+            cfg.seed = s;
+        }
+        cfg.validate()?;
+        Ok(cfg)
+    }
+}
+
+/// Runs `genepi replay` until SIGINT or SIGTERM.
+pub fn run(args: &ReplayArgs) -> Result<()> {
+    let cfg = args.resolve()?;
+    let tables = Arc::new(TableSet::open(&cfg)?);
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    rt.block_on(async {
+        let listener = tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
+        let names: Vec<String> = tables.iter().map(|t| t.name().to_owned()).collect();
+        tracing::info!(listen = %listener.local_addr()?, tables = ?names, "replay shard serving");
+        serve(&cfg, tables, listener, crate::shutdown::signal()).await?;
+        tracing::info!("replay shard stopped");
+        Ok(())
+    })
+}

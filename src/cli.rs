@@ -20,6 +20,8 @@ pub struct Cli {
 pub enum Command {
     /// Train the shared policy (or the per-agent baseline) in one process and write a run folder.
     Train(commands::train::TrainArgs),
+    /// Serve a saved policy over gRPC (`Policy.Act`, `Policy.Describe`).
+    Serve(commands::serve::ServeArgs),
     /// Serve one replay shard over gRPC.
     Replay(commands::replay::ReplayArgs),
     /// Drive one episode of a scenario with IDM drivers and print its metrics.
@@ -34,6 +36,7 @@ impl Cli {
         match self.command {
             Command::Train(a) => commands::train::run(&a),
             Command::Replay(a) => commands::replay::run(&a),
+            Command::Serve(a) => commands::serve::run(&a),
             Command::Sim(a) => commands::sim::run(&a),
             Command::Bench(a) => commands::bench::run(&a),
         }

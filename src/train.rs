@@ -183,7 +183,8 @@ pub fn train(cfg: &Config, out: &Path, mut on_progress: impl FnMut(&Progress)) -
     for t in &tables {
         t.close();
     }
-    let final_set = join(learner_thread, "learner")?;
+    let mut final_set = join(learner_thread, "learner")?;
+    final_set.training = Some(cfg.training_info());
     join(actor_thread, "actor")?;
     join(eval_thread, "evaluator")?;
     if let Some(e) = shared.error.lock().unwrap_or_else(PoisonError::into_inner).clone() {
@@ -456,5 +457,6 @@ pub fn lockstep(cfg: &Config, steps: u64) -> Result<PolicySet> {
     }
     let mut set = learner.policy_set()?;
     set.version = version;
+    set.training = Some(cfg.training_info());
     Ok(set)
 }

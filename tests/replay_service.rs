@@ -44,7 +44,11 @@ impl Shard {
 
     async fn stop(mut self) {
         let _ = self.stop.take().unwrap().send(());
-        tokio::time::timeout(Duration::from_secs(10), self.task).await.expect("stops within the grace period").unwrap().unwrap();
+        tokio::time::timeout(Duration::from_secs(10), self.task)
+            .await
+            .expect("stops within the grace period")
+            .unwrap()
+            .unwrap();
     }
 }
 
@@ -87,10 +91,12 @@ async fn size(c: &mut ReplayClient<Channel>) -> (u64, u64) {
 async fn inserts_and_samples() {
     let shard = Shard::start(config(10)).await;
     let mut c = shard.client().await;
-    let batches = vec![batch(8, 0).to_proto("shared"), batch(8, 8).to_proto("shared"), batch(16, 16).to_proto("shared")];
+    let batches =
+        vec![batch(8, 0).to_proto("shared"), batch(8, 8).to_proto("shared"), batch(16, 16).to_proto("shared")];
     let s = c.insert(tokio_stream::iter(batches)).await.unwrap().into_inner();
     assert_eq!((s.batches, s.transitions), (3, 32));
-    let req = pb::SampleRequest { table: "shared".into(), batch_size: 8, num_batches: 5, timeout_ms: 1000, prefetch: 2 };
+    let req =
+        pb::SampleRequest { table: "shared".into(), batch_size: 8, num_batches: 5, timeout_ms: 1000, prefetch: 2 };
     let mut stream = c.sample(req).await.unwrap().into_inner();
     let mut got = 0;
     while let Some(m) = stream.message().await.unwrap() {
@@ -113,16 +119,69 @@ async fn bad_input_gets_its_code_and_changes_nothing() {
     let mut c = shard.client().await;
     c.insert(tokio_stream::iter(vec![batch(4, 0).to_proto("shared")])).await.unwrap();
     let cases: Vec<(pb::TransitionBatch, Code, &str)> = vec![
-        ({ let mut b = batch(4, 0).to_proto("shared"); b.observation[3] = f32::NAN; b }, Code::InvalidArgument, "observation[3]"),
-        ({ let mut b = batch(4, 0).to_proto("shared"); b.reward[0] = f32::INFINITY; b }, Code::InvalidArgument, "reward[0]"),
-        ({ let mut b = batch(4, 0).to_proto("shared"); b.action.pop(); b }, Code::InvalidArgument, "action"),
-        ({ let mut b = batch(4, 0).to_proto("shared"); b.size = 5; b }, Code::InvalidArgument, "reward"),
-        ({ let mut b = batch(4, 0).to_proto("shared"); b.discount[2] = 1.5; b }, Code::InvalidArgument, "discount[2]"),
-        ({
-            let mut t = Transitions::with_capacity(3, 1, 1);
-            t.push(TransitionRef { observation: &[0.0; 3], action: &[0.0], reward: 0.0, discount: 1.0, next_observation: &[0.0; 3], agent_id: 0, policy_version: 0 }).unwrap();
-            t.to_proto("shared")
-        }, Code::InvalidArgument, "observation_dim"),
+        (
+            {
+                let mut b = batch(4, 0).to_proto("shared");
+                b.observation[3] = f32::NAN;
+                b
+            },
+            Code::InvalidArgument,
+            "observation[3]",
+        ),
+        (
+            {
+                let mut b = batch(4, 0).to_proto("shared");
+                b.reward[0] = f32::INFINITY;
+                b
+            },
+            Code::InvalidArgument,
+            "reward[0]",
+        ),
+        (
+            {
+                let mut b = batch(4, 0).to_proto("shared");
+                b.action.pop();
+                b
+            },
+            Code::InvalidArgument,
+            "action",
+        ),
+        (
+            {
+                let mut b = batch(4, 0).to_proto("shared");
+                b.size = 5;
+                b
+            },
+            Code::InvalidArgument,
+            "reward",
+        ),
+        (
+            {
+                let mut b = batch(4, 0).to_proto("shared");
+                b.discount[2] = 1.5;
+                b
+            },
+            Code::InvalidArgument,
+            "discount[2]",
+        ),
+        (
+            {
+                let mut t = Transitions::with_capacity(3, 1, 1);
+                t.push(TransitionRef {
+                    observation: &[0.0; 3],
+                    action: &[0.0],
+                    reward: 0.0,
+                    discount: 1.0,
+                    next_observation: &[0.0; 3],
+                    agent_id: 0,
+                    policy_version: 0,
+                })
+                .unwrap();
+                t.to_proto("shared")
+            },
+            Code::InvalidArgument,
+            "observation_dim",
+        ),
         (batch(0, 0).to_proto("shared"), Code::InvalidArgument, "empty"),
         (batch(2, 0).to_proto("nope"), Code::NotFound, "nope"),
         (batch(200, 0).to_proto("shared"), Code::ResourceExhausted, "too large"),
@@ -146,9 +205,11 @@ async fn bad_input_gets_its_code_and_changes_nothing() {
     assert_eq!(err.metadata().get("genepi-accepted-transitions").unwrap(), "6");
     assert_eq!(size(&mut c).await.0, 10);
     // Bad sample requests.
-    let e = c.sample(pb::SampleRequest { table: "nope".into(), batch_size: 4, ..Default::default() }).await.unwrap_err();
+    let e =
+        c.sample(pb::SampleRequest { table: "nope".into(), batch_size: 4, ..Default::default() }).await.unwrap_err();
     assert_eq!(e.code(), Code::NotFound);
-    let e = c.sample(pb::SampleRequest { table: "shared".into(), batch_size: 0, ..Default::default() }).await.unwrap_err();
+    let e =
+        c.sample(pb::SampleRequest { table: "shared".into(), batch_size: 0, ..Default::default() }).await.unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
     let e = c.checkpoint(pb::CheckpointRequest {}).await.unwrap_err();
     assert_eq!(e.code(), Code::FailedPrecondition, "no checkpoint dir");
@@ -209,7 +270,11 @@ async fn sharded_client_keeps_going_when_a_shard_stops() {
     let b = Shard::start(config(10)).await;
     a.client().await;
     b.client().await;
-    let cfg = ClientConfig { backoff_min: Duration::from_millis(20), backoff_max: Duration::from_millis(200), ..Default::default() };
+    let cfg = ClientConfig {
+        backoff_min: Duration::from_millis(20),
+        backoff_max: Duration::from_millis(200),
+        ..Default::default()
+    };
     let client = ShardedClient::connect_lazy(&[a.addr.clone(), b.addr.clone()], cfg).unwrap();
     let mut used = [0; 2];
     for k in 0..8 {

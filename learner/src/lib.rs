@@ -9,12 +9,14 @@
 //! - [`config`]: the hyper-parameters, [`LearnerConfig`].
 //! - [`projection`]: the C51 projection.
 //! - [`adam`]: fused in-place Adam with clipping.
+//! - [`policy_service`]: the `Policy` gRPC service (accelerations for any client).
 //! - [`learner`]: the step itself, [`Learner`] and [`StepMetrics`].
 
 pub mod adam;
 pub mod config;
 pub mod error;
 pub mod learner;
+pub mod policy_service;
 pub mod projection;
 
 pub use config::LearnerConfig;

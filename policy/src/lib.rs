@@ -20,4 +20,4 @@ pub use config::NetworkConfig;
 pub use error::{Error, Result};
 pub use network::{ActorNet, CriticNet, DenseNet, Linear, Support};
 pub use params::Params;
-pub use set::{Policy, PolicySet, Sharing, policy_seed};
+pub use set::{Policy, PolicySet, Sharing, TrainingInfo, policy_seed};

@@ -136,6 +136,21 @@ struct Header {
     agents: usize,
     policies: usize,
     network: NetworkConfig,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    training: Option<TrainingInfo>,
+}
+
+/// What a policy was trained on, so that a server can describe it and turn actions into physics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainingInfo {
+    /// Scenario name (`default`, ...).
+    pub scenario: String,
+    /// Speed limit of the training road, m/s (scales the observation).
+    pub speed_limit: f32,
+    /// Acceleration of an action of +1, m/s².
+    pub max_acceleration: f32,
+    /// Seconds between decisions.
+    pub decision_interval_s: f32,
 }
 
 /// The actor networks of a run and which agent each drives, at one version.
@@ -149,6 +164,8 @@ pub struct PolicySet {
     pub version: u64,
     /// Learner step at which these weights were taken.
     pub learner_step: u64,
+    /// What it was trained on, when known.
+    pub training: Option<TrainingInfo>,
     device: Device,
 }
 
@@ -167,7 +184,16 @@ impl PolicySet {
                 Ok((params, actor))
             })
             .collect::<Result<_>>()?;
-        Ok(Self { cfg: cfg.clone(), sharing, agents, actors, version: 0, learner_step: 0, device: device.clone() })
+        Ok(Self {
+            cfg: cfg.clone(),
+            sharing,
+            agents,
+            actors,
+            version: 0,
+            learner_step: 0,
+            training: None,
+            device: device.clone(),
+        })
     }
 
     /// The set of the given learner policies' actors (copies of their current weights).
@@ -182,7 +208,7 @@ impl PolicySet {
         if actors.len() != sharing.policies(agents) {
             return Err(Error::Mismatch(format!("{} policies for {agents} {sharing} agents", actors.len())));
         }
-        Ok(Self { cfg: cfg.clone(), sharing, agents, actors, version: 0, learner_step: 0, device })
+        Ok(Self { cfg: cfg.clone(), sharing, agents, actors, version: 0, learner_step: 0, training: None, device })
     }
 
     /// Network shapes.
@@ -283,6 +309,7 @@ impl PolicySet {
             agents: self.agents,
             policies: self.actors.len(),
             network: self.cfg.clone(),
+            training: self.training.clone(),
         };
         // One metadata entry: safetensors keeps metadata in a hash map, whose order would make the
         // bytes differ from run to run.
@@ -306,6 +333,7 @@ impl PolicySet {
         set.load_tensors(&tensors)?;
         set.version = h.version;
         set.learner_step = h.learner_step;
+        set.training = h.training;
         Ok(set)
     }
 

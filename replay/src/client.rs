@@ -27,7 +27,11 @@ pub struct ClientConfig {
 
 impl Default for ClientConfig {
     fn default() -> Self {
-        Self { rpc_timeout: Duration::from_secs(30), backoff_min: Duration::from_millis(100), backoff_max: Duration::from_secs(5) }
+        Self {
+            rpc_timeout: Duration::from_secs(30),
+            backoff_min: Duration::from_millis(100),
+            backoff_max: Duration::from_secs(5),
+        }
     }
 }
 
@@ -53,8 +57,9 @@ fn is_transport(s: &tonic::Status) -> bool {
 
 impl Shard {
     fn new(addr: String, channel: Channel) -> Self {
-        let client =
-            ReplayClient::new(channel).max_decoding_message_size(MAX_MESSAGE_BYTES).max_encoding_message_size(MAX_MESSAGE_BYTES);
+        let client = ReplayClient::new(channel)
+            .max_decoding_message_size(MAX_MESSAGE_BYTES)
+            .max_encoding_message_size(MAX_MESSAGE_BYTES);
         Self { addr, client, health: Mutex::new(Health::default()) }
     }
 
@@ -169,8 +174,11 @@ impl ShardedClient {
     pub async fn update_priorities(&self, shard: usize, table: &str, keys: &[u64], priorities: &[f64]) -> Result<u64> {
         let s = self.shards.get(shard).ok_or_else(|| Error::invalid("shard", format!("no shard {shard}")))?;
         let mut client = s.client.clone();
-        let mut req =
-            tonic::Request::new(pb::UpdatePrioritiesRequest { table: table.into(), key: keys.to_vec(), priority: priorities.to_vec() });
+        let mut req = tonic::Request::new(pb::UpdatePrioritiesRequest {
+            table: table.into(),
+            key: keys.to_vec(),
+            priority: priorities.to_vec(),
+        });
         req.set_timeout(self.cfg.rpc_timeout);
         match client.update_priorities(req).await {
             Ok(r) => Ok(r.into_inner().updated),
@@ -215,7 +223,8 @@ impl ShardedClient {
             }
             if shard.available() {
                 let mut client = shard.client.clone();
-                let req = pb::SampleRequest { table: table.clone(), batch_size, num_batches: 0, timeout_ms: 0, prefetch: 2 };
+                let req =
+                    pb::SampleRequest { table: table.clone(), batch_size, num_batches: 0, timeout_ms: 0, prefetch: 2 };
                 match client.sample(req).await {
                     Ok(resp) => {
                         let mut stream = resp.into_inner();
@@ -253,7 +262,8 @@ impl ShardedClient {
                     Err(s) => shard.failed(&self.cfg, "sample", &s),
                 }
             }
-            let wait = shard.health().retry_at.map_or(self.cfg.backoff_min, |t| t.saturating_duration_since(Instant::now()));
+            let wait =
+                shard.health().retry_at.map_or(self.cfg.backoff_min, |t| t.saturating_duration_since(Instant::now()));
             tokio::select! {
                 _ = tokio::time::sleep(wait.max(Duration::from_millis(10))) => {}
                 _ = tx.closed() => return,

@@ -29,9 +29,9 @@ pub mod table;
 
 pub use client::{ClientConfig, ShardedClient, ShardedSampler};
 pub use config::{RateLimiterConfig, SamplerConfig, TableConfig};
-pub use server::{ReplayServerConfig, TableSet, TableSpec, serve};
 pub use error::{Error, Result};
 pub use limiter::RateLimiter;
+pub use server::{ReplayServerConfig, TableSet, TableSpec, serve};
 pub use table::{SampledBatch, Table, TableInfo};
 
 #[cfg(test)]

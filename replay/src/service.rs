@@ -88,7 +88,10 @@ fn with_accepted(status: Status, batches: u64, transitions: u64) -> Status {
 
 #[tonic::async_trait]
 impl pb::replay_server::Replay for ReplayService {
-    async fn insert(&self, request: Request<Streaming<pb::TransitionBatch>>) -> Result<Response<pb::InsertSummary>, Status> {
+    async fn insert(
+        &self,
+        request: Request<Streaming<pb::TransitionBatch>>,
+    ) -> Result<Response<pb::InsertSummary>, Status> {
         let mut stream = request.into_inner();
         let (mut batches, mut transitions) = (0u64, 0u64);
         loop {
@@ -176,7 +179,10 @@ impl pb::replay_server::Replay for ReplayService {
         Ok(Response::new(pb::InfoResponse { tables }))
     }
 
-    async fn checkpoint(&self, _request: Request<pb::CheckpointRequest>) -> Result<Response<pb::CheckpointResponse>, Status> {
+    async fn checkpoint(
+        &self,
+        _request: Request<pb::CheckpointRequest>,
+    ) -> Result<Response<pb::CheckpointResponse>, Status> {
         if !self.tables.checkpoints() {
             return Err(Status::failed_precondition("this shard has no checkpoint_dir configured"));
         }
@@ -184,6 +190,9 @@ impl pb::replay_server::Replay for ReplayService {
         let (paths, items) = tokio::task::spawn_blocking(move || tables.checkpoint())
             .await
             .map_err(|e| Status::internal(e.to_string()))??;
-        Ok(Response::new(pb::CheckpointResponse { paths: paths.iter().map(|p| p.display().to_string()).collect(), items }))
+        Ok(Response::new(pb::CheckpointResponse {
+            paths: paths.iter().map(|p| p.display().to_string()).collect(),
+            items,
+        }))
     }
 }

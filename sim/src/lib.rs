@@ -28,7 +28,9 @@ pub use dist::Dist;
 pub use error::{Error, Result};
 pub use idm::Idm;
 pub use metrics::{AgentMetrics, EpisodeMetrics, SegmentMetrics};
-pub use observation::{DriverState, FEATURES, Leader, OBS_DIM, Observation, Risk, ZONES, observe, reward, risk};
+pub use observation::{
+    DriverState, FEATURES, LEADERS, Leader, OBS_DIM, Observation, Risk, ZONES, observe, reward, risk,
+};
 pub use scenario::Scenario;
 pub use segment::{End, Outcome, Segment, StepInfo, VehicleView};
 

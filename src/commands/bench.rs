@@ -51,6 +51,12 @@ pub enum BenchWhat {
     },
     /// Time and learner steps to convergence and to discrimination, per agent count and sharing.
     Convergence(ConvergenceArgs),
+    /// Replay inserts and samples per second: in-process table, and one shard over loopback gRPC.
+    Replay {
+        /// Seconds per measurement.
+        #[arg(long, default_value_t = 2.0)]
+        seconds: f64,
+    },
 }
 
 /// Flags of `genepi bench convergence`.
@@ -88,6 +94,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         BenchWhat::Learner { repeats, steps } => learner(*repeats, *steps),
         BenchWhat::Actor { agents, seconds } => actor(agents, *seconds),
         BenchWhat::Convergence(a) => convergence(a),
+        BenchWhat::Replay { seconds } => crate::commands::bench_replay::run(*seconds),
     }
 }
 

@@ -1,6 +1,8 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod bench_replay;
 pub mod replay;
+pub mod serve;
 pub mod sim;
 pub mod train;

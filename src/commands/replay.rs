@@ -110,7 +110,8 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     let tables = Arc::new(TableSet::open(&cfg)?);
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     rt.block_on(async {
-        let listener = tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
+        let listener =
+            tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
         let names: Vec<String> = tables.iter().map(|t| t.name().to_owned()).collect();
         tracing::info!(listen = %listener.local_addr()?, tables = ?names, "replay shard serving");
         serve(&cfg, tables, listener, crate::shutdown::signal()).await?;

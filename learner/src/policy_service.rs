@@ -1,0 +1,186 @@
+//! The `Policy` gRPC service: "what acceleration would this driver choose?"
+//!
+//! `Act` turns each physical `DriverState` into the simulator's observation with the one shared
+//! function ([`genepi_sim::observe`]) and answers every driver of a request with one forward pass.
+//! The served policy sits behind a `watch` channel: a live learner publishes new versions into it, a
+//! `genepi serve` process holds a fixed one.
+
+use genepi_policy::{PolicySet, TrainingInfo};
+use genepi_proto::grpc::{MAX_MESSAGE_BYTES, health_reporter, reflection};
+use genepi_proto::pb;
+use genepi_proto::pb::policy_server::PolicyServer;
+use genepi_sim::{DriverState, FEATURES, LEADERS, Leader, OBS_DIM, ZONES, observe};
+use std::future::Future;
+use std::sync::Arc;
+use tokio::net::TcpListener;
+use tokio::sync::watch;
+use tonic::{Request, Response, Status};
+
+/// Most drivers one `Act` call may carry.
+pub const MAX_DRIVERS_PER_REQUEST: usize = 10_000;
+
+/// Road figures assumed when a policy file does not say what it was trained on (ROAD.md defaults).
+pub fn default_training() -> TrainingInfo {
+    TrainingInfo { scenario: "default".into(), speed_limit: 36.11, max_acceleration: 5.0, decision_interval_s: 0.5 }
+}
+
+/// The service over the latest policy set.
+#[derive(Debug, Clone)]
+pub struct PolicyService {
+    current: watch::Receiver<Arc<PolicySet>>,
+}
+
+/// Checks that `set` can drive the road: the observation and action sizes of its networks.
+pub fn check_servable(set: &PolicySet) -> Result<(), String> {
+    let n = set.config();
+    if n.observation_dim != OBS_DIM || n.action_dim != 1 {
+        return Err(format!(
+            "the networks take {} observation floats and give {} actions; the road's observation has {OBS_DIM} floats and 1 action",
+            n.observation_dim, n.action_dim
+        ));
+    }
+    Ok(())
+}
+
+fn bad(i: usize, field: &str, problem: String) -> Status {
+    Status::invalid_argument(format!("drivers[{i}].{field}: {problem}"))
+}
+
+fn non_negative(i: usize, field: &str, v: f32) -> Result<f32, Status> {
+    if v.is_finite() && v >= 0.0 { Ok(v) } else { Err(bad(i, field, format!("{v} must be a finite number ≥ 0"))) }
+}
+
+fn positive(i: usize, field: &str, v: f32) -> Result<f32, Status> {
+    if v.is_finite() && v > 0.0 { Ok(v) } else { Err(bad(i, field, format!("{v} must be a finite number > 0"))) }
+}
+
+/// The simulator's driver state of wire driver `i`, every field checked.
+pub fn driver_state(i: usize, d: &pb::DriverState, speed_limit: f32) -> Result<DriverState, Status> {
+    if d.zone_speeds.len() > ZONES {
+        return Err(bad(i, "zone_speeds", format!("has {} zones; the policy observes {ZONES}", d.zone_speeds.len())));
+    }
+    let mut zone_speeds = [None; ZONES];
+    for (k, &z) in d.zone_speeds.iter().enumerate() {
+        zone_speeds[k] = Some(non_negative(i, &format!("zone_speeds[{k}]"), z)?);
+    }
+    let mut leaders = [None; LEADERS];
+    for (k, l) in d.leaders.iter().take(LEADERS).enumerate() {
+        leaders[k] = Some(Leader {
+            gap: non_negative(i, &format!("leaders[{k}].gap"), l.gap)?,
+            speed: non_negative(i, &format!("leaders[{k}].speed"), l.speed)?,
+        });
+    }
+    Ok(DriverState {
+        speed: non_negative(i, "speed", d.speed)?,
+        desired_speed: positive(i, "desired_speed", d.desired_speed)?,
+        risk_threshold: positive(i, "risk_threshold", d.risk_threshold)?,
+        zone_speeds,
+        leaders,
+        speed_limit: match d.speed_limit {
+            Some(l) => positive(i, "speed_limit", l)?,
+            None => speed_limit,
+        },
+    })
+}
+
+/// The wire form of a simulator driver state (zones as the speed limit when empty).
+pub fn driver_state_to_proto(d: &DriverState) -> pb::DriverState {
+    pb::DriverState {
+        speed: d.speed,
+        desired_speed: d.desired_speed,
+        risk_threshold: d.risk_threshold,
+        zone_speeds: d.zone_speeds.iter().map(|z| z.unwrap_or(d.speed_limit)).collect(),
+        leaders: d.leaders.iter().map_while(|l| l.map(|l| pb::Leader { gap: l.gap, speed: l.speed })).collect(),
+        speed_limit: Some(d.speed_limit),
+    }
+}
+
+impl PolicyService {
+    /// A service that always answers with the latest set in `current`.
+    pub fn new(current: watch::Receiver<Arc<PolicySet>>) -> Self {
+        Self { current }
+    }
+
+    /// A service over one fixed set.
+    pub fn fixed(set: PolicySet) -> Self {
+        // A receiver keeps the last value after its sender is gone.
+        let (_, rx) = watch::channel(Arc::new(set));
+        Self::new(rx)
+    }
+
+    /// Accelerations (m/s²) of `drivers` under the current policy, and its version.
+    pub fn act(&self, drivers: &[pb::DriverState]) -> Result<(Vec<f32>, u64), Status> {
+        let set = self.current.borrow().clone();
+        let info = set.training.clone().unwrap_or_else(default_training);
+        let n = drivers.len();
+        if n > MAX_DRIVERS_PER_REQUEST {
+            return Err(Status::invalid_argument(format!(
+                "drivers: {n} drivers, at most {MAX_DRIVERS_PER_REQUEST} per request"
+            )));
+        }
+        if n == 0 {
+            return Ok((Vec::new(), set.version));
+        }
+        let mut obs = Vec::with_capacity(n * OBS_DIM);
+        for (i, d) in drivers.iter().enumerate() {
+            obs.extend_from_slice(&observe(&driver_state(i, d, info.speed_limit)?));
+        }
+        let ids = vec![0u32; n];
+        let mut u = vec![0.0f32; n];
+        set.act(&obs, &ids, &mut u).map_err(|e| Status::internal(e.to_string()))?;
+        Ok((u.into_iter().map(|u| u * info.max_acceleration).collect(), set.version))
+    }
+}
+
+#[tonic::async_trait]
+impl pb::policy_server::Policy for PolicyService {
+    async fn act(&self, request: Request<pb::ActRequest>) -> Result<Response<pb::ActResponse>, Status> {
+        let (acceleration, policy_version) = PolicyService::act(self, &request.into_inner().drivers)?;
+        Ok(Response::new(pb::ActResponse { acceleration, policy_version }))
+    }
+
+    async fn describe(&self, _request: Request<pb::DescribeRequest>) -> Result<Response<pb::DescribeResponse>, Status> {
+        let set = self.current.borrow().clone();
+        let info = set.training.clone().unwrap_or_else(default_training);
+        Ok(Response::new(pb::DescribeResponse {
+            observation: FEATURES
+                .iter()
+                .enumerate()
+                .map(|(i, (name, scaling))| pb::ObservationFeature {
+                    index: i as u32,
+                    name: (*name).into(),
+                    scaling: (*scaling).into(),
+                })
+                .collect(),
+            speed_limit: info.speed_limit,
+            policy_version: set.version,
+            training_scenario: info.scenario,
+            max_acceleration: info.max_acceleration,
+            decision_interval_s: info.decision_interval_s,
+            max_drivers_per_request: MAX_DRIVERS_PER_REQUEST as u32,
+            sharing: set.sharing().to_string(),
+        }))
+    }
+}
+
+/// Serves `service` with health and reflection on `listener` until `shutdown` resolves.
+pub async fn serve(
+    service: PolicyService,
+    listener: TcpListener,
+    shutdown: impl Future<Output = ()> + Send,
+) -> Result<(), String> {
+    let (health, health_service) = health_reporter();
+    health.set_serving::<PolicyServer<PolicyService>>().await;
+    let reflection = reflection().map_err(|e| e.to_string())?;
+    tonic::transport::Server::builder()
+        .add_service(health_service)
+        .add_service(reflection)
+        .add_service(
+            PolicyServer::new(service)
+                .max_decoding_message_size(MAX_MESSAGE_BYTES)
+                .max_encoding_message_size(MAX_MESSAGE_BYTES),
+        )
+        .serve_with_incoming_shutdown(tokio_stream::wrappers::TcpListenerStream::new(listener), shutdown)
+        .await
+        .map_err(|e| e.to_string())
+}

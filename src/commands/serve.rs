@@ -1,0 +1,41 @@
+//! `genepi serve`: the policy service over a saved policy.
+
+use anyhow::{Context, Result, anyhow};
+use genepi_learner::policy_service::{PolicyService, check_servable, serve};
+use genepi_policy::PolicySet;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+/// Flags of `genepi serve`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ServeArgs {
+    /// A `policy.safetensors` written by `genepi train`.
+    #[arg(long, env = "GENEPI_CHECKPOINT")]
+    pub checkpoint: PathBuf,
+    /// Address to serve on.
+    #[arg(long, env = "GENEPI_POLICY_LISTEN", default_value = "127.0.0.1:50053")]
+    pub listen: SocketAddr,
+}
+
+/// Reads a policy file and checks that it can drive the road.
+pub fn load_policy(path: &Path) -> Result<PolicySet> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let set = PolicySet::from_bytes(&bytes, &candle_core::Device::Cpu)
+        .map_err(|e| anyhow!("{} is not a usable policy: {e}", path.display()))?;
+    check_servable(&set).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    Ok(set)
+}
+
+/// Runs `genepi serve` until SIGINT or SIGTERM.
+pub fn run(args: &ServeArgs) -> Result<()> {
+    let set = load_policy(&args.checkpoint)?;
+    let (version, sharing) = (set.version, set.sharing());
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    rt.block_on(async {
+        let listener = tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
+        tracing::info!(listen = %listener.local_addr()?, version, %sharing, checkpoint = %args.checkpoint.display(), "policy service serving");
+        serve(PolicyService::fixed(set), listener, crate::shutdown::signal()).await.map_err(|e| anyhow!(e))?;
+        tracing::info!("policy service stopped");
+        Ok(())
+    })
+}

@@ -20,6 +20,8 @@ pub struct Cli {
 pub enum Command {
     /// Train the shared policy (or the per-agent baseline) in one process and write a run folder.
     Train(commands::train::TrainArgs),
+    /// Evaluate a saved policy noise-free on a scenario: time series, metrics, figures.
+    Eval(commands::eval::EvalArgs),
     /// Serve a saved policy over gRPC (`Policy.Act`, `Policy.Describe`).
     Serve(commands::serve::ServeArgs),
     /// Serve one replay shard over gRPC.
@@ -37,6 +39,7 @@ impl Cli {
             Command::Train(a) => commands::train::run(&a),
             Command::Replay(a) => commands::replay::run(&a),
             Command::Serve(a) => commands::serve::run(&a),
+            Command::Eval(a) => commands::eval::run(&a),
             Command::Sim(a) => commands::sim::run(&a),
             Command::Bench(a) => commands::bench::run(&a),
         }

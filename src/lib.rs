@@ -10,6 +10,7 @@
 pub mod cli;
 pub mod commands;
 pub mod config;
+pub mod eval;
 pub mod plot;
 pub mod run;
 pub mod shutdown;

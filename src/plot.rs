@@ -111,3 +111,78 @@ where
     .map_err(|e| anyhow!("{e}"))?;
     Ok(())
 }
+
+/// One line of a time-series chart.
+#[derive(Debug, Clone)]
+pub struct Curve {
+    /// Legend text.
+    pub label: String,
+    /// `(t, y)` in time order; a non-finite `y` breaks the line.
+    pub points: Vec<(f32, f32)>,
+    /// A dashed horizontal line in the same colour (an agent's δ, say).
+    pub reference: Option<f32>,
+}
+
+/// A chart of curves against time, one colour per curve, with a legend.
+pub fn time_series(
+    path: &Path,
+    title: &str,
+    y_desc: &str,
+    curves: &[Curve],
+    y_range: Option<(f32, f32)>,
+) -> Result<()> {
+    ensure_font()?;
+    let finite = || curves.iter().flat_map(|c| c.points.iter().filter(|p| p.1.is_finite()));
+    let t_max = finite().map(|p| p.0).fold(1.0f32, f32::max);
+    let (lo, hi) = y_range.unwrap_or_else(|| {
+        let refs = curves.iter().filter_map(|c| c.reference);
+        let ys = finite().map(|p| p.1).chain(refs);
+        let (lo, hi) = ys.fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), y| (a.min(y), b.max(y)));
+        if lo.is_finite() { (lo - 0.05 * (hi - lo + 1e-3), hi + 0.05 * (hi - lo + 1e-3)) } else { (0.0, 1.0) }
+    });
+    let root = BitMapBackend::new(path, (1200, 700)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(44)
+        .y_label_area_size(64)
+        .build_cartesian_2d(0f32..t_max, lo..hi)?;
+    chart.configure_mesh().x_desc("time (s)").y_desc(y_desc).label_style(("sans-serif", 15)).draw()?;
+    for (k, c) in curves.iter().enumerate() {
+        let colour = Palette99::pick(k).to_rgba();
+        let mut first = true;
+        let mut run: Vec<(f32, f32)> = Vec::new();
+        let mut runs = Vec::new();
+        for &p in &c.points {
+            if p.1.is_finite() {
+                run.push((p.0, p.1.clamp(lo, hi)));
+            } else if !run.is_empty() {
+                runs.push(std::mem::take(&mut run));
+            }
+        }
+        if !run.is_empty() {
+            runs.push(run);
+        }
+        for r in runs {
+            let s = chart.draw_series(LineSeries::new(r, colour.stroke_width(2)))?;
+            if first {
+                s.label(c.label.clone())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(3)));
+                first = false;
+            }
+        }
+        if let Some(y) = c.reference {
+            chart.draw_series(DashedLineSeries::new(vec![(0.0, y), (t_max, y)], 10, 6, colour.stroke_width(2)))?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()?;
+    root.present().with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}

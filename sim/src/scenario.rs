@@ -16,7 +16,8 @@ pub enum Scenario {
     /// Paper Figure 7: a 6 km road, 5 agents, each preferring a higher speed than the one ahead;
     /// δ = 1.5 for the leader and 2.0, 1.8, 1.6, 1.4 for the followers.
     Heterogeneity,
-    /// Paper Figure 8: accepted risk drawn from U[2, 3] instead of the trained U[1, 2].
+    /// Paper Figure 8: the heterogeneity road and speeds, with accepted risks drawn from U[2, 3]
+    /// instead of the trained U[1, 2] (followers must catch up for their risk to show).
     Genericity,
     /// The default road driven by IDM vehicles (the human-driver reference).
     Idm,
@@ -49,19 +50,22 @@ impl Scenario {
     }
 
     /// The config this scenario runs, derived from `base` (the training road), with `vehicles` agents
-    /// (the heterogeneity scenario always has 5).
+    /// (the heterogeneity and genericity scenarios always have 5).
     pub fn config(self, base: &SegmentConfig, vehicles: usize) -> SegmentConfig {
         let mut c = base.clone();
         c.traffic.vehicles = vehicles;
         match self {
             Scenario::Default | Scenario::Idm => {}
-            Scenario::Heterogeneity => {
+            Scenario::Heterogeneity | Scenario::Genericity => {
                 c.road.length_m = HETEROGENEITY_LENGTH_M;
                 c.traffic.vehicles = HETEROGENEITY_RISK.len();
                 c.motivation.desired_speed_factor = Dist::PerAgent { values: HETEROGENEITY_SPEED_FACTORS.to_vec() };
-                c.motivation.risk_threshold = Dist::PerAgent { values: HETEROGENEITY_RISK.to_vec() };
+                c.motivation.risk_threshold = if self == Scenario::Genericity {
+                    Dist::uniform(2.0, 3.0)
+                } else {
+                    Dist::PerAgent { values: HETEROGENEITY_RISK.to_vec() }
+                };
             }
-            Scenario::Genericity => c.motivation.risk_threshold = Dist::uniform(2.0, 3.0),
         }
         c
     }

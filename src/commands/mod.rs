@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod bench_replay;
+pub mod eval;
 pub mod replay;
 pub mod serve;
 pub mod sim;

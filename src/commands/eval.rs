@@ -1,0 +1,213 @@
+//! `genepi eval`: noise-free episodes of a scenario with a saved policy: per-agent time series,
+//! metrics, the paper's Figures 7 and 8 (evaluated risk over time, each agent's δ dashed), speed over
+//! time and the time–space diagram; the heterogeneity and genericity readings; and, for `idm`, the
+//! learned policy next to IDM drivers on the same roads.
+
+use crate::commands::serve::load_policy;
+use crate::commands::sim::{agent_table, segment_table};
+use crate::config::Config;
+use crate::eval::{Driver, Episode, Reference, ordered_as_delta, reference, risk_readings, run_episode};
+use crate::plot::{self, Curve, Trajectory};
+use crate::table::{Table, opt};
+use anyhow::{Context, Result, bail};
+use genepi_sim::{Scenario, SegmentConfig};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Flags of `genepi eval`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct EvalArgs {
+    /// A `policy.safetensors` written by `genepi train`.
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// default, heterogeneity, genericity, or idm (the policy and IDM drivers side by side).
+    #[arg(long, default_value = "default")]
+    pub scenario: Scenario,
+    /// Agents (default 10; heterogeneity and genericity always have 5).
+    #[arg(long)]
+    pub agents: Option<usize>,
+    /// Seed of the first episode.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Episodes, seeds seed, seed + 1, ...
+    #[arg(long, default_value_t = 1)]
+    pub episodes: u64,
+    /// Output folder (CSV, JSON, PNG).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Draw the figures.
+    #[arg(long)]
+    pub plot: bool,
+    /// TOML config (the road; default: the training defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Decisions with a leader over which "mean ER once caught up" is taken.
+    #[arg(long, default_value_t = 60)]
+    pub window: usize,
+}
+
+fn write_csv(path: &Path, runs: &[(&str, &Episode)]) -> Result<()> {
+    let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut w = std::io::BufWriter::new(f);
+    writeln!(w, "driver,seed,t,agent,x,v,a,er,delta,desired_speed")?;
+    for (driver, ep) in runs {
+        for s in &ep.samples {
+            let er = s.er.map_or(String::new(), |e| format!("{e:.4}"));
+            writeln!(
+                w,
+                "{driver},{},{:.1},{},{:.3},{:.3},{:.3},{er},{:.3},{:.3}",
+                ep.seed, s.t, s.agent, s.x, s.v, s.a, s.delta, s.desired
+            )?;
+        }
+    }
+    Ok(w.flush()?)
+}
+
+fn plots(out: &Path, name: &str, ep: &Episode, cfg: &SegmentConfig) -> Result<()> {
+    let n = ep.metrics.agents.len();
+    let mut risk: Vec<Vec<(f32, f32)>> = vec![Vec::new(); n];
+    let mut speed: Vec<Vec<(f32, f32)>> = vec![Vec::new(); n];
+    let mut tracks: Vec<Trajectory> = vec![Vec::new(); n];
+    for s in &ep.samples {
+        let k = s.agent as usize;
+        risk[k].push((s.t, s.er.unwrap_or(f32::NAN)));
+        speed[k].push((s.t, s.v));
+        tracks[k].push((s.t, s.x, s.v));
+    }
+    let agents = &ep.metrics.agents;
+    let label = |k: usize| format!("agent {k}: δ {:.2}, v* {:.1}", agents[k].risk_threshold, agents[k].desired_speed);
+    let show = n.min(12);
+    let risk_curves: Vec<Curve> = (0..show)
+        .filter(|&k| risk[k].iter().any(|p| p.1.is_finite()))
+        .map(|k| Curve { label: label(k), points: risk[k].clone(), reference: Some(agents[k].risk_threshold) })
+        .collect();
+    plot::time_series(
+        &out.join(format!("{name}-risk.png")),
+        &format!("{name}: evaluated risk (dashed: each agent's δ)"),
+        "evaluated risk",
+        &risk_curves,
+        Some((0.0, 4.0)),
+    )?;
+    let speed_curves: Vec<Curve> = (0..show)
+        .map(|k| Curve { label: label(k), points: speed[k].clone(), reference: Some(agents[k].desired_speed) })
+        .collect();
+    plot::time_series(
+        &out.join(format!("{name}-speed.png")),
+        &format!("{name}: speed (dashed: each agent's v*)"),
+        "speed (m/s)",
+        &speed_curves,
+        None,
+    )?;
+    plot::time_space(
+        &out.join(format!("{name}-time-space.png")),
+        &format!("{name}: time–space diagram"),
+        &tracks,
+        cfg.road.length_m,
+        cfg.road.speed_limit,
+    )?;
+    Ok(())
+}
+
+/// Runs `genepi eval`.
+pub fn run(args: &EvalArgs) -> Result<()> {
+    let set = load_policy(&args.checkpoint)?;
+    let base = Config::load_or_default(args.config.as_deref())?;
+    let mut road = base.segment();
+    if let Some(t) = &set.training {
+        road.road.speed_limit = t.speed_limit;
+        road.road.max_acceleration = t.max_acceleration;
+        road.road.decision_interval_s = t.decision_interval_s;
+    }
+    if args.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let agents = args.agents.unwrap_or(10);
+    let cfg = args.scenario.config(&road, agents);
+    cfg.validate()?;
+    std::fs::create_dir_all(&args.out)?;
+    let seeds: Vec<u64> = (args.seed..args.seed + args.episodes).collect();
+    let policy_eps: Vec<Episode> =
+        seeds.iter().map(|&s| run_episode(&cfg, s, Driver::Policy(&set))).collect::<Result<_>>()?;
+    let idm_eps: Vec<Episode> = if args.scenario == Scenario::Idm {
+        seeds.iter().map(|&s| run_episode(&cfg, s, Driver::Idm(&base.idm))).collect::<Result<_>>()?
+    } else {
+        Vec::new()
+    };
+    println!(
+        "scenario {} with policy version {} ({}), {} vehicles, seeds {}..={}\n",
+        args.scenario,
+        set.version,
+        set.sharing(),
+        cfg.traffic.vehicles,
+        seeds[0],
+        seeds[seeds.len() - 1]
+    );
+    let first = &policy_eps[0];
+    print!("{}", agent_table(&first.metrics).render());
+    println!();
+    print!("{}", segment_table(&first.metrics).render());
+
+    if matches!(args.scenario, Scenario::Heterogeneity | Scenario::Genericity) {
+        let readings = risk_readings(first, args.window);
+        let followers: Vec<_> = readings.iter().filter(|r| r.mean_risk.is_some()).cloned().collect();
+        let mut t =
+            Table::new(["follower", "δ", "v* m/s", "mean ER once caught up", "ER − δ", "decisions with a leader"]);
+        for r in &followers {
+            t.row([
+                r.agent.to_string(),
+                format!("{:.2}", r.delta),
+                format!("{:.2}", r.desired),
+                opt(r.mean_risk, 3),
+                opt(r.mean_risk.map(|m| m - r.delta), 3),
+                r.with_leader.to_string(),
+            ]);
+        }
+        println!("\nmean evaluated risk over each follower's last {} decisions with a leader:", args.window);
+        print!("{}", t.render());
+        println!("ordered as their δ: {}", if ordered_as_delta(&followers) { "yes" } else { "no" });
+        std::fs::write(args.out.join("risk_readings.json"), serde_json::to_string_pretty(&readings)? + "\n")?;
+    }
+    if args.scenario == Scenario::Idm {
+        let rows: Vec<Reference> = vec![reference("learned policy", &policy_eps), reference("IDM", &idm_eps)];
+        let mut t = Table::new([
+            "driver",
+            "mean speed m/s",
+            "throughput veh/h",
+            "collisions",
+            "min TTC s",
+            "ER > δ",
+            "mean |v − v*| m/s",
+            "mean score",
+        ]);
+        for r in &rows {
+            t.row([
+                r.driver.clone(),
+                format!("{:.2}", r.mean_speed),
+                format!("{:.0}", r.throughput_per_hour),
+                r.collisions.to_string(),
+                opt(r.min_ttc_s, 2),
+                format!("{:.1} %", 100.0 * r.share_over_risk),
+                format!("{:.2}", r.mean_abs_speed_error),
+                format!("{:.3}", r.mean_score),
+            ]);
+        }
+        println!("\nhuman-driver reference over {} episode(s):", seeds.len());
+        print!("{}", t.render());
+        std::fs::write(args.out.join("reference.json"), serde_json::to_string_pretty(&rows)? + "\n")?;
+        std::fs::write(args.out.join("reference.md"), t.markdown())?;
+    }
+    let mut runs: Vec<(&str, &Episode)> = policy_eps.iter().map(|e| ("policy", e)).collect();
+    runs.extend(idm_eps.iter().map(|e| ("idm", e)));
+    write_csv(&args.out.join("trajectories.csv"), &runs)?;
+    let metrics: Vec<_> =
+        runs.iter().map(|(d, e)| serde_json::json!({"driver": d, "seed": e.seed, "metrics": e.metrics})).collect();
+    std::fs::write(args.out.join("metrics.json"), serde_json::to_string_pretty(&metrics)? + "\n")?;
+    if args.plot {
+        plots(&args.out, "policy", first, &cfg)?;
+        if let Some(e) = idm_eps.first() {
+            plots(&args.out, "idm", e, &cfg)?;
+        }
+    }
+    println!("\nwritten to {}", args.out.display());
+    Ok(())
+}

@@ -28,6 +28,8 @@ pub enum Command {
     Replay(commands::replay::ReplayArgs),
     /// Drive one episode of a scenario with IDM drivers and print its metrics.
     Sim(commands::sim::SimArgs),
+    /// The scalability report (Table 2, Figure 6) from a `bench convergence` folder.
+    Report(commands::report::ReportArgs),
     /// Measure the figures of BENCHMARKS.md.
     Bench(commands::bench::BenchArgs),
 }
@@ -42,6 +44,7 @@ impl Cli {
             Command::Eval(a) => commands::eval::run(&a),
             Command::Sim(a) => commands::sim::run(&a),
             Command::Bench(a) => commands::bench::run(&a),
+            Command::Report(a) => commands::report::run(&a),
         }
     }
 }

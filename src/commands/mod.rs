@@ -4,6 +4,7 @@ pub mod bench;
 pub mod bench_replay;
 pub mod eval;
 pub mod replay;
+pub mod report;
 pub mod serve;
 pub mod sim;
 pub mod train;

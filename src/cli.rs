@@ -20,6 +20,14 @@ pub struct Cli {
 pub enum Command {
     /// Train the shared policy (or the per-agent baseline) in one process and write a run folder.
     Train(commands::train::TrainArgs),
+    /// Run the shards, the learner, the evaluator and N actors as local processes.
+    Launch(commands::launch::LaunchArgs),
+    /// Serve the learner (Learner and Policy services) over the replay shards.
+    Learner(commands::roles::LearnerArgs),
+    /// Drive road segments with the learner's latest parameters and feed the replay shards.
+    Actor(commands::roles::ActorArgs),
+    /// Evaluate the learner's latest parameters every few seconds and report to it.
+    Evaluator(commands::roles::EvaluatorArgs),
     /// Evaluate a saved policy noise-free on a scenario: time series, metrics, figures.
     Eval(commands::eval::EvalArgs),
     /// Serve a saved policy over gRPC (`Policy.Act`, `Policy.Describe`).
@@ -42,6 +50,10 @@ impl Cli {
             Command::Replay(a) => commands::replay::run(&a),
             Command::Serve(a) => commands::serve::run(&a),
             Command::Eval(a) => commands::eval::run(&a),
+            Command::Launch(a) => commands::launch::run(&a),
+            Command::Learner(a) => commands::roles::learner(&a),
+            Command::Actor(a) => commands::roles::actor(&a),
+            Command::Evaluator(a) => commands::roles::evaluator(&a),
             Command::Sim(a) => commands::sim::run(&a),
             Command::Bench(a) => commands::bench::run(&a),
             Command::Report(a) => commands::report::run(&a),

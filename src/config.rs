@@ -45,6 +45,10 @@ pub struct RunConfig {
     pub publish_every_steps: u64,
     /// Transitions an actor gathers per policy before inserting them into replay.
     pub insert_batch: usize,
+    /// Replay shards (capacity and minimum size split evenly).
+    pub shards: usize,
+    /// Actors (agents split evenly).
+    pub actors: usize,
 }
 
 impl Default for RunConfig {
@@ -58,6 +62,8 @@ impl Default for RunConfig {
             stop_on_discrimination: false,
             publish_every_steps: 10,
             insert_batch: 16,
+            shards: 1,
+            actors: 1,
         }
     }
 }
@@ -178,6 +184,12 @@ impl Config {
         }
         if r.insert_batch == 0 {
             bail!("invalid config: run.insert_batch: must be at least 1");
+        }
+        if r.shards == 0 {
+            bail!("invalid config: run.shards: must be at least 1");
+        }
+        if r.actors == 0 || r.actors > r.agents {
+            bail!("invalid config: run.actors: {} must be between 1 and the {} agents", r.actors, r.agents);
         }
         let mut seg = self.segment();
         seg.traffic.vehicles = r.agents.min(self.actor.max_vehicles_per_segment);

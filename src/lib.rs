@@ -4,7 +4,9 @@
 //! - [`cli`]: the clap definitions (also used by tests that check deploy files against the parser).
 //! - [`config`]: the run's TOML configuration.
 //! - [`commands`]: one module per subcommand.
-//! - [`train`]: the embedded trainer; [`run`]: its run folder.
+//! - [`train`]: the embedded trainer (every role in one process over in-process gRPC), and the
+//!   deterministic lockstep harness; [`roles`]: the run config turned into role configs.
+//! - [`eval`]: recorded noise-free episodes for `genepi eval`.
 //! - [`table`], [`plot`]: terminal tables and PNG figures.
 
 pub mod cli;
@@ -12,7 +14,7 @@ pub mod commands;
 pub mod config;
 pub mod eval;
 pub mod plot;
-pub mod run;
+pub mod roles;
 pub mod shutdown;
 pub mod table;
 pub mod train;

@@ -10,12 +10,16 @@
 //! - [`nstep`]: the N-step writer.
 //! - [`evaluator`]: [`Evaluator`], [`EvalConfig`], [`rollout`].
 //! - [`layout`]: how agents spread over segments.
+//! - [`role`]: actor and evaluator processes over gRPC (parameter subscription, inserts, reports).
+//! - [`wire`]: conversions to the wire.
 
 pub mod actor;
 pub mod error;
 pub mod evaluator;
 pub mod layout;
 pub mod nstep;
+pub mod role;
+pub mod wire;
 
 pub use actor::{Actor, ActorConfig};
 pub use error::{Error, Result};

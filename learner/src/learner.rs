@@ -231,3 +231,88 @@ impl Learner {
         })
     }
 }
+
+/// The counters a checkpoint needs besides the tensors.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LearnerCounters {
+    /// Steps over every policy.
+    pub steps: u64,
+    /// The next policy of the round-robin.
+    pub next: usize,
+    /// Per policy: steps applied, and the Adam step counts of the actor and the critic.
+    pub policies: Vec<(u64, u64, u64)>,
+}
+
+fn moments_tensor(v: &[f32], like: &Var) -> Result<Tensor> {
+    Ok(Tensor::from_slice(v, like.shape(), like.device())?)
+}
+
+impl Learner {
+    /// Everything needed to continue training: online and target weights and Adam moments as named
+    /// tensors (`policy.<k>.online.<param>`, `policy.<k>.target.<param>`,
+    /// `policy.<k>.adam.<actor|critic>.<m|v>.<i>`), and the counters.
+    pub fn state(&self) -> Result<(std::collections::BTreeMap<String, Tensor>, LearnerCounters)> {
+        let mut t = std::collections::BTreeMap::new();
+        for (k, p) in self.policies.iter().enumerate() {
+            for (name, v) in p.online.params.iter() {
+                t.insert(format!("policy.{k}.online.{name}"), v.as_tensor().copy()?);
+            }
+            for (name, v) in p.target.params.iter() {
+                t.insert(format!("policy.{k}.target.{name}"), v.as_tensor().copy()?);
+            }
+            for (which, opt) in [("actor", &p.actor_opt), ("critic", &p.critic_opt)] {
+                for (i, var) in opt.vars().iter().enumerate() {
+                    t.insert(format!("policy.{k}.adam.{which}.m.{i:02}"), moments_tensor(&opt.m[i], var)?);
+                    t.insert(format!("policy.{k}.adam.{which}.v.{i:02}"), moments_tensor(&opt.v[i], var)?);
+                }
+            }
+        }
+        let counters = LearnerCounters {
+            steps: self.steps,
+            next: self.next,
+            policies: self.policies.iter().map(|p| (p.steps, p.actor_opt.t, p.critic_opt.t)).collect(),
+        };
+        Ok((t, counters))
+    }
+
+    /// Restores what [`Learner::state`] saved into a learner built with the same config; every tensor
+    /// must be present with its shape.
+    pub fn restore(&mut self, tensors: &std::collections::HashMap<String, Tensor>, c: &LearnerCounters) -> Result<()> {
+        if c.policies.len() != self.policies.len() {
+            return Err(Error::Batch(format!(
+                "checkpoint has {} policies, this learner {}",
+                c.policies.len(),
+                self.policies.len()
+            )));
+        }
+        let get = |name: &str, shape: &candle_core::Shape| -> Result<Tensor> {
+            let t = tensors.get(name).ok_or_else(|| Error::Batch(format!("checkpoint misses {name:?}")))?;
+            if t.shape() != shape {
+                return Err(Error::Batch(format!("checkpoint {name:?} has shape {:?}, expected {shape:?}", t.dims())));
+            }
+            Ok(t.clone())
+        };
+        for (k, p) in self.policies.iter_mut().enumerate() {
+            for (name, v) in p.online.params.iter() {
+                v.set(&get(&format!("policy.{k}.online.{name}"), v.shape())?)?;
+            }
+            for (name, v) in p.target.params.iter() {
+                v.set(&get(&format!("policy.{k}.target.{name}"), v.shape())?)?;
+            }
+            for (which, opt) in [("actor", &mut p.actor_opt), ("critic", &mut p.critic_opt)] {
+                let shapes: Vec<candle_core::Shape> = opt.vars().iter().map(|v| v.shape().clone()).collect();
+                for (i, shape) in shapes.iter().enumerate() {
+                    opt.m[i] = get(&format!("policy.{k}.adam.{which}.m.{i:02}"), shape)?.flatten_all()?.to_vec1()?;
+                    opt.v[i] = get(&format!("policy.{k}.adam.{which}.v.{i:02}"), shape)?.flatten_all()?.to_vec1()?;
+                }
+            }
+            let (steps, at, ct) = c.policies[k];
+            p.steps = steps;
+            p.actor_opt.t = at;
+            p.critic_opt.t = ct;
+        }
+        self.steps = c.steps;
+        self.next = c.next % self.policies.len();
+        Ok(())
+    }
+}

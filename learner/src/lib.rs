@@ -10,18 +10,23 @@
 //! - [`projection`]: the C51 projection.
 //! - [`adam`]: fused in-place Adam with clipping.
 //! - [`policy_service`]: the `Policy` gRPC service (accelerations for any client).
+//! - [`run`]: the run folder (`metrics.csv`, `summary.json`).
 //! - [`learner`]: the step itself, [`Learner`] and [`StepMetrics`].
 
 pub mod adam;
+pub mod checkpoint;
 pub mod config;
 pub mod error;
 pub mod learner;
 pub mod policy_service;
 pub mod projection;
+pub mod role;
+pub mod run;
+pub mod service;
 
 pub use config::LearnerConfig;
 pub use error::{Error, Result};
-pub use learner::{Learner, PolicyState, StepMetrics};
+pub use learner::{Learner, LearnerCounters, PolicyState, StepMetrics};
 
 #[cfg(test)]
 mod tests;

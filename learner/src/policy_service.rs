@@ -6,13 +6,12 @@
 //! `genepi serve` process holds a fixed one.
 
 use genepi_policy::{PolicySet, TrainingInfo};
-use genepi_proto::grpc::{MAX_MESSAGE_BYTES, health_reporter, reflection};
+use genepi_proto::grpc::{Incoming, MAX_MESSAGE_BYTES, health_reporter, reflection, serve_router};
 use genepi_proto::pb;
 use genepi_proto::pb::policy_server::PolicyServer;
 use genepi_sim::{DriverState, FEATURES, LEADERS, Leader, OBS_DIM, ZONES, observe};
 use std::future::Future;
 use std::sync::Arc;
-use tokio::net::TcpListener;
 use tokio::sync::watch;
 use tonic::{Request, Response, Status};
 
@@ -163,24 +162,19 @@ impl pb::policy_server::Policy for PolicyService {
     }
 }
 
-/// Serves `service` with health and reflection on `listener` until `shutdown` resolves.
+/// Serves `service` with health and reflection on `incoming` until `shutdown` resolves.
 pub async fn serve(
     service: PolicyService,
-    listener: TcpListener,
+    incoming: impl Into<Incoming>,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), String> {
     let (health, health_service) = health_reporter();
     health.set_serving::<PolicyServer<PolicyService>>().await;
     let reflection = reflection().map_err(|e| e.to_string())?;
-    tonic::transport::Server::builder()
-        .add_service(health_service)
-        .add_service(reflection)
-        .add_service(
-            PolicyServer::new(service)
-                .max_decoding_message_size(MAX_MESSAGE_BYTES)
-                .max_encoding_message_size(MAX_MESSAGE_BYTES),
-        )
-        .serve_with_incoming_shutdown(tokio_stream::wrappers::TcpListenerStream::new(listener), shutdown)
-        .await
-        .map_err(|e| e.to_string())
+    let router = tonic::transport::Server::builder().add_service(health_service).add_service(reflection).add_service(
+        PolicyServer::new(service)
+            .max_decoding_message_size(MAX_MESSAGE_BYTES)
+            .max_encoding_message_size(MAX_MESSAGE_BYTES),
+    );
+    serve_router(router, incoming.into(), shutdown).await.map_err(|e| e.to_string())
 }

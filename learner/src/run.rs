@@ -1,8 +1,7 @@
 //! The run folder: `config.toml`, `metrics.csv`, `policy.safetensors`, `summary.json`.
 
-use crate::config::Config;
-use crate::train::EvalEvent;
-use anyhow::{Context, Result};
+use genepi_policy::Sharing;
+use genepi_proto::pb::EvaluationReport;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -43,54 +42,52 @@ pub struct Summary {
     pub last_collisions: Option<u32>,
     /// Free-road slope of the last discrimination check.
     pub last_free_road_slope: Option<f32>,
-    /// `converged`, `discriminated`, `time_limit` or `error`.
+    /// `converged`, `discriminated`, `time_limit`, `shutdown` or `error`.
     pub stopped_by: String,
 }
 
 impl Summary {
-    /// An empty summary of a run of `cfg`.
-    pub fn new(cfg: &Config) -> Self {
-        Self { agents: cfg.run.agents, sharing: cfg.run.sharing.to_string(), seed: cfg.run.seed, ..Default::default() }
+    /// An empty summary of a run.
+    pub fn new(agents: usize, sharing: Sharing, seed: u64) -> Self {
+        Self { agents, sharing: sharing.to_string(), seed, ..Default::default() }
     }
 
-    /// Takes an evaluation round into account.
-    pub fn record(&mut self, ev: &EvalEvent) {
+    /// Takes an evaluation round into account (its `wall_time_s` on the run's clock).
+    pub fn record(&mut self, ev: &EvaluationReport) {
         self.rounds += 1;
-        self.last_mean_score = Some(ev.round.mean_score);
-        self.last_worst_score = Some(ev.round.worst_score);
-        self.last_collisions = Some(ev.round.collisions);
-        if ev.round.passed && !self.converged {
+        self.last_mean_score = Some(ev.mean_score);
+        self.last_worst_score = Some(ev.worst_score);
+        self.last_collisions = Some(ev.collisions);
+        if ev.passed && !self.converged {
             self.converged = true;
-            self.time_to_convergence_s = Some(ev.wall_s);
+            self.time_to_convergence_s = Some(ev.wall_time_s);
             self.steps_to_convergence = Some(ev.learner_step);
         }
-        if let Some(d) = &ev.discrimination {
-            self.last_free_road_slope = d.slope;
-            if d.passed && self.time_to_discrimination_s.is_none() {
-                self.time_to_discrimination_s = Some(ev.wall_s);
-                self.steps_to_discrimination = Some(ev.learner_step);
-            }
+        if ev.free_road_slope.is_some() {
+            self.last_free_road_slope = ev.free_road_slope;
+        }
+        if ev.discriminated == Some(true) && self.time_to_discrimination_s.is_none() {
+            self.time_to_discrimination_s = Some(ev.wall_time_s);
+            self.steps_to_discrimination = Some(ev.learner_step);
         }
     }
 
     /// Final totals.
-    pub fn finish(&mut self, stopped_by: &str, wall_s: f64, (steps, decisions): &(u64, u64)) {
+    pub fn finish(&mut self, stopped_by: &str, wall_s: f64, steps: u64, decisions: u64) {
         self.stopped_by = stopped_by.to_owned();
         self.wall_time_s = wall_s;
-        self.learner_steps = *steps;
-        self.decisions = *decisions;
+        self.learner_steps = steps;
+        self.decisions = decisions;
     }
 
     /// Writes it as pretty JSON.
-    pub fn write(&self, path: &Path) -> Result<()> {
-        std::fs::write(path, serde_json::to_string_pretty(self)? + "\n")
-            .with_context(|| format!("writing {}", path.display()))
+    pub fn write(&self, path: &Path) -> std::io::Result<()> {
+        std::fs::write(path, serde_json::to_string_pretty(self).map_err(std::io::Error::other)? + "\n")
     }
 
     /// Reads a `summary.json`.
-    pub fn read(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+    pub fn read(path: &Path) -> std::io::Result<Self> {
+        serde_json::from_str(&std::fs::read_to_string(path)?).map_err(std::io::Error::other)
     }
 }
 
@@ -104,7 +101,7 @@ pub struct MetricsRow {
     /// Agent decisions.
     pub decisions: u64,
     /// Items in replay.
-    pub replay_size: usize,
+    pub replay_size: u64,
     /// Mean losses since the previous row.
     pub critic_loss: Option<f32>,
     /// See `critic_loss`.
@@ -112,7 +109,7 @@ pub struct MetricsRow {
     /// Mean Q since the previous row.
     pub q_mean: Option<f32>,
     /// The evaluation round that ended here, if one did.
-    pub eval: Option<EvalEvent>,
+    pub eval: Option<EvaluationReport>,
 }
 
 /// Column names of `metrics.csv`.
@@ -132,23 +129,22 @@ fn cell<T: std::fmt::Display>(x: Option<T>) -> String {
 
 impl MetricsWriter {
     /// Creates the file with its header.
-    pub fn create(path: &Path) -> Result<Self> {
-        let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-        let mut out = std::io::BufWriter::new(f);
+    pub fn create(path: &Path) -> std::io::Result<Self> {
+        let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
         writeln!(out, "{METRICS_HEADER}")?;
         Ok(Self { out })
     }
 
     /// Writes one row.
-    pub fn row(&mut self, r: &MetricsRow) -> Result<()> {
+    pub fn row(&mut self, r: &MetricsRow) -> std::io::Result<()> {
         let e = r.eval.as_ref();
-        let d = e.and_then(|e| e.discrimination.as_ref());
-        let risk = d.map(|d| {
-            d.follower_mean_risk
+        let risk = e.filter(|e| !e.follower_mean_risk.is_empty()).map(|e| {
+            let cells: Vec<String> = e
+                .follower_mean_risk
                 .iter()
-                .map(|r| r.map_or("-".to_owned(), |v| format!("{v:.3}")))
-                .collect::<Vec<_>>()
-                .join(" ")
+                .map(|v| if v.is_finite() { format!("{v:.3}") } else { "-".into() })
+                .collect();
+            cells.join(" ")
         });
         writeln!(
             self.out,
@@ -160,29 +156,28 @@ impl MetricsWriter {
             cell(r.critic_loss.map(|v| format!("{v:.5}"))),
             cell(r.actor_loss.map(|v| format!("{v:.5}"))),
             cell(r.q_mean.map(|v| format!("{v:.4}"))),
-            cell(e.map(|e| e.version)),
+            cell(e.map(|e| e.policy_version)),
             cell(e.map(|e| e.learner_step)),
-            cell(e.map(|e| format!("{:.4}", e.round.mean_score))),
-            cell(e.map(|e| format!("{:.4}", e.round.worst_score))),
-            cell(e.map(|e| e.round.collisions)),
-            cell(e.map(|e| e.round.passed)),
-            cell(d.and_then(|d| d.slope).map(|s| format!("{s:.3}"))),
+            cell(e.map(|e| format!("{:.4}", e.mean_score))),
+            cell(e.map(|e| format!("{:.4}", e.worst_score))),
+            cell(e.map(|e| e.collisions)),
+            cell(e.map(|e| e.passed)),
+            cell(e.and_then(|e| e.free_road_slope).map(|s| format!("{s:.3}"))),
             cell(risk),
-            cell(d.map(|d| d.passed)),
-        )?;
-        Ok(())
+            cell(e.and_then(|e| e.discriminated)),
+        )
     }
 
     /// Flushes the file.
-    pub fn flush(&mut self) -> Result<()> {
-        Ok(self.out.flush()?)
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        self.out.flush()
     }
 }
 
-/// `runs/<UTC date-time>-<agents>a-<sharing>-s<seed>`, made unique with a suffix if it exists.
-pub fn fresh_run_dir(root: &Path, cfg: &Config) -> PathBuf {
+/// `<root>/<UTC date-time>-<agents>a-<sharing>-s<seed>`, made unique with a suffix if it exists.
+pub fn fresh_run_dir(root: &Path, agents: usize, sharing: Sharing, seed: u64) -> PathBuf {
     let secs = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
-    let base = format!("{}-{}a-{}-s{}", utc_stamp(secs), cfg.run.agents, cfg.run.sharing, cfg.run.seed);
+    let base = format!("{}-{agents}a-{sharing}-s{seed}", utc_stamp(secs));
     let mut dir = root.join(&base);
     let mut k = 1;
     while dir.exists() {
@@ -217,5 +212,26 @@ mod tests {
         assert_eq!(utc_stamp(0), "19700101-000000");
         assert_eq!(utc_stamp(1_797_130_000), "20261213-024640");
         assert_eq!(utc_stamp(951_782_400), "20000229-000000");
+    }
+
+    #[test]
+    fn summary_records_the_first_passing_and_discriminating_rounds() {
+        let mut s = Summary::new(10, Sharing::Shared, 1);
+        let round = |t: f64, step: u64, passed: bool, disc: Option<bool>| EvaluationReport {
+            wall_time_s: t,
+            learner_step: step,
+            passed,
+            discriminated: disc,
+            mean_score: 0.95,
+            ..Default::default()
+        };
+        s.record(&round(1.0, 10, false, None));
+        s.record(&round(5.0, 900, true, Some(false)));
+        s.record(&round(10.0, 1800, false, Some(true)));
+        s.record(&round(15.0, 2700, true, Some(true)));
+        assert!(s.converged);
+        assert_eq!((s.time_to_convergence_s, s.steps_to_convergence), (Some(5.0), Some(900)));
+        assert_eq!((s.time_to_discrimination_s, s.steps_to_discrimination), (Some(10.0), Some(1800)));
+        assert_eq!(s.rounds, 4);
     }
 }

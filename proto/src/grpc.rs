@@ -18,3 +18,90 @@ pub fn reflection() -> Result<
 }
 
 pub use tonic_health::server::{HealthReporter, health_reporter};
+
+/// In-process gRPC: a server serves [`InProcessIncoming`] with `serve_with_incoming*`, clients get
+/// channels from the matching [`InProcessConnector`]. Each connection is a `tokio::io::duplex` pair;
+/// the bytes are real HTTP/2 and protobuf, so in-process and networked runs share one code path.
+pub fn in_process() -> (InProcessIncoming, InProcessConnector) {
+    let (tx, rx) = tokio::sync::mpsc::channel(64);
+    (InProcessIncoming { rx }, InProcessConnector { tx })
+}
+
+/// Buffer of one in-process connection, each way.
+const DUPLEX_BYTES: usize = 4 << 20;
+
+/// The server side of an in-process transport: a stream of connections.
+#[derive(Debug)]
+pub struct InProcessIncoming {
+    rx: tokio::sync::mpsc::Receiver<tokio::io::DuplexStream>,
+}
+
+impl tokio_stream::Stream for InProcessIncoming {
+    type Item = Result<tokio::io::DuplexStream, std::io::Error>;
+
+    fn poll_next(
+        mut self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<Option<Self::Item>> {
+        self.rx.poll_recv(cx).map(|c| c.map(Ok))
+    }
+}
+
+/// The client side of an in-process transport.
+#[derive(Debug, Clone)]
+pub struct InProcessConnector {
+    tx: tokio::sync::mpsc::Sender<tokio::io::DuplexStream>,
+}
+
+impl InProcessConnector {
+    /// A lazy channel to the in-process server; it reconnects like a network channel.
+    pub fn channel(&self) -> tonic::transport::Channel {
+        let tx = self.tx.clone();
+        tonic::transport::Endpoint::from_static("http://in-process.invalid").connect_with_connector_lazy(
+            tower::service_fn(move |_: tonic::transport::Uri| {
+                let tx = tx.clone();
+                async move {
+                    let (client, server) = tokio::io::duplex(DUPLEX_BYTES);
+                    tx.send(server).await.map_err(|_| {
+                        std::io::Error::new(std::io::ErrorKind::ConnectionRefused, "the in-process server is gone")
+                    })?;
+                    Ok::<_, std::io::Error>(hyper_util::rt::TokioIo::new(client))
+                }
+            }),
+        )
+    }
+}
+
+/// Connection streams any genepi server accepts: TCP or in-process.
+pub enum Incoming {
+    /// A bound TCP listener.
+    Tcp(tokio::net::TcpListener),
+    /// An in-process transport.
+    InProcess(InProcessIncoming),
+}
+
+impl From<tokio::net::TcpListener> for Incoming {
+    fn from(l: tokio::net::TcpListener) -> Self {
+        Incoming::Tcp(l)
+    }
+}
+
+impl From<InProcessIncoming> for Incoming {
+    fn from(i: InProcessIncoming) -> Self {
+        Incoming::InProcess(i)
+    }
+}
+
+/// Serves `router` on `incoming` until `shutdown` resolves.
+pub async fn serve_router(
+    router: tonic::transport::server::Router,
+    incoming: Incoming,
+    shutdown: impl std::future::Future<Output = ()> + Send,
+) -> Result<(), tonic::transport::Error> {
+    match incoming {
+        Incoming::Tcp(l) => {
+            router.serve_with_incoming_shutdown(tokio_stream::wrappers::TcpListenerStream::new(l), shutdown).await
+        }
+        Incoming::InProcess(i) => router.serve_with_incoming_shutdown(i, shutdown).await,
+    }
+}

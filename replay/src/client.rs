@@ -288,6 +288,21 @@ pub struct ShardedSampler {
 }
 
 impl ShardedSampler {
+    /// Handles that stop its tasks (and so end a blocked [`ShardedSampler::next_blocking`]).
+    pub fn abort_handles(&self) -> Vec<tokio::task::AbortHandle> {
+        self.tasks.iter().map(|t| t.abort_handle()).collect()
+    }
+
+    /// The next batch if one is ready now.
+    pub fn try_next(&mut self) -> Option<(usize, SampledBatch)> {
+        self.rx.try_recv().ok()
+    }
+
+    /// The next batch, blocking the calling (non-runtime) thread; `None` once stopped.
+    pub fn next_blocking_forever(&mut self) -> Option<(usize, SampledBatch)> {
+        self.rx.blocking_recv()
+    }
+
     /// The next batch and the shard it came from; `None` once stopped.
     pub async fn next(&mut self) -> Option<(usize, SampledBatch)> {
         self.rx.recv().await

@@ -69,6 +69,15 @@ fn ratio_in<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Er
 }
 
 impl RateLimiterConfig {
+    /// The same limiter with its band widened, if needed, so that waiting for whole batches of
+    /// `batch` samples cannot deadlock (2 × error buffer ≥ samples per insert + batch).
+    pub fn with_band_at_least(mut self, batch: usize) -> Self {
+        if let Some(spi) = self.samples_per_insert {
+            self.error_buffer = self.error_buffer.max(0.5 * (spi + batch as f64));
+        }
+        self
+    }
+
     /// Only a minimum size, no ratio.
     pub fn min_size(min_size_to_sample: u64) -> Self {
         Self { min_size_to_sample, samples_per_insert: None, error_buffer: 0.0 }

@@ -6,7 +6,7 @@ use crate::config::{RateLimiterConfig, SamplerConfig, TableConfig};
 use crate::error::{Error, Result};
 use crate::service::ReplayService;
 use crate::table::Table;
-use genepi_proto::grpc::{MAX_MESSAGE_BYTES, health_reporter, reflection};
+use genepi_proto::grpc::{Incoming, MAX_MESSAGE_BYTES, health_reporter, reflection, serve_router};
 use genepi_proto::pb::replay_server::ReplayServer;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -14,7 +14,6 @@ use std::future::Future;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
-use tokio::net::TcpListener;
 
 /// Tables declared by one line of configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -223,12 +222,13 @@ impl TableSet {
     }
 }
 
-/// Serves `tables` on `listener` until `shutdown` resolves: stops accepting, ends sample streams,
-/// closes the tables, and writes a final checkpoint when checkpoints are configured.
+/// Serves `tables` on `incoming` (a TCP listener or an in-process transport) until `shutdown`
+/// resolves: stops accepting, ends sample streams, closes the tables, and writes a final checkpoint
+/// when checkpoints are configured.
 pub async fn serve(
     cfg: &ReplayServerConfig,
     tables: Arc<TableSet>,
-    listener: TcpListener,
+    incoming: impl Into<Incoming>,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<()> {
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
@@ -256,16 +256,15 @@ pub async fn serve(
             }
         })
     });
-    let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
-    let server = tonic::transport::Server::builder()
+    let router = tonic::transport::Server::builder()
         .add_service(health_service)
         .add_service(reflection)
-        .add_service(ReplayServer::new(service).max_decoding_message_size(max).max_encoding_message_size(max))
-        .serve_with_incoming_shutdown(incoming, async move {
-            shutdown.await;
-            // End the sample streams so that the server can finish (tonic waits for open streams).
-            let _ = stop_tx.send(true);
-        });
+        .add_service(ReplayServer::new(service).max_decoding_message_size(max).max_encoding_message_size(max));
+    let server = serve_router(router, incoming.into(), async move {
+        shutdown.await;
+        // End the sample streams so that the server can finish (tonic waits for open streams).
+        let _ = stop_tx.send(true);
+    });
     let result = server.await.map_err(|e| Error::config("listen", e.to_string()));
     tables.close();
     if let Some(p) = periodic {

@@ -7,10 +7,10 @@
 //!   discrimination), one training run per row and seed.
 
 use crate::config::Config;
-use crate::run::{Summary, utc_stamp};
 use crate::table::Table;
 use anyhow::{Result, bail};
 use genepi_actor::Actor;
+use genepi_learner::run::{Summary, utc_stamp};
 use genepi_learner::{Learner, LearnerConfig};
 use genepi_policy::{NetworkConfig, PolicySet, Sharing};
 use genepi_proto::Transitions;

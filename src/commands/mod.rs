@@ -3,8 +3,10 @@
 pub mod bench;
 pub mod bench_replay;
 pub mod eval;
+pub mod launch;
 pub mod replay;
 pub mod report;
+pub mod roles;
 pub mod serve;
 pub mod sim;
 pub mod train;

@@ -3,9 +3,9 @@
 //! against wall-clock time, `shared` against `individual`).
 
 use crate::plot::{self, Curve};
-use crate::run::Summary;
 use crate::table::Table;
 use anyhow::{Context, Result, bail};
+use genepi_learner::run::Summary;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 

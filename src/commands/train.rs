@@ -2,9 +2,9 @@
 //! folder.
 
 use crate::config::Config;
-use crate::run::fresh_run_dir;
 use crate::train::{Progress, train};
 use anyhow::Result;
+use genepi_learner::run::fresh_run_dir;
 use genepi_policy::Sharing;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -84,18 +84,16 @@ fn describe(p: &Progress, last: &mut (f64, u64, u64)) -> String {
     *last = (p.elapsed_s, p.learner_steps, p.decisions);
     let eval = match &p.latest {
         Some(e) => {
-            let d = match &e.discrimination {
-                Some(d) => format!(" slope {}", d.slope.map_or("-".into(), |s| format!("{s:.2}"))),
-                None => String::new(),
-            };
+            let d = e.free_road_slope.map_or(String::new(), |s| format!(" slope {s:.2}"));
             format!(
-                "eval@{}: mean {:.3} worst {:.3} coll {}{}{}",
+                "eval@{}: mean {:.3} worst {:.3} coll {}{}{}{}",
                 e.learner_step,
-                e.round.mean_score,
-                e.round.worst_score,
-                e.round.collisions,
-                if e.round.passed { " PASS" } else { "" },
-                d
+                e.mean_score,
+                e.worst_score,
+                e.collisions,
+                if e.passed { " PASS" } else { "" },
+                d,
+                if e.discriminated == Some(true) { " DISCRIMINATES" } else { "" }
             )
         }
         None => "eval: -".into(),
@@ -106,7 +104,10 @@ fn describe(p: &Progress, last: &mut (f64, u64, u64)) -> String {
 /// Runs `genepi train`.
 pub fn run(args: &TrainArgs) -> Result<()> {
     let cfg = args.resolve()?;
-    let out = args.out.clone().unwrap_or_else(|| fresh_run_dir(std::path::Path::new("runs"), &cfg));
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| fresh_run_dir(std::path::Path::new("runs"), cfg.run.agents, cfg.run.sharing, cfg.run.seed));
     tracing::info!(agents = cfg.run.agents, sharing = %cfg.run.sharing, seed = cfg.run.seed, out = %out.display(), "training");
     let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
     bar.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}").expect("a valid template"));

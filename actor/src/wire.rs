@@ -1,0 +1,86 @@
+//! Conversions of the acting side's results to the wire.
+
+use crate::evaluator::{Discrimination, RoundResult};
+use genepi_proto::pb;
+use genepi_sim::EpisodeMetrics;
+
+/// The wire form of an evaluation round (and its discrimination checks, when run).
+pub fn evaluation_to_proto(
+    r: &RoundResult,
+    d: Option<&Discrimination>,
+    version: u64,
+    learner_step: u64,
+    wall_time_s: f64,
+) -> pb::EvaluationReport {
+    pb::EvaluationReport {
+        policy_version: version,
+        learner_step,
+        mean_score: r.mean_score,
+        worst_score: r.worst_score,
+        collisions: r.collisions,
+        passed: r.passed,
+        discriminated: d.map(|d| d.passed),
+        free_road_slope: d.and_then(|d| d.slope),
+        follower_mean_risk: d
+            .map_or_else(Vec::new, |d| d.follower_mean_risk.iter().map(|r| r.unwrap_or(f32::NAN)).collect()),
+        wall_time_s,
+    }
+}
+
+/// The wire form of an episode's metrics.
+pub fn episode_to_proto(m: &EpisodeMetrics) -> pb::EpisodeMetrics {
+    pb::EpisodeMetrics {
+        agents: m
+            .agents
+            .iter()
+            .map(|a| pb::AgentMetrics {
+                agent_id: a.agent,
+                score: a.score,
+                trip_time_s: a.trip_time_s,
+                collisions: a.collisions,
+                mean_abs_speed_error: a.mean_abs_speed_error,
+                share_over_risk: a.share_over_risk,
+                min_ttc_s: a.min_ttc_s,
+                mean_thw_s: a.mean_thw_s,
+                decisions: a.decisions,
+                desired_speed: a.desired_speed,
+                risk_threshold: a.risk_threshold,
+                exited: a.exited,
+                clamped_actions: a.clamped_actions,
+            })
+            .collect(),
+        segment: Some(pb::SegmentMetrics {
+            mean_speed: m.segment.mean_speed,
+            throughput_per_hour: m.segment.throughput_per_hour,
+            collisions: m.segment.collisions,
+            duration_s: m.segment.duration_s,
+            decisions: m.segment.decisions,
+            clamped_actions: m.segment.clamped_actions,
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn missing_follower_risks_travel_as_nan() {
+        let r = RoundResult { mean_score: 0.95, worst_score: 0.9, collisions: 0, passed: true, decisions: 10 };
+        let d = Discrimination {
+            follower_risk_threshold: vec![2.0, 1.8],
+            follower_mean_risk: vec![Some(1.9), None],
+            in_band: false,
+            ordered: false,
+            free_road_desired: vec![],
+            free_road_speed: vec![],
+            slope: Some(0.9),
+            passed: false,
+        };
+        let p = evaluation_to_proto(&r, Some(&d), 3, 300, 12.5);
+        assert_eq!((p.policy_version, p.learner_step, p.passed, p.discriminated), (3, 300, true, Some(false)));
+        assert_eq!(p.follower_mean_risk[0], 1.9);
+        assert!(p.follower_mean_risk[1].is_nan());
+        assert!(evaluation_to_proto(&r, None, 0, 0, 0.0).discriminated.is_none());
+    }
+}

@@ -1,0 +1,142 @@
+//! Learner checkpoints: everything needed to continue a run (online and target networks, Adam
+//! moments and step counts, learner step, policy version), as one safetensors file with one JSON
+//! metadata entry, written atomically (temporary file, fsync, rename).
+//!
+//! The learner draws no random numbers of its own (sampling happens in the replay tables, whose state
+//! their own checkpoints keep), so no RNG state is needed here.
+
+use crate::config::LearnerConfig;
+use crate::error::{Error, Result};
+use crate::learner::{Learner, LearnerCounters};
+use genepi_policy::{NetworkConfig, Sharing};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+const FORMAT: &str = "genepi.learner.v1";
+const META_KEY: &str = "genepi";
+
+/// The file name of the learner checkpoint in a checkpoint directory.
+pub fn path_in(dir: &Path) -> PathBuf {
+    dir.join("learner.safetensors")
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Header {
+    format: String,
+    version: u64,
+    sharing: Sharing,
+    agents: usize,
+    network: NetworkConfig,
+    counters: LearnerCounters,
+}
+
+/// Writes `learner` (and the policy version it published last) to `path` atomically.
+pub fn save(learner: &Learner, agents: usize, version: u64, path: &Path) -> Result<()> {
+    let (tensors, counters) = learner.state()?;
+    let header = Header {
+        format: FORMAT.into(),
+        version,
+        sharing: learner.sharing(),
+        agents,
+        network: learner.network().clone(),
+        counters,
+    };
+    let mut meta = HashMap::new();
+    meta.insert(META_KEY.to_owned(), serde_json::to_string(&header).map_err(|e| Error::Batch(e.to_string()))?);
+    let data: Vec<(&String, &candle_core::Tensor)> = tensors.iter().collect();
+    let bytes = safetensors::tensor::serialize(data, Some(meta)).map_err(|e| Error::Batch(e.to_string()))?;
+    let io = |e: std::io::Error| Error::Batch(format!("writing {}: {e}", path.display()));
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(io)?;
+    }
+    let tmp = path.with_extension("tmp");
+    {
+        let mut f = std::fs::File::create(&tmp).map_err(io)?;
+        f.write_all(&bytes).map_err(io)?;
+        f.sync_all().map_err(io)?;
+    }
+    std::fs::rename(&tmp, path).map_err(io)?;
+    Ok(())
+}
+
+/// Reads a checkpoint into a fresh learner built from `cfg`; the networks, sharing and agents must be
+/// the ones it was written with. Returns the learner and the policy version to continue from.
+pub fn load(
+    path: &Path,
+    cfg: LearnerConfig,
+    net: NetworkConfig,
+    sharing: Sharing,
+    agents: usize,
+) -> Result<(Learner, u64)> {
+    let bytes = std::fs::read(path).map_err(|e| Error::Batch(format!("reading {}: {e}", path.display())))?;
+    let bad = |m: String| Error::Batch(format!("{}: {m}", path.display()));
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| bad(e.to_string()))?;
+    let json =
+        meta.metadata().as_ref().and_then(|m| m.get(META_KEY)).ok_or_else(|| bad("not a learner checkpoint".into()))?;
+    let h: Header = serde_json::from_str(json).map_err(|e| bad(format!("bad metadata: {e}")))?;
+    if h.format != FORMAT {
+        return Err(bad(format!("format {:?}, expected {FORMAT:?}", h.format)));
+    }
+    if h.sharing != sharing || h.agents != agents || h.network != net {
+        return Err(bad(format!(
+            "written for {} {} agents with other networks or sharing; this run has {agents} {sharing}",
+            h.agents, h.sharing
+        )));
+    }
+    let tensors = candle_core::safetensors::load_buffer(&bytes, &candle_core::Device::Cpu)?;
+    let mut learner = Learner::new(cfg, net, sharing, agents, 0)?;
+    learner.restore(&tensors, &h.counters)?;
+    Ok((learner, h.version))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use genepi_proto::Transitions;
+    use genepi_proto::transitions::TransitionRef;
+
+    fn batch() -> Transitions {
+        let mut t = Transitions::with_capacity(11, 1, 16);
+        for i in 0..16 {
+            let o = [i as f32 * 0.05; 11];
+            t.push(TransitionRef {
+                observation: &o,
+                action: &[0.2],
+                reward: 0.5,
+                discount: 0.4,
+                next_observation: &o,
+                agent_id: 0,
+                policy_version: 0,
+            })
+            .unwrap();
+        }
+        t
+    }
+
+    #[test]
+    fn a_restored_learner_continues_exactly() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = path_in(dir.path());
+        let cfg = LearnerConfig { target_update_period: 3, ..Default::default() };
+        let net = NetworkConfig::default();
+        let b = batch();
+        let mut a = Learner::new(cfg.clone(), net.clone(), Sharing::Individual, 2, 5).unwrap();
+        for _ in 0..5 {
+            let k = a.next_policy();
+            a.step(k, &b, None).unwrap();
+        }
+        save(&a, 2, 17, &path).unwrap();
+        let (mut r, version) = load(&path, cfg.clone(), net.clone(), Sharing::Individual, 2).unwrap();
+        assert_eq!((version, r.steps(), r.next_policy()), (17, 5, a.next_policy()));
+        for _ in 0..4 {
+            let k = a.next_policy();
+            let x = a.step(k, &b, None).unwrap();
+            let y = r.step(r.next_policy(), &b, None).unwrap();
+            assert_eq!((x.policy, x.critic_loss, x.actor_loss), (y.policy, y.critic_loss, y.actor_loss));
+        }
+        assert_eq!(a.policy_set().unwrap().to_bytes().unwrap(), r.policy_set().unwrap().to_bytes().unwrap());
+        assert!(load(&path, cfg, net, Sharing::Shared, 2).is_err(), "other sharing");
+    }
+}

@@ -1,0 +1,305 @@
+//! The `Learner` gRPC service: versioned parameters out (latest only), status, episode and
+//! evaluation reports in. [`LearnerShared`] is the state the service, the learner thread and the run
+//! folder writer share.
+
+use crate::run::Summary;
+use genepi_policy::PolicySet;
+use genepi_proto::pb;
+use genepi_replay::ShardedClient;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
+use std::time::Instant;
+use tokio::sync::{mpsc, watch};
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::{Request, Response, Status, Streaming};
+
+/// Loss sums since the last read.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct LossSums {
+    /// Σ critic loss.
+    pub critic: f64,
+    /// Σ actor loss.
+    pub actor: f64,
+    /// Σ mean Q.
+    pub q: f64,
+    /// Steps summed.
+    pub n: u64,
+}
+
+#[derive(Debug)]
+struct State {
+    summary: Summary,
+    latest: Option<pb::EvaluationReport>,
+    losses: LossSums,
+    rate_mark: (Instant, u64),
+    steps_per_second: f64,
+}
+
+/// What the learner's parts share.
+#[derive(Debug)]
+pub struct LearnerShared {
+    snapshot: watch::Sender<Option<Arc<pb::PolicySnapshot>>>,
+    policy: watch::Sender<Arc<PolicySet>>,
+    /// Learner steps.
+    pub steps: AtomicU64,
+    /// Latest published policy version.
+    pub version: AtomicU64,
+    /// Agent decisions reported by actors.
+    pub decisions: AtomicU64,
+    /// Training episodes reported by actors.
+    pub episodes: AtomicU64,
+    start: Instant,
+    state: Mutex<State>,
+    evals: mpsc::UnboundedSender<pb::EvaluationReport>,
+    stop: watch::Sender<bool>,
+    replay: ShardedClient,
+}
+
+impl LearnerShared {
+    /// Shared state starting from `initial` (already versioned); evaluation reports are forwarded to
+    /// `evals`.
+    pub fn new(
+        initial: PolicySet,
+        summary: Summary,
+        replay: ShardedClient,
+        evals: mpsc::UnboundedSender<pb::EvaluationReport>,
+    ) -> Result<Arc<Self>, genepi_policy::Error> {
+        let snap = snapshot(&initial)?;
+        let version = initial.version;
+        let steps = initial.learner_step;
+        let now = Instant::now();
+        Ok(Arc::new(Self {
+            snapshot: watch::channel(Some(Arc::new(snap))).0,
+            policy: watch::channel(Arc::new(initial)).0,
+            steps: AtomicU64::new(steps),
+            version: AtomicU64::new(version),
+            decisions: AtomicU64::new(0),
+            episodes: AtomicU64::new(0),
+            start: now,
+            state: Mutex::new(State {
+                summary,
+                latest: None,
+                losses: LossSums::default(),
+                rate_mark: (now, steps),
+                steps_per_second: 0.0,
+            }),
+            evals,
+            stop: watch::channel(false).0,
+            replay,
+        }))
+    }
+
+    fn state(&self) -> std::sync::MutexGuard<'_, State> {
+        self.state.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    /// Seconds since the learner started.
+    pub fn elapsed_s(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    /// Publishes a new policy set (its version already set) to parameter subscribers and the policy
+    /// service.
+    pub fn publish(&self, set: PolicySet) -> Result<(), genepi_policy::Error> {
+        let snap = snapshot(&set)?;
+        self.version.store(set.version, Ordering::Release);
+        self.snapshot.send_replace(Some(Arc::new(snap)));
+        self.policy.send_replace(Arc::new(set));
+        Ok(())
+    }
+
+    /// The latest policy set, as the policy service sees it.
+    pub fn policy(&self) -> watch::Receiver<Arc<PolicySet>> {
+        self.policy.subscribe()
+    }
+
+    /// Adds one step's losses.
+    pub fn add_losses(&self, critic: f32, actor: f32, q: f32) {
+        let mut s = self.state();
+        s.losses.critic += critic as f64;
+        s.losses.actor += actor as f64;
+        s.losses.q += q as f64;
+        s.losses.n += 1;
+    }
+
+    /// Takes the loss sums since the last call.
+    pub fn take_losses(&self) -> LossSums {
+        std::mem::take(&mut self.state().losses)
+    }
+
+    /// Records an evaluation round on the learner's clock; returns the updated summary.
+    pub fn record_evaluation(&self, mut ev: pb::EvaluationReport) -> Summary {
+        ev.wall_time_s = self.elapsed_s();
+        let mut s = self.state();
+        s.summary.record(&ev);
+        s.latest = Some(ev.clone());
+        let summary = s.summary.clone();
+        drop(s);
+        let _ = self.evals.send(ev);
+        summary
+    }
+
+    /// The summary so far.
+    pub fn summary(&self) -> Summary {
+        self.state().summary.clone()
+    }
+
+    /// The latest evaluation round.
+    pub fn latest_evaluation(&self) -> Option<pb::EvaluationReport> {
+        self.state().latest.clone()
+    }
+
+    /// Asks every part to stop.
+    pub fn request_stop(&self) {
+        self.stop.send_replace(true);
+    }
+
+    /// Whether a stop was asked for.
+    pub fn stopping(&self) -> bool {
+        *self.stop.borrow()
+    }
+
+    /// A receiver that changes when a stop is asked for.
+    pub fn stop_signal(&self) -> watch::Receiver<bool> {
+        self.stop.subscribe()
+    }
+
+    /// Learner steps per second, over the time since the previous call (at least a second).
+    pub fn steps_per_second(&self) -> f64 {
+        let mut s = self.state();
+        let now = Instant::now();
+        let steps = self.steps.load(Ordering::Relaxed);
+        let dt = now.duration_since(s.rate_mark.0).as_secs_f64();
+        if dt >= 1.0 {
+            s.steps_per_second = (steps - s.rate_mark.1) as f64 / dt;
+            s.rate_mark = (now, steps);
+        }
+        s.steps_per_second
+    }
+}
+
+/// The wire snapshot of a policy set.
+pub fn snapshot(set: &PolicySet) -> Result<pb::PolicySnapshot, genepi_policy::Error> {
+    Ok(pb::PolicySnapshot {
+        version: set.version,
+        learner_step: set.learner_step,
+        sharing: set.sharing().to_string(),
+        policies: set.len() as u32,
+        weights: set.to_bytes()?.into(),
+    })
+}
+
+/// The service.
+#[derive(Debug, Clone)]
+pub struct LearnerService {
+    shared: Arc<LearnerShared>,
+}
+
+impl LearnerService {
+    /// A service over `shared`.
+    pub fn new(shared: Arc<LearnerShared>) -> Self {
+        Self { shared }
+    }
+}
+
+#[tonic::async_trait]
+impl pb::learner_server::Learner for LearnerService {
+    type ParametersStream = ReceiverStream<Result<pb::PolicySnapshot, Status>>;
+
+    async fn parameters(
+        &self,
+        request: Request<pb::ParametersRequest>,
+    ) -> Result<Response<Self::ParametersStream>, Status> {
+        let req = request.into_inner();
+        let mut rx = self.shared.snapshot.subscribe();
+        let mut stop = self.shared.stop_signal();
+        // One slot: while a slow subscriber reads, newer versions replace older ones in the watch.
+        let (tx, out) = mpsc::channel(1);
+        tracing::debug!(subscriber = %req.subscriber, min_version = req.min_version, "parameter subscription");
+        tokio::spawn(async move {
+            let mut last = None;
+            loop {
+                let snap = rx.borrow_and_update().clone();
+                if let Some(s) = snap
+                    && s.version >= req.min_version
+                    && last != Some(s.version)
+                {
+                    last = Some(s.version);
+                    if tx.send(Ok((*s).clone())).await.is_err() {
+                        return;
+                    }
+                }
+                if *stop.borrow() {
+                    return;
+                }
+                tokio::select! {
+                    r = rx.changed() => if r.is_err() { return },
+                    _ = stop.changed() => return,
+                    _ = tx.closed() => return,
+                }
+            }
+        });
+        Ok(Response::new(ReceiverStream::new(out)))
+    }
+
+    async fn status(&self, _request: Request<pb::StatusRequest>) -> Result<Response<pb::StatusResponse>, Status> {
+        let s = &self.shared;
+        let summary = s.summary();
+        let shards = s
+            .replay
+            .info()
+            .await
+            .into_iter()
+            .map(|(address, r)| match r {
+                Ok(info) => pb::ShardStatus {
+                    address,
+                    reachable: true,
+                    size: info.tables.iter().map(|t| t.size).sum(),
+                    inserted: info.tables.iter().map(|t| t.inserted).sum(),
+                    sampled: info.tables.iter().map(|t| t.sampled).sum(),
+                },
+                Err(_) => pb::ShardStatus { address, reachable: false, ..Default::default() },
+            })
+            .collect();
+        Ok(Response::new(pb::StatusResponse {
+            learner_step: s.steps.load(Ordering::Relaxed),
+            policy_version: s.version.load(Ordering::Relaxed),
+            steps_per_second: s.steps_per_second(),
+            shards,
+            latest_evaluation: s.latest_evaluation(),
+            converged: summary.converged,
+            discriminated: summary.time_to_discrimination_s.is_some(),
+            elapsed_s: s.elapsed_s(),
+            decisions: s.decisions.load(Ordering::Relaxed),
+        }))
+    }
+
+    async fn report_episodes(
+        &self,
+        request: Request<Streaming<pb::EpisodeReport>>,
+    ) -> Result<Response<pb::ReportSummary>, Status> {
+        let mut stream = request.into_inner();
+        let mut received = 0;
+        while let Some(r) = stream.message().await? {
+            received += 1;
+            self.shared.decisions.fetch_add(r.decisions, Ordering::Relaxed);
+            if r.episode.is_some() {
+                self.shared.episodes.fetch_add(1, Ordering::Relaxed);
+            }
+            if let Some(ev) = r.evaluation {
+                tracing::info!(
+                    source = %r.source,
+                    step = ev.learner_step,
+                    mean = ev.mean_score,
+                    worst = ev.worst_score,
+                    collisions = ev.collisions,
+                    passed = ev.passed,
+                    discriminated = ?ev.discriminated,
+                    "evaluation round"
+                );
+                self.shared.record_evaluation(ev);
+            }
+        }
+        Ok(Response::new(pb::ReportSummary { received }))
+    }
+}

@@ -1,0 +1,228 @@
+//! `genepi launch`: the replay shards, the learner, the evaluator and N actors as local processes on
+//! loopback, with ports chosen automatically and logs prefixed by role; an actor that dies is
+//! restarted; everything is torn down on Ctrl-C or when the learner stops (convergence, time limit).
+
+use crate::commands::train::TrainArgs;
+use crate::roles;
+use anyhow::{Context, Result, anyhow, bail};
+use genepi_learner::run::fresh_run_dir;
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::time::Duration;
+use tokio::io::{AsyncBufReadExt, BufReader};
+use tokio::process::{Child, Command};
+
+/// Flags of `genepi launch`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct LaunchArgs {
+    /// Actor processes (agents split evenly).
+    #[arg(long, default_value_t = 1)]
+    pub actors: usize,
+    /// Replay shard processes.
+    #[arg(long, default_value_t = 1)]
+    pub shards: usize,
+    /// Restarts of one actor before it is given up.
+    #[arg(long, default_value_t = 5)]
+    pub max_restarts: u32,
+    /// Seconds the processes get to stop cleanly before they are killed.
+    #[arg(long, default_value_t = 15.0)]
+    pub grace_s: f64,
+    /// The training flags (as for `genepi train`).
+    #[command(flatten)]
+    pub train: TrainArgs,
+}
+
+/// A child process and how to start it again.
+struct Proc {
+    role: String,
+    args: Vec<String>,
+    child: Child,
+    restarts: u32,
+}
+
+fn free_port() -> Result<u16> {
+    Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+}
+
+fn spawn(exe: &Path, role: &str, args: &[String]) -> Result<Child> {
+    let mut child = Command::new(exe)
+        .args(args)
+        .env("NO_COLOR", "1")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .kill_on_drop(true)
+        .spawn()
+        .with_context(|| format!("starting {role}"))?;
+    for pipe in [
+        child.stdout.take().map(|p| Box::new(p) as Box<dyn tokio::io::AsyncRead + Unpin + Send>),
+        child.stderr.take().map(|p| Box::new(p) as _),
+    ]
+    .into_iter()
+    .flatten()
+    {
+        let role = role.to_owned();
+        tokio::spawn(async move {
+            let mut lines = BufReader::new(pipe).lines();
+            while let Ok(Some(line)) = lines.next_line().await {
+                eprintln!("[{role}] {line}");
+            }
+        });
+    }
+    Ok(child)
+}
+
+/// Asks a child to stop with SIGTERM (via `kill`, no unsafe signal calls).
+async fn terminate(child: &Child) {
+    if let Some(pid) = child.id() {
+        let _ = Command::new("kill").arg("-TERM").arg(pid.to_string()).status().await;
+    }
+}
+
+async fn teardown(procs: &mut [Proc], grace: Duration) {
+    for p in procs.iter() {
+        terminate(&p.child).await;
+    }
+    let deadline = tokio::time::Instant::now() + grace;
+    for p in procs.iter_mut() {
+        match tokio::time::timeout_at(deadline, p.child.wait()).await {
+            Ok(_) => {}
+            Err(_) => {
+                tracing::warn!(role = %p.role, "did not stop within the grace period; killing it");
+                let _ = p.child.kill().await;
+            }
+        }
+    }
+}
+
+/// Runs `genepi launch`.
+pub fn run(args: &LaunchArgs) -> Result<()> {
+    let cfg = args.train.resolve()?;
+    if args.actors == 0 || args.actors > cfg.run.agents {
+        bail!("--actors must be between 1 and the {} agents", cfg.run.agents);
+    }
+    if args.shards == 0 {
+        bail!("--shards must be at least 1");
+    }
+    let out = args
+        .train
+        .out
+        .clone()
+        .unwrap_or_else(|| fresh_run_dir(Path::new("runs"), cfg.run.agents, cfg.run.sharing, cfg.run.seed));
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let exe = std::env::current_exe()?;
+    let launch_cfg = out.join("launch.toml");
+    std::fs::write(&launch_cfg, toml::to_string(&cfg)?)?;
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    rt.block_on(async move {
+        let path = |p: &PathBuf| p.display().to_string();
+        let mut procs: Vec<Proc> = Vec::new();
+        let mut replay_urls = Vec::new();
+        for s in 0..args.shards {
+            let port = free_port()?;
+            let rc = roles::replay_server_config(&cfg, args.shards, None);
+            let file = out.join(format!("replay-{s}.toml"));
+            std::fs::write(&file, toml::to_string(&rc)?)?;
+            let a = vec!["replay".into(), "--listen".into(), format!("127.0.0.1:{port}"), "--config".into(), path(&file)];
+            let role = format!("replay-{s}");
+            procs.push(Proc { child: spawn(&exe, &role, &a)?, role, args: a, restarts: 0 });
+            replay_urls.push(format!("http://127.0.0.1:{port}"));
+        }
+        let lport = free_port()?;
+        let learner_url = format!("http://127.0.0.1:{lport}");
+        let mut la = vec![
+            "learner".into(),
+            "--listen".into(),
+            format!("127.0.0.1:{lport}"),
+            "--replay".into(),
+            replay_urls.join(","),
+            "--config".into(),
+            path(&launch_cfg),
+            "--out".into(),
+            path(&out),
+            "--quiet".into(),
+        ];
+        if cfg.run.stop_on_convergence && !cfg.run.stop_on_discrimination {
+            la.push("--stop-on-converge".into());
+        }
+        if cfg.run.stop_on_discrimination {
+            la.push("--stop-on-discrimination".into());
+        }
+        procs.push(Proc { child: spawn(&exe, "learner", &la)?, role: "learner".into(), args: la, restarts: 0 });
+        let ea = vec!["evaluator".into(), "--learner".into(), learner_url.clone(), "--config".into(), path(&launch_cfg)];
+        procs.push(Proc { child: spawn(&exe, "evaluator", &ea)?, role: "evaluator".into(), args: ea, restarts: 0 });
+        for k in 0..args.actors {
+            let (first, n) = roles::actor_share(cfg.run.agents, args.actors, k);
+            let aa = vec![
+                "actor".into(),
+                "--learner".into(),
+                learner_url.clone(),
+                "--replay".into(),
+                replay_urls.join(","),
+                "--agents".into(),
+                n.to_string(),
+                "--vehicles".into(),
+                cfg.actor.max_vehicles_per_segment.to_string(),
+                "--first-agent".into(),
+                first.to_string(),
+                "--id".into(),
+                format!("actor-{k}"),
+                "--config".into(),
+                path(&launch_cfg),
+            ];
+            let role = format!("actor-{k}");
+            procs.push(Proc { child: spawn(&exe, &role, &aa)?, role, args: aa, restarts: 0 });
+        }
+        tracing::info!(run = %out.display(), learner = %learner_url, shards = ?replay_urls, actors = args.actors, "launched");
+
+        let grace = Duration::from_secs_f64(args.grace_s);
+        let signal = crate::shutdown::signal();
+        tokio::pin!(signal);
+        let outcome: Result<()> = loop {
+            tokio::select! {
+                _ = &mut signal => break Err(anyhow!("interrupted")),
+                _ = tokio::time::sleep(Duration::from_millis(200)) => {}
+            }
+            let mut done = None;
+            for p in procs.iter_mut() {
+                let Ok(Some(status)) = p.child.try_wait() else { continue };
+                if p.role == "learner" {
+                    done = Some(if status.success() { Ok(()) } else { Err(anyhow!("the learner exited with {status}")) });
+                    break;
+                }
+                if p.role.starts_with("actor-") && p.restarts < args.max_restarts {
+                    p.restarts += 1;
+                    tracing::warn!(role = %p.role, %status, restart = p.restarts, "actor died; restarting it");
+                    tokio::time::sleep(Duration::from_millis(500 * p.restarts as u64)).await;
+                    p.child = spawn(&exe, &p.role, &p.args)?;
+                } else {
+                    tracing::error!(role = %p.role, %status, "process exited");
+                    // Forget it: a dead shard leaves the others serving; a dead evaluator stops evaluation.
+                    p.restarts = u32::MAX;
+                }
+            }
+            if let Some(d) = done {
+                break d;
+            }
+            procs.retain(|p| p.restarts != u32::MAX);
+        };
+        teardown(&mut procs, grace).await;
+        match &outcome {
+            Ok(()) => {
+                let summary = genepi_learner::run::Summary::read(&out.join("summary.json")).ok();
+                if let Some(s) = summary {
+                    println!("run folder: {}", out.display());
+                    println!("stopped by: {}", s.stopped_by);
+                    println!(
+                        "convergence: {} ({:?} learner steps); discrimination: {}",
+                        s.time_to_convergence_s.map_or("not reached".into(), |v| format!("{v:.1} s")),
+                        s.steps_to_convergence,
+                        s.time_to_discrimination_s.map_or("not reached".into(), |v| format!("{v:.1} s"))
+                    );
+                }
+            }
+            Err(e) => eprintln!("launch: {e}"),
+        }
+        outcome
+    })
+}

@@ -1,0 +1,169 @@
+//! The roles as processes: `genepi learner`, `genepi actor`, `genepi evaluator`.
+
+use crate::commands::train::TrainArgs;
+use crate::config::Config;
+use crate::roles;
+use anyhow::{Context, Result, anyhow};
+use genepi_actor::role::{ActorRoleConfig, run_actor, run_evaluator};
+use genepi_replay::{ClientConfig, ShardedClient};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use tonic::transport::{Channel, Endpoint};
+
+fn runtime() -> Result<tokio::runtime::Runtime> {
+    Ok(tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?)
+}
+
+fn lazy_channel(url: &str) -> Result<Channel> {
+    Ok(Endpoint::from_shared(url.to_owned())
+        .with_context(|| format!("bad address {url:?}"))?
+        .tcp_nodelay(true)
+        .connect_lazy())
+}
+
+/// Flags of `genepi learner`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct LearnerArgs {
+    /// Address to serve the Learner and Policy services on.
+    #[arg(long, env = "GENEPI_LEARNER_LISTEN", default_value = "127.0.0.1:50052")]
+    pub listen: SocketAddr,
+    /// Replay shards, comma-separated (`http://host:port`).
+    #[arg(long, env = "GENEPI_REPLAY", value_delimiter = ',', required = true)]
+    pub replay: Vec<String>,
+    /// Where `learner.safetensors` is written (every few minutes and at shutdown).
+    #[arg(long, env = "GENEPI_CHECKPOINT_DIR")]
+    pub checkpoint_dir: Option<PathBuf>,
+    /// Continue from the checkpoint in this directory (and keep checkpointing there).
+    #[arg(long, env = "GENEPI_RESUME")]
+    pub resume: Option<PathBuf>,
+    /// Seconds between checkpoints.
+    #[arg(long, default_value_t = 300.0)]
+    pub checkpoint_every_s: f64,
+    /// Stop at the first passing evaluation round.
+    #[arg(long)]
+    pub stop_on_converge: bool,
+    /// The training flags.
+    #[command(flatten)]
+    pub train: TrainArgs,
+}
+
+/// Runs `genepi learner` until it stops or SIGINT/SIGTERM.
+pub fn learner(args: &LearnerArgs) -> Result<()> {
+    let mut cfg = args.train.resolve()?;
+    // A standalone learner trains until told otherwise: --stop-on-converge (or discrimination) ends it.
+    cfg.run.stop_on_convergence = args.stop_on_converge;
+    let run_dir = args.train.out.clone();
+    let (ckpt, resume) = match (&args.resume, &args.checkpoint_dir) {
+        (Some(r), _) => (Some(r.clone()), true),
+        (None, c) => (c.clone(), false),
+    };
+    let mut lcfg = roles::learner_role_config(&cfg, run_dir.clone(), ckpt, resume);
+    lcfg.checkpoint_every_s = args.checkpoint_every_s;
+    runtime()?.block_on(async {
+        let replay = ShardedClient::connect_lazy(&args.replay, ClientConfig::default())?;
+        let listener = tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
+        tracing::info!(listen = %listener.local_addr()?, shards = args.replay.len(), agents = cfg.run.agents, sharing = %cfg.run.sharing, "learner serving");
+        let s = genepi_learner::role::run(lcfg, replay, listener, crate::shutdown::signal(), None).await?;
+        tracing::info!(stopped_by = %s.stopped_by, converged = s.converged, time_to_convergence_s = ?s.time_to_convergence_s, learner_steps = s.learner_steps, "learner done");
+        if s.stopped_by == "error" {
+            return Err(anyhow!("the learner stopped on an error"));
+        }
+        Ok(())
+    })
+}
+
+/// Flags of `genepi actor`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ActorArgs {
+    /// The learner (`http://host:port`).
+    #[arg(long, env = "GENEPI_LEARNER", required = true)]
+    pub learner: String,
+    /// Replay shards, comma-separated.
+    #[arg(long, env = "GENEPI_REPLAY", value_delimiter = ',', required = true)]
+    pub replay: Vec<String>,
+    /// Road segments this actor drives.
+    #[arg(long, env = "GENEPI_SEGMENTS", default_value_t = 1)]
+    pub segments: usize,
+    /// Vehicles (agents) per segment.
+    #[arg(long, env = "GENEPI_VEHICLES", default_value_t = 10)]
+    pub vehicles: usize,
+    /// Agents in all (instead of segments × vehicles; spread over segments of at most `--vehicles`).
+    #[arg(long, env = "GENEPI_ACTOR_AGENTS")]
+    pub agents: Option<usize>,
+    /// Exploration noise σ.
+    #[arg(long, env = "GENEPI_SIGMA")]
+    pub sigma: Option<f32>,
+    /// Global id of its first agent (for `individual` sharing: which policies it drives).
+    #[arg(long, env = "GENEPI_FIRST_AGENT", default_value_t = 0)]
+    pub first_agent: u32,
+    /// Its name in logs and reports (default: actor-<first agent>).
+    #[arg(long, env = "GENEPI_ACTOR_ID")]
+    pub id: Option<String>,
+    /// Seed of its roads and noise (default: from its id).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// TOML config (road, traffic, motivation, actor sections).
+    #[arg(long, env = "GENEPI_CONFIG")]
+    pub config: Option<PathBuf>,
+}
+
+/// Runs `genepi actor` until SIGINT/SIGTERM.
+pub fn actor(args: &ActorArgs) -> Result<()> {
+    let cfg = Config::load_or_default(args.config.as_deref())?;
+    let mut actor = cfg.actor.clone();
+    actor.max_vehicles_per_segment = args.vehicles;
+    if let Some(s) = args.sigma {
+        actor.sigma = s;
+    }
+    actor.validate()?;
+    let agents = args.agents.unwrap_or(args.segments * args.vehicles);
+    if agents == 0 {
+        return Err(anyhow!("--agents (or --segments × --vehicles) must be at least 1"));
+    }
+    let id = args.id.clone().unwrap_or_else(|| format!("actor-{}", args.first_agent));
+    let seed = args.seed.unwrap_or_else(|| genepi_policy::policy_seed(cfg.run.seed, 1000 + args.first_agent as usize));
+    let mut a = ActorRoleConfig::new(&id, actor, cfg.segment(), args.first_agent, agents, seed);
+    a.insert_batch = cfg.run.insert_batch;
+    runtime()?.block_on(async {
+        let replay = ShardedClient::connect_lazy(&args.replay, ClientConfig::default())?;
+        let learner = lazy_channel(&args.learner)?;
+        tracing::info!(actor = %id, agents, segments = args.segments, learner = %args.learner, "actor starting; waiting for parameters");
+        run_actor(a, learner, replay, crate::shutdown::signal()).await?;
+        Ok(())
+    })
+}
+
+/// Flags of `genepi evaluator`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct EvaluatorArgs {
+    /// The learner (`http://host:port`).
+    #[arg(long, env = "GENEPI_LEARNER", required = true)]
+    pub learner: String,
+    /// Agents of the training scenario (default: the config's run.agents).
+    #[arg(long, env = "GENEPI_AGENTS")]
+    pub agents: Option<usize>,
+    /// Seconds between rounds.
+    #[arg(long)]
+    pub eval_every_s: Option<f64>,
+    /// TOML config.
+    #[arg(long, env = "GENEPI_CONFIG")]
+    pub config: Option<PathBuf>,
+}
+
+/// Runs `genepi evaluator` until SIGINT/SIGTERM.
+pub fn evaluator(args: &EvaluatorArgs) -> Result<()> {
+    let mut cfg = Config::load_or_default(args.config.as_deref())?;
+    if let Some(a) = args.agents {
+        cfg.run.agents = a;
+    }
+    if let Some(e) = args.eval_every_s {
+        cfg.eval.every_s = e;
+    }
+    let e = roles::evaluator_role_config(&cfg)?;
+    runtime()?.block_on(async {
+        let learner = lazy_channel(&args.learner)?;
+        tracing::info!(learner = %args.learner, agents = cfg.run.agents, "evaluator starting; waiting for parameters");
+        run_evaluator(e, learner, crate::shutdown::signal()).await?;
+        Ok(())
+    })
+}

@@ -66,12 +66,16 @@ impl Table {
         out
     }
 
-    /// The table as GitHub markdown.
+    /// The table as GitHub markdown (pipes inside cells escaped).
     pub fn markdown(&self) -> String {
-        let mut out = format!("| {} |\n", self.header.join(" | "));
+        let line = |cells: &[String]| {
+            let cells: Vec<String> = cells.iter().map(|c| c.replace('|', "\\|")).collect();
+            format!("| {} |\n", cells.join(" | "))
+        };
+        let mut out = line(&self.header);
         out.push_str(&format!("|{}\n", "---|".repeat(self.header.len())));
         for r in &self.rows {
-            out.push_str(&format!("| {} |\n", r.join(" | ")));
+            out.push_str(&line(r));
         }
         out
     }
@@ -93,6 +97,9 @@ mod tests {
         t.row(["10", "-1.00"]);
         assert_eq!(t.render(), "agent  score\n-----  -----\n0       0.95\n10     -1.00\n");
         assert!(t.markdown().starts_with("| agent | score |\n|---|---|\n| 0 | 0.95 |"));
+        let mut p = Table::new(["mean |v − v*|"]);
+        p.row(["1"]);
+        assert!(p.markdown().starts_with("| mean \\|v − v*\\| |"), "{}", p.markdown());
         assert_eq!(opt(None, 2), "-");
         assert_eq!(opt(Some(1.234), 1), "1.2");
     }

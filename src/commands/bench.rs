@@ -68,8 +68,8 @@ pub struct ConvergenceArgs {
     /// Seeds per `shared` row (1..=N).
     #[arg(long, default_value_t = 5)]
     pub seeds: u64,
-    /// Agent counts of the `individual` rows (empty: none).
-    #[arg(long, value_delimiter = ',', default_value = "3,6,10")]
+    /// Agent counts of the `individual` rows (the flag alone, with no value: none).
+    #[arg(long, value_delimiter = ',', num_args = 0.., default_value = "3,6,10")]
     pub individual_agents: Vec<usize>,
     /// Seeds per `individual` row.
     #[arg(long, default_value_t = 3)]
@@ -295,8 +295,10 @@ fn convergence(a: &ConvergenceArgs) -> Result<()> {
     for &n in &a.agents {
         plan.push((n, Sharing::Shared, a.seeds));
     }
-    for &n in &a.individual_agents {
-        plan.push((n, Sharing::Individual, a.individual_seeds));
+    if a.individual_seeds > 0 {
+        for &n in &a.individual_agents {
+            plan.push((n, Sharing::Individual, a.individual_seeds));
+        }
     }
     let mut rows = Vec::new();
     for (agents, sharing, seeds) in plan {

@@ -9,6 +9,7 @@
 //! - [`eval`]: recorded noise-free episodes for `genepi eval`.
 //! - [`table`], [`plot`]: terminal tables and PNG figures.
 
+pub mod access;
 pub mod cli;
 pub mod commands;
 pub mod config;

@@ -66,6 +66,7 @@ pub fn learner_role_config(
         run_dir,
         config_toml: toml::to_string(cfg).ok(),
         training: cfg.training_info(),
+        server: Default::default(),
     }
 }
 

@@ -15,6 +15,7 @@ use genepi_learner::Learner;
 use genepi_learner::role;
 use genepi_learner::run::Summary;
 use genepi_policy::PolicySet;
+use genepi_proto::access::Peer;
 use genepi_proto::grpc::in_process;
 use genepi_proto::pb;
 use genepi_replay::{ClientConfig, SampledBatch, ShardedClient, Table, TableSet, serve};
@@ -61,7 +62,7 @@ async fn train_services(cfg: &Config, out: &Path, mut on_progress: impl FnMut(&P
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
         let t = tables.clone();
         shard_tasks.push(tokio::spawn(async move {
-            serve(&rc, t, incoming, async {
+            serve(&rc, t, &Default::default(), incoming, async {
                 let _ = rx.await;
             })
             .await
@@ -86,11 +87,11 @@ async fn train_services(cfg: &Config, out: &Path, mut on_progress: impl FnMut(&P
     let mut workers = Vec::new();
     for k in 0..cfg.run.actors {
         let a = roles::actor_role_config(cfg, k, cfg.run.actors);
-        let (ch, rp, st) = (learner_conn.channel(), replay.clone(), stopped(stop_rx.clone()));
+        let (ch, rp, st) = (Peer::open(learner_conn.channel()), replay.clone(), stopped(stop_rx.clone()));
         workers.push(tokio::spawn(async move { run_actor(a, ch, rp, st).await.map(|_| ()) }));
     }
     let e = roles::evaluator_role_config(cfg)?;
-    let (ch, st) = (learner_conn.channel(), stopped(stop_rx.clone()));
+    let (ch, st) = (Peer::open(learner_conn.channel()), stopped(stop_rx.clone()));
     workers.push(tokio::spawn(async move { run_evaluator(e, ch, st).await }));
 
     let shared = handle.shared.clone();

@@ -7,6 +7,7 @@ use genepi::roles;
 use genepi_actor::role::{ActorStats, run_actor, run_evaluator};
 use genepi_learner::role::{LearnerHandle, LearnerRoleConfig};
 use genepi_learner::run::Summary;
+use genepi_proto::access::Peer;
 use genepi_proto::grpc::{InProcessConnector, Incoming, in_process};
 use genepi_proto::pb;
 use genepi_proto::pb::learner_client::LearnerClient;
@@ -40,7 +41,7 @@ fn start_shard(cfg: &Config, shards: usize) -> (Shard, InProcessConnector) {
     let (tx, rx) = oneshot::channel::<()>();
     let t = tables.clone();
     let task = tokio::spawn(async move {
-        serve(&rc, t, incoming, async {
+        serve(&rc, t, &Default::default(), incoming, async {
             let _ = rx.await;
         })
         .await
@@ -122,7 +123,7 @@ struct Worker {
 fn start_actor(cfg: &Config, k: usize, actors: usize, learner: &InProcessConnector, replay: ShardedClient) -> Worker {
     let a = roles::actor_role_config(cfg, k, actors);
     let (tx, rx) = oneshot::channel::<()>();
-    let ch = learner.channel();
+    let ch = Peer::open(learner.channel());
     let task = tokio::spawn(async move {
         run_actor(a, ch, replay, async {
             let _ = rx.await;
@@ -154,7 +155,7 @@ async fn a_small_distributed_run_learns() {
     let actors: Vec<Worker> = (0..2).map(|k| start_actor(&cfg, k, 2, &lconn, replay.clone())).collect();
     let e = roles::evaluator_role_config(&cfg).unwrap();
     let (etx, erx) = oneshot::channel::<()>();
-    let ech = lconn.channel();
+    let ech = Peer::open(lconn.channel());
     let evaluator = tokio::spawn(async move {
         run_evaluator(e, ech, async {
             let _ = erx.await;
@@ -253,7 +254,7 @@ async fn a_resumed_learner_continues_at_the_same_step_and_version() {
     // The actor reaches the learner over TCP, so that it can find the restarted one at the same address.
     let a = roles::actor_role_config(&cfg, 0, 1);
     let (atx, arx) = oneshot::channel::<()>();
-    let channel = tonic::transport::Endpoint::from_shared(url.clone()).unwrap().connect_lazy();
+    let channel = Peer::open(tonic::transport::Endpoint::from_shared(url.clone()).unwrap().connect_lazy());
     let actor = tokio::spawn(async move {
         run_actor(a, channel, replay_clone(&conn), async {
             let _ = arx.await;
@@ -321,11 +322,8 @@ async fn a_slow_subscriber_gets_the_newest_version_not_a_backlog() {
     let (incoming, lconn) = in_process();
     let svc = pb::learner_server::LearnerServer::new(genepi_learner::service::LearnerService::new(shared.clone()))
         .max_encoding_message_size(64 << 20);
-    tokio::spawn(genepi_proto::grpc::serve_router(
-        tonic::transport::Server::builder().add_service(svc),
-        incoming.into(),
-        std::future::pending(),
-    ));
+    let router = genepi_proto::access::ServerOptions::default().builder().unwrap().add_service(svc);
+    tokio::spawn(genepi_proto::grpc::serve_router(router, incoming.into(), std::future::pending()));
     let mut c = LearnerClient::new(lconn.channel()).max_decoding_message_size(64 << 20);
     let mut stream =
         c.parameters(pb::ParametersRequest { subscriber: "slow".into(), min_version: 0 }).await.unwrap().into_inner();

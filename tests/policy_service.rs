@@ -29,9 +29,12 @@ async fn start(set: PolicySet) -> (PolicyClient<Channel>, tokio::sync::oneshot::
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = format!("http://{}", listener.local_addr().unwrap());
     let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    tokio::spawn(serve(PolicyService::fixed(set), listener, async {
-        let _ = rx.await;
-    }));
+    tokio::spawn(async move {
+        serve(PolicyService::fixed(set), &Default::default(), listener, async {
+            let _ = rx.await;
+        })
+        .await
+    });
     for _ in 0..100 {
         if let Ok(c) = PolicyClient::connect(addr.clone()).await {
             return (c, tx, addr);

@@ -24,7 +24,7 @@ impl Shard {
         let addr = format!("http://{}", listener.local_addr().unwrap());
         let (tx, rx) = oneshot::channel::<()>();
         let task = tokio::spawn(async move {
-            serve(&cfg, tables, listener, async {
+            serve(&cfg, tables, &Default::default(), listener, async {
                 let _ = rx.await;
             })
             .await
@@ -275,7 +275,7 @@ async fn sharded_client_keeps_going_when_a_shard_stops() {
         backoff_max: Duration::from_millis(200),
         ..Default::default()
     };
-    let client = ShardedClient::connect_lazy(&[a.addr.clone(), b.addr.clone()], cfg).unwrap();
+    let client = ShardedClient::connect_lazy(&[a.addr.clone(), b.addr.clone()], cfg, &Default::default()).unwrap();
     let mut used = [0; 2];
     for k in 0..8 {
         used[client.insert("shared", &batch(16, 16 * k)).await.unwrap()] += 1;

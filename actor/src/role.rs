@@ -9,6 +9,7 @@ use crate::error::{Error, Result};
 use crate::evaluator::Evaluator;
 use crate::wire::{episode_to_proto, evaluation_to_proto};
 use genepi_policy::PolicySet;
+use genepi_proto::access::{AuthChannel, Peer};
 use genepi_proto::grpc::MAX_MESSAGE_BYTES;
 use genepi_proto::pb;
 use genepi_proto::pb::learner_client::LearnerClient;
@@ -19,7 +20,6 @@ use std::future::Future;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex, PoisonError};
 use std::time::{Duration, Instant};
-use tonic::transport::Channel;
 
 /// The newest policy set received; readers never see a backlog, only the latest.
 #[derive(Debug)]
@@ -52,8 +52,8 @@ impl ParameterSlot {
     }
 }
 
-fn learner_client(channel: Channel) -> LearnerClient<Channel> {
-    LearnerClient::new(channel)
+fn learner_client(peer: &Peer) -> LearnerClient<AuthChannel> {
+    LearnerClient::new(peer.auth_channel())
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES)
 }
@@ -76,13 +76,13 @@ impl Backoff {
 /// Waits for the first parameter snapshot from the learner, retrying with backoff; `None` if `stop`
 /// turns true first.
 pub async fn first_parameters(
-    channel: Channel,
+    channel: Peer,
     subscriber: &str,
     stop: &mut tokio::sync::watch::Receiver<bool>,
 ) -> Result<Option<PolicySet>> {
     let mut backoff = Backoff(0);
     loop {
-        let mut c = learner_client(channel.clone());
+        let mut c = learner_client(&channel);
         let req = pb::ParametersRequest { subscriber: subscriber.into(), min_version: 0 };
         let got = async {
             let mut s = c.parameters(req).await?.into_inner();
@@ -114,14 +114,14 @@ fn candle_core_device() -> candle_core::Device {
 /// Follows the parameter stream into `slot` until `stop`, reconnecting with backoff; a slow reader
 /// gets the newest version, never a backlog.
 pub async fn follow_parameters(
-    channel: Channel,
+    channel: Peer,
     subscriber: String,
     slot: Arc<ParameterSlot>,
     mut stop: tokio::sync::watch::Receiver<bool>,
 ) {
     let mut backoff = Backoff(0);
     while !*stop.borrow() {
-        let mut c = learner_client(channel.clone());
+        let mut c = learner_client(&channel);
         let req = pb::ParametersRequest { subscriber: subscriber.clone(), min_version: slot.version() + 1 };
         match c.parameters(req).await {
             Ok(resp) => {
@@ -161,8 +161,8 @@ pub async fn follow_parameters(
 }
 
 /// Sends `reports` to the learner in one `ReportEpisodes` call.
-async fn send_reports(channel: &Channel, reports: Vec<pb::EpisodeReport>) -> std::result::Result<(), tonic::Status> {
-    let mut c = learner_client(channel.clone());
+async fn send_reports(channel: &Peer, reports: Vec<pb::EpisodeReport>) -> std::result::Result<(), tonic::Status> {
+    let mut c = learner_client(channel);
     let mut req = tonic::Request::new(tokio_stream::iter(reports));
     req.set_timeout(Duration::from_secs(10));
     c.report_episodes(req).await.map(|_| ())
@@ -249,7 +249,7 @@ struct Outbox {
 /// Runs an actor until `shutdown`: returns its counters.
 pub async fn run_actor(
     cfg: ActorRoleConfig,
-    learner: Channel,
+    learner: Peer,
     replay: ShardedClient,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<Arc<ActorStats>> {
@@ -485,7 +485,7 @@ pub struct EvaluatorRoleConfig {
 /// parameters, the discrimination checks once converged, each reported to the learner.
 pub async fn run_evaluator(
     cfg: EvaluatorRoleConfig,
-    learner: Channel,
+    learner: Peer,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<()> {
     let (stop_tx, mut stop_rx) = tokio::sync::watch::channel(false);

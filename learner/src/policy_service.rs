@@ -6,6 +6,7 @@
 //! `genepi serve` process holds a fixed one.
 
 use genepi_policy::{PolicySet, TrainingInfo};
+use genepi_proto::access::ServerOptions;
 use genepi_proto::grpc::{Incoming, MAX_MESSAGE_BYTES, health_reporter, reflection, serve_router};
 use genepi_proto::pb;
 use genepi_proto::pb::policy_server::PolicyServer;
@@ -165,13 +166,14 @@ impl pb::policy_server::Policy for PolicyService {
 /// Serves `service` with health and reflection on `incoming` until `shutdown` resolves.
 pub async fn serve(
     service: PolicyService,
+    opts: &ServerOptions,
     incoming: impl Into<Incoming>,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), String> {
     let (health, health_service) = health_reporter();
     health.set_serving::<PolicyServer<PolicyService>>().await;
     let reflection = reflection().map_err(|e| e.to_string())?;
-    let router = tonic::transport::Server::builder().add_service(health_service).add_service(reflection).add_service(
+    let router = opts.builder()?.add_service(health_service).add_service(reflection).add_service(
         PolicyServer::new(service)
             .max_decoding_message_size(MAX_MESSAGE_BYTES)
             .max_encoding_message_size(MAX_MESSAGE_BYTES),

@@ -11,6 +11,7 @@ use crate::policy_service::PolicyService;
 use crate::run::{MetricsRow, MetricsWriter, Summary};
 use crate::service::{LearnerService, LearnerShared};
 use genepi_policy::{NetworkConfig, PolicySet, Sharing, TrainingInfo};
+use genepi_proto::access::ServerOptions;
 use genepi_proto::grpc::{Incoming, MAX_MESSAGE_BYTES, health_reporter, reflection, serve_router};
 use genepi_proto::pb;
 use genepi_proto::pb::learner_server::LearnerServer;
@@ -59,6 +60,8 @@ pub struct LearnerRoleConfig {
     pub config_toml: Option<String>,
     /// What the policy is trained on (saved with its weights).
     pub training: TrainingInfo,
+    /// Token and TLS of its server.
+    pub server: ServerOptions,
 }
 
 /// Handles to a running learner role.
@@ -117,7 +120,10 @@ pub async fn run(
     health.set_serving::<LearnerServer<LearnerService>>().await;
     health.set_serving::<PolicyServer<PolicyService>>().await;
     let reflection = reflection().map_err(|e| Error::Config { field: "reflection".into(), problem: e.to_string() })?;
-    let router = tonic::transport::Server::builder()
+    let router = cfg
+        .server
+        .builder()
+        .map_err(|e| Error::Config { field: "tls".into(), problem: e })?
         .add_service(health_service)
         .add_service(reflection)
         .add_service(

@@ -94,7 +94,9 @@ impl From<InProcessIncoming> for Incoming {
 
 /// Serves `router` on `incoming` until `shutdown` resolves.
 pub async fn serve_router(
-    router: tonic::transport::server::Router,
+    router: tonic::transport::server::Router<
+        tower::layer::util::Stack<crate::access::AuthLayer, tower::layer::util::Identity>,
+    >,
     incoming: Incoming,
     shutdown: impl std::future::Future<Output = ()> + Send,
 ) -> Result<(), tonic::transport::Error> {

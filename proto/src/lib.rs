@@ -8,9 +8,11 @@
 //! - [`pb`]: the generated messages, clients and servers.
 //! - [`transitions`]: [`Transitions`], the columnar domain batch, and its checked conversions to and
 //!   from [`pb::TransitionBatch`].
+//! - [`access`]: bearer tokens and TLS for servers and clients.
 //! - [`grpc`]: message limits, reflection and health shared by every server.
 //! - [`FILE_DESCRIPTOR_SET`]: the encoded descriptors, for server reflection.
 
+pub mod access;
 pub mod grpc;
 pub mod transitions;
 

@@ -4,6 +4,7 @@
 
 use crate::error::{Error, Result};
 use crate::table::SampledBatch;
+use genepi_proto::access::{AuthChannel, ClientOptions, Peer};
 use genepi_proto::grpc::MAX_MESSAGE_BYTES;
 use genepi_proto::pb::replay_client::ReplayClient;
 use genepi_proto::transitions::SampleInfo;
@@ -12,7 +13,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
-use tonic::transport::{Channel, Endpoint};
+use tonic::transport::Channel;
 
 /// Retry and timeout settings.
 #[derive(Debug, Clone, PartialEq)]
@@ -45,7 +46,7 @@ struct Health {
 #[derive(Debug)]
 pub struct Shard {
     addr: String,
-    client: ReplayClient<Channel>,
+    client: ReplayClient<AuthChannel>,
     health: Mutex<Health>,
 }
 
@@ -56,8 +57,8 @@ fn is_transport(s: &tonic::Status) -> bool {
 }
 
 impl Shard {
-    fn new(addr: String, channel: Channel) -> Self {
-        let client = ReplayClient::new(channel)
+    fn new(addr: String, peer: Peer) -> Self {
+        let client = ReplayClient::new(peer.auth_channel())
             .max_decoding_message_size(MAX_MESSAGE_BYTES)
             .max_encoding_message_size(MAX_MESSAGE_BYTES);
         Self { addr, client, health: Mutex::new(Health::default()) }
@@ -107,23 +108,27 @@ pub struct ShardedClient {
 }
 
 impl ShardedClient {
-    /// Lazy channels to `addrs` (`http://host:port`); nothing connects until the first call.
-    pub fn connect_lazy(addrs: &[String], cfg: ClientConfig) -> Result<Self> {
+    /// Lazy channels to `addrs` (`http://host:port`, or `https://` with a CA in `opts`), carrying the
+    /// token of `opts`; nothing connects until the first call.
+    pub fn connect_lazy(addrs: &[String], cfg: ClientConfig, opts: &ClientOptions) -> Result<Self> {
         if addrs.is_empty() {
             return Err(Error::config("replay", "needs at least one shard address"));
         }
         let mut shards = Vec::new();
         for a in addrs {
-            let ep = Endpoint::from_shared(a.clone()).map_err(|e| Error::config("replay", format!("{a:?}: {e}")))?;
-            let ep = ep.connect_timeout(Duration::from_secs(2)).tcp_nodelay(true);
-            shards.push(Shard::new(a.clone(), ep.connect_lazy()));
+            shards.push(Shard::new(a.clone(), opts.peer(a).map_err(|e| Error::config("replay", e))?));
         }
         Ok(Self::from_shards(shards, cfg))
     }
 
-    /// A client over channels made elsewhere (in-process connectors), named for logs.
+    /// A client over channels made elsewhere (in-process connectors), named for logs, without a token.
     pub fn from_channels(channels: Vec<(String, Channel)>, cfg: ClientConfig) -> Self {
-        Self::from_shards(channels.into_iter().map(|(a, c)| Shard::new(a, c)).collect(), cfg)
+        Self::from_shards(channels.into_iter().map(|(a, c)| Shard::new(a, Peer::open(c))).collect(), cfg)
+    }
+
+    /// A client over peers made elsewhere.
+    pub fn from_peers(peers: Vec<(String, Peer)>, cfg: ClientConfig) -> Self {
+        Self::from_shards(peers.into_iter().map(|(a, p)| Shard::new(a, p)).collect(), cfg)
     }
 
     fn from_shards(shards: Vec<Shard>, cfg: ClientConfig) -> Self {

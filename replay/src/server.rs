@@ -6,6 +6,7 @@ use crate::config::{RateLimiterConfig, SamplerConfig, TableConfig};
 use crate::error::{Error, Result};
 use crate::service::ReplayService;
 use crate::table::Table;
+use genepi_proto::access::ServerOptions;
 use genepi_proto::grpc::{Incoming, MAX_MESSAGE_BYTES, health_reporter, reflection, serve_router};
 use genepi_proto::pb::replay_server::ReplayServer;
 use serde::{Deserialize, Serialize};
@@ -228,6 +229,7 @@ impl TableSet {
 pub async fn serve(
     cfg: &ReplayServerConfig,
     tables: Arc<TableSet>,
+    opts: &ServerOptions,
     incoming: impl Into<Incoming>,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<()> {
@@ -256,7 +258,9 @@ pub async fn serve(
             }
         })
     });
-    let router = tonic::transport::Server::builder()
+    let router = opts
+        .builder()
+        .map_err(|e| Error::config("tls", e))?
         .add_service(health_service)
         .add_service(reflection)
         .add_service(ReplayServer::new(service).max_decoding_message_size(max).max_encoding_message_size(max));

@@ -51,6 +51,15 @@ pub enum BenchWhat {
     },
     /// Time and learner steps to convergence and to discrimination, per agent count and sharing.
     Convergence(ConvergenceArgs),
+    /// Policy service: actions per second (batches of 100) and single-driver Act latency, loopback.
+    Policy {
+        /// Seconds per measurement.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        /// Concurrent clients for the throughput measurement.
+        #[arg(long, default_value_t = 4)]
+        clients: usize,
+    },
     /// Replay inserts and samples per second: in-process table, and one shard over loopback gRPC.
     Replay {
         /// Seconds per measurement.
@@ -95,6 +104,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         BenchWhat::Actor { agents, seconds } => actor(agents, *seconds),
         BenchWhat::Convergence(a) => convergence(a),
         BenchWhat::Replay { seconds } => crate::commands::bench_replay::run(*seconds),
+        BenchWhat::Policy { seconds, clients } => crate::commands::bench_replay::policy(*seconds, *clients),
     }
 }
 

@@ -1,5 +1,6 @@
 //! `genepi bench replay`: transitions inserted and batches of 64 sampled per second, in-process and
 //! over loopback gRPC with one shard (100-byte transitions: 11 + 1 + 1 + 1 + 11 floats, ids).
+//! `genepi bench policy`: the policy service's throughput and latency on loopback.
 
 use crate::commands::bench::random_batch;
 use crate::table::Table as TextTable;
@@ -63,7 +64,7 @@ pub fn run(seconds: f64) -> Result<()> {
         let addr = format!("http://{}", listener.local_addr()?);
         let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
         let server = tokio::spawn(async move {
-            serve(&cfg, tables, listener, async {
+            serve(&cfg, tables, &Default::default(), listener, async {
                 let _ = stopped.await;
             })
             .await
@@ -119,6 +120,90 @@ pub fn run(seconds: f64) -> Result<()> {
         drop(stream);
         let _ = stop.send(());
         server.await??;
+        anyhow::Ok(())
+    })?;
+    print!("{}", t.render());
+    Ok(())
+}
+
+/// Runs the policy-service benchmark: an untrained shared policy served on 127.0.0.1 in this process.
+pub fn policy(seconds: f64, clients: usize) -> Result<()> {
+    use genepi_learner::policy_service::{PolicyService, serve as serve_policy};
+    use genepi_proto::pb::policy_client::PolicyClient;
+    let dur = Duration::from_secs_f64(seconds);
+    let set = genepi_policy::PolicySet::init(
+        &Default::default(),
+        genepi_policy::Sharing::Shared,
+        1,
+        1,
+        &candle_core::Device::Cpu,
+    )?;
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let mut t = TextTable::new(["measurement", "value"]);
+    rt.block_on(async {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+        let addr = format!("http://{}", listener.local_addr()?);
+        tokio::spawn(async move {
+            serve_policy(PolicyService::fixed(set), &Default::default(), listener, std::future::pending()).await
+        });
+        let connect = || async {
+            loop {
+                if let Ok(c) = PolicyClient::connect(addr.clone()).await {
+                    break c;
+                }
+                tokio::time::sleep(Duration::from_millis(10)).await;
+            }
+        };
+        let driver = |k: usize| pb::DriverState {
+            speed: 25.0 + (k % 10) as f32,
+            desired_speed: 36.0,
+            risk_threshold: 1.5,
+            zone_speeds: vec![30.0, 31.0],
+            leaders: vec![
+                pb::Leader { gap: 20.0 + k as f32 % 30.0, speed: 28.0 },
+                pb::Leader { gap: 40.0, speed: 30.0 },
+            ],
+            speed_limit: None,
+        };
+        // Latency of single-driver calls, one at a time.
+        let mut c = connect().await;
+        let one = pb::ActRequest { drivers: vec![driver(1)] };
+        for _ in 0..200 {
+            c.act(one.clone()).await?;
+        }
+        let mut lat = Vec::new();
+        let start = Instant::now();
+        while start.elapsed() < dur {
+            let t0 = Instant::now();
+            c.act(one.clone()).await?;
+            lat.push(t0.elapsed().as_secs_f64() * 1e6);
+        }
+        lat.sort_by(|a, b| a.total_cmp(b));
+        let q = |p: f64| lat[((lat.len() as f64 * p) as usize).min(lat.len() - 1)];
+        t.row(["single-driver Act, p50".to_owned(), format!("{:.0} µs", q(0.5))]);
+        t.row(["single-driver Act, p99".to_owned(), format!("{:.0} µs", q(0.99))]);
+        t.row([
+            "single-driver Act, calls/s (one client)".to_owned(),
+            format!("{:.0}", lat.len() as f64 / dur.as_secs_f64()),
+        ]);
+        // Throughput with batches of 100 drivers from several clients.
+        let batch = pb::ActRequest { drivers: (0..100).map(driver).collect() };
+        let mut tasks = Vec::new();
+        for _ in 0..clients {
+            let (mut c, b) = (connect().await, batch.clone());
+            tasks.push(tokio::spawn(async move {
+                let (start, mut n) = (Instant::now(), 0u64);
+                while start.elapsed() < dur {
+                    n += c.act(b.clone()).await.map(|r| r.into_inner().acceleration.len() as u64).unwrap_or(0);
+                }
+                n as f64 / start.elapsed().as_secs_f64()
+            }));
+        }
+        let mut total = 0.0;
+        for task in tasks {
+            total += task.await?;
+        }
+        t.row([format!("actions/s, batches of 100, {clients} clients"), format!("{total:.0}")]);
         anyhow::Ok(())
     })?;
     print!("{}", t.render());

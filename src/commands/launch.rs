@@ -44,10 +44,11 @@ fn free_port() -> Result<u16> {
     Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
 }
 
-fn spawn(exe: &Path, role: &str, args: &[String]) -> Result<Child> {
+fn spawn(exe: &Path, role: &str, args: &[String], token: &str) -> Result<Child> {
     let mut child = Command::new(exe)
         .args(args)
         .env("NO_COLOR", "1")
+        .env("GENEPI_TOKEN", token)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -116,6 +117,11 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     rt.block_on(async move {
         let path = |p: &PathBuf| p.display().to_string();
+        // A fresh token for this launch: the children require it of each other.
+        let token: String = {
+            use rand::Rng;
+            rand::rng().random::<[u8; 24]>().iter().map(|b| format!("{b:02x}")).collect()
+        };
         let mut procs: Vec<Proc> = Vec::new();
         let mut replay_urls = Vec::new();
         for s in 0..args.shards {
@@ -125,7 +131,7 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
             std::fs::write(&file, toml::to_string(&rc)?)?;
             let a = vec!["replay".into(), "--listen".into(), format!("127.0.0.1:{port}"), "--config".into(), path(&file)];
             let role = format!("replay-{s}");
-            procs.push(Proc { child: spawn(&exe, &role, &a)?, role, args: a, restarts: 0 });
+            procs.push(Proc { child: spawn(&exe, &role, &a, &token)?, role, args: a, restarts: 0 });
             replay_urls.push(format!("http://127.0.0.1:{port}"));
         }
         let lport = free_port()?;
@@ -148,9 +154,9 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
         if cfg.run.stop_on_discrimination {
             la.push("--stop-on-discrimination".into());
         }
-        procs.push(Proc { child: spawn(&exe, "learner", &la)?, role: "learner".into(), args: la, restarts: 0 });
+        procs.push(Proc { child: spawn(&exe, "learner", &la, &token)?, role: "learner".into(), args: la, restarts: 0 });
         let ea = vec!["evaluator".into(), "--learner".into(), learner_url.clone(), "--config".into(), path(&launch_cfg)];
-        procs.push(Proc { child: spawn(&exe, "evaluator", &ea)?, role: "evaluator".into(), args: ea, restarts: 0 });
+        procs.push(Proc { child: spawn(&exe, "evaluator", &ea, &token)?, role: "evaluator".into(), args: ea, restarts: 0 });
         for k in 0..args.actors {
             let (first, n) = roles::actor_share(cfg.run.agents, args.actors, k);
             let aa = vec![
@@ -171,7 +177,7 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
                 path(&launch_cfg),
             ];
             let role = format!("actor-{k}");
-            procs.push(Proc { child: spawn(&exe, &role, &aa)?, role, args: aa, restarts: 0 });
+            procs.push(Proc { child: spawn(&exe, &role, &aa, &token)?, role, args: aa, restarts: 0 });
         }
         tracing::info!(run = %out.display(), learner = %learner_url, shards = ?replay_urls, actors = args.actors, "launched");
 
@@ -194,7 +200,7 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
                     p.restarts += 1;
                     tracing::warn!(role = %p.role, %status, restart = p.restarts, "actor died; restarting it");
                     tokio::time::sleep(Duration::from_millis(500 * p.restarts as u64)).await;
-                    p.child = spawn(&exe, &p.role, &p.args)?;
+                    p.child = spawn(&exe, &p.role, &p.args, &token)?;
                 } else {
                     tracing::error!(role = %p.role, %status, "process exited");
                     // Forget it: a dead shard leaves the others serving; a dead evaluator stops evaluation.

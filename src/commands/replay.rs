@@ -42,6 +42,9 @@ pub struct ReplayArgs {
     /// Sampler seed.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Token and TLS.
+    #[command(flatten)]
+    pub access: crate::access::ServerAccess,
 }
 
 impl ReplayArgs {
@@ -114,7 +117,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
         let names: Vec<String> = tables.iter().map(|t| t.name().to_owned()).collect();
         tracing::info!(listen = %listener.local_addr()?, tables = ?names, "replay shard serving");
-        serve(&cfg, tables, listener, crate::shutdown::signal()).await?;
+        serve(&cfg, tables, &args.access.options(), listener, crate::shutdown::signal()).await?;
         tracing::info!("replay shard stopped");
         Ok(())
     })

@@ -1,5 +1,6 @@
 //! The roles as processes: `genepi learner`, `genepi actor`, `genepi evaluator`.
 
+use crate::access::{ClientAccess, ServerAccess};
 use crate::commands::train::TrainArgs;
 use crate::config::Config;
 use crate::roles;
@@ -8,17 +9,9 @@ use genepi_actor::role::{ActorRoleConfig, run_actor, run_evaluator};
 use genepi_replay::{ClientConfig, ShardedClient};
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use tonic::transport::{Channel, Endpoint};
 
 fn runtime() -> Result<tokio::runtime::Runtime> {
     Ok(tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?)
-}
-
-fn lazy_channel(url: &str) -> Result<Channel> {
-    Ok(Endpoint::from_shared(url.to_owned())
-        .with_context(|| format!("bad address {url:?}"))?
-        .tcp_nodelay(true)
-        .connect_lazy())
 }
 
 /// Flags of `genepi learner`.
@@ -42,6 +35,12 @@ pub struct LearnerArgs {
     /// Stop at the first passing evaluation round.
     #[arg(long)]
     pub stop_on_converge: bool,
+    /// Token and TLS of its server (the token is also presented to the replay shards).
+    #[command(flatten)]
+    pub access: ServerAccess,
+    /// CA certificate (PEM) of `https://` replay shards.
+    #[arg(long, env = "GENEPI_TLS_CA")]
+    pub tls_ca: Option<PathBuf>,
     /// The training flags.
     #[command(flatten)]
     pub train: TrainArgs,
@@ -59,8 +58,10 @@ pub fn learner(args: &LearnerArgs) -> Result<()> {
     };
     let mut lcfg = roles::learner_role_config(&cfg, run_dir.clone(), ckpt, resume);
     lcfg.checkpoint_every_s = args.checkpoint_every_s;
+    lcfg.server = args.access.options();
+    let client = genepi_proto::access::ClientOptions { token: args.access.token.clone(), tls_ca: args.tls_ca.clone() };
     runtime()?.block_on(async {
-        let replay = ShardedClient::connect_lazy(&args.replay, ClientConfig::default())?;
+        let replay = ShardedClient::connect_lazy(&args.replay, ClientConfig::default(), &client)?;
         let listener = tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
         tracing::info!(listen = %listener.local_addr()?, shards = args.replay.len(), agents = cfg.run.agents, sharing = %cfg.run.sharing, "learner serving");
         let s = genepi_learner::role::run(lcfg, replay, listener, crate::shutdown::signal(), None).await?;
@@ -105,6 +106,9 @@ pub struct ActorArgs {
     /// TOML config (road, traffic, motivation, actor sections).
     #[arg(long, env = "GENEPI_CONFIG")]
     pub config: Option<PathBuf>,
+    /// Token and TLS.
+    #[command(flatten)]
+    pub access: ClientAccess,
 }
 
 /// Runs `genepi actor` until SIGINT/SIGTERM.
@@ -125,8 +129,9 @@ pub fn actor(args: &ActorArgs) -> Result<()> {
     let mut a = ActorRoleConfig::new(&id, actor, cfg.segment(), args.first_agent, agents, seed);
     a.insert_batch = cfg.run.insert_batch;
     runtime()?.block_on(async {
-        let replay = ShardedClient::connect_lazy(&args.replay, ClientConfig::default())?;
-        let learner = lazy_channel(&args.learner)?;
+        let opts = args.access.options();
+        let replay = ShardedClient::connect_lazy(&args.replay, ClientConfig::default(), &opts)?;
+        let learner = opts.peer(&args.learner).map_err(|e| anyhow!(e))?;
         tracing::info!(actor = %id, agents, segments = args.segments, learner = %args.learner, "actor starting; waiting for parameters");
         run_actor(a, learner, replay, crate::shutdown::signal()).await?;
         Ok(())
@@ -148,6 +153,9 @@ pub struct EvaluatorArgs {
     /// TOML config.
     #[arg(long, env = "GENEPI_CONFIG")]
     pub config: Option<PathBuf>,
+    /// Token and TLS.
+    #[command(flatten)]
+    pub access: ClientAccess,
 }
 
 /// Runs `genepi evaluator` until SIGINT/SIGTERM.
@@ -161,7 +169,7 @@ pub fn evaluator(args: &EvaluatorArgs) -> Result<()> {
     }
     let e = roles::evaluator_role_config(&cfg)?;
     runtime()?.block_on(async {
-        let learner = lazy_channel(&args.learner)?;
+        let learner = args.access.options().peer(&args.learner).map_err(|e| anyhow!(e))?;
         tracing::info!(learner = %args.learner, agents = cfg.run.agents, "evaluator starting; waiting for parameters");
         run_evaluator(e, learner, crate::shutdown::signal()).await?;
         Ok(())

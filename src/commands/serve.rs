@@ -15,6 +15,9 @@ pub struct ServeArgs {
     /// Address to serve on.
     #[arg(long, env = "GENEPI_POLICY_LISTEN", default_value = "127.0.0.1:50053")]
     pub listen: SocketAddr,
+    /// Token and TLS.
+    #[command(flatten)]
+    pub access: crate::access::ServerAccess,
 }
 
 /// Reads a policy file and checks that it can drive the road.
@@ -34,7 +37,7 @@ pub fn run(args: &ServeArgs) -> Result<()> {
     rt.block_on(async {
         let listener = tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
         tracing::info!(listen = %listener.local_addr()?, version, %sharing, checkpoint = %args.checkpoint.display(), "policy service serving");
-        serve(PolicyService::fixed(set), listener, crate::shutdown::signal()).await.map_err(|e| anyhow!(e))?;
+        serve(PolicyService::fixed(set), &args.access.options(), listener, crate::shutdown::signal()).await.map_err(|e| anyhow!(e))?;
         tracing::info!("policy service stopped");
         Ok(())
     })

@@ -46,10 +46,8 @@ where
     Running { port, _stop: tx }
 }
 
-fn stopped(rx: oneshot::Receiver<()>) -> impl Future<Output = ()> + Send {
-    async move {
-        let _ = rx.await;
-    }
+async fn stopped(rx: oneshot::Receiver<()>) {
+    let _ = rx.await;
 }
 
 fn server(token_all: bool) -> ServerOptions {

@@ -102,7 +102,17 @@ pub async fn serve_router(
 ) -> Result<(), tonic::transport::Error> {
     match incoming {
         Incoming::Tcp(l) => {
-            router.serve_with_incoming_shutdown(tokio_stream::wrappers::TcpListenerStream::new(l), shutdown).await
+            use tokio_stream::StreamExt;
+            // Small answers must leave at once: without TCP_NODELAY, Nagle's algorithm holds a response's
+            // last segment until the client's delayed ACK (about 40 ms on Linux).
+            let streams = tokio_stream::wrappers::TcpListenerStream::new(l).map(|s| {
+                s.inspect(|s| {
+                    if let Err(e) = s.set_nodelay(true) {
+                        tracing::debug!("TCP_NODELAY not set: {e}");
+                    }
+                })
+            });
+            router.serve_with_incoming_shutdown(streams, shutdown).await
         }
         Incoming::InProcess(i) => router.serve_with_incoming_shutdown(i, shutdown).await,
     }

@@ -10,6 +10,9 @@ pub struct Cli {
     /// Log filter (tracing's env-filter syntax).
     #[arg(long, global = true, env = "GENEPI_LOG", default_value = "info")]
     pub log: String,
+    /// Log lines as `text` (for people) or `json` (one object per line, for machines).
+    #[arg(long, global = true, env = "GENEPI_LOG_FORMAT", value_enum, default_value_t = crate::logging::LogFormat::Text)]
+    pub log_format: crate::logging::LogFormat,
     /// What to run.
     #[command(subcommand)]
     pub command: Command,
@@ -19,7 +22,7 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     /// Train the shared policy (or the per-agent baseline) in one process and write a run folder.
-    Train(commands::train::TrainArgs),
+    Train(commands::train::TrainCommand),
     /// Run the shards, the learner, the evaluator and N actors as local processes.
     Launch(commands::launch::LaunchArgs),
     /// Serve the learner (Learner and Policy services) over the replay shards.
@@ -43,6 +46,26 @@ pub enum Command {
 }
 
 impl Cli {
+    /// The role and id every log line carries.
+    pub fn identity(&self) -> anyhow::Result<crate::logging::Identity> {
+        let (role, id) = match &self.command {
+            Command::Train(_) => ("train", "train".to_owned()),
+            Command::Launch(_) => ("launch", "launch".to_owned()),
+            Command::Learner(_) => ("learner", "learner".to_owned()),
+            Command::Actor(a) => ("actor", a.resolved_id()?),
+            Command::Evaluator(_) => ("evaluator", "evaluator".to_owned()),
+            Command::Eval(_) => ("eval", "eval".to_owned()),
+            Command::Serve(_) => ("policy", "policy".to_owned()),
+            Command::Replay(a) => {
+                ("replay", crate::logging::expand_id(&a.id).map_err(|e| anyhow::anyhow!("--id: {e}"))?)
+            }
+            Command::Sim(_) => ("sim", "sim".to_owned()),
+            Command::Report(_) => ("report", "report".to_owned()),
+            Command::Bench(_) => ("bench", "bench".to_owned()),
+        };
+        Ok(crate::logging::Identity { role: role.into(), id })
+    }
+
     /// Runs the chosen subcommand.
     pub fn run(self) -> anyhow::Result<()> {
         match self.command {

@@ -14,6 +14,8 @@ pub mod cli;
 pub mod commands;
 pub mod config;
 pub mod eval;
+pub mod logging;
+pub mod metrics;
 pub mod plot;
 pub mod roles;
 pub mod shutdown;

@@ -3,7 +3,6 @@
 use clap::Parser;
 use genepi::cli::Cli;
 use std::process::ExitCode;
-use tracing_subscriber::EnvFilter;
 
 /// candle sizes its CPU pools (elementwise ops, matmul parallelism) from these variables, once per
 /// process. One thread per role is fastest for these network sizes on 2 cores, and leaves the other
@@ -45,9 +44,13 @@ fn main() -> ExitCode {
         return code;
     }
     let cli = Cli::parse();
-    let filter = EnvFilter::try_new(&cli.log).unwrap_or_else(|_| EnvFilter::new("info"));
-    let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr()) && std::env::var_os("NO_COLOR").is_none();
-    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(ansi).init();
+    let logging = cli
+        .identity()
+        .and_then(|who| genepi::logging::init(&cli.log, cli.log_format, who).map_err(|e| anyhow::anyhow!(e)));
+    if let Err(e) = logging {
+        eprintln!("error: {e:#}");
+        return ExitCode::FAILURE;
+    }
     match cli.run() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -99,7 +99,7 @@ pub fn actor_role_config(cfg: &Config, k: usize, actors: usize) -> ActorRoleConf
 pub fn evaluator_role_config(cfg: &Config) -> ActorResult<EvaluatorRoleConfig> {
     let evaluator =
         Evaluator::new(cfg.eval.clone(), cfg.segment(), cfg.run.agents, cfg.actor.max_vehicles_per_segment)?;
-    Ok(EvaluatorRoleConfig { id: "evaluator".into(), evaluator })
+    Ok(EvaluatorRoleConfig { id: "evaluator".into(), evaluator, stats: Default::default() })
 }
 
 #[cfg(test)]

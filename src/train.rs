@@ -42,13 +42,33 @@ pub struct Progress {
 /// Trains as `cfg` says and writes the run folder `out` (config.toml, metrics.csv,
 /// policy.safetensors, summary.json). `on_progress` is called about five times a second.
 pub fn train(cfg: &Config, out: &Path, on_progress: impl FnMut(&Progress)) -> Result<Summary> {
+    train_with_metrics(cfg, out, None, on_progress)
+}
+
+/// [`train`], serving every role's Prometheus metrics on `metrics` when given.
+pub fn train_with_metrics(
+    cfg: &Config,
+    out: &Path,
+    metrics: Option<std::net::SocketAddr>,
+    on_progress: impl FnMut(&Progress),
+) -> Result<Summary> {
     cfg.validate_training()?;
     let rt =
         tokio::runtime::Builder::new_multi_thread().worker_threads(2).thread_name("genepi-io").enable_all().build()?;
-    rt.block_on(train_services(cfg, out, on_progress))
+    rt.block_on(async {
+        let args = crate::metrics::MetricsArgs { metrics_listen: metrics };
+        let registry = args.start().await?;
+        train_services(cfg, out, &registry, on_progress).await
+    })
 }
 
-async fn train_services(cfg: &Config, out: &Path, mut on_progress: impl FnMut(&Progress)) -> Result<Summary> {
+async fn train_services(
+    cfg: &Config,
+    out: &Path,
+    registry: &crate::metrics::Registry,
+    mut on_progress: impl FnMut(&Progress),
+) -> Result<Summary> {
+    use crate::metrics::roles as sources;
     std::fs::create_dir_all(out).with_context(|| format!("creating run folder {}", out.display()))?;
     let shards = cfg.run.shards;
     let mut shard_stops = Vec::new();
@@ -58,6 +78,7 @@ async fn train_services(cfg: &Config, out: &Path, mut on_progress: impl FnMut(&P
     for s in 0..shards {
         let rc = roles::replay_server_config(cfg, shards, None);
         let tables = Arc::new(TableSet::open(&rc)?);
+        sources::replay(registry, &format!("replay-{s}"), tables.clone());
         let (incoming, connector) = in_process();
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
         let t = tables.clone();
@@ -79,6 +100,8 @@ async fn train_services(cfg: &Config, out: &Path, mut on_progress: impl FnMut(&P
     let mut learner_task =
         tokio::spawn(role::run(lcfg, replay.clone(), incoming, std::future::pending::<()>(), Some(handle_tx)));
     let handle = handle_rx.await.map_err(|_| anyhow!("the learner failed to start"))?;
+    sources::learner(registry, handle.shared.clone());
+    sources::policy(registry, handle.policy.clone());
 
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     let stopped = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
@@ -87,10 +110,12 @@ async fn train_services(cfg: &Config, out: &Path, mut on_progress: impl FnMut(&P
     let mut workers = Vec::new();
     for k in 0..cfg.run.actors {
         let a = roles::actor_role_config(cfg, k, cfg.run.actors);
+        sources::actor(registry, &a.id, a.stats.clone());
         let (ch, rp, st) = (Peer::open(learner_conn.channel()), replay.clone(), stopped(stop_rx.clone()));
         workers.push(tokio::spawn(async move { run_actor(a, ch, rp, st).await.map(|_| ()) }));
     }
     let e = roles::evaluator_role_config(cfg)?;
+    sources::evaluator(registry, e.stats.clone());
     let (ch, st) = (Peer::open(learner_conn.channel()), stopped(stop_rx.clone()));
     workers.push(tokio::spawn(async move { run_evaluator(e, ch, st).await }));
 

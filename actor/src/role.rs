@@ -189,6 +189,8 @@ pub struct ActorRoleConfig {
     pub max_buffered_batches: usize,
     /// Episode reports it holds while the learner is unreachable.
     pub max_buffered_reports: usize,
+    /// Its counters, live (for metrics); [`run_actor`] returns them too.
+    pub stats: Arc<ActorStats>,
 }
 
 impl ActorRoleConfig {
@@ -211,6 +213,7 @@ impl ActorRoleConfig {
             insert_batch: 64,
             max_buffered_batches: 16,
             max_buffered_reports: 256,
+            stats: Arc::default(),
         }
     }
 }
@@ -230,6 +233,36 @@ pub struct ActorStats {
     pub reports_dropped: AtomicU64,
     /// Policy version it drives with.
     pub policy_version: AtomicU64,
+    /// Training episodes finished.
+    pub episodes: AtomicU64,
+    /// When it last switched to newer parameters (milliseconds since the Unix epoch).
+    pub parameters_unix_ms: AtomicU64,
+    /// Transition batches waiting for replay.
+    pub pending_batches: AtomicU64,
+}
+
+/// Milliseconds since the Unix epoch.
+pub fn unix_ms() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64)
+}
+
+/// What an evaluator did.
+#[derive(Debug, Default)]
+pub struct EvaluatorStats {
+    /// Rounds finished.
+    pub rounds: AtomicU64,
+    /// Policy version of the last round.
+    pub policy_version: AtomicU64,
+    /// Mean score of the last round (f32 bits).
+    pub mean_score: std::sync::atomic::AtomicU32,
+    /// Worst agent score of the last round (f32 bits).
+    pub worst_score: std::sync::atomic::AtomicU32,
+    /// Collisions of the last round.
+    pub collisions: AtomicU64,
+    /// Rounds that passed the convergence bar.
+    pub passed_rounds: AtomicU64,
+    /// Rounds whose report did not reach the learner.
+    pub reports_failed: AtomicU64,
 }
 
 #[derive(Debug, Default)]
@@ -254,7 +287,7 @@ pub async fn run_actor(
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<Arc<ActorStats>> {
     let (stop_tx, mut stop_rx) = tokio::sync::watch::channel(false);
-    let stats = Arc::new(ActorStats::default());
+    let stats = cfg.stats.clone();
     tokio::pin!(shutdown);
     let first = tokio::select! {
         r = first_parameters(learner.clone(), &cfg.id, &mut stop_rx) => r?,
@@ -299,6 +332,7 @@ pub async fn run_actor(
                         stats.transitions_sent.fetch_add(batch.len() as u64, Ordering::Relaxed);
                         let mut st = outbox.state.lock().unwrap_or_else(PoisonError::into_inner);
                         st.queue.pop_front();
+                        stats.pending_batches.store(st.queue.len() as u64, Ordering::Relaxed);
                         st.replay_ok = true;
                         outbox.space.notify_all();
                     }
@@ -315,7 +349,9 @@ pub async fn run_actor(
                     Err(e) => {
                         tracing::error!(error = %e, "replay refused a batch; dropping it");
                         stats.transitions_dropped.fetch_add(batch.len() as u64, Ordering::Relaxed);
-                        outbox.state.lock().unwrap_or_else(PoisonError::into_inner).queue.pop_front();
+                        let mut st = outbox.state.lock().unwrap_or_else(PoisonError::into_inner);
+                        st.queue.pop_front();
+                        stats.pending_batches.store(st.queue.len() as u64, Ordering::Relaxed);
                         outbox.space.notify_all();
                     }
                 }
@@ -427,14 +463,17 @@ fn acting_loop(
 ) -> Result<()> {
     let mut actor = Actor::new(cfg.actor.clone(), &cfg.segment, cfg.first_agent, cfg.agents, first, cfg.seed)?;
     stats.policy_version.store(actor.policy().version, Ordering::Relaxed);
+    stats.parameters_unix_ms.store(unix_ms(), Ordering::Relaxed);
     while !stopped.load(Ordering::Acquire) {
         if slot.version() != actor.policy().version {
             actor.set_policy(slot.latest().as_ref().clone())?;
             stats.policy_version.store(actor.policy().version, Ordering::Relaxed);
+            stats.parameters_unix_ms.store(unix_ms(), Ordering::Relaxed);
         }
         let made = actor.step()?;
         stats.decisions.fetch_add(made as u64, Ordering::Relaxed);
         for m in actor.take_episodes() {
+            stats.episodes.fetch_add(1, Ordering::Relaxed);
             let mut q = reports.lock().unwrap_or_else(PoisonError::into_inner);
             q.push_back(pb::EpisodeReport {
                 source: cfg.id.clone(),
@@ -465,6 +504,7 @@ fn acting_loop(
                 }
             }
             st.queue.push_back((k, batch));
+            stats.pending_batches.store(st.queue.len() as u64, Ordering::Relaxed);
             drop(st);
             outbox.ready.notify_one();
         }
@@ -479,6 +519,8 @@ pub struct EvaluatorRoleConfig {
     pub id: String,
     /// The evaluator (seeds, period, checks).
     pub evaluator: Evaluator,
+    /// Its counters, live (for metrics).
+    pub stats: Arc<EvaluatorStats>,
 }
 
 /// Runs the evaluator until `shutdown`: a noise-free round every `every_s` seconds with the latest
@@ -523,6 +565,13 @@ pub async fn run_evaluator(
             _ = &mut shutdown => break Ok(()),
         };
         converged |= round.passed;
+        let st = &cfg.stats;
+        st.rounds.fetch_add(1, Ordering::Relaxed);
+        st.passed_rounds.fetch_add(u64::from(round.passed), Ordering::Relaxed);
+        st.policy_version.store(policy.version, Ordering::Relaxed);
+        st.mean_score.store(round.mean_score.to_bits(), Ordering::Relaxed);
+        st.worst_score.store(round.worst_score.to_bits(), Ordering::Relaxed);
+        st.collisions.store(u64::from(round.collisions), Ordering::Relaxed);
         let disc = if converged && evaluator.config().discrimination {
             let (ev, p) = (evaluator.clone(), policy.clone());
             match tokio::task::spawn_blocking(move || ev.discrimination(&p)).await {
@@ -546,6 +595,7 @@ pub async fn run_evaluator(
             ..Default::default()
         };
         if let Err(e) = send_reports(&learner, vec![report]).await {
+            cfg.stats.reports_failed.fetch_add(1, Ordering::Relaxed);
             tracing::warn!(evaluator = %cfg.id, error = %e.message(), "could not report an evaluation round");
         }
         tokio::select! {

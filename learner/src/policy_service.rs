@@ -13,6 +13,7 @@ use genepi_proto::pb::policy_server::PolicyServer;
 use genepi_sim::{DriverState, FEATURES, LEADERS, Leader, OBS_DIM, ZONES, observe};
 use std::future::Future;
 use std::sync::Arc;
+use std::sync::atomic::Ordering;
 use tokio::sync::watch;
 use tonic::{Request, Response, Status};
 
@@ -28,6 +29,18 @@ pub fn default_training() -> TrainingInfo {
 #[derive(Debug, Clone)]
 pub struct PolicyService {
     current: watch::Receiver<Arc<PolicySet>>,
+    stats: Arc<PolicyStats>,
+}
+
+/// What the policy service answered.
+#[derive(Debug, Default)]
+pub struct PolicyStats {
+    /// `Act` calls.
+    pub requests: std::sync::atomic::AtomicU64,
+    /// Drivers answered.
+    pub drivers: std::sync::atomic::AtomicU64,
+    /// `Act` calls refused (bad input).
+    pub refused: std::sync::atomic::AtomicU64,
 }
 
 /// Checks that `set` can drive the road: the observation and action sizes of its networks.
@@ -98,7 +111,12 @@ pub fn driver_state_to_proto(d: &DriverState) -> pb::DriverState {
 impl PolicyService {
     /// A service that always answers with the latest set in `current`.
     pub fn new(current: watch::Receiver<Arc<PolicySet>>) -> Self {
-        Self { current }
+        Self { current, stats: Arc::default() }
+    }
+
+    /// Its live counters.
+    pub fn stats(&self) -> Arc<PolicyStats> {
+        self.stats.clone()
     }
 
     /// A service over one fixed set.
@@ -135,7 +153,15 @@ impl PolicyService {
 #[tonic::async_trait]
 impl pb::policy_server::Policy for PolicyService {
     async fn act(&self, request: Request<pb::ActRequest>) -> Result<Response<pb::ActResponse>, Status> {
-        let (acceleration, policy_version) = PolicyService::act(self, &request.into_inner().drivers)?;
+        let drivers = request.into_inner().drivers;
+        let answer = PolicyService::act(self, &drivers);
+        let s = &self.stats;
+        s.requests.fetch_add(1, Ordering::Relaxed);
+        match &answer {
+            Ok(_) => s.drivers.fetch_add(drivers.len() as u64, Ordering::Relaxed),
+            Err(_) => s.refused.fetch_add(1, Ordering::Relaxed),
+        };
+        let (acceleration, policy_version) = answer?;
         Ok(Response::new(pb::ActResponse { acceleration, policy_version }))
     }
 

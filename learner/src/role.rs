@@ -69,6 +69,8 @@ pub struct LearnerRoleConfig {
 pub struct LearnerHandle {
     /// Its shared state (steps, versions, summary).
     pub shared: Arc<LearnerShared>,
+    /// Counters of its policy service.
+    pub policy: Arc<crate::policy_service::PolicyStats>,
 }
 
 fn build_learner(cfg: &LearnerRoleConfig) -> Result<(Learner, u64)> {
@@ -111,8 +113,9 @@ pub async fn run(
     let (eval_tx, mut eval_rx) = tokio::sync::mpsc::unbounded_channel();
     let summary = Summary::new(cfg.agents, cfg.sharing, cfg.seed);
     let shared = LearnerShared::new(initial, summary, replay.clone(), eval_tx)?;
+    let policy_service = PolicyService::new(shared.policy());
     if let Some(tx) = started {
-        let _ = tx.send(LearnerHandle { shared: shared.clone() });
+        let _ = tx.send(LearnerHandle { shared: shared.clone(), policy: policy_service.stats() });
     }
 
     // Services.
@@ -132,7 +135,7 @@ pub async fn run(
                 .max_decoding_message_size(MAX_MESSAGE_BYTES),
         )
         .add_service(
-            PolicyServer::new(PolicyService::new(shared.policy()))
+            PolicyServer::new(policy_service)
                 .max_encoding_message_size(MAX_MESSAGE_BYTES)
                 .max_decoding_message_size(MAX_MESSAGE_BYTES),
         );

@@ -31,9 +31,14 @@ struct State {
     summary: Summary,
     latest: Option<pb::EvaluationReport>,
     losses: LossSums,
+    last_losses: Option<[f64; 3]>,
+    sources: std::collections::BTreeMap<String, u64>,
     rate_mark: (Instant, u64),
     steps_per_second: f64,
 }
+
+/// Reporting sources remembered for the version-lag metric (bounds memory against bad clients).
+const MAX_SOURCES: usize = 1024;
 
 /// What the learner's parts share.
 #[derive(Debug)]
@@ -80,6 +85,8 @@ impl LearnerShared {
                 summary,
                 latest: None,
                 losses: LossSums::default(),
+                last_losses: None,
+                sources: Default::default(),
                 rate_mark: (now, steps),
                 steps_per_second: 0.0,
             }),
@@ -124,7 +131,33 @@ impl LearnerShared {
 
     /// Takes the loss sums since the last call.
     pub fn take_losses(&self) -> LossSums {
-        std::mem::take(&mut self.state().losses)
+        let mut s = self.state();
+        let l = std::mem::take(&mut s.losses);
+        if l.n > 0 {
+            let n = l.n as f64;
+            s.last_losses = Some([l.critic / n, l.actor / n, l.q / n]);
+        }
+        l
+    }
+
+    /// Notes the policy version a reporting actor or evaluator drives with.
+    pub fn record_source(&self, source: &str, policy_version: u64) {
+        let mut s = self.state();
+        if let Some(v) = s.sources.get_mut(source) {
+            *v = policy_version;
+        } else if s.sources.len() < MAX_SOURCES {
+            s.sources.insert(source.to_owned(), policy_version);
+        }
+    }
+
+    /// The policy version of each reporting source, by name.
+    pub fn source_versions(&self) -> Vec<(String, u64)> {
+        self.state().sources.iter().map(|(k, v)| (k.clone(), *v)).collect()
+    }
+
+    /// Mean critic loss, actor loss and Q over the steps of the last [`Self::take_losses`] window.
+    pub fn last_losses(&self) -> Option<[f64; 3]> {
+        self.state().last_losses
     }
 
     /// Records an evaluation round on the learner's clock; returns the updated summary.
@@ -282,6 +315,9 @@ impl pb::learner_server::Learner for LearnerService {
         let mut received = 0;
         while let Some(r) = stream.message().await? {
             received += 1;
+            if !r.source.is_empty() {
+                self.shared.record_source(&r.source, r.policy_version);
+            }
             self.shared.decisions.fetch_add(r.decisions, Ordering::Relaxed);
             if r.episode.is_some() {
                 self.shared.episodes.fetch_add(1, Ordering::Relaxed);

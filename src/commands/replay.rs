@@ -12,6 +12,12 @@ pub struct ReplayArgs {
     /// Address to serve on.
     #[arg(long, env = "GENEPI_REPLAY_LISTEN", default_value = "127.0.0.1:50051")]
     pub listen: SocketAddr,
+    /// Its name in logs (`{hostname}` is replaced by the host name: `replay-{hostname}`).
+    #[arg(long, env = "GENEPI_REPLAY_ID", default_value = "replay")]
+    pub id: String,
+    /// Prometheus metrics.
+    #[command(flatten)]
+    pub metrics: crate::metrics::MetricsArgs,
     /// TOML file of the shard: `tables = [...]`, `checkpoint_dir`, `checkpoint_interval_s`, ...
     #[arg(long, env = "GENEPI_REPLAY_CONFIG")]
     pub config: Option<PathBuf>,
@@ -115,6 +121,9 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     rt.block_on(async {
         let listener =
             tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
+        let registry = args.metrics.start().await?;
+        let id = crate::logging::expand_id(&args.id).map_err(|e| anyhow::anyhow!("--id: {e}"))?;
+        crate::metrics::roles::replay(&registry, &id, tables.clone());
         let names: Vec<String> = tables.iter().map(|t| t.name().to_owned()).collect();
         tracing::info!(listen = %listener.local_addr()?, tables = ?names, "replay shard serving");
         serve(&cfg, tables, &args.access.options(), listener, crate::shutdown::signal()).await?;

@@ -41,6 +41,9 @@ pub struct LearnerArgs {
     /// CA certificate (PEM) of `https://` replay shards.
     #[arg(long, env = "GENEPI_TLS_CA")]
     pub tls_ca: Option<PathBuf>,
+    /// Prometheus metrics.
+    #[command(flatten)]
+    pub metrics: crate::metrics::MetricsArgs,
     /// The training flags.
     #[command(flatten)]
     pub train: TrainArgs,
@@ -64,7 +67,15 @@ pub fn learner(args: &LearnerArgs) -> Result<()> {
         let replay = ShardedClient::connect_lazy(&args.replay, ClientConfig::default(), &client)?;
         let listener = tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
         tracing::info!(listen = %listener.local_addr()?, shards = args.replay.len(), agents = cfg.run.agents, sharing = %cfg.run.sharing, "learner serving");
-        let s = genepi_learner::role::run(lcfg, replay, listener, crate::shutdown::signal(), None).await?;
+        let registry = args.metrics.start().await?;
+        let (started, handle) = tokio::sync::oneshot::channel::<genepi_learner::role::LearnerHandle>();
+        tokio::spawn(async move {
+            if let Ok(h) = handle.await {
+                crate::metrics::roles::learner(&registry, h.shared);
+                crate::metrics::roles::policy(&registry, h.policy);
+            }
+        });
+        let s = genepi_learner::role::run(lcfg, replay, listener, crate::shutdown::signal(), Some(started)).await?;
         tracing::info!(stopped_by = %s.stopped_by, converged = s.converged, time_to_convergence_s = ?s.time_to_convergence_s, learner_steps = s.learner_steps, "learner done");
         if s.stopped_by == "error" {
             return Err(anyhow!("the learner stopped on an error"));
@@ -97,10 +108,12 @@ pub struct ActorArgs {
     /// Global id of its first agent (for `individual` sharing: which policies it drives).
     #[arg(long, env = "GENEPI_FIRST_AGENT", default_value_t = 0)]
     pub first_agent: u32,
-    /// Its name in logs and reports (default: actor-<first agent>).
+    /// Its name in logs and reports (default: actor-<first agent>); `{hostname}` is replaced by the
+    /// host name, so that replicas with one command line differ (`actor-{hostname}`).
     #[arg(long, env = "GENEPI_ACTOR_ID")]
     pub id: Option<String>,
-    /// Seed of its roads and noise (default: from its id).
+    /// Seed of its roads and noise (default: from the run seed and its first agent, or its id when
+    /// one is given).
     #[arg(long)]
     pub seed: Option<u64>,
     /// TOML config (road, traffic, motivation, actor sections).
@@ -109,6 +122,24 @@ pub struct ActorArgs {
     /// Token and TLS.
     #[command(flatten)]
     pub access: ClientAccess,
+    /// Prometheus metrics.
+    #[command(flatten)]
+    pub metrics: crate::metrics::MetricsArgs,
+}
+
+impl ActorArgs {
+    /// Its id, `{hostname}` expanded.
+    pub fn resolved_id(&self) -> Result<String> {
+        match &self.id {
+            Some(id) => crate::logging::expand_id(id).map_err(|e| anyhow!("--id: {e}")),
+            None => Ok(format!("actor-{}", self.first_agent)),
+        }
+    }
+}
+
+/// A stable 64-bit FNV-1a hash (seeds from names).
+fn fnv1a(s: &str) -> u64 {
+    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
 }
 
 /// Runs `genepi actor` until SIGINT/SIGTERM.
@@ -124,11 +155,16 @@ pub fn actor(args: &ActorArgs) -> Result<()> {
     if agents == 0 {
         return Err(anyhow!("--agents (or --segments × --vehicles) must be at least 1"));
     }
-    let id = args.id.clone().unwrap_or_else(|| format!("actor-{}", args.first_agent));
-    let seed = args.seed.unwrap_or_else(|| genepi_policy::policy_seed(cfg.run.seed, 1000 + args.first_agent as usize));
+    let id = args.resolved_id()?;
+    // Replicas started with one command line differ only by id: their roads and noise must too.
+    let seed = args.seed.unwrap_or_else(|| match &args.id {
+        Some(_) => genepi_policy::policy_seed(cfg.run.seed ^ fnv1a(&id), 1000 + args.first_agent as usize),
+        None => genepi_policy::policy_seed(cfg.run.seed, 1000 + args.first_agent as usize),
+    });
     let mut a = ActorRoleConfig::new(&id, actor, cfg.segment(), args.first_agent, agents, seed);
     a.insert_batch = cfg.run.insert_batch;
     runtime()?.block_on(async {
+        crate::metrics::roles::actor(&*args.metrics.start().await?, &id, a.stats.clone());
         let opts = args.access.options();
         let replay = ShardedClient::connect_lazy(&args.replay, ClientConfig::default(), &opts)?;
         let learner = opts.peer(&args.learner).map_err(|e| anyhow!(e))?;
@@ -156,6 +192,9 @@ pub struct EvaluatorArgs {
     /// Token and TLS.
     #[command(flatten)]
     pub access: ClientAccess,
+    /// Prometheus metrics.
+    #[command(flatten)]
+    pub metrics: crate::metrics::MetricsArgs,
 }
 
 /// Runs `genepi evaluator` until SIGINT/SIGTERM.
@@ -169,6 +208,7 @@ pub fn evaluator(args: &EvaluatorArgs) -> Result<()> {
     }
     let e = roles::evaluator_role_config(&cfg)?;
     runtime()?.block_on(async {
+        crate::metrics::roles::evaluator(&*args.metrics.start().await?, e.stats.clone());
         let learner = args.access.options().peer(&args.learner).map_err(|e| anyhow!(e))?;
         tracing::info!(learner = %args.learner, agents = cfg.run.agents, "evaluator starting; waiting for parameters");
         run_evaluator(e, learner, crate::shutdown::signal()).await?;

@@ -18,6 +18,9 @@ pub struct ServeArgs {
     /// Token and TLS.
     #[command(flatten)]
     pub access: crate::access::ServerAccess,
+    /// Prometheus metrics.
+    #[command(flatten)]
+    pub metrics: crate::metrics::MetricsArgs,
 }
 
 /// Reads a policy file and checks that it can drive the road.
@@ -37,7 +40,9 @@ pub fn run(args: &ServeArgs) -> Result<()> {
     rt.block_on(async {
         let listener = tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
         tracing::info!(listen = %listener.local_addr()?, version, %sharing, checkpoint = %args.checkpoint.display(), "policy service serving");
-        serve(PolicyService::fixed(set), &args.access.options(), listener, crate::shutdown::signal()).await.map_err(|e| anyhow!(e))?;
+        let service = PolicyService::fixed(set);
+        crate::metrics::roles::policy(&*args.metrics.start().await?, service.stats());
+        serve(service, &args.access.options(), listener, crate::shutdown::signal()).await.map_err(|e| anyhow!(e))?;
         tracing::info!("policy service stopped");
         Ok(())
     })

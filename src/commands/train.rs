@@ -2,7 +2,7 @@
 //! folder.
 
 use crate::config::Config;
-use crate::train::{Progress, train};
+use crate::train::Progress;
 use anyhow::Result;
 use genepi_learner::run::fresh_run_dir;
 use genepi_policy::Sharing;
@@ -101,8 +101,20 @@ fn describe(p: &Progress, last: &mut (f64, u64, u64)) -> String {
     format!("step {} ({sps:.0}/s) | {:.0} decisions/s | replay {} | {eval}", p.learner_steps, dps, p.replay_size)
 }
 
+/// Flags of `genepi train`: the training flags and metrics.
+#[derive(clap::Args, Debug, Clone)]
+pub struct TrainCommand {
+    /// The training flags.
+    #[command(flatten)]
+    pub train: TrainArgs,
+    /// Prometheus metrics of every role, on one endpoint.
+    #[command(flatten)]
+    pub metrics: crate::metrics::MetricsArgs,
+}
+
 /// Runs `genepi train`.
-pub fn run(args: &TrainArgs) -> Result<()> {
+pub fn run(cmd: &TrainCommand) -> Result<()> {
+    let args = &cmd.train;
     let cfg = args.resolve()?;
     let out = args
         .out
@@ -115,7 +127,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     let mut last = (0.0, 0, 0);
     let mut last_log = 0.0;
     let quiet = args.quiet || bar.is_hidden();
-    let summary = train(&cfg, &out, |p| {
+    let summary = crate::train::train_with_metrics(&cfg, &out, cmd.metrics.metrics_listen, |p| {
         if p.elapsed_s - last.0 >= 1.0 || last.0 == 0.0 {
             let msg = describe(p, &mut last);
             if quiet && p.elapsed_s - last_log >= 10.0 {

@@ -37,6 +37,8 @@ pub enum Command {
     Serve(commands::serve::ServeArgs),
     /// Serve one replay shard over gRPC.
     Replay(commands::replay::ReplayArgs),
+    /// Ask a server's gRPC health service whether it is serving (exit status 0 when it is).
+    Health(commands::health::HealthArgs),
     /// Drive one episode of a scenario with IDM drivers and print its metrics.
     Sim(commands::sim::SimArgs),
     /// The scalability report (Table 2, Figure 6) from a `bench convergence` folder.
@@ -60,6 +62,7 @@ impl Cli {
                 ("replay", crate::logging::expand_id(&a.id).map_err(|e| anyhow::anyhow!("--id: {e}"))?)
             }
             Command::Sim(_) => ("sim", "sim".to_owned()),
+            Command::Health(_) => ("health", "health".to_owned()),
             Command::Report(_) => ("report", "report".to_owned()),
             Command::Bench(_) => ("bench", "bench".to_owned()),
         };
@@ -78,6 +81,7 @@ impl Cli {
             Command::Actor(a) => commands::roles::actor(&a),
             Command::Evaluator(a) => commands::roles::evaluator(&a),
             Command::Sim(a) => commands::sim::run(&a),
+            Command::Health(a) => commands::health::run(&a),
             Command::Bench(a) => commands::bench::run(&a),
             Command::Report(a) => commands::report::run(&a),
         }

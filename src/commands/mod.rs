@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod bench_replay;
 pub mod eval;
+pub mod health;
 pub mod launch;
 pub mod replay;
 pub mod report;

@@ -27,9 +27,21 @@ pub struct LaunchArgs {
     /// Seconds the processes get to stop cleanly before they are killed.
     #[arg(long, default_value_t = 15.0)]
     pub grace_s: f64,
+    /// Prometheus metrics for every child on 127.0.0.1 from this port up: the learner on it, the
+    /// evaluator on the next, then the shards, then the actors.
+    #[arg(long)]
+    pub metrics_base_port: Option<u16>,
     /// The training flags (as for `genepi train`).
     #[command(flatten)]
     pub train: TrainArgs,
+}
+
+/// `--metrics-listen` for the child at `offset` from the base port (nothing without a base port).
+fn metrics_flag(base: Option<u16>, offset: usize) -> Result<Vec<String>> {
+    let Some(base) = base else { return Ok(Vec::new()) };
+    let port = u16::try_from(usize::from(base) + offset)
+        .map_err(|_| anyhow!("--metrics-base-port {base}: the ports of every child must stay below 65536"))?;
+    Ok(vec!["--metrics-listen".into(), format!("127.0.0.1:{port}")])
 }
 
 /// A child process and how to start it again.
@@ -122,6 +134,8 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
             use rand::Rng;
             rand::rng().random::<[u8; 24]>().iter().map(|b| format!("{b:02x}")).collect()
         };
+        // Refuse a base port whose last child would not fit before anything starts.
+        metrics_flag(args.metrics_base_port, 1 + args.shards + args.actors)?;
         let mut procs: Vec<Proc> = Vec::new();
         let mut replay_urls = Vec::new();
         for s in 0..args.shards {
@@ -129,7 +143,10 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
             let rc = roles::replay_server_config(&cfg, args.shards, None);
             let file = out.join(format!("replay-{s}.toml"));
             std::fs::write(&file, toml::to_string(&rc)?)?;
-            let a = vec!["replay".into(), "--listen".into(), format!("127.0.0.1:{port}"), "--config".into(), path(&file)];
+            let mut a =
+                vec!["replay".into(), "--listen".into(), format!("127.0.0.1:{port}"), "--config".into(), path(&file)];
+            a.extend(["--id".into(), format!("replay-{s}")]);
+            a.extend(metrics_flag(args.metrics_base_port, 2 + s)?);
             let role = format!("replay-{s}");
             procs.push(Proc { child: spawn(&exe, &role, &a, &token)?, role, args: a, restarts: 0 });
             replay_urls.push(format!("http://127.0.0.1:{port}"));
@@ -154,12 +171,14 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
         if cfg.run.stop_on_discrimination {
             la.push("--stop-on-discrimination".into());
         }
+        la.extend(metrics_flag(args.metrics_base_port, 0)?);
         procs.push(Proc { child: spawn(&exe, "learner", &la, &token)?, role: "learner".into(), args: la, restarts: 0 });
-        let ea = vec!["evaluator".into(), "--learner".into(), learner_url.clone(), "--config".into(), path(&launch_cfg)];
+        let mut ea = vec!["evaluator".into(), "--learner".into(), learner_url.clone(), "--config".into(), path(&launch_cfg)];
+        ea.extend(metrics_flag(args.metrics_base_port, 1)?);
         procs.push(Proc { child: spawn(&exe, "evaluator", &ea, &token)?, role: "evaluator".into(), args: ea, restarts: 0 });
         for k in 0..args.actors {
             let (first, n) = roles::actor_share(cfg.run.agents, args.actors, k);
-            let aa = vec![
+            let mut aa = vec![
                 "actor".into(),
                 "--learner".into(),
                 learner_url.clone(),
@@ -176,6 +195,7 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
                 "--config".into(),
                 path(&launch_cfg),
             ];
+            aa.extend(metrics_flag(args.metrics_base_port, 2 + args.shards + k)?);
             let role = format!("actor-{k}");
             procs.push(Proc { child: spawn(&exe, &role, &aa, &token)?, role, args: aa, restarts: 0 });
         }
@@ -215,20 +235,26 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
         teardown(&mut procs, grace).await;
         match &outcome {
             Ok(()) => {
-                let summary = genepi_learner::run::Summary::read(&out.join("summary.json")).ok();
-                if let Some(s) = summary {
-                    println!("run folder: {}", out.display());
-                    println!("stopped by: {}", s.stopped_by);
-                    println!(
-                        "convergence: {} ({:?} learner steps); discrimination: {}",
-                        s.time_to_convergence_s.map_or("not reached".into(), |v| format!("{v:.1} s")),
-                        s.steps_to_convergence,
-                        s.time_to_discrimination_s.map_or("not reached".into(), |v| format!("{v:.1} s"))
-                    );
+                let file = out.join("summary.json");
+                match genepi_learner::run::Summary::read(&file) {
+                    Ok(s) => crate::commands::train::print_summary(&out, &s),
+                    Err(e) => eprintln!("launch: the learner stopped but {} is unreadable: {e}", file.display()),
                 }
             }
             Err(e) => eprintln!("launch: {e}"),
         }
         outcome
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::metrics_flag;
+
+    #[test]
+    fn metrics_ports_follow_the_base() {
+        assert!(metrics_flag(None, 3).unwrap().is_empty());
+        assert_eq!(metrics_flag(Some(9400), 3).unwrap(), ["--metrics-listen", "127.0.0.1:9403"]);
+        assert!(metrics_flag(Some(65535), 1).unwrap_err().to_string().contains("below 65536"));
+    }
 }

@@ -138,6 +138,12 @@ pub fn run(cmd: &TrainCommand) -> Result<()> {
         }
     })?;
     bar.finish_and_clear();
+    print_summary(&out, &summary);
+    Ok(())
+}
+
+/// Prints what a finished run reached (for `train` and `launch`).
+pub fn print_summary(out: &std::path::Path, summary: &genepi_learner::run::Summary) {
     let opt = |x: Option<f64>| x.map_or("not reached".into(), |v| format!("{v:.1} s"));
     let steps = |x: Option<u64>| x.map_or(String::new(), |v| format!(" ({v} learner steps)"));
     println!("run folder: {}", out.display());
@@ -152,5 +158,4 @@ pub fn run(cmd: &TrainCommand) -> Result<()> {
         summary.last_mean_score.unwrap_or(f32::NAN),
         summary.last_worst_score.unwrap_or(f32::NAN)
     );
-    Ok(())
 }

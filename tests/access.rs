@@ -90,6 +90,10 @@ fn with_token(token: Option<&str>) -> ClientOptions {
 }
 
 fn batch(n: usize) -> pb::TransitionBatch {
+    transitions(n).to_proto("shared")
+}
+
+fn transitions(n: usize) -> Transitions {
     let mut t = Transitions::with_capacity(11, 1, n);
     for k in 0..n {
         let o = [0.1; 11];
@@ -104,7 +108,7 @@ fn batch(n: usize) -> pb::TransitionBatch {
         })
         .unwrap();
     }
-    t.to_proto("shared")
+    t
 }
 
 fn replay_client(p: &Peer) -> ReplayClient<AuthChannel> {
@@ -142,6 +146,15 @@ async fn replay_writes_need_the_token_and_change_nothing_without_it() {
     assert_eq!(size(&mut anon).await, 4);
     good.checkpoint(pb::CheckpointRequest {}).await.unwrap();
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "the checkpoint was written");
+
+    // The sharded client (actors, learner) names the refusal instead of calling the shard unreachable.
+    let sharded = ShardedClient::from_peers(
+        vec![(url.clone(), with_token(Some("guess")).peer(&url).unwrap())],
+        ClientConfig::default(),
+    );
+    let e = sharded.insert("shared", &transitions(2)).await.unwrap_err();
+    assert!(matches!(e, genepi_replay::Error::Refused(_)), "{e}");
+    assert_eq!(size(&mut anon).await, 4);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -227,6 +240,13 @@ async fn learner_parameters_and_reports_need_the_token() {
     assert_eq!(params.message().await.unwrap().unwrap().version, 0);
     good.report_episodes(tokio_stream::iter(vec![report()])).await.unwrap();
     assert_eq!(anon.status(pb::StatusRequest {}).await.unwrap().into_inner().decisions, 7);
+
+    // An actor or evaluator with a wrong token stops at once with the reason, instead of waiting forever.
+    let (_stop_tx, mut stop) = tokio::sync::watch::channel(false);
+    let wrong = with_token(Some("guess")).peer(&url).unwrap();
+    let first = genepi_actor::role::first_parameters(wrong, "actor-x", &mut stop);
+    let e = tokio::time::timeout(Duration::from_secs(5), first).await.expect("no retrying").unwrap_err();
+    assert!(e.to_string().contains("refused this client's credentials"), "{e}");
 }
 
 /// A CA, and a certificate for `localhost` it signed, written as PEM files into `dir`.

@@ -73,6 +73,11 @@ impl Backoff {
     }
 }
 
+/// A refusal of the client's credentials: retrying cannot help.
+fn refused(s: &tonic::Status) -> bool {
+    matches!(s.code(), tonic::Code::Unauthenticated | tonic::Code::PermissionDenied)
+}
+
 /// Waits for the first parameter snapshot from the learner, retrying with backoff; `None` if `stop`
 /// turns true first.
 pub async fn first_parameters(
@@ -95,6 +100,12 @@ pub async fn first_parameters(
                     return Ok(Some(set));
                 }
                 Ok(None) => tracing::debug!(%subscriber, "parameter stream ended before a snapshot"),
+                Err(e) if refused(&e) => {
+                    return Err(Error::Config {
+                        field: "token".into(),
+                        problem: format!("the learner refused this client's credentials: {}", e.message()),
+                    });
+                }
                 Err(e) => tracing::debug!(%subscriber, error = %e.message(), "waiting for the learner"),
             },
             _ = stop.wait_for(|s| *s) => return Ok(None),
@@ -149,6 +160,9 @@ pub async fn follow_parameters(
                         }
                     }
                 }
+            }
+            Err(e) if refused(&e) => {
+                tracing::error!(%subscriber, error = %e.message(), "the learner refused the credentials")
             }
             Err(e) => tracing::debug!(%subscriber, error = %e.message(), "learner unreachable"),
         }

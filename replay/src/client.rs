@@ -281,6 +281,7 @@ fn status_to_error(s: tonic::Status) -> Error {
     match s.code() {
         tonic::Code::NotFound => Error::UnknownTable(s.message().into()),
         tonic::Code::DeadlineExceeded => Error::Unavailable(s.message().into()),
+        tonic::Code::Unauthenticated | tonic::Code::PermissionDenied => Error::Refused(s.message().into()),
         _ => Error::InvalidArgument { field: format!("{:?}", s.code()), problem: s.message().into() },
     }
 }

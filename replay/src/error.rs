@@ -46,6 +46,9 @@ pub enum Error {
     /// The table was closed while the call waited.
     #[error("table {0:?} is closed")]
     Closed(String),
+    /// A shard refused the client's credentials (no token, or a wrong one).
+    #[error("replay refused the credentials: {0}")]
+    Refused(String),
     /// A checkpoint that cannot be written or read; a refused checkpoint loads nothing.
     #[error("checkpoint {path}: {problem}")]
     Checkpoint {
@@ -84,6 +87,7 @@ impl From<Error> for tonic::Status {
             Error::Timeout { .. } => Status::deadline_exceeded(msg),
             Error::Closed(_) | Error::Unavailable(_) => Status::unavailable(msg),
             Error::Checkpoint { .. } => Status::internal(msg),
+            Error::Refused(_) => Status::unauthenticated(msg),
         }
     }
 }

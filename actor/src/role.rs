@@ -281,8 +281,38 @@ pub struct EvaluatorStats {
 
 #[derive(Debug, Default)]
 struct OutState {
-    queue: VecDeque<(usize, genepi_proto::Transitions)>,
+    /// (sequence number, table index, batch), oldest first.
+    queue: VecDeque<(u64, usize, genepi_proto::Transitions)>,
+    next_seq: u64,
     replay_ok: bool,
+}
+
+/// Transitions one `Insert` call carries at most when queued batches of one table are merged.
+const MAX_TRANSITIONS_PER_CALL: usize = 1024;
+
+impl OutState {
+    /// The oldest queued batches of one table merged into one (up to [`MAX_TRANSITIONS_PER_CALL`]
+    /// transitions), with their sequence numbers: one call instead of one per batch when replay lags.
+    fn next_call(&self) -> Option<(usize, Vec<u64>, genepi_proto::Transitions)> {
+        let (_, k, first) = self.queue.front()?;
+        let mut merged = first.clone();
+        let mut seqs = Vec::new();
+        for (seq, kk, b) in &self.queue {
+            if kk != k || (!seqs.is_empty() && merged.len() + b.len() > MAX_TRANSITIONS_PER_CALL) {
+                break;
+            }
+            if !seqs.is_empty() && merged.append(b).is_err() {
+                break;
+            }
+            seqs.push(*seq);
+        }
+        Some((*k, seqs, merged))
+    }
+
+    /// Removes the batches with these sequence numbers (those the acting side has not dropped meanwhile).
+    fn remove(&mut self, seqs: &[u64]) {
+        self.queue.retain(|(s, _, _)| !seqs.contains(s));
+    }
 }
 
 /// Batches between the acting thread and the sender task.
@@ -313,7 +343,7 @@ pub async fn run_actor(
     let slot = Arc::new(ParameterSlot::new(first.clone()));
     let follower = tokio::spawn(follow_parameters(learner.clone(), cfg.id.clone(), slot.clone(), stop_rx.clone()));
     let outbox = Arc::new(Outbox {
-        state: Mutex::new(OutState { queue: VecDeque::new(), replay_ok: true }),
+        state: Mutex::new(OutState { queue: VecDeque::new(), next_seq: 0, replay_ok: true }),
         space: Condvar::new(),
         ready: tokio::sync::Notify::new(),
     });
@@ -326,14 +356,8 @@ pub async fn run_actor(
         tokio::spawn(async move {
             let mut backoff = Backoff(0);
             loop {
-                let next = outbox
-                    .state
-                    .lock()
-                    .unwrap_or_else(PoisonError::into_inner)
-                    .queue
-                    .front()
-                    .map(|(k, b)| (*k, b.clone()));
-                let Some((k, batch)) = next else {
+                let next = outbox.state.lock().unwrap_or_else(PoisonError::into_inner).next_call();
+                let Some((k, seqs, batch)) = next else {
                     tokio::select! {
                         _ = outbox.ready.notified() => continue,
                         _ = tokio::time::sleep(Duration::from_millis(50)) => continue,
@@ -345,7 +369,7 @@ pub async fn run_actor(
                         backoff.reset();
                         stats.transitions_sent.fetch_add(batch.len() as u64, Ordering::Relaxed);
                         let mut st = outbox.state.lock().unwrap_or_else(PoisonError::into_inner);
-                        st.queue.pop_front();
+                        st.remove(&seqs);
                         stats.pending_batches.store(st.queue.len() as u64, Ordering::Relaxed);
                         st.replay_ok = true;
                         outbox.space.notify_all();
@@ -361,10 +385,10 @@ pub async fn run_actor(
                         }
                     }
                     Err(e) => {
-                        tracing::error!(error = %e, "replay refused a batch; dropping it");
+                        tracing::error!(error = %e, transitions = batch.len(), "replay refused a batch; dropping it");
                         stats.transitions_dropped.fetch_add(batch.len() as u64, Ordering::Relaxed);
                         let mut st = outbox.state.lock().unwrap_or_else(PoisonError::into_inner);
-                        st.queue.pop_front();
+                        st.remove(&seqs);
                         stats.pending_batches.store(st.queue.len() as u64, Ordering::Relaxed);
                         outbox.space.notify_all();
                     }
@@ -450,7 +474,7 @@ pub async fn run_actor(
     sender.abort();
     follower.abort();
     let dropped_now: u64 =
-        outbox.state.lock().unwrap_or_else(PoisonError::into_inner).queue.iter().map(|(_, b)| b.len() as u64).sum();
+        outbox.state.lock().unwrap_or_else(PoisonError::into_inner).queue.iter().map(|(_, _, b)| b.len() as u64).sum();
     stats.transitions_dropped.fetch_add(dropped_now, Ordering::Relaxed);
     tracing::info!(
         actor = %cfg.id,
@@ -513,11 +537,13 @@ fn acting_loop(
             }
             // ... and a bounded buffer, oldest dropped, while it is unreachable.
             while st.queue.len() >= cfg.max_buffered_batches {
-                if let Some((_, old)) = st.queue.pop_front() {
+                if let Some((_, _, old)) = st.queue.pop_front() {
                     stats.transitions_dropped.fetch_add(old.len() as u64, Ordering::Relaxed);
                 }
             }
-            st.queue.push_back((k, batch));
+            let seq = st.next_seq;
+            st.next_seq += 1;
+            st.queue.push_back((seq, k, batch));
             stats.pending_batches.store(st.queue.len() as u64, Ordering::Relaxed);
             drop(st);
             outbox.ready.notify_one();
@@ -620,4 +646,50 @@ pub async fn run_evaluator(
     let _ = stop_tx.send(true);
     follower.abort();
     result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use genepi_proto::transitions::TransitionRef;
+
+    fn batch(n: usize, first: u32) -> genepi_proto::Transitions {
+        let mut t = genepi_proto::Transitions::with_capacity(2, 1, n);
+        for i in 0..n as u32 {
+            let o = [i as f32, 0.0];
+            let r = TransitionRef {
+                observation: &o,
+                action: &[0.0],
+                reward: 0.0,
+                discount: 0.9,
+                next_observation: &o,
+                agent_id: first + i,
+                policy_version: 1,
+            };
+            t.push(r).unwrap();
+        }
+        t
+    }
+
+    #[test]
+    fn queued_batches_of_one_table_go_in_one_call_and_only_sent_ones_leave() {
+        let mut st = OutState::default();
+        for (k, n) in [(0, 600), (0, 400), (0, 100), (1, 10), (0, 5)] {
+            let seq = st.next_seq;
+            st.next_seq += 1;
+            st.queue.push_back((seq, k, batch(n, seq as u32 * 1000)));
+        }
+        // 600 + 400 fit in one call of at most 1,024; the third batch would not.
+        let (k, seqs, merged) = st.next_call().unwrap();
+        assert_eq!((k, seqs.as_slice(), merged.len()), (0, &[0, 1][..], 1000));
+        assert_eq!(merged.agent_id[600], 1000, "order kept");
+        // The acting side dropped the oldest batch meanwhile: removing the sent ones leaves the rest.
+        st.queue.pop_front();
+        st.remove(&seqs);
+        let left: Vec<u64> = st.queue.iter().map(|(s, _, _)| *s).collect();
+        assert_eq!(left, [2, 3, 4]);
+        // A batch of another table ends the merge.
+        let (k, seqs, merged) = st.next_call().unwrap();
+        assert_eq!((k, seqs.as_slice(), merged.len()), (0, &[2][..], 100));
+    }
 }

@@ -125,6 +125,27 @@ impl Transitions {
         Ok(())
     }
 
+    /// Appends every transition of `other`, which must have this batch's dimensions.
+    pub fn append(&mut self, other: &Transitions) -> Result<(), WireError> {
+        if (other.observation_dim, other.action_dim) != (self.observation_dim, self.action_dim) {
+            return Err(WireError::new(
+                "observation_dim",
+                format!(
+                    "cannot append a {}×{} batch to a {}×{} one",
+                    other.observation_dim, other.action_dim, self.observation_dim, self.action_dim
+                ),
+            ));
+        }
+        self.observation.extend_from_slice(&other.observation);
+        self.action.extend_from_slice(&other.action);
+        self.reward.extend_from_slice(&other.reward);
+        self.discount.extend_from_slice(&other.discount);
+        self.next_observation.extend_from_slice(&other.next_observation);
+        self.agent_id.extend_from_slice(&other.agent_id);
+        self.policy_version.extend_from_slice(&other.policy_version);
+        Ok(())
+    }
+
     /// Transition `i`, borrowed.
     pub fn get(&self, i: usize) -> Option<TransitionRef<'_>> {
         if i >= self.len() {

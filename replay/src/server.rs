@@ -264,10 +264,14 @@ pub async fn serve(
         .add_service(health_service)
         .add_service(reflection)
         .add_service(ReplayServer::new(service).max_decoding_message_size(max).max_encoding_message_size(max));
+    let closing = tables.clone();
     let server = serve_router(router, incoming.into(), async move {
         shutdown.await;
-        // End the sample streams so that the server can finish (tonic waits for open streams).
+        // End the sample streams, and the inserts waiting on a rate limiter (they fail as unavailable,
+        // and their clients keep the batches for another shard), so that the server can finish: tonic
+        // waits for open calls.
         let _ = stop_tx.send(true);
+        closing.close();
     });
     let result = server.await.map_err(|e| Error::config("listen", e.to_string()));
     tables.close();

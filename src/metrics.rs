@@ -415,8 +415,7 @@ pub mod roles {
         let id = id.to_owned();
         registry.register(move || {
             let s = &stats;
-            let age = unix_ms().saturating_sub(s.parameters_unix_ms.load(Relaxed)) as f64 / 1e3;
-            let has_parameters = s.parameters_unix_ms.load(Relaxed) > 0;
+            let parameters_at = s.parameters_unix_ms.load(Relaxed);
             let mut out = vec![
                 Family::counter("genepi_actor_decisions_total", "Agent decisions made.")
                     .with_rate("genepi_actor_decisions_per_second", "Agent decisions per second (last ~10 s).")
@@ -437,7 +436,8 @@ pub mod roles {
                 Family::gauge("genepi_actor_policy_version", "Policy version it drives with.")
                     .value(s.policy_version.load(Relaxed) as f64),
             ];
-            if has_parameters {
+            if parameters_at > 0 {
+                let age = unix_ms().saturating_sub(parameters_at) as f64 / 1e3;
                 out.push(
                     Family::gauge("genepi_actor_parameters_age_seconds", "Seconds since it last got newer parameters.")
                         .value(age),

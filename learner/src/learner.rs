@@ -316,3 +316,27 @@ impl Learner {
         Ok(())
     }
 }
+
+/// A batch of `n` plausible random transitions of the road's dimensions (observations in the road's
+/// ranges, one termination in 17), seeded: what the learner benchmarks and profilers step on.
+pub fn random_batch(n: usize, seed: u64) -> Transitions {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let od = genepi_sim::OBS_DIM;
+    let mut t = Transitions::with_capacity(od, 1, n);
+    for i in 0..n {
+        let o: Vec<f32> = (0..od).map(|_| rng.random_range(0.0..1.5)).collect();
+        let o2: Vec<f32> = (0..od).map(|_| rng.random_range(0.0..1.5)).collect();
+        t.push(genepi_proto::transitions::TransitionRef {
+            observation: &o,
+            action: &[rng.random_range(-1.0..1.0)],
+            reward: rng.random_range(-1.0..1.0),
+            discount: if i % 17 == 0 { 0.0 } else { 0.85f32.powi(5) },
+            next_observation: &o2,
+            agent_id: 0,
+            policy_version: 0,
+        })
+        .expect("rows of the road's dimensions");
+    }
+    t
+}

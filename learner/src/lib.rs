@@ -26,7 +26,7 @@ pub mod service;
 
 pub use config::LearnerConfig;
 pub use error::{Error, Result};
-pub use learner::{Learner, LearnerCounters, PolicyState, StepMetrics};
+pub use learner::{Learner, LearnerCounters, PolicyState, StepMetrics, random_batch};
 
 #[cfg(test)]
 mod tests;

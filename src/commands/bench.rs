@@ -11,12 +11,8 @@ use crate::table::Table;
 use anyhow::{Result, bail};
 use genepi_actor::Actor;
 use genepi_learner::run::{Summary, utc_stamp};
-use genepi_learner::{Learner, LearnerConfig};
+use genepi_learner::{Learner, LearnerConfig, random_batch};
 use genepi_policy::{NetworkConfig, PolicySet, Sharing};
-use genepi_proto::Transitions;
-use genepi_proto::transitions::TransitionRef;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use std::path::PathBuf;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -118,27 +114,6 @@ fn median(xs: &mut [f64]) -> f64 {
     } else {
         0.5 * (xs[n / 2 - 1] + xs[n / 2])
     }
-}
-
-/// A batch of plausible random transitions (observations in the road's ranges).
-pub fn random_batch(n: usize, seed: u64) -> Transitions {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut t = Transitions::with_capacity(genepi_sim::OBS_DIM, 1, n);
-    for i in 0..n {
-        let o: Vec<f32> = (0..genepi_sim::OBS_DIM).map(|_| rng.random_range(0.0..1.5)).collect();
-        let o2: Vec<f32> = (0..genepi_sim::OBS_DIM).map(|_| rng.random_range(0.0..1.5)).collect();
-        t.push(TransitionRef {
-            observation: &o,
-            action: &[rng.random_range(-1.0..1.0)],
-            reward: rng.random_range(-1.0..1.0),
-            discount: if i % 17 == 0 { 0.0 } else { 0.85f32.powi(5) },
-            next_observation: &o2,
-            agent_id: 0,
-            policy_version: 0,
-        })
-        .expect("rows of the road's dimensions");
-    }
-    t
 }
 
 /// Multiply-adds of one learner step at batch `b`: forward passes of the target actor and critic,

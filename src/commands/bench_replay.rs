@@ -2,9 +2,9 @@
 //! over loopback gRPC with one shard (100-byte transitions: 11 + 1 + 1 + 1 + 11 floats, ids).
 //! `genepi bench policy`: the policy service's throughput and latency on loopback.
 
-use crate::commands::bench::random_batch;
 use crate::table::Table as TextTable;
 use anyhow::Result;
+use genepi_learner::random_batch;
 use genepi_proto::pb;
 use genepi_proto::pb::replay_client::ReplayClient;
 use genepi_replay::{

@@ -5,6 +5,7 @@
 
 use crate::dist::Dist;
 use crate::error::{Error, Result};
+use crate::events::EventsConfig;
 use serde::{Deserialize, Serialize};
 
 /// Geometry and kinematics of the road.
@@ -79,6 +80,9 @@ pub struct TrafficConfig {
     pub entry_headway_s: Dist,
     /// Entry also needs the evaluated risk at entry below this.
     pub entry_max_risk: f32,
+    /// Training events: scripted vehicles and entry variations drawn per episode (`[traffic.events]`;
+    /// on by default, off in the `paper` scenario).
+    pub events: EventsConfig,
 }
 
 impl Default for TrafficConfig {
@@ -88,7 +92,45 @@ impl Default for TrafficConfig {
             initial_speed: Dist::uniform(28.0, 36.0),
             entry_headway_s: Dist::uniform(1.5, 3.0),
             entry_max_risk: 1.0,
+            events: EventsConfig::default(),
         }
+    }
+}
+
+/// The terminal reward of a collision (ROAD.md, "Risk and reward"). A collision must cost more than any
+/// continuation: every other reward lies in [−1, 1], so a continuation is worth at least −1/(1 − γ)
+/// (−6.7 at γ = 0.85). The crashing driver gets
+/// `−(collision_penalty + collision_penalty_per_mps × closing speed at impact)`, so braking also pays in
+/// a crash that can no longer be avoided (it lowers the impact speed).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RewardConfig {
+    /// Fixed part of the collision penalty (the paper's road: 1, inside the clamp).
+    pub collision_penalty: f32,
+    /// Extra penalty per m/s of closing speed at impact.
+    pub collision_penalty_per_mps: f32,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        Self { collision_penalty: 10.0, collision_penalty_per_mps: 0.2 }
+    }
+}
+
+impl RewardConfig {
+    /// The paper's reward: a collision gives −1, like a clamped decision at high risk.
+    pub fn paper() -> Self {
+        Self { collision_penalty: 1.0, collision_penalty_per_mps: 0.0 }
+    }
+
+    /// The reward of a collision at `closing_speed` m/s.
+    pub fn collision(&self, closing_speed: f32) -> f32 {
+        -(self.collision_penalty + self.collision_penalty_per_mps * closing_speed.max(0.0))
+    }
+
+    /// The most negative collision reward on a road whose speeds stay below `max_speed`.
+    pub fn worst_collision(&self, max_speed: f32) -> f32 {
+        self.collision(max_speed)
     }
 }
 
@@ -120,6 +162,8 @@ pub struct SegmentConfig {
     pub traffic: TrafficConfig,
     /// Motivations.
     pub motivation: MotivationConfig,
+    /// The collision penalty.
+    pub reward: RewardConfig,
 }
 
 fn positive(field: &str, v: f32) -> Result<()> {
@@ -131,6 +175,13 @@ impl SegmentConfig {
     pub fn with_vehicles(vehicles: usize) -> Self {
         let mut c = Self::default();
         c.traffic.vehicles = vehicles;
+        c
+    }
+
+    /// The paper's plain road (no training events) with `vehicles` agents.
+    pub fn paper(vehicles: usize) -> Self {
+        let mut c = Self::with_vehicles(vehicles);
+        c.traffic.events = EventsConfig::off();
         c
     }
 
@@ -173,6 +224,17 @@ impl SegmentConfig {
         t.initial_speed.validate_within("traffic.initial_speed", n, 0.0, r.max_speed as f64)?;
         t.entry_headway_s.validate_within("traffic.entry_headway_s", n, 0.0, f64::MAX)?;
         positive("traffic.entry_max_risk", t.entry_max_risk)?;
+        t.events.validate("traffic.events", r.max_speed, r.max_acceleration)?;
+        let w = &self.reward;
+        if !(w.collision_penalty.is_finite() && w.collision_penalty >= 0.0) {
+            return Err(Error::config("reward.collision_penalty", format!("{} must be ≥ 0", w.collision_penalty)));
+        }
+        if !(w.collision_penalty_per_mps.is_finite() && w.collision_penalty_per_mps >= 0.0) {
+            return Err(Error::config(
+                "reward.collision_penalty_per_mps",
+                format!("{} must be ≥ 0", w.collision_penalty_per_mps),
+            ));
+        }
         let m = &self.motivation;
         m.desired_speed_factor.validate("motivation.desired_speed_factor", n)?;
         let (lo, _) = m.desired_speed_factor.support();

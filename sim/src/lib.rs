@@ -8,6 +8,7 @@
 //! # Layout
 //! - [`config`]: typed configs with the defaults of ROAD.md, and `validate()`.
 //! - [`dist`]: distributions as data (fixed, uniform, normal, per-agent).
+//! - [`events`]: training events: scripted vehicles (hard braking, stopped, slow, stop-and-go) and dense entries.
 //! - [`observation`]: driver state, evaluated risk, reward, the observation function.
 //! - [`segment`]: the segment: entry queue, kinematics, collisions, exits, episode ends.
 //! - [`metrics`]: per-agent and per-segment episode metrics.
@@ -17,13 +18,15 @@
 pub mod config;
 pub mod dist;
 pub mod error;
+pub mod events;
 pub mod idm;
 pub mod metrics;
 pub mod observation;
 pub mod scenario;
 pub mod segment;
 
-pub use config::{EpisodeConfig, MotivationConfig, RoadConfig, SegmentConfig, TrafficConfig};
+pub use config::{EpisodeConfig, MotivationConfig, RewardConfig, RoadConfig, SegmentConfig, TrafficConfig};
+pub use events::{EventsConfig, ScriptKind};
 pub use dist::Dist;
 pub use error::{Error, Result};
 pub use idm::Idm;

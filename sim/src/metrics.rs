@@ -42,8 +42,11 @@ pub struct SegmentMetrics {
     pub mean_speed: f32,
     /// Vehicles per hour past x = L.
     pub throughput_per_hour: f32,
-    /// Collision events.
+    /// Collisions in which an agent crashed into the vehicle ahead.
     pub collisions: u32,
+    /// Collisions in which a scripted vehicle (a training event) crashed into the vehicle ahead.
+    #[serde(default)]
+    pub scripted_collisions: u32,
     /// Episode length, s.
     pub duration_s: f32,
     /// Decisions of the segment clock.
@@ -157,6 +160,7 @@ pub(crate) struct SegmentAccumulator {
     pub speed_count: u64,
     pub exits: u32,
     pub collisions: u32,
+    pub scripted_collisions: u32,
     pub clamped: u32,
     pub agent_decisions: u64,
 }
@@ -168,6 +172,7 @@ impl SegmentAccumulator {
             mean_speed: if self.speed_count > 0 { (self.speed_sum / self.speed_count as f64) as f32 } else { 0.0 },
             throughput_per_hour: if duration > 0.0 { self.exits as f32 * 3600.0 / duration } else { 0.0 },
             collisions: self.collisions,
+            scripted_collisions: self.scripted_collisions,
             duration_s: duration,
             decisions,
             clamped_actions: self.clamped,

@@ -3,6 +3,7 @@
 use crate::config::SegmentConfig;
 use crate::dist::Dist;
 use crate::error::Error;
+use crate::events::EventsConfig;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -11,8 +12,10 @@ use std::str::FromStr;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Scenario {
-    /// N agents, motivations from the configured distributions.
+    /// N agents, motivations from the configured distributions, the configured training events.
     Default,
+    /// The paper's plain road: the default without training events (Table 2 as the paper ran it).
+    Paper,
     /// Paper Figure 7: a 6 km road, 5 agents, each preferring a higher speed than the one ahead;
     /// δ = 1.5 for the leader and 2.0, 1.8, 1.6, 1.4 for the followers.
     Heterogeneity,
@@ -21,6 +24,12 @@ pub enum Scenario {
     Genericity,
     /// The default road driven by IDM vehicles (the human-driver reference).
     Idm,
+}
+
+/// Heterogeneity, genericity and free-road checks run on the plain road: events would hide the
+/// motivations they read.
+fn plain(c: &mut SegmentConfig) {
+    c.traffic.events = EventsConfig::off();
 }
 
 /// Desired-speed factors of the heterogeneity scenario, front vehicle first: limit × (0.9 + 0.04·k).
@@ -32,12 +41,14 @@ pub const HETEROGENEITY_LENGTH_M: f32 = 6000.0;
 
 impl Scenario {
     /// Every shipped scenario.
-    pub const ALL: [Scenario; 4] = [Scenario::Default, Scenario::Heterogeneity, Scenario::Genericity, Scenario::Idm];
+    pub const ALL: [Scenario; 5] =
+        [Scenario::Default, Scenario::Paper, Scenario::Heterogeneity, Scenario::Genericity, Scenario::Idm];
 
     /// Its name on the command line.
     pub fn name(self) -> &'static str {
         match self {
             Scenario::Default => "default",
+            Scenario::Paper => "paper",
             Scenario::Heterogeneity => "heterogeneity",
             Scenario::Genericity => "genericity",
             Scenario::Idm => "idm",
@@ -56,7 +67,9 @@ impl Scenario {
         c.traffic.vehicles = vehicles;
         match self {
             Scenario::Default | Scenario::Idm => {}
+            Scenario::Paper => plain(&mut c),
             Scenario::Heterogeneity | Scenario::Genericity => {
+                plain(&mut c);
                 c.road.length_m = HETEROGENEITY_LENGTH_M;
                 c.traffic.vehicles = HETEROGENEITY_RISK.len();
                 c.motivation.desired_speed_factor = Dist::PerAgent { values: HETEROGENEITY_SPEED_FACTORS.to_vec() };
@@ -79,6 +92,7 @@ pub fn free_road(
     initial_speed: f64,
 ) -> SegmentConfig {
     let mut c = base.clone();
+    plain(&mut c);
     c.traffic.vehicles = 1;
     c.traffic.initial_speed = Dist::fixed(initial_speed);
     c.motivation.desired_speed_factor = Dist::fixed(desired_speed_factor);

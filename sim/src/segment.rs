@@ -1,12 +1,16 @@
 //! A single-lane road segment: the entry queue, kinematics with sub-steps, collisions, exits, episode
 //! ends, rewards and observations.
 //!
-//! Vehicles never overtake, so the road is a list of agent slots ordered front to back; the leader of
-//! `road[k]` is `road[k - 1]`. Per-agent state lives in flat vectors indexed by slot, allocated once:
+//! Vehicles never overtake, so the road is a list of vehicle slots ordered front to back; the leader of
+//! `road[k]` is `road[k - 1]`. Slots `0..agents()` are learning agents; the slots after them hold the
+//! scripted vehicles of training events (`events`), which act by their own plan and never appear in
+//! [`Segment::active`], the actions or the outcomes. Per-slot state lives in flat vectors allocated once:
 //! [`Segment::step`] allocates nothing.
 
 use crate::config::SegmentConfig;
 use crate::error::{Error, Result};
+use crate::events::{EpisodeEvents, Script, ScriptKind, draw};
+use crate::idm::Idm;
 use crate::metrics::{AgentAccumulator, EpisodeMetrics, SegmentAccumulator};
 use crate::observation::{DriverState, LEADERS, Leader, OBS_DIM, Observation, ZONES, observe, risk};
 use rand::SeedableRng;
@@ -66,8 +70,11 @@ pub struct VehicleView {
     pub evaluated_risk: Option<f32>,
     /// v*, m/s.
     pub desired_speed: f32,
-    /// δ.
+    /// δ (0 for a scripted vehicle).
     pub risk_threshold: f32,
+    /// `Some(kind)` for a scripted, non-learning vehicle of a training event (its `agent` is a slot after
+    /// the agents').
+    pub scripted: Option<ScriptKind>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -86,6 +93,30 @@ const HIT: u8 = 2;
 pub struct Segment {
     cfg: SegmentConfig,
     rng: ChaCha8Rng,
+    /// Draws of the training events, apart from `rng` so that a road without events draws exactly what
+    /// it always did.
+    events_rng: ChaCha8Rng,
+    /// Learning agents (slots `0..n_agents`); scripted vehicles follow.
+    n_agents: usize,
+    /// Scripted vehicles of this episode, slot `n_agents + k` driven by `scripts[k]`.
+    scripts: Vec<Script>,
+    /// This episode's entry settings (dense entry changes them).
+    entry_max_risk: f32,
+    entry_min_gap: f32,
+    /// This episode has dense, slow entries.
+    dense: bool,
+    /// Entry order of this episode: agent slots and queued scripted slots.
+    order: Vec<u32>,
+    /// Stopped-vehicle slots still to appear.
+    pending: Vec<u32>,
+    /// Agent slots on the road, front to back (`road` without scripted vehicles).
+    acting: Vec<u32>,
+    /// Agents queued or on the road.
+    agents_left: usize,
+    /// Closing speed of a crashing vehicle at impact, m/s.
+    impact: Vec<f32>,
+    /// Keeps scripted vehicles off the vehicle ahead (its interaction term).
+    idm: Idm,
     status: Vec<Status>,
     /// Front position, m.
     x: Vec<f32>,
@@ -100,8 +131,9 @@ pub struct Segment {
     obs: Vec<Observation>,
     er: Vec<Option<f32>>,
     removing: Vec<u8>,
-    /// Agent slots on the road, front to back.
+    /// Vehicle slots on the road, front to back.
     road: Vec<u32>,
+    /// Index into `order` of the next vehicle to enter.
     pub(crate) queue_next: usize,
     outcomes: Vec<Outcome>,
     pub(crate) agents: Vec<AgentAccumulator>,
@@ -128,14 +160,27 @@ impl Segment {
     /// A segment with fresh draws from `seed`; its first vehicle is already on the road.
     pub fn new(cfg: SegmentConfig, seed: u64) -> Result<Self> {
         cfg.validate()?;
-        let n = cfg.traffic.vehicles;
+        let agents = cfg.traffic.vehicles;
+        let n = agents + cfg.traffic.events.max_scripted();
         let decision_s = cfg.road.decision_interval_s;
         let limit = |s: f32| (s / decision_s).ceil().max(1.0) as u32;
         let mut seg = Segment {
             blocked_limit: limit(cfg.episode.entry_blocked_limit_s),
             standstill_limit: limit(cfg.episode.standstill_limit_s),
+            entry_max_risk: cfg.traffic.entry_max_risk,
+            entry_min_gap: 0.0,
+            dense: false,
             cfg,
             rng: ChaCha8Rng::seed_from_u64(seed),
+            events_rng: ChaCha8Rng::seed_from_u64(seed ^ 0xE7E7_5EED_0000_0001),
+            n_agents: agents,
+            scripts: Vec::with_capacity(n - agents),
+            order: Vec::with_capacity(n),
+            pending: Vec::with_capacity(n - agents),
+            acting: Vec::with_capacity(agents),
+            agents_left: 0,
+            impact: vec![0.0; n],
+            idm: Idm::default(),
             status: vec![Status::Queued; n],
             x: vec![0.0; n],
             v: vec![0.0; n],
@@ -150,8 +195,8 @@ impl Segment {
             removing: vec![KEEP; n],
             road: Vec::with_capacity(n),
             queue_next: 0,
-            outcomes: vec![Outcome::NONE; n],
-            agents: vec![AgentAccumulator::new(); n],
+            outcomes: vec![Outcome::NONE; agents],
+            agents: vec![AgentAccumulator::new(); agents],
             totals: SegmentAccumulator::default(),
             decision: 0,
             blocked: 0,
@@ -170,7 +215,7 @@ impl Segment {
 
     /// Agent slots (the length of every per-agent slice).
     pub fn agents(&self) -> usize {
-        self.status.len()
+        self.n_agents
     }
 
     /// Episodes started so far minus one: 0 during the first episode.
@@ -190,7 +235,7 @@ impl Segment {
 
     /// Agent slots on the road, front to back: these act in the next step.
     pub fn active(&self) -> &[u32] {
-        &self.road
+        &self.acting
     }
 
     /// Whether agent slot `i` is on the road.
@@ -198,12 +243,22 @@ impl Segment {
         self.status[i] == Status::Active
     }
 
-    /// The current observation of every slot (meaningful for active slots).
+    /// The current observation of every agent slot (meaningful for active slots).
     pub fn observations(&self) -> &[Observation] {
-        &self.obs
+        &self.obs[..self.n_agents]
     }
 
-    /// The current driver state of slot `i` (meaningful when active).
+    /// Scripted vehicles of the current episode (on the road, queued, to appear or gone).
+    pub fn scripted(&self) -> impl Iterator<Item = ScriptKind> + '_ {
+        self.scripts.iter().map(|s| s.kind)
+    }
+
+    /// Whether the current episode uses dense, slow entries.
+    pub fn dense_entry(&self) -> bool {
+        self.dense
+    }
+
+    /// The current driver state of slot `i` (meaningful when active; scripted slots follow the agents').
     pub fn driver_state(&self, i: usize) -> &DriverState {
         &self.state[i]
     }
@@ -223,20 +278,46 @@ impl Segment {
         self.last_episode.as_ref()
     }
 
-    /// Vehicles on the road, front to back.
+    /// Vehicles on the road, front to back, scripted ones included (marked).
     pub fn vehicles(&self) -> impl Iterator<Item = VehicleView> + '_ {
         self.road.iter().map(|&i| {
             let i = i as usize;
+            let script = self.script(i);
             VehicleView {
                 agent: i as u32,
                 x: self.x[i],
                 speed: self.v[i],
                 acceleration: self.acc[i],
                 evaluated_risk: self.er[i],
-                desired_speed: self.desired[i],
-                risk_threshold: self.delta[i],
+                desired_speed: script.map_or(self.desired[i], |s| s.cruise),
+                risk_threshold: if script.is_some() { 0.0 } else { self.delta[i] },
+                scripted: script.map(|s| s.kind),
             }
         })
+    }
+
+    #[inline]
+    fn script(&self, i: usize) -> Option<&Script> {
+        i.checked_sub(self.n_agents).map(|k| &self.scripts[k])
+    }
+
+    /// The acceleration of scripted slot `i`: its plan's tracking term, kept off the vehicle ahead by the
+    /// IDM interaction term, within the road's acceleration limit.
+    #[inline]
+    fn scripted_acceleration(&self, i: usize) -> f32 {
+        let s = &self.scripts[i - self.n_agents];
+        let v = self.v[i];
+        let mut a = s.tracking(v, self.cfg.road.decision_interval_s);
+        if let Some(l) = self.state[i].leaders[0] {
+            let m = &self.idm;
+            let s_star = m.min_gap_m
+                + (v * m.time_headway_s
+                    + v * (v - l.speed) / (2.0 * (m.max_acceleration * m.comfortable_deceleration).sqrt()))
+                .max(0.0);
+            a -= m.max_acceleration * (s_star / l.gap.max(0.01)).powi(2);
+        }
+        let max_a = self.cfg.road.max_acceleration;
+        a.clamp(-max_a, max_a)
     }
 
     /// Applies one action per agent slot (`actions[i]` for slot `i`; slots off the road are ignored)
@@ -247,12 +328,23 @@ impl Segment {
         if actions.len() != n {
             return Err(Error::ActionCount { expected: n, got: actions.len() });
         }
-        if let Some(&i) = self.road.iter().find(|&&i| actions[i as usize].is_nan()) {
+        if let Some(&i) = self.acting.iter().find(|&&i| actions[i as usize].is_nan()) {
             return Err(Error::NanAction { vehicle: i as usize });
         }
         self.outcomes.fill(Outcome::NONE);
         let max_a = self.cfg.road.max_acceleration;
-        for &i in &self.road {
+        if !self.scripts.is_empty() {
+            let now = self.time_s();
+            for k in 0..self.road.len() {
+                let i = self.road[k] as usize;
+                if i >= self.n_agents {
+                    let v = self.v[i];
+                    self.scripts[i - self.n_agents].advance(&self.cfg.traffic.events, now, v, &mut self.events_rng);
+                    self.acc[i] = self.scripted_acceleration(i);
+                }
+            }
+        }
+        for &i in &self.acting {
             let i = i as usize;
             let mut u = actions[i];
             if !(-1.0..=1.0).contains(&u) {
@@ -263,7 +355,7 @@ impl Segment {
             self.acc[i] = u * max_a;
             self.outcomes[i].acted = true;
         }
-        let acted = self.road.len();
+        let acted = self.acting.len();
         self.totals.agent_decisions += acted as u64;
 
         let dt = self.cfg.substep_s();
@@ -289,27 +381,36 @@ impl Segment {
         }
 
         let standing = self.cfg.episode.standstill_speed;
-        let mut all_standing = !self.road.is_empty();
+        let mut all_standing = true;
+        let mut any_agent = false;
         for k in 0..self.road.len() {
             let i = self.road[k] as usize;
             let r = self.refresh(k);
+            if i >= self.n_agents {
+                continue;
+            }
             self.record(i, r);
             all_standing &= self.v[i] < standing;
+            any_agent = true;
             self.outcomes[i] = Outcome { acted: true, reward: r, end: End::Continue, next_observation: self.obs[i] };
         }
         self.decision += 1;
-        self.standstill = if all_standing { self.standstill + 1 } else { 0 };
+        self.standstill = if any_agent && all_standing { self.standstill + 1 } else { 0 };
 
-        let waiting = self.queue_next < n;
+        let waiting = self.queue_next < self.order.len();
         let entered = self.try_entry();
         self.blocked = if waiting && !entered { self.blocked + 1 } else { 0 };
+        if !self.pending.is_empty() {
+            self.place_stopped();
+        }
+        self.rebuild_acting();
 
-        let ended = (self.queue_next >= n && self.road.is_empty())
+        let ended = self.agents_left == 0
             || self.decision >= self.cfg.episode.max_decisions
             || self.blocked >= self.blocked_limit
             || self.standstill >= self.standstill_limit;
         if ended {
-            for &i in &self.road {
+            for &i in &self.acting {
                 let o = &mut self.outcomes[i as usize];
                 if o.acted {
                     o.end = End::Truncated;
@@ -395,8 +496,14 @@ impl Segment {
             let (f, r) = (self.road[k - 1] as usize, self.road[k] as usize);
             if self.x[f] - len - self.x[r] < 0.0 {
                 self.removing[r] = CRASHED;
+                self.impact[r] = self.v[r] - self.v[f];
                 if self.removing[f] == KEEP {
                     self.removing[f] = HIT;
+                }
+                if r < self.n_agents {
+                    self.totals.collisions += 1;
+                } else {
+                    self.totals.scripted_collisions += 1;
                 }
                 pairs += 1;
             }
@@ -404,23 +511,27 @@ impl Segment {
         if pairs == 0 {
             return;
         }
-        self.totals.collisions += pairs;
         let left_at = self.decision + 1;
         for k in 0..self.road.len() {
             let i = self.road[k] as usize;
             let mark = self.removing[i];
-            if mark == KEEP {
+            if mark == KEEP || i >= self.n_agents {
                 continue;
             }
             let r = self.refresh(k);
-            let (reward, end) = if mark == CRASHED { (-1.0, End::Terminated) } else { (r, End::Truncated) };
+            let (reward, end) = if mark == CRASHED {
+                (self.cfg.reward.collision(self.impact[i]), End::Terminated)
+            } else {
+                (r, End::Truncated)
+            };
             self.record(i, reward);
             self.outcomes[i] = Outcome { acted: true, reward, end, next_observation: self.obs[i] };
             let acc = &mut self.agents[i];
             acc.collided = true;
             acc.left_at = Some(left_at);
         }
-        let (removing, status) = (&mut self.removing, &mut self.status);
+        let (removing, status, agents) = (&mut self.removing, &mut self.status, self.n_agents);
+        let mut gone = 0;
         self.road.retain(|&i| {
             let i = i as usize;
             if removing[i] == KEEP {
@@ -428,8 +539,10 @@ impl Segment {
             }
             removing[i] = KEEP;
             status[i] = Status::Gone;
+            gone += (i < agents) as usize;
             false
         });
+        self.agents_left -= gone;
     }
 
     /// Removes the vehicles whose front passed x = L (truncation).
@@ -440,6 +553,11 @@ impl Segment {
             if self.x[i] < length {
                 break;
             }
+            if i >= self.n_agents {
+                self.status[i] = Status::Gone;
+                self.road.remove(0);
+                continue;
+            }
             let r = self.refresh(0);
             self.record(i, r);
             self.outcomes[i] = Outcome { acted: true, reward: r, end: End::Truncated, next_observation: self.obs[i] };
@@ -448,6 +566,7 @@ impl Segment {
             acc.left_at = Some(self.decision + 1);
             self.totals.exits += 1;
             self.status[i] = Status::Gone;
+            self.agents_left -= 1;
             self.road.remove(0);
         }
     }
@@ -455,19 +574,26 @@ impl Segment {
     /// Lets the next queued vehicle in when the gap behind the last vehicle is at least v_init × h_entry
     /// and its evaluated risk at entry is below the limit.
     fn try_entry(&mut self) -> bool {
-        if self.queue_next >= self.agents() {
+        let Some(&i) = self.order.get(self.queue_next) else {
             return false;
-        }
-        let i = self.queue_next;
+        };
+        let i = i as usize;
         let vi = self.v_init[i];
         if let Some(&j) = self.road.last() {
             let j = j as usize;
             let gap = self.x[j] - self.cfg.road.vehicle_length_m;
-            if gap < vi * self.h_entry[i] {
+            if gap < (vi * self.h_entry[i]).max(self.entry_min_gap) {
                 return false;
             }
-            if risk(vi, Leader { gap, speed: self.v[j] }).evaluated >= self.cfg.traffic.entry_max_risk {
+            if risk(vi, Leader { gap, speed: self.v[j] }).evaluated >= self.entry_max_risk {
                 return false;
+            }
+            if self.dense {
+                let (b, vl) = (self.cfg.traffic.events.dense_entry.stopping_deceleration, self.v[j]);
+                let dt = self.cfg.road.decision_interval_s;
+                if gap < self.entry_min_gap + vi * dt + (vi * vi - vl * vl).max(0.0) / (2.0 * b) {
+                    return false;
+                }
             }
         }
         self.x[i] = 0.0;
@@ -476,9 +602,65 @@ impl Segment {
         self.status[i] = Status::Active;
         self.road.push(i as u32);
         self.queue_next += 1;
-        self.agents[i].entered_at = Some(self.decision);
+        if i < self.n_agents {
+            self.agents[i].entered_at = Some(self.decision);
+        } else {
+            let now = self.time_s();
+            self.scripts[i - self.n_agents].start(&self.cfg.traffic.events, now, &mut self.events_rng);
+        }
         self.refresh(self.road.len() - 1);
         true
+    }
+
+    /// Puts the stopped vehicles whose time has come on the lane, each where the vehicle behind it can
+    /// still stop (at the family's stopping deceleration, after one decision of reaction) and clear of the
+    /// vehicle ahead; one that does not fit yet waits.
+    fn place_stopped(&mut self) {
+        let now = self.time_s();
+        let len = self.cfg.road.vehicle_length_m;
+        let dt = self.cfg.road.decision_interval_s;
+        let b = self.cfg.traffic.events.stopped_vehicle.stopping_deceleration;
+        let mut p = 0;
+        while p < self.pending.len() {
+            let i = self.pending[p] as usize;
+            let s = self.scripts[i - self.n_agents];
+            if now < s.appear_at_s {
+                p += 1;
+                continue;
+            }
+            let x = s.position_m.clamp(len, self.cfg.road.length_m - 2.0 * len);
+            let k = self.road.iter().position(|&j| self.x[j as usize] < x).unwrap_or(self.road.len());
+            let clear_ahead = k == 0 || self.x[self.road[k - 1] as usize] - len - x >= len;
+            let stoppable = self.road.get(k).is_none_or(|&j| {
+                let v = self.v[j as usize];
+                x - len - self.x[j as usize] >= v * dt + v * v / (2.0 * b) + len
+            });
+            if !(clear_ahead && stoppable) {
+                p += 1;
+                continue;
+            }
+            self.pending.swap_remove(p);
+            self.x[i] = x;
+            self.v[i] = 0.0;
+            self.acc[i] = 0.0;
+            self.status[i] = Status::Active;
+            self.road.insert(k, i as u32);
+            self.scripts[i - self.n_agents].start(&self.cfg.traffic.events, now, &mut self.events_rng);
+            // The vehicle behind sees it at once.
+            self.refresh(k);
+            if k + 1 < self.road.len() {
+                self.refresh(k + 1);
+                if k + 2 < self.road.len() {
+                    self.refresh(k + 2);
+                }
+            }
+        }
+    }
+
+    fn rebuild_acting(&mut self) {
+        self.acting.clear();
+        let n = self.n_agents as u32;
+        self.acting.extend(self.road.iter().copied().filter(|&i| i < n));
     }
 
     fn finish_episode(&mut self) {
@@ -507,13 +689,63 @@ impl Segment {
             self.acc[i] = 0.0;
             self.agents[i] = AgentAccumulator::new();
         }
+        self.draw_events();
         self.road.clear();
+        self.acting.clear();
+        self.agents_left = self.n_agents;
         self.queue_next = 0;
         self.decision = 0;
         self.blocked = 0;
         self.standstill = 0;
         self.totals = SegmentAccumulator::default();
         self.try_entry();
+        self.place_stopped();
+        self.rebuild_acting();
+    }
+
+    /// This episode's training events: scripted vehicles into the queue (or waiting to appear) and, for a
+    /// dense entry, the agents' entry draws replaced. Draws only from `events_rng`.
+    fn draw_events(&mut self) {
+        let n = self.n_agents;
+        self.order.clear();
+        self.order.extend(0..n as u32);
+        self.pending.clear();
+        for s in &mut self.status[n..] {
+            *s = Status::Gone;
+        }
+        self.entry_max_risk = self.cfg.traffic.entry_max_risk;
+        self.entry_min_gap = 0.0;
+        self.dense = false;
+        let events = &self.cfg.traffic.events;
+        let drawn = EpisodeEvents::draw(events, &mut self.events_rng);
+        self.scripts.clear();
+        self.scripts.extend(drawn.scripts);
+        if drawn.dense_entry {
+            let d = &events.dense_entry;
+            for i in 0..n {
+                self.v_init[i] = draw(&d.initial_speed, &mut self.events_rng);
+                self.h_entry[i] = draw(&d.entry_headway_s, &mut self.events_rng);
+            }
+            self.entry_max_risk = d.entry_max_risk;
+            self.entry_min_gap = d.min_gap_m;
+            self.dense = true;
+        }
+        let headway = if drawn.dense_entry { &events.dense_entry.entry_headway_s } else { &self.cfg.traffic.entry_headway_s };
+        for k in 0..self.scripts.len() {
+            let i = n + k;
+            let s = self.scripts[k];
+            self.er[i] = None;
+            self.acc[i] = 0.0;
+            self.status[i] = Status::Queued;
+            if s.kind == ScriptKind::Stopped {
+                self.pending.push(i as u32);
+                continue;
+            }
+            self.v_init[i] = s.initial_speed;
+            self.h_entry[i] = draw(headway, &mut self.events_rng);
+            let at = (s.queue_position * self.order.len() as f32).round() as usize;
+            self.order.insert(at.min(self.order.len()), i as u32);
+        }
     }
 
     /// Test support: puts `(slot, x, v)` vehicles on the road (front first) and refreshes them.
@@ -530,9 +762,12 @@ impl Segment {
             self.agents[i as usize].entered_at = Some(self.decision);
             self.road.push(i);
         }
-        self.queue_next = self.agents();
+        self.queue_next = self.order.len();
+        self.pending.clear();
+        self.agents_left = vehicles.len();
         for k in 0..self.road.len() {
             self.refresh(k);
         }
+        self.rebuild_acting();
     }
 }

@@ -7,7 +7,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 fn config(vehicles: usize) -> SegmentConfig {
-    let mut c = SegmentConfig::with_vehicles(vehicles);
+    let mut c = SegmentConfig::paper(vehicles);
     c.traffic.initial_speed = Dist::fixed(30.0);
     c.traffic.entry_headway_s = Dist::fixed(2.0);
     c.motivation.desired_speed_factor = Dist::fixed(1.0);
@@ -65,7 +65,9 @@ fn collision_terminates_the_rear_and_truncates_the_front() {
     seg.test_place(&[(0, 50.0, 0.0), (1, 40.0, 30.0), (2, 0.0, 5.0)]);
     let info = seg.step(&[0.0, 0.0, 0.0]).unwrap();
     let o = seg.outcomes();
-    assert_eq!((o[1].reward, o[1].end), (-1.0, End::Terminated));
+    // −(10 + 0.2 × 30): the closing speed at impact is 30 m/s.
+    assert_eq!(o[1].end, End::Terminated);
+    assert!(close(o[1].reward, -16.0, 1e-4), "{}", o[1].reward);
     assert_eq!(o[0].end, End::Truncated);
     assert!(o[0].acted && o[1].acted && o[2].acted);
     assert_eq!(o[2].end, End::Continue);
@@ -83,7 +85,7 @@ fn collision_terminates_the_rear_and_truncates_the_front() {
     assert_eq!(m.segment.collisions, 1);
     assert_eq!((m.agents[0].collisions, m.agents[1].collisions, m.agents[2].collisions), (1, 1, 0));
     assert!(m.agents[2].exited && !m.agents[1].exited);
-    assert_eq!(m.agents[1].score, -1.0, "one decision, r = −1");
+    assert!(close(m.agents[1].score, -16.0, 1e-4), "one decision, the collision penalty");
     assert_eq!(seg.episode(), 1);
     assert_eq!(seg.active(), &[0], "the next episode starts with its first vehicle");
 }
@@ -168,7 +170,7 @@ fn kinematics_by_hand_and_never_reversing() {
 }
 
 fn trajectory(seed: u64, decisions: usize) -> Vec<(u32, f32, f32)> {
-    let mut c = SegmentConfig::with_vehicles(12);
+    let mut c = SegmentConfig::paper(12);
     c.road.length_m = 1000.0;
     let mut seg = Segment::new(c, seed).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xabcdef);
@@ -192,8 +194,9 @@ fn same_seed_same_trajectory_other_seed_other_trajectory() {
 
 #[test]
 fn random_decisions_stay_finite() {
-    let mut c = SegmentConfig::with_vehicles(20);
+    let mut c = SegmentConfig::paper(20);
     c.road.length_m = 800.0;
+    c.reward = crate::RewardConfig::paper();
     let mut seg = Segment::new(c, 42).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(42);
     let mut actions = vec![0.0f32; 20];
@@ -238,7 +241,7 @@ fn idm_settles_at_its_desired_speed_on_an_empty_road() {
 
 #[test]
 fn idm_platoon_of_30_finishes_without_collision() {
-    let mut seg = Segment::new(SegmentConfig::with_vehicles(30), 1).unwrap();
+    let mut seg = Segment::new(SegmentConfig::paper(30), 1).unwrap();
     let idm = Idm::default();
     let mut actions = vec![0.0; 30];
     let m = loop {
@@ -254,4 +257,159 @@ fn idm_platoon_of_30_finishes_without_collision() {
     assert!(m.segment.throughput_per_hour > 0.0 && m.segment.mean_speed > 20.0, "{:?}", m.segment);
     let mean = m.mean_score();
     assert!(mean > 0.5 && mean < 0.95, "IDM scores {mean}: below the bar, above nothing");
+}
+
+/// IDM drives every agent of `c` for one episode; returns the episode's metrics and the scripted kinds seen.
+fn idm_episode(c: SegmentConfig, seed: u64) -> (crate::EpisodeMetrics, Vec<crate::ScriptKind>) {
+    let n = c.traffic.vehicles;
+    let mut seg = Segment::new(c, seed).unwrap();
+    let idm = Idm::default();
+    let mut actions = vec![0.0; n];
+    let kinds: Vec<_> = seg.scripted().collect();
+    loop {
+        for &i in seg.active() {
+            actions[i as usize] = idm.action(seg.driver_state(i as usize), 5.0);
+        }
+        if seg.step(&actions).unwrap().episode_ended {
+            return (seg.last_episode().unwrap().clone(), kinds);
+        }
+    }
+}
+
+#[test]
+fn idm_drives_the_evented_road_without_collision() {
+    let mut seen = std::collections::HashSet::new();
+    for seed in 0..400 {
+        let (m, kinds) = idm_episode(SegmentConfig::with_vehicles(if seed % 2 == 0 { 10 } else { 30 }), seed);
+        assert_eq!((m.segment.collisions, m.segment.scripted_collisions), (0, 0), "seed {seed}: {kinds:?}");
+        seen.extend(kinds);
+    }
+    assert_eq!(seen.len(), 4, "every scripted family happened in 400 episodes: {seen:?}");
+}
+
+
+/// A fingerprint (FNV-1a over the bits) of every position, speed, reward and observation of 2,000
+/// decisions of 12 IDM drivers with a deterministic wobble on their actions.
+fn fingerprint(c: SegmentConfig, seed: u64) -> u64 {
+    let n = c.traffic.vehicles;
+    let mut seg = Segment::new(c, seed).unwrap();
+    let idm = Idm::default();
+    let mut actions = vec![0.0; n];
+    let mut h: u64 = 0xcbf29ce484222325;
+    let mut mix = |x: u32| {
+        h ^= x as u64;
+        h = h.wrapping_mul(0x100000001b3);
+    };
+    for k in 0..2000u32 {
+        for &i in seg.active() {
+            let wobble = ((k * 7 + i * 13) % 11) as f32 * 0.02 - 0.1;
+            actions[i as usize] = (idm.action(seg.driver_state(i as usize), 5.0) + wobble).clamp(-1.0, 1.0);
+        }
+        seg.step(&actions).unwrap();
+        for v in seg.vehicles() {
+            mix(v.agent);
+            mix(v.x.to_bits());
+            mix(v.speed.to_bits());
+        }
+        for o in seg.outcomes().iter().filter(|o| o.acted) {
+            mix(o.reward.to_bits());
+            o.next_observation.iter().for_each(|f| mix(f.to_bits()));
+        }
+    }
+    h
+}
+
+#[test]
+fn the_paper_road_is_unchanged() {
+    // Fingerprints of the plain road as it was before training events existed (commit 19ea00a's
+    // `SegmentConfig::with_vehicles(12)`, the same driving), computed with that code.
+    let mut c = SegmentConfig::paper(12);
+    c.reward = crate::RewardConfig::paper();
+    assert_eq!(fingerprint(c.clone(), 7), 0x39cf111047abfc45);
+    assert_eq!(fingerprint(c, 8), 0x72cdc90882d01660);
+    // With events on, the same seed gives other traffic.
+    assert_ne!(fingerprint(SegmentConfig::with_vehicles(12), 7), 0x39cf111047abfc45);
+}
+
+/// Only `family` on, always.
+fn only(family: &str) -> SegmentConfig {
+    let mut c = SegmentConfig::paper(10);
+    let e = &mut c.traffic.events;
+    match family {
+        "hard_braking" => e.hard_braking.probability = 1.0,
+        "stopped_vehicle" => e.stopped_vehicle.probability = 1.0,
+        "slow_vehicle" => e.slow_vehicle.probability = 1.0,
+        "stop_and_go" => e.stop_and_go.probability = 1.0,
+        "dense_entry" => e.dense_entry.probability = 1.0,
+        other => panic!("{other}"),
+    }
+    c
+}
+
+/// Every vehicle view of one IDM-driven episode, per decision.
+fn views(c: SegmentConfig, seed: u64) -> Vec<Vec<crate::VehicleView>> {
+    let n = c.traffic.vehicles;
+    let mut seg = Segment::new(c, seed).unwrap();
+    let idm = Idm::default();
+    let mut actions = vec![0.0; n];
+    let mut out = vec![seg.vehicles().collect::<Vec<_>>()];
+    for _ in 0..1200 {
+        for &i in seg.active() {
+            assert!((i as usize) < n, "only agents act");
+            actions[i as usize] = idm.action(seg.driver_state(i as usize), 5.0);
+        }
+        if seg.step(&actions).unwrap().episode_ended {
+            break;
+        }
+        out.push(seg.vehicles().collect());
+    }
+    out
+}
+
+fn of_kind(views: &[Vec<crate::VehicleView>], kind: crate::ScriptKind) -> Vec<crate::VehicleView> {
+    views.iter().flatten().filter(|v| v.scripted == Some(kind)).copied().collect()
+}
+
+#[test]
+fn every_event_family_happens_deterministically() {
+    use crate::ScriptKind as K;
+    for family in ["hard_braking", "stopped_vehicle", "slow_vehicle", "stop_and_go", "dense_entry"] {
+        assert_eq!(views(only(family), 3), views(only(family), 3), "{family}: same seed, same traffic");
+        assert_ne!(views(only(family), 3), views(only(family), 4), "{family}: other seed, other traffic");
+    }
+    // Hard braking: decelerations of at least 2 m/s² (drawn in [2, 5]) while no vehicle is close ahead.
+    let v = views(only("hard_braking"), 3);
+    let brakers = of_kind(&v, K::HardBraking);
+    assert!(!brakers.is_empty());
+    assert!(brakers.iter().any(|b| b.acceleration <= -2.0), "it brakes hard");
+    assert!(brakers.iter().any(|b| b.acceleration > 0.0), "and resumes");
+    // A stopped vehicle stands on the lane, then drives off.
+    let v = views(only("stopped_vehicle"), 3);
+    let stopped = of_kind(&v, K::Stopped);
+    assert!(stopped.iter().filter(|s| s.speed == 0.0).count() >= 10, "stands for at least 5 s");
+    assert!(stopped.iter().any(|s| s.speed > 5.0), "then drives off");
+    let x0 = stopped[0].x;
+    assert!((300.0..=1800.0).contains(&x0), "at its drawn position {x0}");
+    // A slow vehicle keeps to 15–25 m/s.
+    let v = views(only("slow_vehicle"), 3);
+    let slow = of_kind(&v, K::Slow);
+    assert!(!slow.is_empty() && slow.iter().all(|s| s.speed >= 14.5 && s.speed <= 25.5));
+    // Stop and go: low speeds (≤ 8 m/s) and high speeds (≥ 20 m/s).
+    let v = views(only("stop_and_go"), 3);
+    let wave = of_kind(&v, K::StopAndGo);
+    assert!(wave.iter().any(|s| s.speed <= 8.5) && wave.iter().any(|s| s.speed >= 19.5));
+    // Dense entry: agents enter below the paper's 28 m/s, at headways the paper's entry refuses.
+    let seg = Segment::new(only("dense_entry"), 3).unwrap();
+    assert!(seg.dense_entry());
+    let v: Vec<_> = (3..8).flat_map(|seed| views(only("dense_entry"), seed)).collect();
+    let entries: Vec<_> = v.iter().flatten().filter(|w| w.x < 1e-6).collect();
+    assert!(entries.iter().any(|w| w.speed < 28.0), "slow entries");
+    let thw: Vec<f32> = v
+        .iter()
+        .flat_map(|d| d.windows(2).filter(|p| p[1].x < 1e-6).map(|p| (p[0].x - 5.0 - p[1].x) / p[1].speed.max(0.1)))
+        .collect();
+    assert!(thw.iter().any(|&t| t < 1.4), "short headways at entry: {thw:?}");
+    // The paper road has no scripted vehicle.
+    let v = views(SegmentConfig::paper(10), 3);
+    assert!(v.iter().flatten().all(|w| w.scripted.is_none()));
 }

@@ -21,7 +21,7 @@ use genepi_actor::{ActorConfig, EvalConfig};
 use genepi_learner::LearnerConfig;
 use genepi_policy::{NetworkConfig, Sharing};
 use genepi_replay::{RateLimiterConfig, SamplerConfig, TableConfig};
-use genepi_sim::{EpisodeConfig, Idm, MotivationConfig, RoadConfig, SegmentConfig, TrafficConfig};
+use genepi_sim::{EpisodeConfig, Idm, MotivationConfig, RewardConfig, RoadConfig, SegmentConfig, TrafficConfig};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -124,6 +124,8 @@ pub struct Config {
     pub traffic: TrafficConfig,
     /// Intrinsic motivations.
     pub motivation: MotivationConfig,
+    /// The collision penalty (ROAD.md, "Risk and reward").
+    pub reward: RewardConfig,
     /// The IDM reference driver.
     pub idm: Idm,
     /// Network shapes.
@@ -157,6 +159,7 @@ impl Config {
             episode: self.episode.clone(),
             traffic: self.traffic.clone(),
             motivation: self.motivation.clone(),
+            reward: self.reward.clone(),
         }
     }
 
@@ -199,6 +202,14 @@ impl Config {
             bail!(
                 "invalid config: network.observation_dim/action_dim: the road has {} observation floats and 1 action",
                 genepi_sim::OBS_DIM
+            );
+        }
+        let worst = self.reward.collision_penalty;
+        if self.network.v_min > -worst {
+            bail!(
+                "invalid config: network.v_min: {} cannot hold the collision penalty of {worst} (reward.collision_penalty); \
+                 the critic's support must reach below it",
+                self.network.v_min
             );
         }
         self.learner.validate()?;

@@ -42,8 +42,10 @@ pub struct Sample {
     pub er: Option<f32>,
     /// δ.
     pub delta: f32,
-    /// v*, m/s.
+    /// v*, m/s (a scripted vehicle's cruise speed).
     pub desired: f32,
+    /// A scripted vehicle of a training event (not an agent).
+    pub scripted: bool,
 }
 
 /// A recorded episode.
@@ -76,6 +78,7 @@ pub fn run_episode(cfg: &SegmentConfig, seed: u64, driver: Driver<'_>) -> Result
             er: v.evaluated_risk,
             delta: v.risk_threshold,
             desired: v.desired_speed,
+            scripted: v.scripted.is_some(),
         }));
         match driver {
             Driver::Policy(set) => {
@@ -123,7 +126,7 @@ pub struct RiskReading {
 pub fn risk_readings(ep: &Episode, window: usize) -> Vec<RiskReading> {
     let n = ep.metrics.agents.len();
     let mut ers: Vec<Vec<f32>> = vec![Vec::new(); n];
-    for s in &ep.samples {
+    for s in ep.samples.iter().filter(|s| !s.scripted) {
         if let Some(er) = s.er {
             ers[s.agent as usize].push(er);
         }

@@ -5,7 +5,8 @@ use crate::error::{Error, Result};
 use crate::layout::{segment_seed, segment_sizes};
 use genepi_policy::PolicySet;
 use genepi_sim::scenario::{HETEROGENEITY_RISK, free_road};
-use genepi_sim::{EpisodeMetrics, OBS_DIM, Scenario, Segment, SegmentConfig};
+use crate::driver::{Driver, PolicyDriver};
+use genepi_sim::{EpisodeMetrics, Scenario, Segment, SegmentConfig};
 use serde::{Deserialize, Serialize};
 
 /// Evaluation settings (ROAD.md, "What converged means").
@@ -117,36 +118,35 @@ pub struct Discrimination {
     pub passed: bool,
 }
 
-/// Runs `segments` noise-free, one batched forward pass per decision over all of them, until each has
-/// finished its first episode. `offsets[i]` is the agent id of slot 0 of segment i (taken modulo the
-/// set's agents). After each decision that did not end segment i's episode, `observe(i, segment)`
-/// sees the state. Returns each segment's episode metrics.
+/// Runs `segments` noise-free, one batched call of `driver` per decision over all of them, until each
+/// has finished its first episode. `offsets[i]` is the agent id of slot 0 of segment i. After each
+/// decision that did not end segment i's episode, `observe(i, segment)` sees the state. Returns each
+/// segment's episode metrics.
 pub fn rollout(
     segments: &mut [Segment],
     offsets: &[u32],
-    policy: &PolicySet,
+    driver: &mut dyn Driver,
     mut observe: impl FnMut(usize, &Segment),
 ) -> Result<Vec<EpisodeMetrics>> {
     let mut done: Vec<Option<EpisodeMetrics>> = vec![None; segments.len()];
     let mut actions: Vec<Vec<f32>> = segments.iter().map(|s| vec![0.0; s.agents()]).collect();
-    let (mut ids, mut places, mut obs, mut act) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let agents = policy.agents() as u32;
+    let (mut ids, mut places, mut states, mut act) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     while done.iter().any(Option::is_none) {
         ids.clear();
         places.clear();
-        obs.clear();
+        states.clear();
         for (s, seg) in segments.iter().enumerate() {
             if done[s].is_some() {
                 continue;
             }
             for &slot in seg.active() {
-                ids.push((offsets[s] + slot) % agents);
+                ids.push(offsets[s] + slot);
                 places.push((s, slot as usize));
-                obs.extend_from_slice(&seg.observations()[slot as usize]);
+                states.push(*seg.driver_state(slot as usize));
             }
         }
         act.resize(ids.len(), 0.0);
-        policy.act(&obs, &ids, &mut act)?;
+        driver.act(&states, &ids, &mut act)?;
         for (i, &(s, slot)) in places.iter().enumerate() {
             actions[s][slot] = act[i];
         }
@@ -161,7 +161,6 @@ pub fn rollout(
             }
         }
     }
-    debug_assert!(obs.len() % OBS_DIM == 0);
     Ok(done.into_iter().map(|m| m.expect("every segment finished")).collect())
 }
 
@@ -194,7 +193,9 @@ impl Evaluator {
         let mut offsets = Vec::new();
         let mut next = 0u32;
         for (i, size) in segment_sizes(self.agents, self.max_per_segment).into_iter().enumerate() {
-            let mut c = self.segment.clone();
+            // Convergence is the paper's criterion, judged on the paper's traffic; the events are the
+            // driving test's business (a follower stuck behind a slow truck cannot score 0.9).
+            let mut c = Scenario::Paper.config(&self.segment, size);
             c.traffic.vehicles = size;
             segs.push(Segment::new(c, segment_seed(seed, i))?);
             offsets.push(next);
@@ -214,7 +215,7 @@ impl Evaluator {
             segs.extend(s);
             offsets.extend(o);
         }
-        let episodes = rollout(&mut segs, &offsets, policy, |_, _| {})?;
+        let episodes = rollout(&mut segs, &offsets, &mut PolicyDriver::new(policy), |_, _| {})?;
         let n_seeds = self.cfg.seeds.len();
         let (mut sums, mut counts, mut collisions) =
             (vec![0.0f64; n_seeds], vec![0usize; n_seeds], vec![0u32; n_seeds]);
@@ -256,8 +257,8 @@ impl Evaluator {
         }
         let mut speeds: Vec<Vec<f32>> = vec![Vec::new(); factors.len()];
         let offsets = vec![0u32; segs.len()];
-        rollout(&mut segs, &offsets, policy, |s, seg| {
-            for v in seg.vehicles() {
+        rollout(&mut segs, &offsets, &mut PolicyDriver::new(policy), |s, seg| {
+            for v in seg.vehicles().filter(|v| v.scripted.is_none()) {
                 if s == 0 {
                     if let Some(er) = v.evaluated_risk {
                         risks[v.agent as usize].push(er);

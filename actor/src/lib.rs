@@ -9,11 +9,15 @@
 //! - [`actor`]: [`Actor`] and [`ActorConfig`].
 //! - [`nstep`]: the N-step writer.
 //! - [`evaluator`]: [`Evaluator`], [`EvalConfig`], [`rollout`].
+//! - [`driver`]: who drives an evaluation ([`Driver`]: the policy, IDM, or any other).
+//! - [`drive_test`]: the driving test (state probes and closed-loop cases) behind qualification.
 //! - [`layout`]: how agents spread over segments.
 //! - [`role`]: actor and evaluator processes over gRPC (parameter subscription, inserts, reports).
 //! - [`wire`]: conversions to the wire.
 
 pub mod actor;
+pub mod drive_test;
+pub mod driver;
 pub mod error;
 pub mod evaluator;
 pub mod layout;
@@ -23,5 +27,7 @@ pub mod wire;
 
 pub use actor::{Actor, ActorConfig};
 pub use error::{Error, Result};
+pub use drive_test::{DriveTestConfig, DriveTestReport, drive_test};
+pub use driver::{Driver, IdmDriver, PolicyDriver};
 pub use evaluator::{Discrimination, EvalConfig, Evaluator, RoundResult, rollout};
 pub use nstep::{Decision, NStepWriter};

@@ -17,7 +17,8 @@ pub struct NetworkConfig {
     pub layers: usize,
     /// Atoms of the critic's categorical support.
     pub atoms: usize,
-    /// Smallest atom (rewards in [−1, 1] and 1/(1 − 0.85) ≈ 6.7).
+    /// Smallest atom: low enough for the collision penalty (−10 − 0.2 × closing speed, ROAD.md) after a
+    /// few decisions at −1.
     pub v_min: f32,
     /// Largest atom.
     pub v_max: f32,
@@ -34,7 +35,7 @@ impl Default for NetworkConfig {
             hidden: 256,
             layers: 4,
             atoms: 51,
-            v_min: -7.0,
+            v_min: -20.0,
             v_max: 7.0,
             actor_output_init: 1e-3,
         }

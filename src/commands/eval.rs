@@ -49,14 +49,14 @@ pub struct EvalArgs {
 fn write_csv(path: &Path, runs: &[(&str, &Episode)]) -> Result<()> {
     let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
     let mut w = std::io::BufWriter::new(f);
-    writeln!(w, "driver,seed,t,agent,x,v,a,er,delta,desired_speed")?;
+    writeln!(w, "driver,seed,t,agent,x,v,a,er,delta,desired_speed,scripted")?;
     for (driver, ep) in runs {
         for s in &ep.samples {
             let er = s.er.map_or(String::new(), |e| format!("{e:.4}"));
             writeln!(
                 w,
-                "{driver},{},{:.1},{},{:.3},{:.3},{:.3},{er},{:.3},{:.3}",
-                ep.seed, s.t, s.agent, s.x, s.v, s.a, s.delta, s.desired
+                "{driver},{},{:.1},{},{:.3},{:.3},{:.3},{er},{:.3},{:.3},{}",
+                ep.seed, s.t, s.agent, s.x, s.v, s.a, s.delta, s.desired, s.scripted as u8
             )?;
         }
     }
@@ -68,7 +68,7 @@ fn plots(out: &Path, name: &str, ep: &Episode, cfg: &SegmentConfig) -> Result<()
     let mut risk: Vec<Vec<(f32, f32)>> = vec![Vec::new(); n];
     let mut speed: Vec<Vec<(f32, f32)>> = vec![Vec::new(); n];
     let mut tracks: Vec<Trajectory> = vec![Vec::new(); n];
-    for s in &ep.samples {
+    for s in ep.samples.iter().filter(|s| (s.agent as usize) < n) {
         let k = s.agent as usize;
         risk[k].push((s.t, s.er.unwrap_or(f32::NAN)));
         speed[k].push((s.t, s.v));

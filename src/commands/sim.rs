@@ -58,6 +58,9 @@ pub fn run(args: &SimArgs) -> Result<()> {
     let metrics = loop {
         let t = seg.time_s();
         for v in seg.vehicles() {
+            if v.agent as usize >= trajectories.len() {
+                trajectories.resize(v.agent as usize + 1, Vec::new());
+            }
             trajectories[v.agent as usize].push((t, v.x, v.speed));
             if let Some(w) = csv.as_mut() {
                 let er = v.evaluated_risk.map_or(String::new(), |e| format!("{e:.4}"));

@@ -33,6 +33,8 @@ pub enum Command {
     Evaluator(commands::roles::EvaluatorArgs),
     /// Evaluate a saved policy noise-free on a scenario: time series, metrics, figures.
     Eval(commands::eval::EvalArgs),
+    /// The driving test of a saved policy (or of IDM): state probes and closed-loop cases, pass or fail.
+    DriveTest(commands::drive_test::DriveTestArgs),
     /// Serve a saved policy over gRPC (`Policy.Act`, `Policy.Describe`).
     Serve(commands::serve::ServeArgs),
     /// Serve one replay shard over gRPC.
@@ -57,6 +59,7 @@ impl Cli {
             Command::Actor(a) => ("actor", a.resolved_id()?),
             Command::Evaluator(_) => ("evaluator", "evaluator".to_owned()),
             Command::Eval(_) => ("eval", "eval".to_owned()),
+            Command::DriveTest(_) => ("drive-test", "drive-test".to_owned()),
             Command::Serve(_) => ("policy", "policy".to_owned()),
             Command::Replay(a) => {
                 ("replay", crate::logging::expand_id(&a.id).map_err(|e| anyhow::anyhow!("--id: {e}"))?)
@@ -76,6 +79,7 @@ impl Cli {
             Command::Replay(a) => commands::replay::run(&a),
             Command::Serve(a) => commands::serve::run(&a),
             Command::Eval(a) => commands::eval::run(&a),
+            Command::DriveTest(a) => commands::drive_test::run(&a),
             Command::Launch(a) => commands::launch::run(&a),
             Command::Learner(a) => commands::roles::learner(&a),
             Command::Actor(a) => commands::roles::actor(&a),

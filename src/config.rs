@@ -17,7 +17,7 @@
 //! Command-line flags override the file.
 
 use anyhow::{Context, Result, bail};
-use genepi_actor::{ActorConfig, EvalConfig};
+use genepi_actor::{ActorConfig, DriveTestConfig, EvalConfig};
 use genepi_learner::LearnerConfig;
 use genepi_policy::{NetworkConfig, Sharing};
 use genepi_replay::{RateLimiterConfig, SamplerConfig, TableConfig};
@@ -138,6 +138,8 @@ pub struct Config {
     pub actor: ActorConfig,
     /// Evaluation rounds.
     pub eval: EvalConfig,
+    /// The driving test behind qualification (`genepi drive-test`, the evaluator).
+    pub drive_test: DriveTestConfig,
 }
 
 impl Config {
@@ -215,6 +217,7 @@ impl Config {
         self.learner.validate()?;
         self.actor.validate()?;
         self.eval.validate()?;
+        self.drive_test.validate()?;
         self.replay.table(r.sharing.table_name(0), &self.network).validate()?;
         Ok(())
     }

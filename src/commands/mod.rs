@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod bench_replay;
+pub mod drive_test;
 pub mod eval;
 pub mod health;
 pub mod launch;

@@ -41,6 +41,10 @@ pub struct RunConfig {
     pub stop_on_convergence: bool,
     /// End the run when the policy also discriminates (instead of at convergence).
     pub stop_on_discrimination: bool,
+    /// End the run when the policy qualifies: converged, discriminates and passes the driving test
+    /// (ROAD.md). Takes precedence over the two above; the default, so that the policy a run leaves is
+    /// one that can be trusted.
+    pub stop_on_qualification: bool,
     /// The learner publishes its actors' weights every this many steps.
     pub publish_every_steps: u64,
     /// Transitions an actor gathers per policy before inserting them into replay.
@@ -60,6 +64,7 @@ impl Default for RunConfig {
             max_minutes: 10.0,
             stop_on_convergence: true,
             stop_on_discrimination: false,
+            stop_on_qualification: true,
             publish_every_steps: 10,
             insert_batch: 16,
             shards: 1,

@@ -62,6 +62,7 @@ pub fn learner_role_config(
         resume,
         stop_on_convergence: cfg.run.stop_on_convergence,
         stop_on_discrimination: cfg.run.stop_on_discrimination,
+        stop_on_qualification: cfg.run.stop_on_qualification,
         max_duration: Some(Duration::from_secs_f64(cfg.run.max_minutes * 60.0)),
         run_dir,
         config_toml: toml::to_string(cfg).ok(),
@@ -98,7 +99,8 @@ pub fn actor_role_config(cfg: &Config, k: usize, actors: usize) -> ActorRoleConf
 /// The evaluator role.
 pub fn evaluator_role_config(cfg: &Config) -> ActorResult<EvaluatorRoleConfig> {
     let evaluator =
-        Evaluator::new(cfg.eval.clone(), cfg.segment(), cfg.run.agents, cfg.actor.max_vehicles_per_segment)?;
+        Evaluator::new(cfg.eval.clone(), cfg.segment(), cfg.run.agents, cfg.actor.max_vehicles_per_segment)?
+            .with_drive_test(cfg.drive_test.clone())?;
     Ok(EvaluatorRoleConfig { id: "evaluator".into(), evaluator, stats: Default::default() })
 }
 

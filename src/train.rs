@@ -37,6 +37,13 @@ pub struct Progress {
     pub replay_size: usize,
     /// Latest evaluation round.
     pub latest: Option<pb::EvaluationReport>,
+    /// The furthest milestone reached: `training`, `converged`, `discriminated` or `qualified`.
+    pub milestone: &'static str,
+}
+
+/// The furthest milestone `s` has reached.
+pub fn milestone(s: &Summary) -> &'static str {
+    ["qualified", "discriminated", "converged"].into_iter().find(|m| s.reached(m)).unwrap_or("training")
 }
 
 /// Trains as `cfg` says and writes the run folder `out` (config.toml, metrics.csv,
@@ -130,6 +137,7 @@ async fn train_services(
                     decisions: shared.decisions.load(Ordering::Relaxed),
                     replay_size: table_sets.iter().flat_map(|t| t.iter().map(|x| x.size())).sum(),
                     latest: shared.latest_evaluation(),
+                    milestone: milestone(&shared.summary()),
                 });
             }
         }

@@ -5,6 +5,7 @@ use crate::error::{Error, Result};
 use crate::layout::{segment_seed, segment_sizes};
 use genepi_policy::PolicySet;
 use genepi_sim::scenario::{HETEROGENEITY_RISK, free_road};
+use crate::drive_test::{DriveTestConfig, DriveTestReport, drive_test};
 use crate::driver::{Driver, PolicyDriver};
 use genepi_sim::{EpisodeMetrics, Scenario, Segment, SegmentConfig};
 use serde::{Deserialize, Serialize};
@@ -21,6 +22,11 @@ pub struct EvalConfig {
     pub pass_score: f32,
     /// Run the discrimination checks at every round once converged.
     pub discrimination: bool,
+    /// Heterogeneity episodes per discrimination check (the first evaluation seeds); every one must pass.
+    pub discrimination_seeds: usize,
+    /// Run the driving test once converged (probes every round, closed-loop cases once discriminating):
+    /// qualification (ROAD.md).
+    pub qualification: bool,
     /// Heterogeneity: decisions with a leader ahead over which each follower's ER is averaged.
     pub risk_window_decisions: usize,
     /// Heterogeneity: a follower's mean ER must lie in [δ − below, δ + above].
@@ -48,6 +54,8 @@ impl Default for EvalConfig {
             every_s: 5.0,
             pass_score: 0.9,
             discrimination: true,
+            discrimination_seeds: 3,
+            qualification: true,
             risk_window_decisions: 60,
             risk_band_below: 0.3,
             risk_band_above: 0.1,
@@ -73,6 +81,9 @@ impl EvalConfig {
         }
         if self.free_road_factors.len() < 2 {
             return bad("free_road_factors", "needs at least two desired speeds to fit a slope");
+        }
+        if self.discrimination_seeds == 0 {
+            return bad("discrimination_seeds", "must be at least 1");
         }
         if self.risk_window_decisions == 0 {
             return bad("risk_window_decisions", "must be at least 1");
@@ -102,11 +113,13 @@ pub struct Discrimination {
     /// Heterogeneity: each follower's δ.
     pub follower_risk_threshold: Vec<f32>,
     /// Heterogeneity: each follower's mean ER over its last decisions with a leader (`None`: it never
-    /// had one).
+    /// had one), averaged over the seeds.
     pub follower_mean_risk: Vec<Option<f32>>,
-    /// Every follower's mean ER lies in its band.
+    /// The same per seed (`follower_mean_risk_per_seed[s][k]`).
+    pub follower_mean_risk_per_seed: Vec<Vec<Option<f32>>>,
+    /// Every follower's mean ER lies in its band, in every seed's episode.
     pub in_band: bool,
-    /// The followers' mean ERs are ordered as their δ.
+    /// The followers' mean ERs are ordered as their δ, in every seed's episode.
     pub ordered: bool,
     /// Free road: desired speeds, m/s.
     pub free_road_desired: Vec<f32>,
@@ -168,6 +181,7 @@ pub fn rollout(
 #[derive(Debug, Clone)]
 pub struct Evaluator {
     cfg: EvalConfig,
+    drive: DriveTestConfig,
     segment: SegmentConfig,
     agents: usize,
     max_per_segment: usize,
@@ -179,7 +193,19 @@ impl Evaluator {
     pub fn new(cfg: EvalConfig, segment: SegmentConfig, agents: usize, max_per_segment: usize) -> Result<Self> {
         cfg.validate()?;
         segment.validate()?;
-        Ok(Self { cfg, segment, agents, max_per_segment })
+        Ok(Self { cfg, drive: DriveTestConfig::default(), segment, agents, max_per_segment })
+    }
+
+    /// The same evaluator with another driving test battery.
+    pub fn with_drive_test(mut self, drive: DriveTestConfig) -> Result<Self> {
+        drive.validate()?;
+        self.drive = drive;
+        Ok(self)
+    }
+
+    /// The driving test battery.
+    pub fn drive_test_config(&self) -> &DriveTestConfig {
+        &self.drive
     }
 
     /// The config.
@@ -241,51 +267,61 @@ impl Evaluator {
         })
     }
 
-    /// The heterogeneity and free-road checks (ROAD.md, "Discriminates").
+    /// The heterogeneity checks on the first `discrimination_seeds` evaluation seeds and the free-road
+    /// check (ROAD.md, "Discriminates"), in one batched rollout.
     pub fn discrimination(&self, policy: &PolicySet) -> Result<Discrimination> {
-        let seed = self.cfg.seeds[0];
+        let seeds = &self.cfg.seeds[..self.cfg.discrimination_seeds.min(self.cfg.seeds.len())];
         let decision_s = self.segment.road.decision_interval_s;
-        // Heterogeneity: followers' ER while a leader is ahead.
         let het = Scenario::Heterogeneity.config(&self.segment, HETEROGENEITY_RISK.len());
-        let mut risks: Vec<Vec<f32>> = vec![Vec::new(); het.traffic.vehicles];
-        let mut segs = vec![Segment::new(het, seed)?];
+        let n_het = seeds.len();
+        // risks[s][slot]: ER of every heterogeneity vehicle with a leader, per seed.
+        let mut risks: Vec<Vec<Vec<f32>>> = vec![vec![Vec::new(); het.traffic.vehicles]; n_het];
+        let mut segs = seeds.iter().map(|&seed| Segment::new(het.clone(), seed)).collect::<Result<Vec<_>, _>>()?;
         // Free road: one agent per desired speed.
         let factors = &self.cfg.free_road_factors;
         for &f in factors {
             let c = free_road(&self.segment, f, self.cfg.free_road_risk, self.cfg.free_road_initial_speed);
-            segs.push(Segment::new(c, seed)?);
+            segs.push(Segment::new(c, seeds[0])?);
         }
         let mut speeds: Vec<Vec<f32>> = vec![Vec::new(); factors.len()];
         let offsets = vec![0u32; segs.len()];
         rollout(&mut segs, &offsets, &mut PolicyDriver::new(policy), |s, seg| {
             for v in seg.vehicles().filter(|v| v.scripted.is_none()) {
-                if s == 0 {
+                if s < n_het {
                     if let Some(er) = v.evaluated_risk {
-                        risks[v.agent as usize].push(er);
+                        risks[s][v.agent as usize].push(er);
                     }
                 } else {
-                    speeds[s - 1].push(v.speed);
+                    speeds[s - n_het].push(v.speed);
                 }
             }
         })?;
         let window = self.cfg.risk_window_decisions;
         let follower_risk_threshold: Vec<f32> = HETEROGENEITY_RISK[1..].iter().map(|&d| d as f32).collect();
-        let follower_mean_risk: Vec<Option<f32>> = risks[1..]
+        let per_seed: Vec<Vec<Option<f32>>> = risks
             .iter()
             .map(|r| {
-                let tail = &r[r.len().saturating_sub(window)..];
-                (!tail.is_empty()).then(|| tail.iter().sum::<f32>() / tail.len() as f32)
+                r[1..]
+                    .iter()
+                    .map(|r| {
+                        let tail = &r[r.len().saturating_sub(window)..];
+                        (!tail.is_empty()).then(|| tail.iter().sum::<f32>() / tail.len() as f32)
+                    })
+                    .collect()
             })
             .collect();
-        let in_band = follower_mean_risk
-            .iter()
-            .zip(&follower_risk_threshold)
-            .all(|(r, &d)| r.is_some_and(|r| r >= d - self.cfg.risk_band_below && r <= d + self.cfg.risk_band_above));
-        let ordered =
-            follower_mean_risk.windows(2).zip(follower_risk_threshold.windows(2)).all(|(r, d)| match (r[0], r[1]) {
-                (Some(a), Some(b)) => (a - b) * (d[0] - d[1]) > 0.0,
-                _ => false,
-            });
+        let (lo, hi) = (self.cfg.risk_band_below, self.cfg.risk_band_above);
+        let in_band_one = |m: &[Option<f32>]| {
+            m.iter().zip(&follower_risk_threshold).all(|(r, &d)| r.is_some_and(|r| r >= d - lo && r <= d + hi))
+        };
+        let in_band = per_seed.iter().all(|m| in_band_one(m));
+        let ordered = per_seed.iter().all(|m| ordered_as(m, &follower_risk_threshold));
+        let follower_mean_risk: Vec<Option<f32>> = (0..follower_risk_threshold.len())
+            .map(|k| {
+                let v: Option<Vec<f32>> = per_seed.iter().map(|m| m[k]).collect();
+                v.map(|v| v.iter().sum::<f32>() / v.len() as f32)
+            })
+            .collect();
         let settle = (self.cfg.settle_s / decision_s).round().max(1.0) as usize;
         let limit = self.segment.road.speed_limit;
         let free_road_desired: Vec<f32> = factors.iter().map(|&f| (f * limit as f64) as f32).collect();
@@ -301,6 +337,7 @@ impl Evaluator {
         Ok(Discrimination {
             follower_risk_threshold,
             follower_mean_risk,
+            follower_mean_risk_per_seed: per_seed,
             in_band,
             ordered,
             free_road_desired,
@@ -309,6 +346,22 @@ impl Evaluator {
             passed: in_band && ordered && slope_ok,
         })
     }
+
+    /// The driving test of `policy` on the training road: the probes, and the closed-loop cases too when
+    /// `closed_loop`.
+    pub fn driving_test(&self, policy: &PolicySet, closed_loop: bool) -> Result<DriveTestReport> {
+        drive_test(&self.drive, &self.segment, &mut PolicyDriver::new(policy), closed_loop, None)
+    }
+}
+
+/// Whether readings `r` are ordered as their thresholds `delta`, in the order given (slot order): every
+/// neighbouring pair moves the same way. The order of the heterogeneity road is its slot order; a
+/// missing reading is never ordered.
+pub fn ordered_as(r: &[Option<f32>], delta: &[f32]) -> bool {
+    r.windows(2).zip(delta.windows(2)).all(|(r, d)| match (r[0], r[1]) {
+        (Some(a), Some(b)) => (a - b) * (d[0] - d[1]) > 0.0,
+        _ => false,
+    })
 }
 
 /// Least-squares slope of `y` on `x`; `None` if a `y` is missing or `x` has no spread.

@@ -582,6 +582,7 @@ pub async fn run_evaluator(
     let every = Duration::from_secs_f64(cfg.evaluator.config().every_s);
     let evaluator = Arc::new(cfg.evaluator.clone());
     let mut converged = false;
+    let mut reached: Vec<&str> = Vec::new();
     let start = Instant::now();
     let result = loop {
         let policy = slot.latest();
@@ -612,26 +613,60 @@ pub async fn run_evaluator(
         st.mean_score.store(round.mean_score.to_bits(), Ordering::Relaxed);
         st.worst_score.store(round.worst_score.to_bits(), Ordering::Relaxed);
         st.collisions.store(u64::from(round.collisions), Ordering::Relaxed);
-        let disc = if converged && evaluator.config().discrimination {
+        // Once converged: the discrimination checks and the driving test's probes at every round, and
+        // the closed-loop cases once the policy also discriminates (qualification, ROAD.md).
+        let checks = if converged {
             let (ev, p) = (evaluator.clone(), policy.clone());
-            match tokio::task::spawn_blocking(move || ev.discrimination(&p)).await {
-                Ok(Ok(d)) => Some(d),
+            match tokio::task::spawn_blocking(move || -> Result<_> {
+                let c = ev.config();
+                let disc = if c.discrimination { Some(ev.discrimination(&p)?) } else { None };
+                let drive = if c.qualification {
+                    let closed_loop = disc.as_ref().is_some_and(|d| d.passed);
+                    Some(ev.driving_test(&p, closed_loop)?)
+                } else {
+                    None
+                };
+                Ok((disc, drive))
+            })
+            .await
+            {
+                Ok(Ok(x)) => x,
                 Ok(Err(e)) => break Err(e),
                 Err(e) => break Err(Error::Config { field: "evaluator".into(), problem: e.to_string() }),
             }
         } else {
-            None
+            (None, None)
         };
+        let (disc, drive) = checks;
+        let mut evaluation = evaluation_to_proto(
+            &round,
+            disc.as_ref(),
+            drive.as_ref(),
+            policy.version,
+            policy.learner_step,
+            start.elapsed().as_secs_f64(),
+        );
+        // The first round to reach each milestone carries the policy it evaluated.
+        for (name, now) in [
+            ("converged", round.passed),
+            ("discriminated", evaluation.discriminated == Some(true)),
+            ("qualified", evaluation.qualified == Some(true)),
+        ] {
+            if now && !reached.contains(&name) {
+                reached.push(name);
+                evaluation.milestones.push(name.to_owned());
+            }
+        }
+        if !evaluation.milestones.is_empty() {
+            match policy.to_bytes() {
+                Ok(b) => evaluation.milestone_policy = b,
+                Err(e) => tracing::warn!(evaluator = %cfg.id, error = %e, "could not serialise a milestone policy"),
+            }
+        }
         let report = pb::EpisodeReport {
             source: cfg.id.clone(),
             policy_version: policy.version,
-            evaluation: Some(evaluation_to_proto(
-                &round,
-                disc.as_ref(),
-                policy.version,
-                policy.learner_step,
-                start.elapsed().as_secs_f64(),
-            )),
+            evaluation: Some(evaluation),
             ..Default::default()
         };
         if let Err(e) = send_reports(&learner, vec![report]).await {

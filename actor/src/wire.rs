@@ -1,18 +1,30 @@
 //! Conversions of the acting side's results to the wire.
 
+use crate::drive_test::DriveTestReport;
 use crate::evaluator::{Discrimination, RoundResult};
 use genepi_proto::pb;
 use genepi_sim::EpisodeMetrics;
 
-/// The wire form of an evaluation round (and its discrimination checks, when run).
+/// The wire form of an evaluation round (and its discrimination checks and driving test, when run;
+/// `qualified` only when the closed-loop cases ran).
 pub fn evaluation_to_proto(
     r: &RoundResult,
     d: Option<&Discrimination>,
+    drive: Option<&DriveTestReport>,
     version: u64,
     learner_step: u64,
     wall_time_s: f64,
 ) -> pb::EvaluationReport {
+    let closed_loop = drive.filter(|t| !t.cases.is_empty());
     pb::EvaluationReport {
+        probe_braked_share: drive.map(|t| t.probes.braked_share),
+        probe_violation_share: drive.map(|t| t.probes.violation_share),
+        probe_free_road_share: drive.map(|t| t.probes.free_road_share),
+        probes_passed: drive.map(|t| t.probes.passed),
+        drive_collisions: closed_loop.map(|t| t.cases.iter().map(|c| c.collisions + c.scripted_collisions).sum()),
+        qualified: closed_loop.map(|t| r.passed && d.is_some_and(|d| d.passed) && t.passed),
+        milestones: Vec::new(),
+        milestone_policy: Vec::new(),
         policy_version: version,
         learner_step,
         mean_score: r.mean_score,
@@ -70,6 +82,7 @@ mod tests {
         let d = Discrimination {
             follower_risk_threshold: vec![2.0, 1.8],
             follower_mean_risk: vec![Some(1.9), None],
+            follower_mean_risk_per_seed: vec![vec![Some(1.9), None]],
             in_band: false,
             ordered: false,
             free_road_desired: vec![],
@@ -77,10 +90,11 @@ mod tests {
             slope: Some(0.9),
             passed: false,
         };
-        let p = evaluation_to_proto(&r, Some(&d), 3, 300, 12.5);
+        let p = evaluation_to_proto(&r, Some(&d), None, 3, 300, 12.5);
         assert_eq!((p.policy_version, p.learner_step, p.passed, p.discriminated), (3, 300, true, Some(false)));
         assert_eq!(p.follower_mean_risk[0], 1.9);
         assert!(p.follower_mean_risk[1].is_nan());
-        assert!(evaluation_to_proto(&r, None, 0, 0, 0.0).discriminated.is_none());
+        assert!(p.qualified.is_none() && p.probes_passed.is_none(), "no driving test ran");
+        assert!(evaluation_to_proto(&r, None, None, 0, 0, 0.0).discriminated.is_none());
     }
 }

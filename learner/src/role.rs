@@ -52,6 +52,9 @@ pub struct LearnerRoleConfig {
     pub stop_on_convergence: bool,
     /// Stop when the policy discriminates.
     pub stop_on_discrimination: bool,
+    /// Stop when the policy qualifies (converged, discriminates, passes the driving test); takes
+    /// precedence over the two above.
+    pub stop_on_qualification: bool,
     /// Wall-clock limit.
     pub max_duration: Option<Duration>,
     /// The run folder (metrics.csv, summary.json, policy.safetensors; config.toml from `config_toml`).
@@ -190,18 +193,27 @@ pub async fn run(
             _ = &mut shutdown => break "shutdown",
             _ = stop_rx.changed() => break "error",
             ev = eval_rx.recv() => {
-                let Some(ev) = ev else { break "error" };
+                let Some(mut ev) = ev else { break "error" };
                 let summary = shared.summary();
+                if let Some(dir) = &cfg.run_dir
+                    && !ev.milestone_policy.is_empty()
+                {
+                    for m in &ev.milestones {
+                        let path = dir.join(format!("policy-{m}.safetensors"));
+                        std::fs::write(&path, &ev.milestone_policy).map_err(|e| io_err(&path, e))?;
+                        tracing::info!(milestone = %m, version = ev.policy_version, path = %path.display(), "milestone policy kept");
+                    }
+                }
+                ev.milestone_policy = Vec::new();
                 if let Some(m) = metrics.as_mut() {
                     let row = metrics_row(&shared, &replay, Some(ev)).await;
                     m.row(&row).map_err(|e| io_err(&PathBuf::from("metrics.csv"), e))?;
                     m.flush().map_err(|e| io_err(&PathBuf::from("metrics.csv"), e))?;
                 }
-                if cfg.stop_on_discrimination && summary.time_to_discrimination_s.is_some() {
-                    break "discriminated";
-                }
-                if !cfg.stop_on_discrimination && cfg.stop_on_convergence && summary.converged {
-                    break "converged";
+                if let Some(milestone) = stop_milestone(&cfg)
+                    && summary.reached(milestone)
+                {
+                    break milestone;
                 }
             }
             _ = tick.tick() => {
@@ -240,13 +252,36 @@ pub async fn run(
             m.row(&row).map_err(|e| io_err(dir, e))?;
             m.flush().map_err(|e| io_err(dir, e))?;
         }
+        // policy.safetensors is the policy the run is for: the exact version that passed the milestone it
+        // stopped at, else the final one (also kept as policy-final.safetensors).
+        let kept = dir.join(format!("policy-{stopped_by}.safetensors"));
         if let Some(set) = &final_set {
-            std::fs::write(dir.join("policy.safetensors"), set.to_bytes()?).map_err(|e| io_err(dir, e))?;
+            let bytes = set.to_bytes()?;
+            std::fs::write(dir.join("policy-final.safetensors"), &bytes).map_err(|e| io_err(dir, e))?;
+            if !kept.is_file() {
+                std::fs::write(dir.join("policy.safetensors"), &bytes).map_err(|e| io_err(dir, e))?;
+            }
+        }
+        if kept.is_file() {
+            std::fs::copy(&kept, dir.join("policy.safetensors")).map_err(|e| io_err(&kept, e))?;
         }
         summary.write(&dir.join("summary.json")).map_err(|e| io_err(dir, e))?;
     }
     thread_result?;
     Ok(summary)
+}
+
+/// The milestone whose first passing round ends the run, if any.
+fn stop_milestone(cfg: &LearnerRoleConfig) -> Option<&'static str> {
+    if cfg.stop_on_qualification {
+        Some("qualified")
+    } else if cfg.stop_on_discrimination {
+        Some("discriminated")
+    } else if cfg.stop_on_convergence {
+        Some("converged")
+    } else {
+        None
+    }
 }
 
 fn shared_policies(cfg: &LearnerRoleConfig) -> usize {

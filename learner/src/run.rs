@@ -26,6 +26,17 @@ pub struct Summary {
     pub time_to_discrimination_s: Option<f64>,
     /// Learner steps of the weights that first discriminated.
     pub steps_to_discrimination: Option<u64>,
+    /// Wall-clock seconds to the end of the first round that qualified (converged, discriminates and
+    /// passed the driving test, ROAD.md).
+    #[serde(default)]
+    pub time_to_qualification_s: Option<f64>,
+    /// Learner steps of the weights that first qualified.
+    #[serde(default)]
+    pub steps_to_qualification: Option<u64>,
+    /// Policy versions that first reached each milestone (`converged`, `discriminated`, `qualified`),
+    /// kept in the run folder as `policy-<milestone>.safetensors`.
+    #[serde(default)]
+    pub milestone_versions: std::collections::BTreeMap<String, u64>,
     /// Learner steps at the end.
     pub learner_steps: u64,
     /// Agent decisions at the end.
@@ -42,7 +53,16 @@ pub struct Summary {
     pub last_collisions: Option<u32>,
     /// Free-road slope of the last discrimination check.
     pub last_free_road_slope: Option<f32>,
-    /// `converged`, `discriminated`, `time_limit`, `shutdown` or `error`.
+    /// Share of dangerous probes braked in the last driving test.
+    #[serde(default)]
+    pub last_probe_braked_share: Option<f32>,
+    /// Share of monotonicity pairs violated in the last driving test.
+    #[serde(default)]
+    pub last_probe_violation_share: Option<f32>,
+    /// Collisions in the closed-loop cases of the last driving test that ran them.
+    #[serde(default)]
+    pub last_drive_collisions: Option<u32>,
+    /// `converged`, `discriminated`, `qualified`, `time_limit`, `shutdown` or `error`.
     pub stopped_by: String,
 }
 
@@ -69,6 +89,31 @@ impl Summary {
         if ev.discriminated == Some(true) && self.time_to_discrimination_s.is_none() {
             self.time_to_discrimination_s = Some(ev.wall_time_s);
             self.steps_to_discrimination = Some(ev.learner_step);
+        }
+        if ev.probe_braked_share.is_some() {
+            self.last_probe_braked_share = ev.probe_braked_share;
+            self.last_probe_violation_share = ev.probe_violation_share;
+        }
+        if ev.drive_collisions.is_some() {
+            self.last_drive_collisions = ev.drive_collisions;
+        }
+        if ev.qualified == Some(true) && self.time_to_qualification_s.is_none() {
+            self.time_to_qualification_s = Some(ev.wall_time_s);
+            self.steps_to_qualification = Some(ev.learner_step);
+        }
+        for m in &ev.milestones {
+            self.milestone_versions.entry(m.clone()).or_insert(ev.policy_version);
+        }
+    }
+
+    /// The milestone reached so far that a run stopping at `stop` waits for: `qualified`,
+    /// `discriminated` or `converged`.
+    pub fn reached(&self, milestone: &str) -> bool {
+        match milestone {
+            "converged" => self.converged,
+            "discriminated" => self.time_to_discrimination_s.is_some(),
+            "qualified" => self.time_to_qualification_s.is_some(),
+            _ => false,
         }
     }
 
@@ -115,7 +160,8 @@ pub struct MetricsRow {
 /// Column names of `metrics.csv`.
 pub const METRICS_HEADER: &str = "wall_time_s,learner_step,decisions,replay_size,losses/critic,losses/actor,losses/q_mean,\
 eval/policy_version,eval/learner_step,eval/mean_score,eval/worst_score,eval/collisions,eval/passed,\
-eval/free_road_slope,eval/follower_risk,eval/discriminated";
+eval/free_road_slope,eval/follower_risk,eval/discriminated,eval/probe_braked_share,eval/probe_violation_share,\
+eval/probe_free_road_share,eval/drive_collisions,eval/qualified";
 
 /// Appends rows to `metrics.csv`.
 #[derive(Debug)]
@@ -148,7 +194,7 @@ impl MetricsWriter {
         });
         writeln!(
             self.out,
-            "{:.3},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{:.3},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.wall_time_s,
             r.learner_step,
             r.decisions,
@@ -165,6 +211,11 @@ impl MetricsWriter {
             cell(e.and_then(|e| e.free_road_slope).map(|s| format!("{s:.3}"))),
             cell(risk),
             cell(e.and_then(|e| e.discriminated)),
+            cell(e.and_then(|e| e.probe_braked_share).map(|v| format!("{v:.4}"))),
+            cell(e.and_then(|e| e.probe_violation_share).map(|v| format!("{v:.4}"))),
+            cell(e.and_then(|e| e.probe_free_road_share).map(|v| format!("{v:.4}"))),
+            cell(e.and_then(|e| e.drive_collisions)),
+            cell(e.and_then(|e| e.qualified)),
         )
     }
 
@@ -233,5 +284,16 @@ mod tests {
         assert_eq!((s.time_to_convergence_s, s.steps_to_convergence), (Some(5.0), Some(900)));
         assert_eq!((s.time_to_discrimination_s, s.steps_to_discrimination), (Some(10.0), Some(1800)));
         assert_eq!(s.rounds, 4);
+        assert!(!s.reached("qualified") && s.reached("discriminated") && s.reached("converged"));
+        let q = EvaluationReport {
+            qualified: Some(true),
+            milestones: vec!["qualified".into()],
+            policy_version: 77,
+            ..round(20.0, 3600, true, Some(true))
+        };
+        s.record(&q);
+        assert_eq!((s.time_to_qualification_s, s.steps_to_qualification), (Some(20.0), Some(3600)));
+        assert_eq!(s.milestone_versions.get("qualified"), Some(&77));
+        assert!(s.reached("qualified"));
     }
 }

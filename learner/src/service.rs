@@ -165,7 +165,8 @@ impl LearnerShared {
         ev.wall_time_s = self.elapsed_s();
         let mut s = self.state();
         s.summary.record(&ev);
-        s.latest = Some(ev.clone());
+        // The milestone policy travels to the run folder once; the latest round is kept without it.
+        s.latest = Some(pb::EvaluationReport { milestone_policy: Vec::new(), ..ev.clone() });
         let summary = s.summary.clone();
         drop(s);
         let _ = self.evals.send(ev);

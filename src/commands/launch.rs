@@ -165,11 +165,12 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
             path(&out),
             "--quiet".into(),
         ];
-        if cfg.run.stop_on_convergence && !cfg.run.stop_on_discrimination {
-            la.push("--stop-on-converge".into());
-        }
-        if cfg.run.stop_on_discrimination {
+        if cfg.run.stop_on_qualification {
+            la.push("--stop-on-qualification".into());
+        } else if cfg.run.stop_on_discrimination {
             la.push("--stop-on-discrimination".into());
+        } else if cfg.run.stop_on_convergence {
+            la.push("--stop-on-converge".into());
         }
         la.extend(metrics_flag(args.metrics_base_port, 0)?);
         procs.push(Proc { child: spawn(&exe, "learner", &la, &token)?, role: "learner".into(), args: la, restarts: 0 });

@@ -52,8 +52,10 @@ pub struct LearnerArgs {
 /// Runs `genepi learner` until it stops or SIGINT/SIGTERM.
 pub fn learner(args: &LearnerArgs) -> Result<()> {
     let mut cfg = args.train.resolve()?;
-    // A standalone learner trains until told otherwise: --stop-on-converge (or discrimination) ends it.
+    // A standalone learner trains until told otherwise: --stop-on-converge, --stop-on-discrimination or
+    // --stop-on-qualification ends it.
     cfg.run.stop_on_convergence = args.stop_on_converge;
+    cfg.run.stop_on_qualification = args.train.stop_on_qualification;
     let run_dir = args.train.out.clone();
     let (ckpt, resume) = match (&args.resume, &args.checkpoint_dir) {
         (Some(r), _) => (Some(r.clone()), true),

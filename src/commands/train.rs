@@ -34,11 +34,18 @@ pub struct TrainArgs {
     /// TOML config for everything else.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Keep training past convergence until the policy discriminates motivations (ROAD.md).
-    #[arg(long)]
+    /// Stop at the first passing evaluation round (the paper's criterion) instead of at qualification.
+    #[arg(long, conflicts_with_all = ["stop_on_discrimination", "stop_on_qualification"])]
+    pub stop_on_convergence: bool,
+    /// Stop once the policy also discriminates motivations (ROAD.md) instead of at qualification.
+    #[arg(long, conflicts_with = "stop_on_qualification")]
     pub stop_on_discrimination: bool,
+    /// Stop once the policy qualifies: converged, discriminates and passes the driving test (the default
+    /// of `train` and `launch`; a standalone `learner` trains on unless given this).
+    #[arg(long)]
+    pub stop_on_qualification: bool,
     /// Keep training until the time limit.
-    #[arg(long, conflicts_with = "stop_on_discrimination")]
+    #[arg(long, conflicts_with_all = ["stop_on_convergence", "stop_on_discrimination", "stop_on_qualification"])]
     pub no_stop: bool,
     /// No progress bar (log lines instead).
     #[arg(long)]
@@ -62,12 +69,19 @@ impl TrainArgs {
         if let Some(m) = self.max_minutes {
             r.max_minutes = m;
         }
+        if self.stop_on_convergence {
+            (r.stop_on_convergence, r.stop_on_discrimination, r.stop_on_qualification) = (true, false, false);
+        }
         if self.stop_on_discrimination {
-            r.stop_on_discrimination = true;
+            (r.stop_on_discrimination, r.stop_on_qualification) = (true, false);
+        }
+        if self.stop_on_qualification {
+            r.stop_on_qualification = true;
         }
         if self.no_stop {
             r.stop_on_convergence = false;
             r.stop_on_discrimination = false;
+            r.stop_on_qualification = false;
         }
         if let Some(e) = self.eval_every_s {
             cfg.eval.every_s = e;
@@ -85,20 +99,21 @@ fn describe(p: &Progress, last: &mut (f64, u64, u64)) -> String {
     let eval = match &p.latest {
         Some(e) => {
             let d = e.free_road_slope.map_or(String::new(), |s| format!(" slope {s:.2}"));
+            let probes = e.probe_braked_share.map_or(String::new(), |b| {
+                format!(" brakes {:.1}% mono {:.1}%", 100.0 * b, 100.0 * e.probe_violation_share.unwrap_or(f32::NAN))
+            });
+            let cases = e.drive_collisions.map_or(String::new(), |c| format!(" cases coll {c}"));
             format!(
-                "eval@{}: mean {:.3} worst {:.3} coll {}{}{}{}",
-                e.learner_step,
-                e.mean_score,
-                e.worst_score,
-                e.collisions,
-                if e.passed { " PASS" } else { "" },
-                d,
-                if e.discriminated == Some(true) { " DISCRIMINATES" } else { "" }
+                "eval@{}: mean {:.3} worst {:.3} coll {}{d}{probes}{cases}",
+                e.learner_step, e.mean_score, e.worst_score, e.collisions,
             )
         }
         None => "eval: -".into(),
     };
-    format!("step {} ({sps:.0}/s) | {:.0} decisions/s | replay {} | {eval}", p.learner_steps, dps, p.replay_size)
+    format!(
+        "[{}] step {} ({sps:.0}/s) | {:.0} decisions/s | replay {} | {eval}",
+        p.milestone, p.learner_steps, dps, p.replay_size
+    )
 }
 
 /// Flags of `genepi train`: the training flags and metrics.
@@ -150,6 +165,15 @@ pub fn print_summary(out: &std::path::Path, summary: &genepi_learner::run::Summa
     println!("stopped by: {}", summary.stopped_by);
     println!("convergence: {}{}", opt(summary.time_to_convergence_s), steps(summary.steps_to_convergence));
     println!("discrimination: {}{}", opt(summary.time_to_discrimination_s), steps(summary.steps_to_discrimination));
+    println!("qualification: {}{}", opt(summary.time_to_qualification_s), steps(summary.steps_to_qualification));
+    if let (Some(b), Some(v)) = (summary.last_probe_braked_share, summary.last_probe_violation_share) {
+        println!(
+            "last driving test: {:.2} % of dangerous probes braked, {:.2} % monotonicity violations{}",
+            100.0 * b,
+            100.0 * v,
+            summary.last_drive_collisions.map_or(String::new(), |c| format!(", {c} closed-loop collisions"))
+        );
+    }
     println!(
         "learner steps {}, agent decisions {}, {:.1} s; last round: mean {:.3}, worst {:.3}",
         summary.learner_steps,

@@ -166,6 +166,8 @@ pub struct ProbeReport {
     pub free_road_share: f32,
     /// Up to 10 dangerous probes answered without braking, worst (highest acceleration) first.
     pub unbraked_examples: Vec<ProbeExample>,
+    /// Up to 10 monotonicity violations as `[shorter gap or slower leader, the neighbour]`, largest first.
+    pub violation_examples: Vec<[ProbeExample; 2]>,
     /// All three bars met.
     pub passed: bool,
 }
@@ -415,22 +417,44 @@ pub fn probes(cfg: &DriveTestConfig, road: &RoadConfig, driver: &mut dyn Driver)
     let tol = cfg.monotonicity_tolerance_mps2;
     let blocks = with_leader / (ns * nl * ng);
     let (mut gap_pairs, mut gap_violations, mut lead_pairs, mut lead_violations) = (0, 0, 0, 0);
+    let mut violations: Vec<(f32, usize, usize)> = Vec::new();
+    let example = |k: usize| {
+        let s = &states[k];
+        ProbeExample {
+            speed: s.speed,
+            gap: s.leaders[0].map(|l| l.gap),
+            leader_speed: s.leaders[0].map(|l| l.speed),
+            risk_threshold: s.risk_threshold,
+            desired_speed: s.desired_speed,
+            acceleration: acc[k],
+        }
+    };
     for b in 0..blocks * ns {
         let base = b * nl * ng;
-        let at = |l: usize, g: usize| acc[base + l * ng + g];
+        let idx = |l: usize, g: usize| base + l * ng + g;
         for l in 0..nl {
             for g in 1..ng {
                 gap_pairs += 1;
-                gap_violations += (at(l, g - 1) > at(l, g) + tol) as usize;
+                let (lo, hi) = (idx(l, g - 1), idx(l, g));
+                if acc[lo] > acc[hi] + tol {
+                    gap_violations += 1;
+                    violations.push((acc[lo] - acc[hi], lo, hi));
+                }
             }
         }
         for g in 0..ng {
             for l in 1..nl {
                 lead_pairs += 1;
-                lead_violations += (at(l - 1, g) > at(l, g) + tol) as usize;
+                let (lo, hi) = (idx(l - 1, g), idx(l, g));
+                if acc[lo] > acc[hi] + tol {
+                    lead_violations += 1;
+                    violations.push((acc[lo] - acc[hi], lo, hi));
+                }
             }
         }
     }
+    violations.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let violation_examples = violations.iter().take(10).map(|&(_, lo, hi)| [example(lo), example(hi)]).collect();
     let (mut free_road, mut free_road_right) = (0, 0);
     for (s, &a) in states[with_leader..].iter().zip(&acc[with_leader..]) {
         if s.speed < s.desired_speed - cfg.free_road_margin_mps {
@@ -459,6 +483,7 @@ pub fn probes(cfg: &DriveTestConfig, road: &RoadConfig, driver: &mut dyn Driver)
         free_road_right,
         free_road_share,
         unbraked_examples: unbraked,
+        violation_examples,
         passed: braked_share >= cfg.min_braked_share
             && violation_share <= cfg.max_violation_share
             && free_road_share >= cfg.min_free_road_share,

@@ -28,6 +28,64 @@ pub struct LearnerConfig {
     pub pre_tanh_penalty: f64,
     /// CPU threads for the learner's tensor work (one is fastest for these sizes on 2 cores).
     pub threads: usize,
+    /// The monotonicity prior of the actor (a documented deviation from D4PG, ROAD.md "Qualified"):
+    /// `None` turns it off.
+    pub monotonicity: Option<MonotonicityConfig>,
+}
+
+/// The actor's monotonicity prior: all else fixed, a shorter gap or a slower leader must not give a
+/// higher action. Each step, the batch's observations that have a leader are moved in feature space
+/// towards "closer" (inverse headway and inverse TTC scaled up, as a shorter gap does) and towards
+/// "slower leader" (inverse TTC raised), clipped as the observation clips them, and the actor pays
+/// `weight × mean(relu(π(o′) − π(o)))` with π(o) held fixed. The feature indices and clips are those of
+/// the road's observation (ROAD.md).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MonotonicityConfig {
+    /// Weight of the penalty in the actor loss.
+    pub weight: f64,
+    /// Index of the inverse time headway to leader 1 in the observation.
+    pub ithw_feature: usize,
+    /// Index of the inverse time to collision to leader 1.
+    pub ittc_feature: usize,
+    /// The observation clips the inverse headway to [0, this].
+    pub ithw_clip: f32,
+    /// The observation clips the inverse TTC to [−this, this].
+    pub ittc_clip: f32,
+    /// "Closer": both inverse features times this (a gap shorter by 1 − 1/factor).
+    pub gap_factor: f32,
+    /// "Slower leader": the inverse TTC plus this, 1/s.
+    pub ittc_step: f32,
+}
+
+impl Default for MonotonicityConfig {
+    fn default() -> Self {
+        Self { weight: 1.0, ithw_feature: 5, ittc_feature: 6, ithw_clip: 5.0, ittc_clip: 5.0, gap_factor: 1.25, ittc_step: 0.1 }
+    }
+}
+
+impl MonotonicityConfig {
+    /// The perturbed copies of the rows of `obs` (`[n, dim]`, row-major) that have a leader: for each,
+    /// its "closer" copy then its "slower leader" copy. Returns them and the source row of each.
+    pub fn perturb(&self, obs: &[f32], dim: usize) -> (Vec<f32>, Vec<u32>) {
+        let (h, t) = (self.ithw_feature, self.ittc_feature);
+        let mut out = Vec::new();
+        let mut rows = Vec::new();
+        for (k, o) in obs.chunks_exact(dim).enumerate() {
+            if o[h] <= 0.0 {
+                continue;
+            }
+            let mut closer = o.to_vec();
+            closer[h] = (o[h] * self.gap_factor).min(self.ithw_clip);
+            closer[t] = (o[t] * self.gap_factor).clamp(-self.ittc_clip, self.ittc_clip);
+            let mut slower = o.to_vec();
+            slower[t] = (o[t] + self.ittc_step).min(self.ittc_clip);
+            out.extend_from_slice(&closer);
+            out.extend_from_slice(&slower);
+            rows.extend([k as u32, k as u32]);
+        }
+        (out, rows)
+    }
 }
 
 impl Default for LearnerConfig {
@@ -43,6 +101,7 @@ impl Default for LearnerConfig {
             target_tau: None,
             pre_tanh_penalty: 1e-2,
             threads: 1,
+            monotonicity: Some(MonotonicityConfig::default()),
         }
     }
 }
@@ -92,6 +151,51 @@ impl LearnerConfig {
         if self.threads == 0 {
             return bad("threads", "must be at least 1".into());
         }
+        if let Some(m) = &self.monotonicity {
+            if !(m.weight.is_finite() && m.weight >= 0.0) {
+                return bad("monotonicity.weight", format!("{} must be ≥ 0", m.weight));
+            }
+            if m.ithw_feature == m.ittc_feature {
+                return bad("monotonicity.ittc_feature", "must differ from ithw_feature".into());
+            }
+            if !(m.gap_factor.is_finite() && m.gap_factor > 1.0) {
+                return bad("monotonicity.gap_factor", format!("{} must be above 1", m.gap_factor));
+            }
+            for (f, v) in [("monotonicity.ittc_step", m.ittc_step), ("monotonicity.ithw_clip", m.ithw_clip)] {
+                if !(v.is_finite() && v > 0.0) {
+                    return bad(f, format!("{v} must be positive"));
+                }
+            }
+            if !(m.ittc_clip.is_finite() && m.ittc_clip > 0.0) {
+                return bad("monotonicity.ittc_clip", format!("{} must be positive", m.ittc_clip));
+            }
+        }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn perturbed_copies_move_closer_and_slower_within_the_clips() {
+        let m = MonotonicityConfig::default();
+        // Row 0: no leader (ithw 0) is skipped; row 1: ithw 1.0, ittc 0.4; row 2: clipped ithw, opening.
+        let mut obs = vec![0.0f32; 3 * 11];
+        obs[11 + 5] = 1.0;
+        obs[11 + 6] = 0.4;
+        obs[22 + 5] = 5.0;
+        obs[22 + 6] = -4.9;
+        let (moved, rows) = m.perturb(&obs, 11);
+        assert_eq!(rows, vec![1, 1, 2, 2]);
+        let row = |k: usize| &moved[k * 11..(k + 1) * 11];
+        assert_eq!((row(0)[5], row(0)[6]), (1.25, 0.5), "closer: both inverse features × 1.25");
+        assert_eq!((row(1)[5], row(1)[6]), (1.0, 0.5), "slower leader: ittc + 0.1");
+        assert_eq!((row(2)[5], row(2)[6]), (5.0, -5.0), "clipped as the observation clips");
+        assert!((row(3)[6] - -4.8).abs() < 1e-6);
+        let mut bad = LearnerConfig::default();
+        bad.monotonicity = Some(MonotonicityConfig { gap_factor: 0.9, ..m });
+        assert!(bad.validate().unwrap_err().to_string().contains("monotonicity.gap_factor"));
     }
 }

@@ -198,7 +198,25 @@ impl Learner {
         let q = support.expectation(&p.online.critic.detached().logits(&o, &a)?)?;
         let q_mean = q.mean_all()?;
         let penalty = (pre.sqr()?.mean_all()? * cfg.pre_tanh_penalty)?;
-        let actor_loss = (penalty - &q_mean)?;
+        let mut actor_loss = (penalty - &q_mean)?;
+        if let Some(m) = &cfg.monotonicity
+            && m.weight > 0.0
+        {
+            if m.ithw_feature.max(m.ittc_feature) >= od {
+                return Err(Error::Batch(format!("monotonicity features beyond the {od} observation floats")));
+            }
+            let (moved, rows) = m.perturb(&batch.observation, od);
+            if !rows.is_empty() {
+                let n = rows.len();
+                let moved = Tensor::from_slice(&moved, (n, od), dev)?;
+                let rows = Tensor::from_vec(rows, n, dev)?;
+                let (a_moved, _) = p.online.actor.forward(&moved)?;
+                let a_here = a.detach().index_select(&rows, 0)?;
+                // Sum over the perturbed copies, over 2b: rows without a leader count as satisfied.
+                let excess = (a_moved - a_here)?.relu()?.sum_all()?;
+                actor_loss = (actor_loss + (excess * (m.weight / (2 * b) as f64))?)?;
+            }
+        }
 
         // 2. CriticNet loss.
         let sample_loss = genepi_policy::ops::cross_entropy(&p.online.critic.logits(&o, &u)?, &target)?;

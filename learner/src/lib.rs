@@ -24,7 +24,7 @@ pub mod role;
 pub mod run;
 pub mod service;
 
-pub use config::LearnerConfig;
+pub use config::{LearnerConfig, MonotonicityConfig};
 pub use error::{Error, Result};
 pub use learner::{Learner, LearnerCounters, PolicyState, StepMetrics, random_batch};
 

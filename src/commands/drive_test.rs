@@ -124,6 +124,27 @@ pub fn render(r: &DriveTestReport, cfg: &DriveTestConfig) -> String {
             );
         }
     }
+    if !p.violation_examples.is_empty() {
+        out += "\nlargest monotonicity violations (shorter gap or slower leader → higher acceleration):\n";
+        for [a, b] in p.violation_examples.iter().take(5) {
+            let f = |e: &genepi_actor::drive_test::ProbeExample| {
+                format!(
+                    "gap {} m, leader {} m/s: {:+.2}",
+                    e.gap.map_or("-".into(), |g| format!("{g:.0}")),
+                    e.leader_speed.map_or("-".into(), |v| format!("{v:.0}")),
+                    e.acceleration
+                )
+            };
+            out += &format!(
+                "  v {:.0} m/s, δ {:.1}, v* {:.1}: {}  vs  {}\n",
+                a.speed,
+                a.risk_threshold,
+                a.desired_speed,
+                f(a),
+                f(b)
+            );
+        }
+    }
     if !r.cases.is_empty() {
         let mut c = Table::new([
             "case",

@@ -40,3 +40,25 @@ fn lockstep_training_is_reproducible_from_the_seed() {
     assert!(a != c, "another seed, other weights");
     assert!(PolicySet::from_bytes(&a, &candle_core::Device::Cpu).is_ok());
 }
+
+/// Share of the driving test's dangerous probes (closing with ER > 2δ) that `set` answers by braking.
+fn braked_share(cfg: &Config, set: &PolicySet) -> f32 {
+    let mut driver = genepi_actor::PolicyDriver::new(set);
+    let probes = genepi_actor::drive_test::probes(&cfg.drive_test, &cfg.road, &mut driver).unwrap();
+    assert!(probes.dangerous > 1000);
+    probes.braked_share
+}
+
+#[test]
+fn training_with_events_brakes_where_training_without_them_does_not() {
+    // The same seeded run twice, with the training events (the default) and on the paper's plain road
+    // (measured: 100 % braked with events, 2.6 % without, after 800 lockstep steps).
+    let with = config();
+    let mut without = config();
+    without.traffic.events = genepi_sim::EventsConfig::off();
+    let steps = 800;
+    let a = braked_share(&with, &lockstep(&with, steps).unwrap());
+    let b = braked_share(&without, &lockstep(&without, steps).unwrap());
+    assert!(a > b + 0.05, "with events {a:.3}, without {b:.3}");
+    assert!(a > 0.9, "with events {a:.3}");
+}

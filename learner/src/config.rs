@@ -28,8 +28,8 @@ pub struct LearnerConfig {
     pub pre_tanh_penalty: f64,
     /// CPU threads for the learner's tensor work (one is fastest for these sizes on 2 cores).
     pub threads: usize,
-    /// The monotonicity prior of the actor (a documented deviation from D4PG, ROAD.md "Qualified"):
-    /// `None` turns it off.
+    /// An optional monotonicity prior of the actor (off by default: measured, it did not lower the
+    /// driving test's violations and it slowed convergence; docs/EXPERIMENTS.md).
     pub monotonicity: Option<MonotonicityConfig>,
 }
 
@@ -56,15 +56,53 @@ pub struct MonotonicityConfig {
     pub gap_factor: f32,
     /// "Slower leader": the inverse TTC plus this, 1/s.
     pub ittc_step: f32,
+    /// Observations drawn uniformly over the road's observation box each step and held to the same prior,
+    /// so that it also holds in states the replay never shows (a car 2 m ahead pulling away at 10 m/s).
+    pub random_states: usize,
 }
 
 impl Default for MonotonicityConfig {
     fn default() -> Self {
-        Self { weight: 1.0, ithw_feature: 5, ittc_feature: 6, ithw_clip: 5.0, ittc_clip: 5.0, gap_factor: 1.25, ittc_step: 0.1 }
+        Self {
+            weight: 2.0,
+            ithw_feature: 5,
+            ittc_feature: 6,
+            ithw_clip: 5.0,
+            ittc_clip: 5.0,
+            gap_factor: 1.25,
+            ittc_step: 0.1,
+            random_states: 64,
+        }
     }
 }
 
 impl MonotonicityConfig {
+    /// `n` observations of the road's layout (ROAD.md; 11 floats) drawn uniformly over the box its
+    /// features span: speeds up to 1.2 × the limit, inverse headways in [0, clip] with the inverse TTC in
+    /// [−clip, ithw] (a leader never drives backwards), a second leader in 70 % of them, v* in
+    /// [0.85, 1.15] × the limit and δ in [0.8, 3.2] (beyond the trained [1, 2]).
+    pub fn random_observations(&self, n: usize, rng: &mut impl rand::Rng) -> Vec<f32> {
+        let (hc, tc) = (self.ithw_clip, self.ittc_clip);
+        let mut out = Vec::with_capacity(n * 11);
+        for _ in 0..n {
+            out.push(rng.random_range(0.0..1.2));
+            for _ in 0..4 {
+                out.push(rng.random_range(0.0..1.2));
+            }
+            let h1: f32 = rng.random_range(1e-3..hc);
+            out.extend([h1, rng.random_range(-tc..h1.min(tc))]);
+            if rng.random_bool(0.7) {
+                let h2: f32 = rng.random_range(1e-3..hc);
+                out.extend([h2, rng.random_range(-tc..h2.min(tc))]);
+            } else {
+                out.extend([0.0, 0.0]);
+            }
+            out.push(rng.random_range(0.85..1.15));
+            out.push(rng.random_range(0.8..3.2));
+        }
+        out
+    }
+
     /// The perturbed copies of the rows of `obs` (`[n, dim]`, row-major) that have a leader: for each,
     /// its "closer" copy then its "slower leader" copy. Returns them and the source row of each.
     pub fn perturb(&self, obs: &[f32], dim: usize) -> (Vec<f32>, Vec<u32>) {
@@ -101,7 +139,7 @@ impl Default for LearnerConfig {
             target_tau: None,
             pre_tanh_penalty: 1e-2,
             threads: 1,
-            monotonicity: Some(MonotonicityConfig::default()),
+            monotonicity: None,
         }
     }
 }

@@ -56,6 +56,8 @@ pub struct Learner {
     steps: u64,
     next: usize,
     device: Device,
+    /// Draws the monotonicity prior's random states.
+    rng: rand_chacha::ChaCha8Rng,
 }
 
 fn vars_with_prefix(p: &Policy, prefix: &str) -> Vec<Var> {
@@ -97,6 +99,7 @@ impl Learner {
             steps: 0,
             next: 0,
             device,
+            rng: rand::SeedableRng::seed_from_u64(seed ^ 0x3070_7070_0000_0001),
         })
     }
 
@@ -187,6 +190,7 @@ impl Learner {
         };
         let (cfg, support) = (&self.cfg, &self.support);
         let p = &mut self.policies[policy];
+        let rng = &mut self.rng;
 
         // 1. Target distribution (no gradient).
         let (u2, _) = p.target.actor.forward(&o2)?;
@@ -205,16 +209,26 @@ impl Learner {
             if m.ithw_feature.max(m.ittc_feature) >= od {
                 return Err(Error::Batch(format!("monotonicity features beyond the {od} observation floats")));
             }
-            let (moved, rows) = m.perturb(&batch.observation, od);
+            // The batch's rows, then random states of the observation box (road layout only).
+            let extra = if od == 11 { m.random_states } else { 0 };
+            let mut here = batch.observation.clone();
+            here.extend(m.random_observations(extra, rng));
+            let (moved, rows) = m.perturb(&here, od);
             if !rows.is_empty() {
                 let n = rows.len();
                 let moved = Tensor::from_slice(&moved, (n, od), dev)?;
                 let rows = Tensor::from_vec(rows, n, dev)?;
                 let (a_moved, _) = p.online.actor.forward(&moved)?;
-                let a_here = a.detach().index_select(&rows, 0)?;
-                // Sum over the perturbed copies, over 2b: rows without a leader count as satisfied.
+                let base = if extra > 0 {
+                    let (a_extra, _) = p.online.actor.forward(&Tensor::from_slice(&here[b * od..], (extra, od), dev)?)?;
+                    Tensor::cat(&[&a.detach(), &a_extra.detach()], 0)?
+                } else {
+                    a.detach()
+                };
+                let a_here = base.index_select(&rows, 0)?;
+                // Sum over the perturbed copies, over 2 per state: rows without a leader count as satisfied.
                 let excess = (a_moved - a_here)?.relu()?.sum_all()?;
-                actor_loss = (actor_loss + (excess * (m.weight / (2 * b) as f64))?)?;
+                actor_loss = (actor_loss + (excess * (m.weight / (2 * (b + extra)) as f64))?)?;
             }
         }
 

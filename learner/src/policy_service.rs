@@ -185,6 +185,7 @@ impl pb::policy_server::Policy for PolicyService {
             decision_interval_s: info.decision_interval_s,
             max_drivers_per_request: MAX_DRIVERS_PER_REQUEST as u32,
             sharing: set.sharing().to_string(),
+            observation_layout: genepi_sim::OBSERVATION_LAYOUT,
         }))
     }
 }

@@ -32,7 +32,8 @@ pub use error::{Error, Result};
 pub use idm::Idm;
 pub use metrics::{AgentMetrics, EpisodeMetrics, SegmentMetrics};
 pub use observation::{
-    DriverState, FEATURES, LEADERS, Leader, OBS_DIM, Observation, Risk, ZONES, observe, reward, risk,
+    DriverState, FEATURE_SPEED_FLOOR, FEATURES, LEADERS, Leader, OBS_DIM, OBSERVATION_LAYOUT, Observation, Risk, ZONES,
+    observe, reward, risk,
 };
 pub use scenario::Scenario;
 pub use segment::{End, Outcome, Segment, StepInfo, VehicleView};

@@ -21,6 +21,13 @@ pub const TTC_WEIGHT: f32 = 4.0;
 pub const ITHW_CLIP: f32 = 5.0;
 /// Inverse times to collision are clipped to `[-ITTC_CLIP, ITTC_CLIP]` in the observation.
 pub const ITTC_CLIP: f32 = 5.0;
+/// In the observation's inverse headway and TTC (features 5–8), a follower slower than this counts as
+/// this fast, m/s, so that a standing driver still sees how close its leader is (at v = 0 both would be
+/// 0 whatever the gap: a stopped car 1 m ahead looked like an empty road). Risk and reward use the true
+/// speed. Layout 2 (ROAD.md); layout 1 had no floor.
+pub const FEATURE_SPEED_FLOOR: f32 = 1.0;
+/// Version of the observation layout: bumped whenever a feature's meaning changes (`Describe` reports it).
+pub const OBSERVATION_LAYOUT: u32 = 2;
 
 /// An observation: see [`FEATURES`] for the layout.
 pub type Observation = [f32; OBS_DIM];
@@ -32,10 +39,10 @@ pub const FEATURES: [(&str, &str); OBS_DIM] = [
     ("zone_2_speed", "mean speed in control zone 2 (speed limit when empty) / speed_limit"),
     ("zone_3_speed", "mean speed in control zone 3 (speed limit when empty) / speed_limit"),
     ("zone_4_speed", "mean speed in control zone 4 (speed limit when empty) / speed_limit"),
-    ("leader_1_ithw", "speed / max(gap_1, 0.1), clipped to [0, 5]; 0 without a leader"),
-    ("leader_1_ittc", "(speed - leader_1.speed) / max(gap_1, 0.1), clipped to [-5, 5]; 0 without a leader"),
-    ("leader_2_ithw", "leader_1.speed / max(gap_2, 0.1), clipped to [0, 5]; 0 without a second leader"),
-    ("leader_2_ittc", "(leader_1.speed - leader_2.speed) / max(gap_2, 0.1), clipped to [-5, 5]; 0 without"),
+    ("leader_1_ithw", "max(speed, 1) / max(gap_1, 0.1), clipped to [0, 5]; 0 without a leader"),
+    ("leader_1_ittc", "(max(speed, 1) - leader_1.speed) / max(gap_1, 0.1), clipped to [-5, 5]; 0 without a leader"),
+    ("leader_2_ithw", "max(leader_1.speed, 1) / max(gap_2, 0.1), clipped to [0, 5]; 0 without a second leader"),
+    ("leader_2_ittc", "(max(leader_1.speed, 1) - leader_2.speed) / max(gap_2, 0.1), clipped to [-5, 5]; 0 without"),
     ("desired_speed", "desired_speed / speed_limit"),
     ("risk_threshold", "accepted risk delta, as is"),
 ];
@@ -125,11 +132,11 @@ pub fn observe(d: &DriverState) -> Observation {
         o[1 + k] = z.unwrap_or(d.speed_limit) * inv_limit;
     }
     if let Some(l1) = d.leaders[0] {
-        let r = risk(d.speed, l1);
+        let r = risk(d.speed.max(FEATURE_SPEED_FLOOR), l1);
         o[5] = r.ithw.clamp(0.0, ITHW_CLIP);
         o[6] = r.ittc.clamp(-ITTC_CLIP, ITTC_CLIP);
         if let Some(l2) = d.leaders[1] {
-            let r = risk(l1.speed, l2);
+            let r = risk(l1.speed.max(FEATURE_SPEED_FLOOR), l2);
             o[7] = r.ithw.clamp(0.0, ITHW_CLIP);
             o[8] = r.ittc.clamp(-ITTC_CLIP, ITTC_CLIP);
         }
@@ -189,5 +196,9 @@ mod tests {
         assert_eq!((o2[5], o2[6], o2[7], o2[8]), (5.0, 5.0, 0.0, 0.0));
         let d3 = DriverState { leaders: [None, Some(Leader { gap: 1.0, speed: 0.0 })], ..d };
         assert_eq!(&observe(&d3)[5..9], &[0.0; 4]);
+        // A standing driver still sees its leader's gap (the 1 m/s floor): 1/2 and (1 − 0)/2.
+        let d4 = DriverState { speed: 0.0, leaders: [Some(Leader { gap: 2.0, speed: 0.0 }), None], ..d };
+        assert_eq!((observe(&d4)[5], observe(&d4)[6]), (0.5, 0.5));
+        assert_eq!(d4.risk().unwrap().evaluated, 0.0, "the risk uses the true speed");
     }
 }

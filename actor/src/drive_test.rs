@@ -96,9 +96,10 @@ impl DriveTestConfig {
         if self.second_leaders.iter().flatten().any(|x| !(x.is_finite() && *x >= 0.0)) {
             return bad("second_leaders", "gaps and speeds must be finite and ≥ 0");
         }
-        for (field, v) in [("min_braked_share", self.min_braked_share), ("max_violation_share", self.max_violation_share)]
-            .into_iter()
-            .chain([("min_free_road_share", self.min_free_road_share)])
+        for (field, v) in
+            [("min_braked_share", self.min_braked_share), ("max_violation_share", self.max_violation_share)]
+                .into_iter()
+                .chain([("min_free_road_share", self.min_free_road_share)])
         {
             if !(0.0..=1.0).contains(&v) {
                 return bad(field, "must be a share in [0, 1]");
@@ -498,7 +499,8 @@ pub fn run_case(
     driver: &mut dyn Driver,
     mut trace: Option<&mut CaseTrace>,
 ) -> Result<CaseReport> {
-    let mut segs = cfg.case_seeds.iter().map(|&s| Segment::new(case.config.clone(), s)).collect::<Result<Vec<_>, _>>()?;
+    let mut segs =
+        cfg.case_seeds.iter().map(|&s| Segment::new(case.config.clone(), s)).collect::<Result<Vec<_>, _>>()?;
     let offsets = vec![0u32; segs.len()];
     if let Some(t) = trace.as_deref_mut() {
         t.length_m = case.config.road.length_m;
@@ -590,8 +592,10 @@ mod tests {
             "ignores-leader".into()
         }
         fn act(&mut self, states: &[DriverState], agents: &[u32], out: &mut [f32]) -> Result<()> {
-            let blind: Vec<DriverState> =
-                states.iter().map(|s| DriverState { leaders: [None; LEADERS], zone_speeds: [None; ZONES], ..*s }).collect();
+            let blind: Vec<DriverState> = states
+                .iter()
+                .map(|s| DriverState { leaders: [None; LEADERS], zone_speeds: [None; ZONES], ..*s })
+                .collect();
             self.0.act(&blind, agents, out)
         }
     }

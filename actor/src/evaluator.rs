@@ -1,12 +1,12 @@
 //! The [`Evaluator`]: noise-free rounds on fixed evaluation seeds, the convergence criterion and the
 //! discrimination checks of ROAD.md. It writes nothing to replay.
 
+use crate::drive_test::{DriveTestConfig, DriveTestReport, drive_test};
+use crate::driver::{Driver, PolicyDriver};
 use crate::error::{Error, Result};
 use crate::layout::{segment_seed, segment_sizes};
 use genepi_policy::PolicySet;
 use genepi_sim::scenario::{HETEROGENEITY_RISK, free_road};
-use crate::drive_test::{DriveTestConfig, DriveTestReport, drive_test};
-use crate::driver::{Driver, PolicyDriver};
 use genepi_sim::{EpisodeMetrics, Scenario, Segment, SegmentConfig};
 use serde::{Deserialize, Serialize};
 

@@ -26,8 +26,8 @@ pub mod role;
 pub mod wire;
 
 pub use actor::{Actor, ActorConfig};
-pub use error::{Error, Result};
 pub use drive_test::{DriveTestConfig, DriveTestReport, drive_test};
 pub use driver::{Driver, IdmDriver, PolicyDriver};
+pub use error::{Error, Result};
 pub use evaluator::{Discrimination, EvalConfig, Evaluator, RoundResult, rollout};
 pub use nstep::{Decision, NStepWriter};

@@ -220,7 +220,8 @@ impl Learner {
                 let rows = Tensor::from_vec(rows, n, dev)?;
                 let (a_moved, _) = p.online.actor.forward(&moved)?;
                 let base = if extra > 0 {
-                    let (a_extra, _) = p.online.actor.forward(&Tensor::from_slice(&here[b * od..], (extra, od), dev)?)?;
+                    let (a_extra, _) =
+                        p.online.actor.forward(&Tensor::from_slice(&here[b * od..], (extra, od), dev)?)?;
                     Tensor::cat(&[&a.detach(), &a_extra.detach()], 0)?
                 } else {
                     a.detach()

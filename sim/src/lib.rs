@@ -26,9 +26,9 @@ pub mod scenario;
 pub mod segment;
 
 pub use config::{EpisodeConfig, MotivationConfig, RewardConfig, RoadConfig, SegmentConfig, TrafficConfig};
-pub use events::{EventsConfig, ScriptKind};
 pub use dist::Dist;
 pub use error::{Error, Result};
+pub use events::{EventsConfig, ScriptKind};
 pub use idm::Idm;
 pub use metrics::{AgentMetrics, EpisodeMetrics, SegmentMetrics};
 pub use observation::{

@@ -730,7 +730,8 @@ impl Segment {
             self.entry_min_gap = d.min_gap_m;
             self.dense = true;
         }
-        let headway = if drawn.dense_entry { &events.dense_entry.entry_headway_s } else { &self.cfg.traffic.entry_headway_s };
+        let headway =
+            if drawn.dense_entry { &events.dense_entry.entry_headway_s } else { &self.cfg.traffic.entry_headway_s };
         for k in 0..self.scripts.len() {
             let i = n + k;
             let s = self.scripts[k];

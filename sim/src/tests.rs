@@ -287,7 +287,6 @@ fn idm_drives_the_evented_road_without_collision() {
     assert_eq!(seen.len(), 4, "every scripted family happened in 400 episodes: {seen:?}");
 }
 
-
 /// A fingerprint (FNV-1a over the bits) of every position, speed, reward and observation of 2,000
 /// decisions of 12 IDM drivers with a deterministic wobble on their actions.
 fn fingerprint(c: SegmentConfig, seed: u64) -> u64 {

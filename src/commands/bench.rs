@@ -85,6 +85,9 @@ pub struct ConvergenceArgs {
     /// Keep `shared` runs going until they discriminate (else stop at convergence).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub discrimination: bool,
+    /// Keep `shared` runs going until they qualify (converged, discriminates, passes the driving test).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    pub qualification: bool,
     /// Where the runs and the tables go (default: runs/bench-convergence-<time>).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -244,6 +247,7 @@ impl Row {
         let n = self.runs.len();
         let conv: Vec<&Summary> = self.runs.iter().filter(|s| s.converged).collect();
         let disc: Vec<&Summary> = self.runs.iter().filter(|s| s.time_to_discrimination_s.is_some()).collect();
+        let qual: Vec<&Summary> = self.runs.iter().filter(|s| s.time_to_qualification_s.is_some()).collect();
         vec![
             self.agents.to_string(),
             self.sharing.to_string(),
@@ -253,11 +257,19 @@ impl Row {
             format!("{}/{n}", disc.len()),
             fmt_stat(disc.iter().filter_map(|s| s.time_to_discrimination_s).collect(), 1),
             fmt_stat(disc.iter().filter_map(|s| s.steps_to_discrimination.map(|v| v as f64)).collect(), 0),
+            format!("{}/{n}", qual.len()),
+            fmt_stat(qual.iter().filter_map(|s| s.time_to_qualification_s).collect(), 1),
+            fmt_stat(qual.iter().filter_map(|s| s.steps_to_qualification.map(|v| v as f64)).collect(), 0),
+            fmt_stat(self.runs.iter().filter_map(|s| s.last_probe_braked_share.map(|v| 100.0 * v as f64)).collect(), 1),
+            fmt_stat(
+                self.runs.iter().filter_map(|s| s.last_probe_violation_share.map(|v| 100.0 * v as f64)).collect(),
+                1,
+            ),
         ]
     }
 }
 
-const HEADER: [&str; 8] = [
+const HEADER: [&str; 13] = [
     "agents",
     "sharing",
     "converged",
@@ -266,6 +278,11 @@ const HEADER: [&str; 8] = [
     "discriminated",
     "discrimination s, median [min–max]",
     "learner steps",
+    "qualified",
+    "qualification s, median [min–max]",
+    "learner steps",
+    "last probes braked %",
+    "last monotonicity violations %",
 ];
 
 fn convergence(a: &ConvergenceArgs) -> Result<()> {
@@ -296,6 +313,7 @@ fn convergence(a: &ConvergenceArgs) -> Result<()> {
             cfg.run.max_minutes = a.cap_minutes;
             cfg.run.stop_on_convergence = true;
             cfg.run.stop_on_discrimination = a.discrimination && sharing == Sharing::Shared;
+            cfg.run.stop_on_qualification = a.qualification && sharing == Sharing::Shared;
             let dir = out.join(format!("{sharing}-{agents}a-s{seed}"));
             tracing::info!(agents, %sharing, seed, dir = %dir.display(), "benchmark run");
             let s = crate::train::train(&cfg, &dir, |_| {})?;
@@ -314,14 +332,15 @@ fn convergence(a: &ConvergenceArgs) -> Result<()> {
         }
         std::fs::write(out.join("table.md"), t.markdown())?;
         let mut csv = String::from(
-            "agents,sharing,seed,converged,time_to_convergence_s,steps_to_convergence,time_to_discrimination_s,steps_to_discrimination,wall_time_s,learner_steps\n",
+            "agents,sharing,seed,converged,time_to_convergence_s,steps_to_convergence,time_to_discrimination_s,steps_to_discrimination,time_to_qualification_s,steps_to_qualification,last_probe_braked_share,last_probe_violation_share,last_drive_collisions,wall_time_s,learner_steps\n",
         );
         for r in &rows {
             for s in &r.runs {
                 let o = |x: Option<f64>| x.map_or(String::new(), |v| format!("{v:.3}"));
                 let u = |x: Option<u64>| x.map_or(String::new(), |v| v.to_string());
+                let f = |x: Option<f32>| x.map_or(String::new(), |v| format!("{v:.4}"));
                 csv.push_str(&format!(
-                    "{},{},{},{},{},{},{},{},{:.3},{}\n",
+                    "{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3},{}\n",
                     s.agents,
                     s.sharing,
                     s.seed,
@@ -330,6 +349,11 @@ fn convergence(a: &ConvergenceArgs) -> Result<()> {
                     u(s.steps_to_convergence),
                     o(s.time_to_discrimination_s),
                     u(s.steps_to_discrimination),
+                    o(s.time_to_qualification_s),
+                    u(s.steps_to_qualification),
+                    f(s.last_probe_braked_share),
+                    f(s.last_probe_violation_share),
+                    s.last_drive_collisions.map_or(String::new(), |c| c.to_string()),
                     s.wall_time_s,
                     s.learner_steps
                 ));

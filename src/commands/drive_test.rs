@@ -53,13 +53,8 @@ pub fn run(args: &DriveTestArgs) -> Result<()> {
     road.validate()?;
     let mut traces = Vec::new();
     let want_traces = args.plot.is_some() && !args.probes_only;
-    let report = drive_test(
-        &cfg.drive_test,
-        &road,
-        driver.as_mut(),
-        !args.probes_only,
-        want_traces.then_some(&mut traces),
-    )?;
+    let report =
+        drive_test(&cfg.drive_test, &road, driver.as_mut(), !args.probes_only, want_traces.then_some(&mut traces))?;
     print!("{}", render(&report, &cfg.drive_test));
     if let Some(p) = &args.json {
         std::fs::write(p, serde_json::to_string_pretty(&report)? + "\n")

@@ -20,7 +20,8 @@ pub struct EvalArgs {
     /// A `policy.safetensors` written by `genepi train`.
     #[arg(long)]
     pub checkpoint: PathBuf,
-    /// default, heterogeneity, genericity, or idm (the policy and IDM drivers side by side).
+    /// default (with training events), paper (without), heterogeneity, genericity, or idm (the policy and
+    /// IDM drivers side by side).
     #[arg(long, default_value = "default")]
     pub scenario: Scenario,
     /// Agents (default 10; heterogeneity and genericity always have 5).

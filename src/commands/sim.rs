@@ -12,7 +12,8 @@ use std::path::PathBuf;
 /// Flags of `genepi sim`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct SimArgs {
-    /// Scenario: default, heterogeneity, genericity or idm (here every one is driven by IDM drivers).
+    /// Scenario: default (with training events), paper (without), heterogeneity, genericity or idm (here
+    /// every one is driven by IDM drivers).
     #[arg(long, default_value = "idm")]
     pub scenario: Scenario,
     /// Vehicles on the segment (default: the config's traffic.vehicles; heterogeneity always has 5).

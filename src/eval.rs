@@ -118,6 +118,8 @@ pub struct RiskReading {
     pub desired: f32,
     /// Mean ER once caught up; `None` if it never had a leader.
     pub mean_risk: Option<f32>,
+    /// Highest ER over its decisions with a leader (the approach); `None` if it never had one.
+    pub peak_risk: Option<f32>,
     /// Decisions with a leader.
     pub with_leader: usize,
 }
@@ -142,6 +144,7 @@ pub fn risk_readings(ep: &Episode, window: usize) -> Vec<RiskReading> {
                 delta: a.risk_threshold,
                 desired: a.desired_speed,
                 mean_risk: (!tail.is_empty()).then(|| tail.iter().sum::<f32>() / tail.len() as f32),
+                peak_risk: e.iter().copied().reduce(f32::max),
                 with_leader: e.len(),
             }
         })

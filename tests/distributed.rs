@@ -25,6 +25,8 @@ fn config() -> Config {
     cfg.run.seed = 3;
     cfg.road.length_m = 1000.0;
     cfg.eval.every_s = 2.0;
+    // These runs stop at convergence (or not at all); qualification has its own test.
+    cfg.run.stop_on_qualification = false;
     cfg
 }
 
@@ -184,6 +186,12 @@ async fn a_small_distributed_run_learns() {
         scores[scores.len() - 1]
     );
     assert!(dir.path().join("policy.safetensors").exists() && dir.path().join("summary.json").exists());
+    // The run folder keeps the exact version that converged, and policy.safetensors is that one.
+    let converged = std::fs::read(dir.path().join("policy-converged.safetensors")).unwrap();
+    assert_eq!(converged, std::fs::read(dir.path().join("policy.safetensors")).unwrap());
+    let kept = genepi_policy::PolicySet::from_bytes(&converged, &candle_core::Device::Cpu).unwrap();
+    assert_eq!(Some(&kept.version), summary.milestone_versions.get("converged"));
+    assert!(dir.path().join("policy-final.safetensors").exists());
     // Both shards took inserts.
     assert!(a.tables.iter().all(|t| t.info().inserted > 0) && b.tables.iter().all(|t| t.info().inserted > 0));
     a.stop().await;

@@ -150,6 +150,8 @@ async fn describe_health_and_reflection() {
     assert!((d.speed_limit - 36.11).abs() < 1e-4);
     assert_eq!((d.max_acceleration, d.training_scenario.as_str(), d.sharing.as_str()), (5.0, "default", "shared"));
     assert_eq!(d.max_drivers_per_request as usize, MAX_DRIVERS_PER_REQUEST);
+    assert_eq!(d.observation_layout, genepi_sim::OBSERVATION_LAYOUT);
+    assert!(d.observation[5].scaling.contains("max(speed, 1)"), "{}", d.observation[5].scaling);
     let channel = Channel::from_shared(addr).unwrap().connect().await.unwrap();
     let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
     let r = health

@@ -21,12 +21,15 @@ fn sim_writes_trajectories_and_a_plot() {
     let mut lines = text.lines();
     assert_eq!(
         lines.next().unwrap(),
-        "time_s,vehicle,x_m,speed_mps,acceleration_mps2,evaluated_risk,risk_threshold,desired_speed_mps"
+        "time_s,vehicle,x_m,speed_mps,acceleration_mps2,evaluated_risk,risk_threshold,desired_speed_mps,scripted"
     );
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
-    assert!(rows.iter().all(|r| r.len() == 8));
-    let vehicles: std::collections::BTreeSet<&str> = rows.iter().map(|r| r[1]).collect();
-    assert_eq!(vehicles.len(), 8, "every vehicle drove");
+    assert!(rows.iter().all(|r| r.len() == 9));
+    let agents: std::collections::BTreeSet<&str> = rows.iter().filter(|r| r[8].is_empty()).map(|r| r[1]).collect();
+    assert_eq!(agents.len(), 8, "every agent drove");
+    // Scripted vehicles of the training events are named by their family.
+    let families = ["hard_braking", "stopped_vehicle", "slow_vehicle", "stop_and_go"];
+    assert!(rows.iter().all(|r| r[8].is_empty() || families.contains(&r[8])));
     assert!(rows.iter().any(|r| !r[5].is_empty()), "followers have an evaluated risk");
     let png_bytes = std::fs::read(&png).unwrap();
     assert_eq!(&png_bytes[1..4], b"PNG");

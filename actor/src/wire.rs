@@ -97,4 +97,35 @@ mod tests {
         assert!(p.qualified.is_none() && p.probes_passed.is_none(), "no driving test ran");
         assert!(evaluation_to_proto(&r, None, None, 0, 0, 0.0).discriminated.is_none());
     }
+
+    #[test]
+    fn qualified_needs_convergence_discrimination_and_the_whole_driving_test() {
+        use crate::driver::IdmDriver;
+        let r = RoundResult { mean_score: 0.95, worst_score: 0.9, collisions: 0, passed: true, decisions: 10 };
+        let d = |passed| Discrimination {
+            follower_risk_threshold: vec![],
+            follower_mean_risk: vec![],
+            follower_mean_risk_per_seed: vec![],
+            in_band: passed,
+            ordered: passed,
+            free_road_desired: vec![],
+            free_road_speed: vec![],
+            slope: Some(1.0),
+            passed,
+        };
+        let base = genepi_sim::SegmentConfig::default();
+        let cfg = crate::drive_test::DriveTestConfig { case_seeds: vec![1], ..Default::default() };
+        let mut idm = IdmDriver { idm: genepi_sim::Idm::default(), max_acceleration: 5.0 };
+        let full = crate::drive_test::drive_test(&cfg, &base, &mut idm, true, None).unwrap();
+        let probes = crate::drive_test::drive_test(&cfg, &base, &mut idm, false, None).unwrap();
+        let p = evaluation_to_proto(&r, Some(&d(true)), Some(&full), 1, 1, 1.0);
+        assert_eq!((p.qualified, p.probes_passed, p.drive_collisions), (Some(true), Some(true), Some(0)));
+        assert_eq!(p.probe_braked_share, Some(1.0));
+        // Probes alone never qualify; nor does a policy that does not discriminate.
+        let p = evaluation_to_proto(&r, Some(&d(true)), Some(&probes), 1, 1, 1.0);
+        assert_eq!((p.qualified, p.probes_passed, p.drive_collisions), (None, Some(true), None));
+        assert_eq!(evaluation_to_proto(&r, Some(&d(false)), Some(&full), 1, 1, 1.0).qualified, Some(false));
+        let failed = RoundResult { passed: false, ..r };
+        assert_eq!(evaluation_to_proto(&failed, Some(&d(true)), Some(&full), 1, 1, 1.0).qualified, Some(false));
+    }
 }

@@ -385,3 +385,45 @@ fn learner_thread(
     }
     (versioned(&learner, version, &cfg.training).ok(), result)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn qualification_takes_precedence_over_discrimination_and_convergence() {
+        let mut c = LearnerRoleConfig {
+            learner: LearnerConfig::default(),
+            network: Default::default(),
+            sharing: Sharing::Shared,
+            agents: 1,
+            seed: 1,
+            publish_every_steps: 1,
+            prefetch: 1,
+            prioritized: false,
+            checkpoint_dir: None,
+            checkpoint_every_s: 1.0,
+            resume: false,
+            stop_on_convergence: true,
+            stop_on_discrimination: true,
+            stop_on_qualification: true,
+            max_duration: None,
+            run_dir: None,
+            config_toml: None,
+            training: TrainingInfo {
+                scenario: "default".into(),
+                speed_limit: 36.11,
+                max_acceleration: 5.0,
+                decision_interval_s: 0.5,
+            },
+            server: Default::default(),
+        };
+        assert_eq!(stop_milestone(&c), Some("qualified"));
+        c.stop_on_qualification = false;
+        assert_eq!(stop_milestone(&c), Some("discriminated"));
+        c.stop_on_discrimination = false;
+        assert_eq!(stop_milestone(&c), Some("converged"));
+        c.stop_on_convergence = false;
+        assert_eq!(stop_milestone(&c), None);
+    }
+}

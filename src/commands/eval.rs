@@ -42,6 +42,10 @@ pub struct EvalArgs {
     /// TOML config (the road; default: the training defaults).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Heterogeneity road with these accepted risks instead (5 values, front vehicle first), e.g. unseen
+    /// ordered lists such as `1.5,2.8,2.6,2.4,2.2`.
+    #[arg(long, value_delimiter = ',')]
+    pub risk_thresholds: Option<Vec<f64>>,
     /// Decisions with a leader over which "mean ER once caught up" is taken.
     #[arg(long, default_value_t = 60)]
     pub window: usize,
@@ -123,7 +127,13 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         bail!("--episodes must be at least 1");
     }
     let agents = args.agents.unwrap_or(10);
-    let cfg = args.scenario.config(&road, agents);
+    let mut cfg = args.scenario.config(&road, agents);
+    if let Some(d) = &args.risk_thresholds {
+        if !matches!(args.scenario, Scenario::Heterogeneity | Scenario::Genericity) {
+            bail!("--risk-thresholds: only for the heterogeneity and genericity scenarios");
+        }
+        cfg.motivation.risk_threshold = genepi_sim::Dist::PerAgent { values: d.clone() };
+    }
     cfg.validate()?;
     std::fs::create_dir_all(&args.out)?;
     let seeds: Vec<u64> = (args.seed..args.seed + args.episodes).collect();
@@ -151,8 +161,15 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     if matches!(args.scenario, Scenario::Heterogeneity | Scenario::Genericity) {
         let readings = risk_readings(first, args.window);
         let followers: Vec<_> = readings.iter().filter(|r| r.mean_risk.is_some()).cloned().collect();
-        let mut t =
-            Table::new(["follower", "δ", "v* m/s", "mean ER once caught up", "ER − δ", "decisions with a leader"]);
+        let mut t = Table::new([
+            "follower",
+            "δ",
+            "v* m/s",
+            "mean ER once caught up",
+            "ER − δ",
+            "peak ER − δ",
+            "decisions with a leader",
+        ]);
         for r in &followers {
             t.row([
                 r.agent.to_string(),
@@ -160,6 +177,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 format!("{:.2}", r.desired),
                 opt(r.mean_risk, 3),
                 opt(r.mean_risk.map(|m| m - r.delta), 3),
+                opt(r.peak_risk.map(|m| m - r.delta), 3),
                 r.with_leader.to_string(),
             ]);
         }

@@ -48,7 +48,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
             let mut w = std::io::BufWriter::new(f);
             writeln!(
                 w,
-                "time_s,vehicle,x_m,speed_mps,acceleration_mps2,evaluated_risk,risk_threshold,desired_speed_mps"
+                "time_s,vehicle,x_m,speed_mps,acceleration_mps2,evaluated_risk,risk_threshold,desired_speed_mps,scripted"
             )?;
             Some(w)
         }
@@ -67,8 +67,14 @@ pub fn run(args: &SimArgs) -> Result<()> {
                 let er = v.evaluated_risk.map_or(String::new(), |e| format!("{e:.4}"));
                 writeln!(
                     w,
-                    "{t:.1},{},{:.3},{:.3},{:.3},{er},{:.3},{:.3}",
-                    v.agent, v.x, v.speed, v.acceleration, v.risk_threshold, v.desired_speed
+                    "{t:.1},{},{:.3},{:.3},{:.3},{er},{:.3},{:.3},{}",
+                    v.agent,
+                    v.x,
+                    v.speed,
+                    v.acceleration,
+                    v.risk_threshold,
+                    v.desired_speed,
+                    v.scripted.map_or("", |k| k.name())
                 )?;
             }
         }

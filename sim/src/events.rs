@@ -456,7 +456,7 @@ pub(crate) struct EpisodeEvents {
 
 impl EpisodeEvents {
     /// Draws which families happen this episode and their vehicles' parameters.
-    pub fn draw(cfg: &EventsConfig, rng: &mut impl Rng) -> Self {
+    pub fn draw<R: Rng>(cfg: &EventsConfig, rng: &mut R) -> Self {
         let mut out = EpisodeEvents::default();
         if cfg.is_off() {
             return out;
@@ -474,19 +474,20 @@ impl EpisodeEvents {
             phase: 0,
             cruise: 0.0,
         };
-        let h = &cfg.hard_braking;
-        if happens(h.probability, rng) {
-            for _ in 0..h.count {
-                let cruise = draw(&h.cruise_speed, rng);
-                let q = draw(&h.queue_position, rng);
-                out.scripts.push(Script {
-                    initial_speed: cruise,
-                    queue_position: q,
-                    cruise,
-                    ..blank(ScriptKind::HardBraking)
-                });
+        // A queued family: `count` vehicles, each entering at its drawn speed (which is also its cruise
+        // speed) at a drawn place in the queue.
+        let queued = |kind, p: f64, count: u32, queue: &Dist, speed: &Dist, rng: &mut R, out: &mut Vec<Script>| {
+            if happens(p, rng) {
+                for _ in 0..count {
+                    let cruise = draw(speed, rng);
+                    let q = draw(queue, rng);
+                    out.push(Script { initial_speed: cruise, queue_position: q, cruise, ..blank(kind) });
+                }
             }
-        }
+        };
+        let h = &cfg.hard_braking;
+        let (p, n) = (h.probability, h.count);
+        queued(ScriptKind::HardBraking, p, n, &h.queue_position, &h.cruise_speed, rng, &mut out.scripts);
         let s = &cfg.stopped_vehicle;
         if happens(s.probability, rng) {
             for _ in 0..s.count {
@@ -496,31 +497,10 @@ impl EpisodeEvents {
             }
         }
         let w = &cfg.slow_vehicle;
-        if happens(w.probability, rng) {
-            for _ in 0..w.count {
-                let speed = draw(&w.speed, rng);
-                let q = draw(&w.queue_position, rng);
-                out.scripts.push(Script {
-                    initial_speed: speed,
-                    queue_position: q,
-                    cruise: speed,
-                    ..blank(ScriptKind::Slow)
-                });
-            }
-        }
+        queued(ScriptKind::Slow, w.probability, w.count, &w.queue_position, &w.speed, rng, &mut out.scripts);
         let g = &cfg.stop_and_go;
-        if happens(g.probability, rng) {
-            for _ in 0..g.count {
-                let high = draw(&g.high_speed, rng);
-                let q = draw(&g.queue_position, rng);
-                out.scripts.push(Script {
-                    initial_speed: high,
-                    queue_position: q,
-                    cruise: high,
-                    ..blank(ScriptKind::StopAndGo)
-                });
-            }
-        }
+        let (p, n) = (g.probability, g.count);
+        queued(ScriptKind::StopAndGo, p, n, &g.queue_position, &g.high_speed, rng, &mut out.scripts);
         out.dense_entry = happens(cfg.dense_entry.probability, rng);
         out
     }

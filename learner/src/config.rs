@@ -232,8 +232,8 @@ mod tests {
         assert_eq!((row(1)[5], row(1)[6]), (1.0, 0.5), "slower leader: ittc + 0.1");
         assert_eq!((row(2)[5], row(2)[6]), (5.0, -5.0), "clipped as the observation clips");
         assert!((row(3)[6] - -4.8).abs() < 1e-6);
-        let mut bad = LearnerConfig::default();
-        bad.monotonicity = Some(MonotonicityConfig { gap_factor: 0.9, ..m });
+        let bad =
+            LearnerConfig { monotonicity: Some(MonotonicityConfig { gap_factor: 0.9, ..m }), ..Default::default() };
         assert!(bad.validate().unwrap_err().to_string().contains("monotonicity.gap_factor"));
     }
 }

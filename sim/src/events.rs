@@ -391,7 +391,7 @@ impl Script {
         match self.kind {
             ScriptKind::HardBraking => {
                 let h = &cfg.hard_braking;
-                if self.phase % 2 == 0 {
+                if self.phase.is_multiple_of(2) {
                     // Brake for the drawn time, then hold what it reached.
                     let decel = draw(&h.deceleration, rng);
                     let duration = draw(&h.duration_s, rng);
@@ -417,7 +417,7 @@ impl Script {
             ScriptKind::Slow => self.phase_end_s = f32::INFINITY,
             ScriptKind::StopAndGo => {
                 let g = &cfg.stop_and_go;
-                if self.phase % 2 == 0 {
+                if self.phase.is_multiple_of(2) {
                     let low = draw(&g.low_speed, rng).min(self.cruise);
                     self.target = low;
                     self.decel = draw(&g.deceleration, rng);

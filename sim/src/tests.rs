@@ -389,6 +389,16 @@ fn every_event_family_happens_deterministically() {
     assert!(stopped.iter().any(|s| s.speed > 5.0), "then drives off");
     let x0 = stopped[0].x;
     assert!((300.0..=1800.0).contains(&x0), "at its drawn position {x0}");
+    // It appears only where the vehicle behind it can still stop at 4 m/s² after one decision.
+    for seed in 0..30 {
+        let v = views(only("stopped_vehicle"), seed);
+        let Some(frame) = v.iter().find(|d| d.iter().any(|w| w.scripted == Some(K::Stopped))) else { continue };
+        let k = frame.iter().position(|w| w.scripted == Some(K::Stopped)).unwrap();
+        if let Some(b) = frame.get(k + 1) {
+            let need = b.speed * 0.5 + b.speed * b.speed / 8.0 + 5.0;
+            assert!(frame[k].x - 5.0 - b.x >= need - 1.0, "seed {seed}: gap {} < {need}", frame[k].x - 5.0 - b.x);
+        }
+    }
     // A slow vehicle keeps to 15–25 m/s.
     let v = views(only("slow_vehicle"), 3);
     let slow = of_kind(&v, K::Slow);

@@ -198,7 +198,8 @@ pub async fn run(
                 if let Some(dir) = &cfg.run_dir
                     && !ev.milestone_policy.is_empty()
                 {
-                    for m in &ev.milestones {
+                    // Only the three milestone names make file names (a report is client input).
+                    for m in ev.milestones.iter().filter(|m| MILESTONES.contains(&m.as_str())) {
                         let path = dir.join(format!("policy-{m}.safetensors"));
                         std::fs::write(&path, &ev.milestone_policy).map_err(|e| io_err(&path, e))?;
                         tracing::info!(milestone = %m, version = ev.policy_version, path = %path.display(), "milestone policy kept");
@@ -270,6 +271,9 @@ pub async fn run(
     thread_result?;
     Ok(summary)
 }
+
+/// The milestones a run folder keeps a policy for.
+pub const MILESTONES: [&str; 3] = ["converged", "discriminated", "qualified"];
 
 /// The milestone whose first passing round ends the run, if any.
 fn stop_milestone(cfg: &LearnerRoleConfig) -> Option<&'static str> {

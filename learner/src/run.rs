@@ -101,7 +101,7 @@ impl Summary {
             self.time_to_qualification_s = Some(ev.wall_time_s);
             self.steps_to_qualification = Some(ev.learner_step);
         }
-        for m in &ev.milestones {
+        for m in ev.milestones.iter().filter(|m| crate::role::MILESTONES.contains(&m.as_str())) {
             self.milestone_versions.entry(m.clone()).or_insert(ev.policy_version);
         }
     }
@@ -292,6 +292,8 @@ mod tests {
             ..round(20.0, 3600, true, Some(true))
         };
         s.record(&q);
+        s.record(&EvaluationReport { milestones: vec!["../../etc/x".into()], ..round(21.0, 3700, true, Some(true)) });
+        assert_eq!(s.milestone_versions.len(), 1, "only the known milestone names count");
         assert_eq!((s.time_to_qualification_s, s.steps_to_qualification), (Some(20.0), Some(3600)));
         assert_eq!(s.milestone_versions.get("qualified"), Some(&77));
         assert!(s.reached("qualified"));

@@ -127,11 +127,6 @@ impl RewardConfig {
     pub fn collision(&self, closing_speed: f32) -> f32 {
         -(self.collision_penalty + self.collision_penalty_per_mps * closing_speed.max(0.0))
     }
-
-    /// The most negative collision reward on a road whose speeds stay below `max_speed`.
-    pub fn worst_collision(&self, max_speed: f32) -> f32 {
-        self.collision(max_speed)
-    }
 }
 
 /// The intrinsic motivations, drawn once per agent per episode.

@@ -37,19 +37,19 @@ impl Idm {
     pub fn acceleration(&self, d: &DriverState) -> f32 {
         let v = d.speed;
         let free = 1.0 - (v / d.desired_speed).powf(self.exponent);
-        let interaction = match d.leaders[0] {
-            Some(l) => {
-                let dv = v - l.speed;
-                let s_star = self.min_gap_m
-                    + (v * self.time_headway_s
-                        + v * dv / (2.0 * (self.max_acceleration * self.comfortable_deceleration).sqrt()))
-                    .max(0.0);
-                let s = l.gap.max(0.01);
-                (s_star / s).powi(2)
-            }
-            None => 0.0,
-        };
+        let interaction = d.leaders[0].map_or(0.0, |l| self.interaction(v, l));
         self.max_acceleration * (free - interaction)
+    }
+
+    /// The interaction term `(s*/s)²` of a driver at `speed` behind `leader`, with
+    /// `s* = s0 + max(0, v·T + v·Δv / (2·√(a·b)))`.
+    pub fn interaction(&self, speed: f32, leader: crate::observation::Leader) -> f32 {
+        let dv = speed - leader.speed;
+        let s_star = self.min_gap_m
+            + (speed * self.time_headway_s
+                + speed * dv / (2.0 * (self.max_acceleration * self.comfortable_deceleration).sqrt()))
+            .max(0.0);
+        (s_star / leader.gap.max(0.01)).powi(2)
     }
 
     /// The action `u ∈ [−1, 1]` that commands the IDM acceleration on a road whose action +1 means

@@ -309,12 +309,7 @@ impl Segment {
         let v = self.v[i];
         let mut a = s.tracking(v, self.cfg.road.decision_interval_s);
         if let Some(l) = self.state[i].leaders[0] {
-            let m = &self.idm;
-            let s_star = m.min_gap_m
-                + (v * m.time_headway_s
-                    + v * (v - l.speed) / (2.0 * (m.max_acceleration * m.comfortable_deceleration).sqrt()))
-                .max(0.0);
-            a -= m.max_acceleration * (s_star / l.gap.max(0.01)).powi(2);
+            a -= self.idm.max_acceleration * self.idm.interaction(v, l);
         }
         let max_a = self.cfg.road.max_acceleration;
         a.clamp(-max_a, max_a)

@@ -53,6 +53,9 @@ pub struct RunConfig {
     pub shards: usize,
     /// Actors (agents split evenly).
     pub actors: usize,
+    /// Memory the run may plan for, MiB: replay full, the policies with their optimiser state, and the
+    /// agents' simulation and N-step buffers must fit, or the run refuses to start (`--memory-budget-mib`).
+    pub memory_budget_mib: u64,
 }
 
 impl Default for RunConfig {
@@ -69,6 +72,7 @@ impl Default for RunConfig {
             insert_batch: 16,
             shards: 1,
             actors: 1,
+            memory_budget_mib: genepi_replay::server::DEFAULT_MEMORY_BUDGET_MIB,
         }
     }
 }
@@ -224,7 +228,37 @@ impl Config {
         self.eval.validate()?;
         self.drive_test.validate()?;
         self.replay.table(r.sharing.table_name(0), &self.network).validate()?;
+        let needed = self.memory_bytes();
+        let budget = r.memory_budget_mib.saturating_mul(1 << 20);
+        if needed > budget {
+            bail!(
+                "invalid config: run.agents: {} agents with replay capacity {} need about {} MiB ({needed} bytes), above \
+                 the memory budget of {} MiB (--memory-budget-mib / run.memory_budget_mib): use fewer agents or a \
+                 smaller replay.capacity, or raise the budget",
+                r.agents,
+                self.replay.capacity,
+                needed.div_ceil(1 << 20),
+                r.memory_budget_mib
+            );
+        }
         Ok(())
+    }
+
+    /// Bytes a run plans for: every replay table full, every policy's networks with their targets and
+    /// Adam moments, and per agent its vehicle, observation and N-step buffer.
+    pub fn memory_bytes(&self) -> u64 {
+        let r = &self.run;
+        let tables = match r.sharing {
+            Sharing::Shared => 1,
+            Sharing::Individual => r.agents as u64,
+        };
+        let table = self.replay.table(r.sharing.table_name(0), &self.network).memory_bytes();
+        let params = (self.network.actor_parameters() + self.network.critic_parameters()) as u64;
+        // Online, target, two Adam moments, one gradient; f32.
+        let policy = params * 5 * 4;
+        let obs = self.network.observation_dim as u64;
+        let per_agent = 512 + 4 * (obs + 4) * (self.actor.n_step as u64 + 2);
+        (tables * (table + policy)).saturating_add(r.agents as u64 * per_agent)
     }
 }
 

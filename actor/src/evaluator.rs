@@ -10,6 +10,9 @@ use genepi_sim::scenario::{HETEROGENEITY_RISK, free_road};
 use genepi_sim::{EpisodeMetrics, Scenario, Segment, SegmentConfig};
 use serde::{Deserialize, Serialize};
 
+/// Shortest pause between evaluation rounds, s.
+pub const MIN_EVERY_S: f64 = 0.5;
+
 /// Evaluation settings (ROAD.md, "What converged means").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -76,8 +79,9 @@ impl EvalConfig {
         if self.seeds.is_empty() {
             return bad("seeds", "needs at least one evaluation seed");
         }
-        if !(self.every_s.is_finite() && self.every_s >= 0.0) {
-            return bad("every_s", "must be ≥ 0");
+        // Back-to-back rounds would take the evaluator's core from the actors and flood the learner.
+        if !(self.every_s.is_finite() && self.every_s >= MIN_EVERY_S) {
+            return bad("every_s", &format!("{} must be at least {MIN_EVERY_S} s", self.every_s));
         }
         if self.free_road_factors.len() < 2 {
             return bad("free_road_factors", "needs at least two desired speeds to fit a slope");

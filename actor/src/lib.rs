@@ -22,6 +22,7 @@ pub mod error;
 pub mod evaluator;
 pub mod layout;
 pub mod nstep;
+pub mod outbox;
 pub mod role;
 pub mod wire;
 

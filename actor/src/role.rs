@@ -13,12 +13,14 @@ use genepi_proto::access::{AuthChannel, Peer};
 use genepi_proto::grpc::MAX_MESSAGE_BYTES;
 use genepi_proto::pb;
 use genepi_proto::pb::learner_client::LearnerClient;
-use genepi_replay::{Error as ReplayError, ShardedClient};
+use crate::outbox::{Outbox, SenderStats, send_loop};
+use genepi_replay::ShardedClient;
+use genepi_replay::client::Backoff;
 use genepi_sim::SegmentConfig;
 use std::collections::VecDeque;
 use std::future::Future;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Condvar, Mutex, PoisonError};
+use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
 /// The newest policy set received; readers never see a backlog, only the latest.
@@ -58,21 +60,6 @@ fn learner_client(peer: &Peer) -> LearnerClient<AuthChannel> {
         .max_encoding_message_size(MAX_MESSAGE_BYTES)
 }
 
-/// Exponential backoff between 100 ms and 5 s.
-#[derive(Debug, Clone, Copy)]
-struct Backoff(u32);
-
-impl Backoff {
-    fn next(&mut self) -> Duration {
-        self.0 = (self.0 + 1).min(6);
-        Duration::from_millis(100 << (self.0 - 1)).min(Duration::from_secs(5))
-    }
-
-    fn reset(&mut self) {
-        self.0 = 0;
-    }
-}
-
 /// A refusal of the client's credentials: retrying cannot help.
 fn refused(s: &tonic::Status) -> bool {
     matches!(s.code(), tonic::Code::Unauthenticated | tonic::Code::PermissionDenied)
@@ -85,7 +72,7 @@ pub async fn first_parameters(
     subscriber: &str,
     stop: &mut tokio::sync::watch::Receiver<bool>,
 ) -> Result<Option<PolicySet>> {
-    let mut backoff = Backoff(0);
+    let mut backoff = Backoff::default();
     loop {
         let mut c = learner_client(&channel);
         let req = pb::ParametersRequest { subscriber: subscriber.into(), min_version: 0 };
@@ -130,7 +117,7 @@ pub async fn follow_parameters(
     slot: Arc<ParameterSlot>,
     mut stop: tokio::sync::watch::Receiver<bool>,
 ) {
-    let mut backoff = Backoff(0);
+    let mut backoff = Backoff::default();
     while !*stop.borrow() {
         let mut c = learner_client(&channel);
         let req = pb::ParametersRequest { subscriber: subscriber.clone(), min_version: slot.version() + 1 };
@@ -279,50 +266,6 @@ pub struct EvaluatorStats {
     pub reports_failed: AtomicU64,
 }
 
-#[derive(Debug, Default)]
-struct OutState {
-    /// (sequence number, table index, batch), oldest first.
-    queue: VecDeque<(u64, usize, genepi_proto::Transitions)>,
-    next_seq: u64,
-    replay_ok: bool,
-}
-
-/// Transitions one `Insert` call carries at most when queued batches of one table are merged.
-const MAX_TRANSITIONS_PER_CALL: usize = 1024;
-
-impl OutState {
-    /// The oldest queued batches of one table merged into one (up to [`MAX_TRANSITIONS_PER_CALL`]
-    /// transitions), with their sequence numbers: one call instead of one per batch when replay lags.
-    fn next_call(&self) -> Option<(usize, Vec<u64>, genepi_proto::Transitions)> {
-        let (_, k, first) = self.queue.front()?;
-        let mut merged = first.clone();
-        let mut seqs = Vec::new();
-        for (seq, kk, b) in &self.queue {
-            if kk != k || (!seqs.is_empty() && merged.len() + b.len() > MAX_TRANSITIONS_PER_CALL) {
-                break;
-            }
-            if !seqs.is_empty() && merged.append(b).is_err() {
-                break;
-            }
-            seqs.push(*seq);
-        }
-        Some((*k, seqs, merged))
-    }
-
-    /// Removes the batches with these sequence numbers (those the acting side has not dropped meanwhile).
-    fn remove(&mut self, seqs: &[u64]) {
-        self.queue.retain(|(s, _, _)| !seqs.contains(s));
-    }
-}
-
-/// Batches between the acting thread and the sender task.
-#[derive(Debug)]
-struct Outbox {
-    state: Mutex<OutState>,
-    space: Condvar,
-    ready: tokio::sync::Notify,
-}
-
 /// Runs an actor until `shutdown`: returns its counters.
 pub async fn run_actor(
     cfg: ActorRoleConfig,
@@ -342,58 +285,22 @@ pub async fn run_actor(
     let sharing = first.sharing();
     let slot = Arc::new(ParameterSlot::new(first.clone()));
     let follower = tokio::spawn(follow_parameters(learner.clone(), cfg.id.clone(), slot.clone(), stop_rx.clone()));
-    let outbox = Arc::new(Outbox {
-        state: Mutex::new(OutState { queue: VecDeque::new(), next_seq: 0, replay_ok: true }),
-        space: Condvar::new(),
-        ready: tokio::sync::Notify::new(),
-    });
+    let outbox = Arc::new(Outbox::new());
     let reports: Arc<Mutex<VecDeque<pb::EpisodeReport>>> = Arc::new(Mutex::new(VecDeque::new()));
     let stopped = Arc::new(AtomicBool::new(false));
 
-    // Sender: oldest batch first, kept until a shard takes it.
+    // Sender: oldest batch first, each transition stored once (see `outbox`). The writer id is new
+    // with every start, so that a restarted actor's sequence numbers are never mistaken for resends.
     let sender = {
-        let (outbox, stats, replay, mut stop) = (outbox.clone(), stats.clone(), replay.clone(), stop_rx.clone());
+        let (outbox, stats, replay, stop) = (outbox.clone(), stats.clone(), replay.clone(), stop_rx.clone());
+        let writer = format!("{}#{:x}", cfg.id, unix_ms() ^ (u64::from(std::process::id()) << 40));
         tokio::spawn(async move {
-            let mut backoff = Backoff(0);
-            loop {
-                let next = outbox.state.lock().unwrap_or_else(PoisonError::into_inner).next_call();
-                let Some((k, seqs, batch)) = next else {
-                    tokio::select! {
-                        _ = outbox.ready.notified() => continue,
-                        _ = tokio::time::sleep(Duration::from_millis(50)) => continue,
-                        _ = stop.wait_for(|s| *s) => return,
-                    }
-                };
-                match replay.insert(&sharing.table_name(k), &batch).await {
-                    Ok(_) => {
-                        backoff.reset();
-                        stats.transitions_sent.fetch_add(batch.len() as u64, Ordering::Relaxed);
-                        let mut st = outbox.state.lock().unwrap_or_else(PoisonError::into_inner);
-                        st.remove(&seqs);
-                        stats.pending_batches.store(st.queue.len() as u64, Ordering::Relaxed);
-                        st.replay_ok = true;
-                        outbox.space.notify_all();
-                    }
-                    Err(ReplayError::Unavailable(msg)) => {
-                        outbox.state.lock().unwrap_or_else(PoisonError::into_inner).replay_ok = false;
-                        outbox.space.notify_all();
-                        let wait = backoff.next();
-                        tracing::debug!(error = %msg, ?wait, "replay unreachable; holding batches");
-                        tokio::select! {
-                            _ = tokio::time::sleep(wait) => {}
-                            _ = stop.wait_for(|s| *s) => return,
-                        }
-                    }
-                    Err(e) => {
-                        tracing::error!(error = %e, transitions = batch.len(), "replay refused a batch; dropping it");
-                        stats.transitions_dropped.fetch_add(batch.len() as u64, Ordering::Relaxed);
-                        let mut st = outbox.state.lock().unwrap_or_else(PoisonError::into_inner);
-                        st.remove(&seqs);
-                        stats.pending_batches.store(st.queue.len() as u64, Ordering::Relaxed);
-                        outbox.space.notify_all();
-                    }
-                }
-            }
+            let counters = SenderStats {
+                sent: &stats.transitions_sent,
+                dropped: &stats.transitions_dropped,
+                pending: &stats.pending_batches,
+            };
+            send_loop(&outbox, &replay, &writer, |k| sharing.table_name(k), counters, stop).await;
         })
     };
 
@@ -473,8 +380,7 @@ pub async fn run_actor(
     let _ = tokio::time::timeout(Duration::from_secs(5), reporter).await;
     sender.abort();
     follower.abort();
-    let dropped_now: u64 =
-        outbox.state.lock().unwrap_or_else(PoisonError::into_inner).queue.iter().map(|(_, _, b)| b.len() as u64).sum();
+    let dropped_now = outbox.lock().transitions();
     stats.transitions_dropped.fetch_add(dropped_now, Ordering::Relaxed);
     tracing::info!(
         actor = %cfg.id,
@@ -529,7 +435,7 @@ fn acting_loop(
                 continue;
             }
             let batch = actor.take_pending(k);
-            let mut st = outbox.state.lock().unwrap_or_else(PoisonError::into_inner);
+            let mut st = outbox.lock();
             // Back-pressure while replay takes batches (its rate limiter sets the pace) ...
             while st.queue.len() >= cfg.max_buffered_batches && st.replay_ok && !stopped.load(Ordering::Acquire) {
                 st =
@@ -537,13 +443,11 @@ fn acting_loop(
             }
             // ... and a bounded buffer, oldest dropped, while it is unreachable.
             while st.queue.len() >= cfg.max_buffered_batches {
-                if let Some((_, _, old)) = st.queue.pop_front() {
-                    stats.transitions_dropped.fetch_add(old.len() as u64, Ordering::Relaxed);
+                if let Some(n) = st.drop_oldest() {
+                    stats.transitions_dropped.fetch_add(n as u64, Ordering::Relaxed);
                 }
             }
-            let seq = st.next_seq;
-            st.next_seq += 1;
-            st.queue.push_back((seq, k, batch));
+            st.push(k, batch);
             stats.pending_batches.store(st.queue.len() as u64, Ordering::Relaxed);
             drop(st);
             outbox.ready.notify_one();
@@ -706,25 +610,4 @@ mod tests {
         t
     }
 
-    #[test]
-    fn queued_batches_of_one_table_go_in_one_call_and_only_sent_ones_leave() {
-        let mut st = OutState::default();
-        for (k, n) in [(0, 600), (0, 400), (0, 100), (1, 10), (0, 5)] {
-            let seq = st.next_seq;
-            st.next_seq += 1;
-            st.queue.push_back((seq, k, batch(n, seq as u32 * 1000)));
-        }
-        // 600 + 400 fit in one call of at most 1,024; the third batch would not.
-        let (k, seqs, merged) = st.next_call().unwrap();
-        assert_eq!((k, seqs.as_slice(), merged.len()), (0, &[0, 1][..], 1000));
-        assert_eq!(merged.agent_id[600], 1000, "order kept");
-        // The acting side dropped the oldest batch meanwhile: removing the sent ones leaves the rest.
-        st.queue.pop_front();
-        st.remove(&seqs);
-        let left: Vec<u64> = st.queue.iter().map(|(s, _, _)| *s).collect();
-        assert_eq!(left, [2, 3, 4]);
-        // A batch of another table ends the merge.
-        let (k, seqs, merged) = st.next_call().unwrap();
-        assert_eq!((k, seqs.as_slice(), merged.len()), (0, &[2][..], 100));
-    }
 }

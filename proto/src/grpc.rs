@@ -6,6 +6,20 @@ use crate::FILE_DESCRIPTOR_SET;
 /// parameter snapshots of per-agent policy sets and for large transition batches).
 pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
 
+/// A status for a failure to read a request stream: tonic reports an oversized message as OUT_OF_RANGE
+/// ("... message length too large ..."); genepi answers every oversized message with
+/// RESOURCE_EXHAUSTED, naming the limit.
+pub fn read_error(status: tonic::Status) -> tonic::Status {
+    if status.code() == tonic::Code::OutOfRange && status.message().contains("too large") {
+        tonic::Status::resource_exhausted(format!(
+            "{} (the limit is {MAX_MESSAGE_BYTES} bytes per message)",
+            status.message()
+        ))
+    } else {
+        status
+    }
+}
+
 /// The v1 reflection service over every `genepi.v1` file (and the health service).
 pub fn reflection() -> Result<
     tonic_reflection::server::v1::ServerReflectionServer<impl tonic_reflection::server::v1::ServerReflection>,

@@ -146,6 +146,19 @@ impl Transitions {
         Ok(())
     }
 
+    /// Drops the first `n` transitions (all of them when `n` ≥ the length).
+    pub fn drop_front(&mut self, n: usize) {
+        let n = n.min(self.len());
+        let (o, a) = (self.observation_dim, self.action_dim);
+        self.observation.drain(..n * o);
+        self.action.drain(..n * a);
+        self.reward.drain(..n);
+        self.discount.drain(..n);
+        self.next_observation.drain(..n * o);
+        self.agent_id.drain(..n);
+        self.policy_version.drain(..n);
+    }
+
     /// Transition `i`, borrowed.
     pub fn get(&self, i: usize) -> Option<TransitionRef<'_>> {
         if i >= self.len() {
@@ -208,6 +221,9 @@ impl Transitions {
             key: Vec::new(),
             probability: Vec::new(),
             weight: Vec::new(),
+            writer: String::new(),
+            sequence: 0,
+            offset: 0,
         }
     }
 }
@@ -230,6 +246,9 @@ impl From<Transitions> for pb::TransitionBatch {
             key: Vec::new(),
             probability: Vec::new(),
             weight: Vec::new(),
+            writer: String::new(),
+            sequence: 0,
+            offset: 0,
         }
     }
 }

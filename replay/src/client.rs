@@ -3,6 +3,7 @@
 //! carry on.
 
 use crate::error::{Error, Result};
+use crate::service::{ACCEPTED_BATCHES, PARTIAL_ROWS};
 use crate::table::SampledBatch;
 use genepi_proto::access::{AuthChannel, ClientOptions, Peer};
 use genepi_proto::grpc::MAX_MESSAGE_BYTES;
@@ -36,6 +37,23 @@ impl Default for ClientConfig {
     }
 }
 
+/// Exponential backoff between retries: 100 ms, doubling per failure, at most 5 s.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Backoff(u32);
+
+impl Backoff {
+    /// The wait before the next retry (and counts the failure).
+    pub fn next(&mut self) -> Duration {
+        self.0 = (self.0 + 1).min(7);
+        Duration::from_millis(100 << (self.0 - 1)).min(Duration::from_secs(5))
+    }
+
+    /// After a success: the next failure waits the shortest time again.
+    pub fn reset(&mut self) {
+        self.0 = 0;
+    }
+}
+
 #[derive(Debug, Default)]
 struct Health {
     failures: u32,
@@ -50,10 +68,94 @@ pub struct Shard {
     health: Mutex<Health>,
 }
 
-/// Whether a failure says the shard is unreachable (rather than that the request was bad).
+/// One batch of a writer's stream, to send or resend: rows from `offset` of its batch `sequence`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outgoing {
+    /// The batch's number in the writer's sequence.
+    pub sequence: u64,
+    /// Index of `batch`'s first row in the batch as first sent.
+    pub offset: u32,
+    /// The rows still to store.
+    pub batch: Transitions,
+}
+
+/// What [`ShardedClient::send`] did, from the writer's view.
+#[derive(Debug)]
+pub enum Sent {
+    /// `shard` stored every batch.
+    Stored {
+        /// The shard.
+        shard: usize,
+    },
+    /// `shard` answered: it stored the first `batches` batches whole and the first `rows` rows of the
+    /// next, nothing after. With `retry` (its rate limiter ran out of time, or it is closing) the rest
+    /// may go to any shard; without, the next batch was refused and resending it is pointless.
+    Partial {
+        /// The shard.
+        shard: usize,
+        /// Batches stored whole.
+        batches: usize,
+        /// Rows of the next batch stored.
+        rows: usize,
+        /// Whether the rest may be sent again.
+        retry: bool,
+        /// Why it stopped.
+        error: Error,
+    },
+    /// The call to `shard` broke without an answer: the shard may hold any part of it. Resend to the
+    /// same shard only (it skips what it holds); elsewhere, rows could be stored twice.
+    Unknown {
+        /// The shard.
+        shard: usize,
+        /// What broke.
+        error: Error,
+    },
+    /// No shard was reached (every one in backoff or refusing connections): nothing was stored.
+    NotSent {
+        /// Why.
+        error: Error,
+    },
+}
+
+/// Whether a failure says the shard is unreachable (rather than that the request was bad). Replay's
+/// own refusals carry [`ACCEPTED_BATCHES`] metadata and are read by [`accepted`] first.
 fn is_transport(s: &tonic::Status) -> bool {
-    matches!(s.code(), tonic::Code::Unavailable | tonic::Code::Unknown | tonic::Code::Cancelled | tonic::Code::Internal)
-        || (s.code() == tonic::Code::DeadlineExceeded && !s.message().contains("rate limiter"))
+    matches!(
+        s.code(),
+        tonic::Code::Unavailable
+            | tonic::Code::Unknown
+            | tonic::Code::Cancelled
+            | tonic::Code::Internal
+            | tonic::Code::DeadlineExceeded
+    )
+}
+
+/// What a shard's refusal says it stored: whole batches and rows of the next.
+fn accepted(s: &tonic::Status) -> Option<(usize, usize)> {
+    let read = |key| s.metadata().get(key)?.to_str().ok()?.parse::<usize>().ok();
+    Some((read(ACCEPTED_BATCHES)?, read(PARTIAL_ROWS).unwrap_or(0)))
+}
+
+/// Whether the call failed before it could reach the server: the connection was refused or could not
+/// be made, so nothing was sent.
+fn never_sent(s: &tonic::Status) -> bool {
+    let mut cur: Option<&(dyn std::error::Error + 'static)> = std::error::Error::source(s);
+    while let Some(e) = cur {
+        if let Some(io) = e.downcast_ref::<std::io::Error>()
+            && matches!(
+                io.kind(),
+                std::io::ErrorKind::ConnectionRefused
+                    | std::io::ErrorKind::NotFound
+                    | std::io::ErrorKind::AddrNotAvailable
+                    | std::io::ErrorKind::HostUnreachable
+                    | std::io::ErrorKind::NetworkUnreachable
+            )
+        {
+            return true;
+        }
+        cur = e.source();
+    }
+    false
 }
 
 impl Shard {
@@ -141,38 +243,82 @@ impl ShardedClient {
     }
 
     /// Inserts `batch` into `table` on one shard, round-robin, skipping shards in backoff and moving
-    /// on when one fails. Returns the shard that stored it. Bad input is returned at once (no other
-    /// shard would take it); `Unavailable` means no shard could be reached.
+    /// on when one cannot be reached. Returns the shard that stored it. Bad input is returned at once
+    /// (no other shard would take it); `Unavailable` means no shard stored it whole. Without a writer id
+    /// a resend may store rows twice: writers that resend use [`ShardedClient::send`].
     pub async fn insert(&self, table: &str, batch: &Transitions) -> Result<usize> {
+        let out = [Outgoing { sequence: 0, offset: 0, batch: batch.clone() }];
+        match self.send(table, "", &out, None).await {
+            Sent::Stored { shard } => Ok(shard),
+            Sent::Partial { error, .. } | Sent::Unknown { error, .. } | Sent::NotSent { error } => Err(error),
+        }
+    }
+
+    /// Sends a writer's batches (in order, one message each) to one shard: `pin`, or round-robin over
+    /// the shards not in backoff, moving on while a shard cannot be reached at all. Each message names
+    /// `writer`, its sequence number and offset, so a shard stores each row once however often it is
+    /// resent there. What the outcome says of the rows decides where the rest may go: see [`Sent`].
+    pub async fn send(&self, table: &str, writer: &str, batches: &[Outgoing], pin: Option<usize>) -> Sent {
         let n = self.shards.len();
-        let start = self.next.fetch_add(1, Ordering::Relaxed);
-        let msg = batch.to_proto(table);
+        let msgs: Vec<pb::TransitionBatch> = batches
+            .iter()
+            .map(|b| {
+                let mut m = b.batch.to_proto(table);
+                if !writer.is_empty() {
+                    (m.writer, m.sequence, m.offset) = (writer.to_owned(), b.sequence, b.offset);
+                }
+                m
+            })
+            .collect();
+        let order: Vec<usize> = match pin {
+            Some(i) => vec![i],
+            None => {
+                let start = self.next.fetch_add(1, Ordering::Relaxed);
+                (0..n).map(|k| (start + k) % n).collect()
+            }
+        };
         let mut last = None;
-        for k in 0..n {
-            let i = (start + k) % n;
-            let shard = &self.shards[i];
+        for i in order {
+            let Some(shard) = self.shards.get(i) else {
+                return Sent::NotSent { error: Error::invalid("shard", format!("no shard {i}")) };
+            };
             if !shard.available() {
                 continue;
             }
             let mut client = shard.client.clone();
-            let mut req = tonic::Request::new(tokio_stream::once(msg.clone()));
+            let mut req = tonic::Request::new(tokio_stream::iter(msgs.clone()));
             req.set_timeout(self.cfg.rpc_timeout);
-            match client.insert(req).await {
+            let status = match client.insert(req).await {
                 Ok(_) => {
                     shard.succeeded();
-                    return Ok(i);
+                    return Sent::Stored { shard: i };
                 }
-                Err(s) if is_transport(&s) => {
-                    shard.failed(&self.cfg, "insert", &s);
-                    last = Some(s);
+                Err(s) => s,
+            };
+            if let Some((batches, rows)) = accepted(&status) {
+                // The shard answered: exactly these rows are stored. A rate limiter's timeout or a
+                // closing shard is no fault of the shard's transport.
+                let retry = matches!(status.code(), tonic::Code::DeadlineExceeded | tonic::Code::Unavailable);
+                if status.code() == tonic::Code::Unavailable {
+                    shard.failed(&self.cfg, "insert", &status);
                 }
-                Err(s) => return Err(status_to_error(s)),
+                return Sent::Partial { shard: i, batches, rows, retry, error: status_to_error(status) };
             }
+            if !is_transport(&status) {
+                return Sent::Partial { shard: i, batches: 0, rows: 0, retry: false, error: status_to_error(status) };
+            }
+            shard.failed(&self.cfg, "insert", &status);
+            if !never_sent(&status) {
+                return Sent::Unknown { shard: i, error: Error::Unavailable(status.message().into()) };
+            }
+            last = Some(status);
         }
-        Err(Error::Unavailable(match last {
-            Some(s) => format!("every shard failed, last: {}", s.message()),
-            None => "every shard is in backoff".into(),
-        }))
+        Sent::NotSent {
+            error: Error::Unavailable(match last {
+                Some(s) => format!("no shard could be reached, last: {}", s.message()),
+                None => "every shard is in backoff".into(),
+            }),
+        }
     }
 
     /// Sets priorities on the shard that sampled the keys.

@@ -125,12 +125,46 @@ impl Default for TableConfig {
     }
 }
 
+/// Longest table name, bytes.
+pub const MAX_TABLE_NAME: usize = 64;
+
+/// A table name names a checkpoint file, so it must be a plain file name: ASCII letters, digits,
+/// `-`, `_` and `.`, not starting with `.`, at most [`MAX_TABLE_NAME`] bytes.
+pub fn check_table_name(name: &str) -> Result<()> {
+    if name.is_empty() {
+        return Err(Error::config("name", "must not be empty"));
+    }
+    if name.len() > MAX_TABLE_NAME {
+        return Err(Error::config("name", format!("{:?} is {} bytes, at most {MAX_TABLE_NAME}", name, name.len())));
+    }
+    if name.starts_with('.') || !name.bytes().all(|b| b.is_ascii_alphanumeric() || b"-_.".contains(&b)) {
+        return Err(Error::config(
+            "name",
+            format!("{name:?} may hold only ASCII letters, digits, '-', '_' and '.', and not start with '.'"),
+        ));
+    }
+    Ok(())
+}
+
 impl TableConfig {
+    /// Bytes the table takes once full: its columns, keys, counters, priorities, FIFO, sampler
+    /// indices and (prioritized) sum tree.
+    pub fn memory_bytes(&self) -> u64 {
+        let floats = 2 * self.observation_dim + self.action_dim + 2;
+        // agent u32, version u64, key u64, times u32, priority f64, live bool, free u32, fifo 16,
+        // members u32, member_pos u32.
+        let per_item = 4 * floats as u64 + 4 + 8 + 8 + 4 + 8 + 1 + 4 + 16 + 4 + 4;
+        let tree = match self.sampler {
+            // Up to twice the next power of two of f64 nodes.
+            SamplerConfig::Prioritized { .. } => 32,
+            SamplerConfig::Uniform => 0,
+        };
+        self.capacity as u64 * (per_item + tree)
+    }
+
     /// Refuses settings that cannot work, including limiters that can only deadlock.
     pub fn validate(&self) -> Result<()> {
-        if self.name.is_empty() {
-            return Err(Error::config("name", "must not be empty"));
-        }
+        check_table_name(&self.name)?;
         if self.capacity == 0 {
             return Err(Error::config("capacity", "must be at least 1"));
         }

@@ -26,13 +26,15 @@ pub mod server;
 pub mod service;
 pub mod sum_tree;
 pub mod table;
+pub mod writers;
 
-pub use client::{ClientConfig, ShardedClient, ShardedSampler};
+pub use client::{ClientConfig, Outgoing, Sent, ShardedClient, ShardedSampler};
 pub use config::{RateLimiterConfig, SamplerConfig, TableConfig};
 pub use error::{Error, Result};
 pub use limiter::RateLimiter;
 pub use server::{ReplayServerConfig, TableSet, TableSpec, serve};
-pub use table::{SampledBatch, Table, TableInfo};
+pub use table::{InsertError, Inserted, SampledBatch, Table, TableInfo};
+pub use writers::Mark;
 
 #[cfg(test)]
 mod tests;

@@ -4,7 +4,7 @@
 use crate::checkpoint;
 use crate::config::{RateLimiterConfig, SamplerConfig, TableConfig};
 use crate::error::{Error, Result};
-use crate::service::ReplayService;
+use crate::service::{ReplayService, StreamLimits};
 use crate::table::Table;
 use genepi_proto::access::ServerOptions;
 use genepi_proto::grpc::{Incoming, MAX_MESSAGE_BYTES, health_reporter, reflection, serve_router};
@@ -93,7 +93,17 @@ pub struct ReplayServerConfig {
     pub max_message_bytes: usize,
     /// Seed of the samplers.
     pub seed: u64,
+    /// Sample streams served at once; more get RESOURCE_EXHAUSTED.
+    pub max_sample_streams: usize,
+    /// Bytes one sample stream may buffer ahead of its caller (prefetch × batch).
+    pub max_stream_bytes: usize,
+    /// Memory the shard may plan for, MiB: every table full plus every sample stream's buffer must fit,
+    /// or the shard refuses to start.
+    pub memory_budget_mib: u64,
 }
+
+/// Default memory budget of a replay shard, MiB.
+pub const DEFAULT_MEMORY_BUDGET_MIB: u64 = 4096;
 
 impl Default for ReplayServerConfig {
     fn default() -> Self {
@@ -104,6 +114,9 @@ impl Default for ReplayServerConfig {
             insert_timeout_ms: 30_000,
             max_message_bytes: MAX_MESSAGE_BYTES,
             seed: 1,
+            max_sample_streams: StreamLimits::default().sample_streams,
+            max_stream_bytes: StreamLimits::default().stream_bytes,
+            memory_budget_mib: DEFAULT_MEMORY_BUDGET_MIB,
         }
     }
 }
@@ -140,7 +153,37 @@ impl ReplayServerConfig {
         if self.max_message_bytes < 1024 {
             return Err(Error::config("max_message_bytes", "must be at least 1024"));
         }
+        if self.max_sample_streams == 0 {
+            return Err(Error::config("max_sample_streams", "must be at least 1"));
+        }
+        if self.max_stream_bytes < 1024 {
+            return Err(Error::config("max_stream_bytes", "must be at least 1024"));
+        }
+        let needed = self.memory_bytes()?;
+        let budget = self.memory_budget_mib.saturating_mul(1 << 20);
+        if needed > budget {
+            return Err(Error::config(
+                "capacity",
+                format!(
+                    "the tables and sample-stream buffers need {} MiB ({needed} bytes), above the memory budget \
+                     of {} MiB (--memory-budget-mib / memory_budget_mib): lower the capacity or raise the budget",
+                    needed.div_ceil(1 << 20),
+                    self.memory_budget_mib
+                ),
+            ));
+        }
         Ok(())
+    }
+
+    /// Bytes the shard plans for: every table full and every sample stream's buffer full.
+    pub fn memory_bytes(&self) -> Result<u64> {
+        let tables: u64 = self.table_configs()?.iter().map(TableConfig::memory_bytes).sum();
+        Ok(tables.saturating_add((self.max_sample_streams as u64).saturating_mul(self.max_stream_bytes as u64)))
+    }
+
+    /// The sample-stream bounds.
+    pub fn stream_limits(&self) -> StreamLimits {
+        StreamLimits { sample_streams: self.max_sample_streams, stream_bytes: self.max_stream_bytes }
     }
 }
 
@@ -149,6 +192,20 @@ impl ReplayServerConfig {
 pub struct TableSet {
     tables: BTreeMap<String, Arc<Table>>,
     dir: Option<PathBuf>,
+}
+
+/// Makes `dir` if needed and checks that checkpoints can be written there, so that a bad directory
+/// fails at start rather than at shutdown, with the data.
+pub fn check_checkpoint_dir(dir: &Path) -> Result<()> {
+    let bad = |problem: String| Error::config("checkpoint_dir", format!("{}: {problem}", dir.display()));
+    if dir.exists() && !dir.is_dir() {
+        return Err(bad("exists and is not a directory".into()));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| bad(format!("cannot be created: {e}")))?;
+    let probe = dir.join(format!(".genepi-write-check-{}", std::process::id()));
+    std::fs::write(&probe, b"").map_err(|e| bad(format!("is not writable: {e}")))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
 }
 
 fn checkpoint_path(dir: &Path, name: &str) -> PathBuf {
@@ -160,6 +217,9 @@ impl TableSet {
     /// checkpoint is an error: the shard refuses to start rather than lose or half-load data).
     pub fn open(cfg: &ReplayServerConfig) -> Result<Self> {
         cfg.validate()?;
+        if let Some(dir) = &cfg.checkpoint_dir {
+            check_checkpoint_dir(dir)?;
+        }
         let mut tables = BTreeMap::new();
         for (k, t) in cfg.table_configs()?.into_iter().enumerate() {
             let restored = match &cfg.checkpoint_dir {
@@ -234,7 +294,12 @@ pub async fn serve(
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<()> {
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
-    let service = ReplayService::new(tables.clone(), Duration::from_millis(cfg.insert_timeout_ms), stop_rx.clone());
+    let service = ReplayService::with_limits(
+        tables.clone(),
+        Duration::from_millis(cfg.insert_timeout_ms),
+        stop_rx.clone(),
+        cfg.stream_limits(),
+    );
     let max = cfg.max_message_bytes;
     let (health, health_service) = health_reporter();
     health.set_serving::<ReplayServer<ReplayService>>().await;

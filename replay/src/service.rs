@@ -5,7 +5,9 @@ use crate::server::TableSet;
 use crate::table::{SampledBatch, TableInfo};
 use genepi_proto::Transitions;
 use genepi_proto::pb;
+use crate::writers::Mark;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 use tokio::sync::{mpsc, watch};
 use tokio_stream::wrappers::ReceiverStream;
@@ -20,12 +22,39 @@ pub struct ReplayService {
     tables: Arc<TableSet>,
     insert_timeout: Duration,
     stop: watch::Receiver<bool>,
+    limits: StreamLimits,
+    streams: Arc<AtomicUsize>,
+}
+
+/// Bounds on what sample streams may hold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StreamLimits {
+    /// Sample streams served at once.
+    pub sample_streams: usize,
+    /// Bytes one sample stream may buffer ahead of its caller.
+    pub stream_bytes: usize,
+}
+
+impl Default for StreamLimits {
+    fn default() -> Self {
+        Self { sample_streams: 64, stream_bytes: 16 << 20 }
+    }
 }
 
 impl ReplayService {
     /// A service over `tables`; sample streams end when `stop` turns true.
     pub fn new(tables: Arc<TableSet>, insert_timeout: Duration, stop: watch::Receiver<bool>) -> Self {
-        Self { tables, insert_timeout, stop }
+        Self::with_limits(tables, insert_timeout, stop, StreamLimits::default())
+    }
+
+    /// A service with explicit stream bounds.
+    pub fn with_limits(
+        tables: Arc<TableSet>,
+        insert_timeout: Duration,
+        stop: watch::Receiver<bool>,
+        limits: StreamLimits,
+    ) -> Self {
+        Self { tables, insert_timeout, stop, limits, streams: Arc::new(AtomicUsize::new(0)) }
     }
 }
 
@@ -60,30 +89,49 @@ pub fn info_to_proto(i: &TableInfo) -> pb::TableInfo {
             sample_waits: l.sample_waits,
         }),
         rejected_batches: i.rejected_batches,
+        duplicates: i.duplicates,
         observation_dim: i.config.observation_dim as u32,
         action_dim: i.config.action_dim as u32,
     }
 }
 
-/// Adds how much of the stream was stored before the failure, in the message and in metadata
-/// (`genepi-accepted-batches`, `genepi-accepted-transitions`).
-fn with_accepted(status: Status, batches: u64, transitions: u64) -> Status {
-    let code = match status.code() {
-        // tonic reports an oversized message as OUT_OF_RANGE.
-        tonic::Code::OutOfRange if status.message().contains("too large") => tonic::Code::ResourceExhausted,
-        c => c,
-    };
+/// Metadata key: whole messages of the call stored before the failure.
+pub const ACCEPTED_BATCHES: &str = "genepi-accepted-batches";
+/// Metadata key: transitions of the call stored before the failure (whole messages and partial rows).
+pub const ACCEPTED_TRANSITIONS: &str = "genepi-accepted-transitions";
+/// Metadata key: rows of the failing message, from its first, that the shard holds.
+pub const PARTIAL_ROWS: &str = "genepi-partial-rows";
+
+/// Adds exactly what of the stream is stored, in the message and in metadata ([`ACCEPTED_BATCHES`],
+/// [`PARTIAL_ROWS`], [`ACCEPTED_TRANSITIONS`]): a client resends only the rest.
+fn with_accepted(status: Status, batches: u64, transitions: u64, partial: usize) -> Status {
+    let status = genepi_proto::grpc::read_error(status);
     let mut s = Status::new(
-        code,
+        status.code(),
         format!(
-            "{}; the {batches} batches ({transitions} transitions) accepted before it in this call are stored",
-            status.message()
+            "{}; stored from this call: {batches} whole batches and {partial} rows of the next ({} transitions)",
+            status.message(),
+            transitions + partial as u64
         ),
     );
     let md = s.metadata_mut();
-    md.insert("genepi-accepted-batches", batches.into());
-    md.insert("genepi-accepted-transitions", transitions.into());
+    md.insert(ACCEPTED_BATCHES, batches.into());
+    md.insert(PARTIAL_ROWS, (partial as u64).into());
+    md.insert(ACCEPTED_TRANSITIONS, (transitions + partial as u64).into());
     s
+}
+
+/// Largest `prefetch` a Sample stream may ask for.
+pub const MAX_PREFETCH: usize = 64;
+
+/// Counts a shard's open sample streams; dropping it frees the place.
+#[derive(Debug)]
+struct StreamSlot(Arc<AtomicUsize>);
+
+impl Drop for StreamSlot {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::AcqRel);
+    }
 }
 
 #[tonic::async_trait]
@@ -98,20 +146,32 @@ impl pb::replay_server::Replay for ReplayService {
             let msg = match stream.message().await {
                 Ok(Some(m)) => m,
                 Ok(None) => break,
-                Err(s) => return Err(with_accepted(s, batches, transitions)),
+                Err(s) => return Err(with_accepted(s, batches, transitions, 0)),
             };
-            let fail = |e: Error| with_accepted(e.into(), batches, transitions);
-            let table = self.tables.get(&msg.table).map_err(fail)?.clone();
+            let fail = |e: Error, partial| with_accepted(e.into(), batches, transitions, partial);
+            let table = self.tables.get(&msg.table).map_err(|e| fail(e, 0))?.clone();
+            let (writer, sequence, offset) = (msg.writer.clone(), msg.sequence, msg.offset);
+            let mark = match Mark::of(&writer, sequence, offset) {
+                Ok(m) => m,
+                Err(e) => {
+                    table.count_rejected();
+                    return Err(fail(e, 0));
+                }
+            };
             let batch = match Transitions::try_from(msg) {
                 Ok(b) => b,
                 Err(e) => {
                     table.count_rejected();
-                    return Err(fail(e.into()));
+                    return Err(fail(e.into(), 0));
                 }
             };
-            let n = table.insert_async(&batch, Some(self.insert_timeout)).await.map_err(fail)?;
-            batches += 1;
-            transitions += n as u64;
+            match table.insert_marked_async(&batch, mark, Some(self.insert_timeout)).await {
+                Ok(_) => {
+                    batches += 1;
+                    transitions += batch.len() as u64;
+                }
+                Err(e) => return Err(fail(e.error, e.held)),
+            }
         }
         Ok(Response::new(pb::InsertSummary { batches, transitions }))
     }
@@ -133,11 +193,33 @@ impl pb::replay_server::Replay for ReplayService {
                 genepi_proto::grpc::MAX_MESSAGE_BYTES
             )));
         }
+        table.check_sample(req.batch_size as usize, &mut SampledBatch::default())?;
         let prefetch = if req.prefetch == 0 { DEFAULT_PREFETCH } else { req.prefetch as usize };
+        if prefetch > MAX_PREFETCH {
+            return Err(Status::resource_exhausted(format!("prefetch {prefetch} is above the limit of {MAX_PREFETCH}")));
+        }
+        // Batches waiting in the stream's queue, plus the one being sent.
+        let buffered = (prefetch + 1).saturating_mul(bytes);
+        if buffered > self.limits.stream_bytes {
+            return Err(Status::resource_exhausted(format!(
+                "prefetch {prefetch} of batch_size {} buffers ~{buffered} bytes, above this shard's {} byte stream \
+                 buffer (max_stream_bytes): ask for a smaller prefetch or batch",
+                req.batch_size, self.limits.stream_bytes
+            )));
+        }
+        let open = self.streams.fetch_add(1, Ordering::AcqRel) + 1;
+        let slot = StreamSlot(self.streams.clone());
+        if open > self.limits.sample_streams {
+            return Err(Status::resource_exhausted(format!(
+                "this shard already serves {} sample streams (max_sample_streams)",
+                self.limits.sample_streams
+            )));
+        }
         let timeout = (req.timeout_ms > 0).then(|| Duration::from_millis(req.timeout_ms as u64));
         let (tx, rx) = mpsc::channel(prefetch);
         let mut stop = self.stop.clone();
         tokio::spawn(async move {
+            let _slot = slot;
             let mut out = SampledBatch::default();
             let mut sent = 0u64;
             while req.num_batches == 0 || sent < req.num_batches {

@@ -6,6 +6,7 @@ use crate::config::{SamplerConfig, TableConfig};
 use crate::error::{Error, Result};
 use crate::limiter::RateLimiter;
 use crate::sum_tree::SumTree;
+use crate::writers::{Mark, Writers};
 use genepi_proto::Transitions;
 use genepi_proto::transitions::TransitionRef;
 use rand::{Rng, SeedableRng};
@@ -58,6 +59,24 @@ impl SampledBatch {
     }
 }
 
+/// What one marked insert did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Inserted {
+    /// Rows stored by this call.
+    pub stored: usize,
+    /// Rows the table already held from the same writer and batch, skipped.
+    pub duplicates: usize,
+}
+
+/// A refused or unfinished insert, with the rows of the batch the table holds (a resend starts there).
+#[derive(Debug)]
+pub struct InsertError {
+    /// Why the insert ended.
+    pub error: Error,
+    /// Rows of the batch, from its first, that the table holds.
+    pub held: usize,
+}
+
 /// A snapshot of a table's state.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TableInfo {
@@ -73,6 +92,8 @@ pub struct TableInfo {
     pub removed: u64,
     /// Batches refused as bad input.
     pub rejected_batches: u64,
+    /// Rows sent again that the table already held (skipped, not stored twice).
+    pub duplicates: u64,
     /// The limiter's counters.
     pub limiter: RateLimiter,
 }
@@ -108,6 +129,10 @@ pub(crate) struct Core {
     pub removed: u64,
     pub rejected: u64,
     pub rng: ChaCha8Rng,
+    /// Rows already stored per writer and batch (exactly-once inserts).
+    pub writers: Writers,
+    /// Rows sent again that the table already held, skipped.
+    pub duplicates: u64,
     closed: bool,
 }
 
@@ -140,6 +165,8 @@ impl Core {
             removed: 0,
             rejected: 0,
             rng,
+            writers: Writers::default(),
+            duplicates: 0,
             closed: false,
             cfg,
         }
@@ -264,7 +291,11 @@ impl Core {
         while out.len() < want && self.size > 0 && self.limiter.can_sample(self.size) {
             let n = self.size as f64;
             let (slot, p, w) = match (&self.tree, &self.cfg.sampler) {
-                (Some(tree), SamplerConfig::Prioritized { beta, .. }) => {
+                // Every priority 0 (or the sums overflowed): no item is likelier than another, so draw
+                // uniformly rather than divide by a zero total.
+                (Some(tree), SamplerConfig::Prioritized { beta, .. })
+                    if tree.total() > 0.0 && tree.total().is_finite() =>
+                {
                     let total = tree.total();
                     let slot = tree.find(self.rng.random::<f64>() * total);
                     let p = tree.get(slot) / total;
@@ -383,6 +414,7 @@ impl Table {
             sampled: c.sampled,
             removed: c.removed,
             rejected_batches: c.rejected,
+            duplicates: c.duplicates,
             limiter: c.limiter.clone(),
         }
     }
@@ -564,9 +596,24 @@ impl Table {
 
     /// [`Table::insert`] for async callers: waits without blocking the executor.
     pub async fn insert_async(&self, batch: &Transitions, timeout: Option<Duration>) -> Result<usize> {
+        self.insert_marked_async(batch, None, timeout).await.map(|i| i.stored).map_err(|e| e.error)
+    }
+
+    /// Inserts the rows of `batch` that the table does not already hold from its writer (`mark`; every
+    /// row without one), waiting on the rate limiter as needed (at most `timeout`). On a timeout the
+    /// error's `done` counts the rows of `batch` the table holds (stored now or before): a resend of the
+    /// rest starts there. Rows already held are skipped and counted as duplicates.
+    pub async fn insert_marked_async(
+        &self,
+        batch: &Transitions,
+        mark: Option<Mark<'_>>,
+        timeout: Option<Duration>,
+    ) -> std::result::Result<Inserted, InsertError> {
+        let fail = |error, held| InsertError { error, held };
         let deadline = timeout.map(|t| tokio::time::Instant::now() + t);
         let start = Instant::now();
         let mut done = 0;
+        let mut skipped = 0;
         let mut waited = false;
         let mut checked = false;
         loop {
@@ -576,26 +623,34 @@ impl Table {
             {
                 let mut core = self.lock();
                 if !checked {
-                    core.check(batch)?;
+                    core.check(batch).map_err(|e| fail(e, 0))?;
                     checked = true;
+                    if let Some(m) = mark {
+                        skipped = core.writers.already_stored(m, batch.len());
+                        core.duplicates += skipped as u64;
+                        done = skipped;
+                    }
                 }
                 let next = core.insert_some(batch, done);
                 if next > done {
+                    if let Some(m) = mark {
+                        core.writers.record(m, m.offset + done as u32, m.offset + next as u32);
+                    }
                     done = next;
                     self.wake();
                 }
                 if done == batch.len() {
-                    return Ok(done);
+                    return Ok(Inserted { stored: done - skipped, duplicates: skipped });
                 }
                 if core.closed {
-                    return Err(Error::Closed(self.name.clone()));
+                    return Err(fail(Error::Closed(self.name.clone()), done));
                 }
                 if !waited {
                     core.limiter.insert_waits += 1;
                     waited = true;
                 }
                 if deadline.is_some_and(|d| tokio::time::Instant::now() >= d) {
-                    return Err(self.timeout("insert", &core, start.elapsed(), done, batch.len()));
+                    return Err(fail(self.timeout("insert", &core, start.elapsed(), done, batch.len()), done));
                 }
             }
             match deadline {
@@ -607,7 +662,10 @@ impl Table {
         }
     }
 
-    /// [`Table::sample_into`] for async callers.
+    /// Draws a whole batch of `batch_size` items into `out` once the rate limiter admits all of them at
+    /// once (an async [`Table::try_sample_into`]): a call that times out or is dropped has drawn nothing,
+    /// so no sample is spent without being delivered. A batch size whose wait could deadlock the limiter
+    /// is refused.
     pub async fn sample_async(
         &self,
         batch_size: usize,
@@ -616,13 +674,7 @@ impl Table {
     ) -> Result<()> {
         let deadline = timeout.map(|t| tokio::time::Instant::now() + t);
         let start = Instant::now();
-        {
-            let core = self.lock();
-            out.clear(core.cfg.observation_dim, core.cfg.action_dim);
-        }
-        if batch_size == 0 {
-            return Err(Error::invalid("batch_size", "must be at least 1"));
-        }
+        self.check_sample(batch_size, out)?;
         let mut waited = false;
         loop {
             let notified = self.changed_async.notified();
@@ -630,12 +682,9 @@ impl Table {
             notified.as_mut().enable();
             {
                 let mut core = self.lock();
-                let before = out.len();
-                core.sample_some(out, batch_size);
-                if out.len() > before {
+                if core.size > 0 && core.limiter.can_sample_n(core.size, batch_size) {
+                    core.sample_some(out, batch_size);
                     self.wake();
-                }
-                if out.len() == batch_size {
                     normalise(&mut out.weights);
                     return Ok(());
                 }
@@ -647,7 +696,7 @@ impl Table {
                     waited = true;
                 }
                 if deadline.is_some_and(|d| tokio::time::Instant::now() >= d) {
-                    return Err(self.timeout("sample", &core, start.elapsed(), out.len(), batch_size));
+                    return Err(self.timeout("sample", &core, start.elapsed(), 0, batch_size));
                 }
             }
             match deadline {
@@ -657,6 +706,27 @@ impl Table {
                 }
             }
         }
+    }
+
+    /// Clears `out` for a batch of `batch_size`, refusing a size of 0 or one the limiter's band cannot
+    /// admit at once.
+    pub fn check_sample(&self, batch_size: usize, out: &mut SampledBatch) -> Result<()> {
+        let core = self.lock();
+        out.clear(core.cfg.observation_dim, core.cfg.action_dim);
+        if batch_size == 0 {
+            return Err(Error::invalid("batch_size", "must be at least 1"));
+        }
+        if !core.limiter.batch_fits(batch_size) {
+            return Err(Error::invalid(
+                "batch_size",
+                format!(
+                    "{batch_size} is wider than the rate limiter of table {:?} admits at once ({}): it would wait forever",
+                    self.name,
+                    core.limiter.describe(core.size)
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// Sets the priority of each live item in `keys`; keys of items removed since are skipped. Returns

@@ -48,6 +48,9 @@ pub struct ReplayArgs {
     /// Sampler seed.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Memory the shard may plan for, MiB (default 4096): tables full plus sample-stream buffers.
+    #[arg(long, env = "GENEPI_REPLAY_MEMORY_BUDGET_MIB")]
+    pub memory_budget_mib: Option<u64>,
     /// Token and TLS.
     #[command(flatten)]
     pub access: crate::access::ServerAccess,
@@ -107,6 +110,9 @@ impl ReplayArgs {
         }
         if let Some(s) = self.seed {
             cfg.seed = s;
+        }
+        if let Some(m) = self.memory_budget_mib {
+            cfg.memory_budget_mib = m;
         }
         cfg.validate()?;
         Ok(cfg)

@@ -50,6 +50,10 @@ pub struct TrainArgs {
     /// No progress bar (log lines instead).
     #[arg(long)]
     pub quiet: bool,
+    /// Memory the run may plan for, MiB (default 4096): a run whose replay, policies and agents need
+    /// more refuses to start.
+    #[arg(long)]
+    pub memory_budget_mib: Option<u64>,
 }
 
 impl TrainArgs {
@@ -68,6 +72,9 @@ impl TrainArgs {
         }
         if let Some(m) = self.max_minutes {
             r.max_minutes = m;
+        }
+        if let Some(m) = self.memory_budget_mib {
+            r.memory_budget_mib = m;
         }
         if self.stop_on_convergence {
             (r.stop_on_convergence, r.stop_on_discrimination, r.stop_on_qualification) = (true, false, false);

@@ -1,0 +1,308 @@
+//! The actor's outbox and sender: batches wait here between the acting thread and replay, each with
+//! its number in this writer's sequence, so that every transition is stored once. A batch whose call
+//! broke without an answer is pinned to that shard (which skips the rows it holds when it comes back);
+//! the rest of a batch a shard stored in part may go to any shard; while replay is unreachable the
+//! oldest batches are dropped, and counted, beyond the bound.
+
+use genepi_proto::Transitions;
+use genepi_replay::{Outgoing, Sent, ShardedClient};
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Condvar, Mutex, MutexGuard, PoisonError};
+use std::time::Duration;
+
+/// Transitions one `Insert` call carries at most.
+pub const MAX_TRANSITIONS_PER_CALL: usize = 1024;
+
+/// One queued batch.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Queued {
+    /// Its number in the writer's sequence.
+    pub seq: u64,
+    /// The policy (table) it belongs to.
+    pub table: usize,
+    /// Rows of it already stored (sent from here on).
+    pub offset: u32,
+    /// The rows still to store.
+    pub batch: Transitions,
+    /// The shard it must go to: one whose call broke without an answer may hold part of it.
+    pub pin: Option<usize>,
+}
+
+/// The queue and its state.
+#[derive(Debug, Default)]
+pub struct OutState {
+    /// Oldest first.
+    pub queue: VecDeque<Queued>,
+    /// The next sequence number.
+    pub next_seq: u64,
+    /// Whether the last call reached replay (while it does, a full queue waits instead of dropping).
+    pub replay_ok: bool,
+}
+
+/// One call's worth: a table, a shard (or any), and its batches.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Call {
+    /// The table.
+    pub table: usize,
+    /// The pinned shard, if any.
+    pub pin: Option<usize>,
+    /// The batches, oldest first.
+    pub batches: Vec<Outgoing>,
+}
+
+impl OutState {
+    /// Queues a batch with the next sequence number.
+    pub fn push(&mut self, table: usize, batch: Transitions) {
+        let seq = self.next_seq;
+        self.next_seq += 1;
+        self.queue.push_back(Queued { seq, table, offset: 0, batch, pin: None });
+    }
+
+    /// Drops the oldest batch; returns its transitions.
+    pub fn drop_oldest(&mut self) -> Option<usize> {
+        self.queue.pop_front().map(|q| q.batch.len())
+    }
+
+    /// The oldest sendable batch (unpinned, or pinned to a shard `available` says can take calls)
+    /// with the later ones of the same table and pin, up to [`MAX_TRANSITIONS_PER_CALL`] transitions.
+    pub fn next_call(&self, available: impl Fn(usize) -> bool) -> Option<Call> {
+        let first = self.queue.iter().find(|q| q.pin.is_none_or(&available))?;
+        let mut batches = Vec::new();
+        let mut rows = 0;
+        for q in self.queue.iter().filter(|q| q.table == first.table && q.pin == first.pin) {
+            if !batches.is_empty() && rows + q.batch.len() > MAX_TRANSITIONS_PER_CALL {
+                break;
+            }
+            rows += q.batch.len();
+            batches.push(Outgoing { sequence: q.seq, offset: q.offset, batch: q.batch.clone() });
+        }
+        Some(Call { table: first.table, pin: first.pin, batches })
+    }
+
+    fn get_mut(&mut self, seq: u64) -> Option<&mut Queued> {
+        self.queue.iter_mut().find(|q| q.seq == seq)
+    }
+
+    fn remove(&mut self, seqs: impl IntoIterator<Item = u64>) {
+        for s in seqs {
+            if let Some(i) = self.queue.iter().position(|q| q.seq == s) {
+                self.queue.remove(i);
+            }
+        }
+    }
+
+    /// Takes the outcome of `call` into account (batches the acting side dropped meanwhile are
+    /// skipped). Returns the transitions stored and those dropped as refused.
+    pub fn settle(&mut self, call: &Call, sent: &Sent) -> (u64, u64) {
+        let seqs: Vec<u64> = call.batches.iter().map(|b| b.sequence).collect();
+        let rows = |n: usize| call.batches[..n].iter().map(|b| b.batch.len() as u64).sum::<u64>();
+        match *sent {
+            Sent::Stored { .. } => {
+                self.remove(seqs);
+                (rows(call.batches.len()), 0)
+            }
+            Sent::Partial { batches, rows: part, retry, .. } => {
+                let batches = batches.min(call.batches.len());
+                self.remove(seqs[..batches].iter().copied());
+                let mut dropped = 0;
+                if let Some(&next) = seqs.get(batches) {
+                    if retry {
+                        if let Some(q) = self.get_mut(next) {
+                            let part = part.min(q.batch.len());
+                            q.batch.drop_front(part);
+                            q.offset += part as u32;
+                            q.pin = None;
+                            if q.batch.is_empty() {
+                                self.remove([next]);
+                            }
+                        }
+                    } else {
+                        dropped = call.batches[batches].batch.len() as u64;
+                        self.remove([next]);
+                    }
+                }
+                (rows(batches) + part as u64, dropped)
+            }
+            Sent::Unknown { shard, .. } => {
+                for s in seqs {
+                    if let Some(q) = self.get_mut(s) {
+                        q.pin = Some(shard);
+                    }
+                }
+                (0, 0)
+            }
+            Sent::NotSent { .. } => (0, 0),
+        }
+    }
+
+    /// Transitions queued.
+    pub fn transitions(&self) -> u64 {
+        self.queue.iter().map(|q| q.batch.len() as u64).sum()
+    }
+}
+
+/// Batches between the acting thread and the sender task.
+#[derive(Debug, Default)]
+pub struct Outbox {
+    state: Mutex<OutState>,
+    /// Signalled when the queue shrinks.
+    pub space: Condvar,
+    /// Signalled when a batch is queued.
+    pub ready: tokio::sync::Notify,
+}
+
+impl Outbox {
+    /// An empty outbox.
+    pub fn new() -> Self {
+        Self { state: Mutex::new(OutState { replay_ok: true, ..Default::default() }), ..Default::default() }
+    }
+
+    /// The state, locked.
+    pub fn lock(&self) -> MutexGuard<'_, OutState> {
+        self.state.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+}
+
+/// The sender's counters.
+#[derive(Debug)]
+pub struct SenderStats<'a> {
+    /// Transitions stored.
+    pub sent: &'a AtomicU64,
+    /// Transitions dropped (refused).
+    pub dropped: &'a AtomicU64,
+    /// Batches queued, after each call.
+    pub pending: &'a AtomicU64,
+}
+
+/// Sends the outbox's batches as `writer` until `stop` turns true; `table_name` names each policy's
+/// table.
+pub async fn send_loop(
+    outbox: &Outbox,
+    replay: &ShardedClient,
+    writer: &str,
+    table_name: impl Fn(usize) -> String,
+    stats: SenderStats<'_>,
+    mut stop: tokio::sync::watch::Receiver<bool>,
+) {
+    let mut backoff = genepi_replay::client::Backoff::default();
+    loop {
+        let call = outbox.lock().next_call(|i| replay.shards().get(i).is_some_and(|s| s.available()));
+        let Some(call) = call else {
+            tokio::select! {
+                _ = outbox.ready.notified() => continue,
+                _ = tokio::time::sleep(Duration::from_millis(50)) => continue,
+                _ = stop.wait_for(|s| *s) => return,
+            }
+        };
+        let sent = replay.send(&table_name(call.table), writer, &call.batches, call.pin).await;
+        let (stored, dropped) = {
+            let mut st = outbox.lock();
+            let r = st.settle(&call, &sent);
+            st.replay_ok = matches!(sent, Sent::Stored { .. } | Sent::Partial { .. });
+            stats.pending.store(st.queue.len() as u64, Ordering::Relaxed);
+            r
+        };
+        outbox.space.notify_all();
+        stats.sent.fetch_add(stored, Ordering::Relaxed);
+        stats.dropped.fetch_add(dropped, Ordering::Relaxed);
+        let wait = match &sent {
+            Sent::Stored { .. } => {
+                backoff.reset();
+                continue;
+            }
+            Sent::Partial { retry: false, error, .. } => {
+                tracing::error!(%error, transitions = dropped, "replay refused a batch; dropping it");
+                continue;
+            }
+            Sent::Partial { error, .. } | Sent::Unknown { error, .. } | Sent::NotSent { error } => {
+                let wait = backoff.next();
+                tracing::debug!(%error, ?wait, "replay did not take every batch; holding the rest");
+                wait
+            }
+        };
+        tokio::select! {
+            _ = tokio::time::sleep(wait) => {}
+            _ = stop.wait_for(|s| *s) => return,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use genepi_proto::transitions::TransitionRef;
+    use genepi_replay::Error;
+
+    fn batch(n: usize, first: u32) -> Transitions {
+        let mut t = Transitions::with_capacity(2, 1, n);
+        for i in 0..n as u32 {
+            let o = [i as f32, 0.0];
+            let r = TransitionRef {
+                observation: &o,
+                action: &[0.0],
+                reward: 0.0,
+                discount: 0.9,
+                next_observation: &o,
+                agent_id: first + i,
+                policy_version: 1,
+            };
+            t.push(r).unwrap();
+        }
+        t
+    }
+
+    fn queue(sizes: &[(usize, usize)]) -> OutState {
+        let mut st = OutState::default();
+        for &(k, n) in sizes {
+            let seq = st.next_seq;
+            st.push(k, batch(n, seq as u32 * 1000));
+        }
+        st
+    }
+
+    #[test]
+    fn one_call_per_table_and_only_stored_batches_leave() {
+        let mut st = queue(&[(0, 600), (0, 400), (0, 100), (1, 10), (0, 5)]);
+        // 600 + 400 fit in one call of at most 1,024; the third batch would not.
+        let call = st.next_call(|_| true).unwrap();
+        let seqs: Vec<u64> = call.batches.iter().map(|b| b.sequence).collect();
+        assert_eq!((call.table, seqs.as_slice()), (0, &[0, 1][..]));
+        // The acting side dropped the oldest batch meanwhile: settling leaves the rest.
+        st.drop_oldest();
+        assert_eq!(st.settle(&call, &Sent::Stored { shard: 0 }), (1000, 0));
+        let left: Vec<u64> = st.queue.iter().map(|q| q.seq).collect();
+        assert_eq!(left, [2, 3, 4]);
+        let call = st.next_call(|_| true).unwrap();
+        assert_eq!(call.batches.len(), 2, "batches 2 and 4 of table 0; table 1's waits");
+    }
+
+    #[test]
+    fn a_partial_insert_resends_only_the_rest_and_a_broken_call_pins_to_its_shard() {
+        let mut st = queue(&[(0, 10), (0, 10), (0, 10)]);
+        let call = st.next_call(|_| true).unwrap();
+        let partial = Sent::Partial {
+            shard: 1,
+            batches: 1,
+            rows: 4,
+            retry: true,
+            error: Error::Unavailable("rate limiter".into()),
+        };
+        assert_eq!(st.settle(&call, &partial), (14, 0));
+        let q = &st.queue[0];
+        assert_eq!((q.seq, q.offset, q.batch.len(), q.batch.agent_id[0], q.pin), (1, 4, 6, 1004, None));
+        // The next call broke without an answer: pinned to shard 2, which is in backoff now.
+        let call = st.next_call(|_| true).unwrap();
+        assert_eq!(call.batches[0].offset, 4);
+        st.settle(&call, &Sent::Unknown { shard: 2, error: Error::Unavailable("reset".into()) });
+        assert!(st.queue.iter().all(|q| q.pin == Some(2)));
+        assert!(st.next_call(|i| i != 2).is_none(), "pinned batches wait for their shard");
+        assert_eq!(st.next_call(|_| true).unwrap().pin, Some(2));
+        // A refused batch is dropped, the ones after it stay.
+        let call = st.next_call(|_| true).unwrap();
+        let refused =
+            Sent::Partial { shard: 2, batches: 0, rows: 0, retry: false, error: Error::invalid("reward", "NaN") };
+        assert_eq!(st.settle(&call, &refused), (0, 6));
+        assert_eq!(st.queue.len(), 1);
+    }
+}

@@ -10,7 +10,7 @@ use crate::error::{Error, Result};
 use crate::learner::{Learner, LearnerCounters};
 use genepi_policy::{NetworkConfig, Sharing};
 use serde::{Deserialize, Serialize};
-use std::collections::HashMap;
+use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -43,10 +43,11 @@ pub fn save(learner: &Learner, agents: usize, version: u64, path: &Path) -> Resu
         network: learner.network().clone(),
         counters,
     };
-    let mut meta = HashMap::new();
+    let mut meta = BTreeMap::new();
     meta.insert(META_KEY.to_owned(), serde_json::to_string(&header).map_err(|e| Error::Batch(e.to_string()))?);
-    let data: Vec<(&String, &candle_core::Tensor)> = tensors.iter().collect();
-    let bytes = safetensors::tensor::serialize(data, Some(meta)).map_err(|e| Error::Batch(e.to_string()))?;
+    let tensors: BTreeMap<String, candle_core::Tensor> = tensors.into_iter().collect();
+    // With a checksum over metadata and tensors, checked at load.
+    let bytes = genepi_policy::params::to_safetensors(&tensors, &meta)?;
     let io = |e: std::io::Error| Error::Batch(format!("writing {}: {e}", path.display()));
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(io)?;
@@ -71,10 +72,14 @@ pub fn load(
     agents: usize,
 ) -> Result<(Learner, u64)> {
     let bytes = std::fs::read(path).map_err(|e| Error::Batch(format!("reading {}: {e}", path.display())))?;
-    let bad = |m: String| Error::Batch(format!("{}: {m}", path.display()));
-    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| bad(e.to_string()))?;
-    let json =
-        meta.metadata().as_ref().and_then(|m| m.get(META_KEY)).ok_or_else(|| bad("not a learner checkpoint".into()))?;
+    let bad = |m: String| Error::Batch(format!("learner checkpoint {}: {m}", path.display()));
+    // Checksum and finiteness of every tensor checked here: a corrupt or diverged checkpoint loads nothing.
+    let (tensors, meta) =
+        genepi_policy::params::from_safetensors(&bytes, &candle_core::Device::Cpu).map_err(|e| bad(e.to_string()))?;
+    if !meta.contains_key(genepi_policy::params::CHECKSUM_KEY) {
+        return Err(bad("has no checksum (written by an older genepi?): refusing to trust it".into()));
+    }
+    let json = meta.get(META_KEY).ok_or_else(|| bad("not a learner checkpoint".into()))?;
     let h: Header = serde_json::from_str(json).map_err(|e| bad(format!("bad metadata: {e}")))?;
     if h.format != FORMAT {
         return Err(bad(format!("format {:?}, expected {FORMAT:?}", h.format)));
@@ -85,7 +90,6 @@ pub fn load(
             h.agents, h.sharing
         )));
     }
-    let tensors = candle_core::safetensors::load_buffer(&bytes, &candle_core::Device::Cpu)?;
     let mut learner = Learner::new(cfg, net, sharing, agents, 0)?;
     learner.restore(&tensors, &h.counters)?;
     Ok((learner, h.version))
@@ -116,6 +120,30 @@ mod tests {
     }
 
     #[test]
+    fn a_checkpoint_with_a_nan_weight_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = path_in(dir.path());
+        let (cfg, net) = (LearnerConfig::default(), NetworkConfig::default());
+        let a = Learner::new(cfg.clone(), net.clone(), Sharing::Shared, 1, 5).unwrap();
+        save(&a, 1, 3, &path).unwrap();
+        // Rewrite it with one weight NaN (and a checksum that matches: the file is intact, the numbers not).
+        let bytes = std::fs::read(&path).unwrap();
+        let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+        let meta: BTreeMap<String, String> = header.metadata().clone().unwrap().into_iter().collect();
+        let mut tensors: BTreeMap<String, candle_core::Tensor> =
+            candle_core::safetensors::load_buffer(&bytes, &candle_core::Device::Cpu).unwrap().into_iter().collect();
+        let name = st.names().into_iter().find(|n| n.contains("weight")).unwrap().clone();
+        let t = &tensors[&name];
+        let mut v = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        v[0] = f32::NAN;
+        tensors.insert(name.clone(), candle_core::Tensor::from_vec(v, t.shape(), t.device()).unwrap());
+        std::fs::write(&path, genepi_policy::params::to_safetensors(&tensors, &meta).unwrap()).unwrap();
+        let e = load(&path, cfg, net, Sharing::Shared, 1).err().expect("NaN refused");
+        assert!(e.to_string().contains("NaN") && e.to_string().contains(&name), "{e}");
+    }
+
+    #[test]
     fn a_restored_learner_continues_exactly() {
         let dir = tempfile::tempdir().unwrap();
         let path = path_in(dir.path());
@@ -137,6 +165,15 @@ mod tests {
             assert_eq!((x.policy, x.critic_loss, x.actor_loss), (y.policy, y.critic_loss, y.actor_loss));
         }
         assert_eq!(a.policy_set().unwrap().to_bytes().unwrap(), r.policy_set().unwrap().to_bytes().unwrap());
-        assert!(load(&path, cfg, net, Sharing::Shared, 2).is_err(), "other sharing");
+        assert!(load(&path, cfg.clone(), net.clone(), Sharing::Shared, 2).is_err(), "other sharing");
+        // One flipped bit anywhere in the tensor data: refused, naming the checksum.
+        let good = std::fs::read(&path).unwrap();
+        for at in [good.len() - 1, good.len() / 2, good.len() - 1000] {
+            let mut bad = good.clone();
+            bad[at] ^= 0x10;
+            std::fs::write(&path, &bad).unwrap();
+            let e = load(&path, cfg.clone(), net.clone(), Sharing::Individual, 2).err().expect("corrupt file refused");
+            assert!(e.to_string().contains("checksum"), "{e}");
+        }
     }
 }

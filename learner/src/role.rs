@@ -83,12 +83,16 @@ fn build_learner(cfg: &LearnerRoleConfig) -> Result<(Learner, u64)> {
             .as_ref()
             .ok_or_else(|| Error::Config { field: "resume".into(), problem: "needs a checkpoint directory".into() })?;
         let path = checkpoint::path_in(dir);
-        if path.exists() {
-            let (l, v) = checkpoint::load(&path, cfg.learner.clone(), cfg.network.clone(), cfg.sharing, cfg.agents)?;
-            tracing::info!(path = %path.display(), step = l.steps(), version = v, "resumed from checkpoint");
-            return Ok((l, v));
+        if !path.exists() {
+            // Starting from step 0 when continuing was asked for would silently throw a run away.
+            return Err(Error::Config {
+                field: "resume".into(),
+                problem: format!("there is no learner checkpoint at {}", path.display()),
+            });
         }
-        tracing::warn!(path = %path.display(), "no checkpoint to resume from; starting fresh");
+        let (l, v) = checkpoint::load(&path, cfg.learner.clone(), cfg.network.clone(), cfg.sharing, cfg.agents)?;
+        tracing::info!(path = %path.display(), step = l.steps(), version = v, "resumed from checkpoint");
+        return Ok((l, v));
     }
     Ok((Learner::new(cfg.learner.clone(), cfg.network.clone(), cfg.sharing, cfg.agents, cfg.seed)?, 0))
 }
@@ -218,9 +222,12 @@ pub async fn run(
                 }
             }
             _ = tick.tick() => {
+                // Every second, whether or not an evaluation came: flushed, so that a killed learner
+                // leaves its rows.
                 if let Some(m) = metrics.as_mut() {
                     let row = metrics_row(&shared, &replay, None).await;
                     m.row(&row).map_err(|e| io_err(&PathBuf::from("metrics.csv"), e))?;
+                    m.flush().map_err(|e| io_err(&PathBuf::from("metrics.csv"), e))?;
                 }
                 if cfg.max_duration.is_some_and(|d| start.elapsed() >= d) {
                     break "time_limit";

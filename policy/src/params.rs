@@ -116,17 +116,74 @@ impl Params {
     }
 }
 
-/// Serialises named tensors with string metadata as safetensors bytes.
+/// The metadata key of a file's checksum.
+pub const CHECKSUM_KEY: &str = "genepi.crc32";
+
+/// CRC-32 over every metadata entry but the checksum and every tensor's name, dtype, shape and bytes,
+/// in name order.
+fn checksum<'a>(
+    metadata: impl Iterator<Item = (&'a String, &'a String)>,
+    tensors: &mut [(String, safetensors::tensor::TensorView<'_>)],
+) -> u32 {
+    let mut h = crc32fast::Hasher::new();
+    let mut meta: Vec<_> = metadata.filter(|(k, _)| k.as_str() != CHECKSUM_KEY).collect();
+    meta.sort();
+    for (k, v) in meta {
+        h.update(k.as_bytes());
+        h.update(&[0]);
+        h.update(v.as_bytes());
+        h.update(&[0]);
+    }
+    tensors.sort_by(|a, b| a.0.cmp(&b.0));
+    for (name, view) in tensors.iter() {
+        h.update(name.as_bytes());
+        h.update(format!("{:?}{:?}", view.dtype(), view.shape()).as_bytes());
+        h.update(view.data());
+    }
+    h.finalize()
+}
+
+/// Serialises named tensors with string metadata as safetensors bytes, with a checksum over both
+/// ([`CHECKSUM_KEY`]) that [`from_safetensors`] verifies.
 pub fn to_safetensors(tensors: &BTreeMap<String, Tensor>, metadata: &BTreeMap<String, String>) -> Result<Vec<u8>> {
-    let meta: HashMap<String, String> = metadata.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    let mut meta: HashMap<String, String> = metadata.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
     let data: Vec<(&String, &Tensor)> = tensors.iter().collect();
+    let unsigned = safetensors::tensor::serialize(data.clone(), Some(meta.clone()))?;
+    let st = safetensors::SafeTensors::deserialize(&unsigned)?;
+    let mut views = st.tensors();
+    meta.insert(CHECKSUM_KEY.to_owned(), format!("{:08x}", checksum(metadata.iter(), &mut views)));
     Ok(safetensors::tensor::serialize(data, Some(meta))?)
 }
 
-/// Reads safetensors bytes into named tensors on `device`, with their metadata.
+/// Reads safetensors bytes into named tensors on `device`, with their metadata. Refuses a file whose
+/// checksum (when it has one; files of older versions do not) does not match, and any tensor with a
+/// value that is not a finite number: a corrupt or diverged file loads nothing.
 pub fn from_safetensors(bytes: &[u8], device: &Device) -> Result<(HashMap<String, Tensor>, BTreeMap<String, String>)> {
+    let st = safetensors::SafeTensors::deserialize(bytes)
+        .map_err(|e| Error::Weights(format!("not a readable safetensors file ({e})")))?;
     let (_, header) = safetensors::SafeTensors::read_metadata(bytes)?;
-    let metadata = header.metadata().clone().unwrap_or_default().into_iter().collect();
+    let metadata: BTreeMap<String, String> = header.metadata().clone().unwrap_or_default().into_iter().collect();
+    if let Some(want) = metadata.get(CHECKSUM_KEY) {
+        let got = format!("{:08x}", checksum(metadata.iter(), &mut st.tensors()));
+        if &got != want {
+            return Err(Error::Weights(format!(
+                "checksum mismatch (file says {want}, contents give {got}): the file is corrupt"
+            )));
+        }
+    }
     let tensors = candle_core::safetensors::load_buffer(bytes, device)?;
+    let mut names: Vec<&String> = tensors.keys().collect();
+    names.sort();
+    for name in names {
+        let t = &tensors[name];
+        let finite = match t.dtype() {
+            candle_core::DType::F32 => t.flatten_all()?.to_vec1::<f32>()?.iter().all(|v| v.is_finite()),
+            candle_core::DType::F64 => t.flatten_all()?.to_vec1::<f64>()?.iter().all(|v| v.is_finite()),
+            _ => true,
+        };
+        if !finite {
+            return Err(Error::Weights(format!("tensor {name:?} holds NaN or infinite values")));
+        }
+    }
     Ok((tensors, metadata))
 }

@@ -368,6 +368,31 @@ mod tests {
     use super::*;
 
     #[test]
+    fn corrupt_or_non_finite_weights_are_refused() {
+        let dev = Device::Cpu;
+        let set = PolicySet::init(&NetworkConfig::default(), Sharing::Shared, 2, 3, &dev).unwrap();
+        let good = set.to_bytes().unwrap();
+        assert!(PolicySet::from_bytes(&good, &dev).is_ok());
+        let mut flipped = good.clone();
+        let n = flipped.len();
+        flipped[n - 5] ^= 0x01;
+        let e = PolicySet::from_bytes(&flipped, &dev).unwrap_err().to_string();
+        assert!(e.contains("checksum"), "{e}");
+        // A NaN written with a matching checksum (a diverged run, not a damaged file).
+        let (mut tensors, meta) = crate::params::from_safetensors(&good, &dev).unwrap();
+        let name = tensors.keys().find(|k| k.ends_with("bias")).unwrap().clone();
+        let t = &tensors[&name];
+        let mut v = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        v[0] = f32::NAN;
+        let nan = Tensor::from_vec(v, t.shape(), &dev).unwrap();
+        tensors.insert(name.clone(), nan);
+        let bytes = crate::params::to_safetensors(&tensors.into_iter().collect(), &meta).unwrap();
+        let e = PolicySet::from_bytes(&bytes, &dev).unwrap_err().to_string();
+        assert!(e.contains("NaN") && e.contains(&name), "{e}");
+        assert!(PolicySet::from_bytes(b"\xff\xff\xff\xff\xff\xff\xff\x7f", &dev).is_err());
+    }
+
+    #[test]
     fn actions_stay_in_the_unit_interval_even_for_wild_inputs() {
         let dev = Device::Cpu;
         // A large output layer, so that tanh saturates.

@@ -327,3 +327,100 @@ fn partial_inserts_and_whole_batch_samples() {
     assert_eq!(t.insert_some(&b, next, Duration::from_millis(5)).unwrap(), 10);
     assert_eq!(t.items().0.agent_id, (0..10).collect::<Vec<u32>>());
 }
+
+#[test]
+fn all_zero_priorities_sample_uniformly_with_finite_weights() {
+    let cfg = TableConfig { sampler: SamplerConfig::prioritized(), ..config(10, RateLimiterConfig::min_size(1)) };
+    let t = Table::new(cfg, 3).unwrap();
+    t.insert(&batch(0, 4), None).unwrap();
+    let (_, keys, _) = t.items();
+    assert_eq!(t.update_priorities(&keys, &[0.0; 4]).unwrap(), 4);
+    let b = t.sample(8, None).unwrap();
+    assert!(b.probabilities.iter().all(|p| p.is_finite() && *p > 0.0), "{:?}", b.probabilities);
+    assert!(b.weights.iter().all(|w| w.is_finite()), "{:?}", b.weights);
+    assert!((b.probabilities[0] - 0.25).abs() < 1e-12, "uniform over 4 items");
+}
+
+#[test]
+fn table_names_are_plain_file_names() {
+    for bad in ["../../x", "a/b", ".hidden", "", "tab\tle", &"n".repeat(65)] {
+        let cfg = TableConfig { name: bad.to_owned(), ..config(10, RateLimiterConfig::min_size(1)) };
+        let e = cfg.validate().unwrap_err().to_string();
+        assert!(e.contains("name"), "{bad:?}: {e}");
+    }
+    for good in ["shared", "agent-12", "t_1.v2"] {
+        TableConfig { name: good.to_owned(), ..config(10, RateLimiterConfig::min_size(1)) }.validate().unwrap();
+    }
+}
+
+#[test]
+fn a_shard_refuses_a_bad_checkpoint_dir_and_a_memory_budget_it_cannot_keep_at_start() {
+    use crate::{ReplayServerConfig, TableSet, TableSpec};
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("a-file");
+    std::fs::write(&file, b"x").unwrap();
+    let cfg = ReplayServerConfig { checkpoint_dir: Some(file), ..Default::default() };
+    let e = TableSet::open(&cfg).unwrap_err().to_string();
+    assert!(e.contains("checkpoint_dir") && e.contains("not a directory"), "{e}");
+    let huge = ReplayServerConfig {
+        tables: vec![TableSpec { capacity: 4_000_000_000, ..Default::default() }],
+        ..Default::default()
+    };
+    let e = huge.validate().unwrap_err().to_string();
+    assert!(e.contains("capacity") && e.contains("budget") && e.contains("MiB"), "{e}");
+    ReplayServerConfig { memory_budget_mib: 1 << 20, ..huge }.validate().unwrap();
+}
+
+#[tokio::test]
+async fn a_sample_that_times_out_or_cannot_fit_spends_nothing() {
+    // SPI 1, min size 2, error buffer 3: band [−1, 5]; whole batches of up to 5 fit.
+    let lim = RateLimiterConfig { min_size_to_sample: 2, samples_per_insert: Some(1.0), error_buffer: 3.0 };
+    let t = Table::new(config(100, lim), 5).unwrap();
+    t.insert(&batch(0, 3), None).unwrap(); // diff 3
+    let mut out = SampledBatch::default();
+    // 4 of 5 could be drawn now; the whole batch cannot: nothing is drawn before the timeout.
+    match t.sample_async(5, &mut out, Some(Duration::from_millis(30))).await {
+        Err(Error::Timeout { op: "sample", .. }) => {}
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(t.info().sampled, 0, "a timed-out sample spends no samples");
+    // Wider than the band can ever admit at once: refused up front.
+    let e = t.sample_async(6, &mut out, None).await.unwrap_err();
+    assert!(matches!(e, Error::InvalidArgument { ref field, .. } if field == "batch_size"), "{e}");
+    t.sample_async(3, &mut out, None).await.unwrap();
+    assert_eq!(t.info().sampled, 3);
+}
+
+#[tokio::test]
+async fn a_partial_insert_says_what_it_stored_and_a_resend_stores_each_row_once() {
+    use crate::Mark;
+    // SPI 1, min size 2, error buffer 1.5: band [0.5, 3.5]; 2 free rows then one more fits.
+    let lim = RateLimiterConfig { min_size_to_sample: 2, samples_per_insert: Some(1.0), error_buffer: 1.5 };
+    let t = Table::new(config(100, lim), 5).unwrap();
+    let b = batch(0, 10);
+    let mark = Mark::of("actor-1#7", 4, 0).unwrap();
+    let e = t.insert_marked_async(&b, mark, Some(Duration::from_millis(30))).await.unwrap_err();
+    assert!(matches!(e.error, Error::Timeout { done: 3, .. }), "{:?}", e.error);
+    assert_eq!((e.held, t.size()), (3, 3));
+    // The whole batch again (the reply was lost): the 3 stored rows are skipped.
+    let mut out = SampledBatch::default();
+    t.sample_async(2, &mut out, None).await.unwrap(); // diff 3 → 1: room for 2
+    let e = t.insert_marked_async(&b, mark, Some(Duration::from_millis(30))).await.unwrap_err();
+    assert_eq!((e.held, t.size()), (5, 5));
+    // The rest from row 5: stored once; then a resend of everything stores nothing.
+    let mut rest = b.clone();
+    rest.drop_front(5);
+    let unlimited = Table::new(config(100, RateLimiterConfig::min_size(1)), 1).unwrap();
+    for table in [&unlimited] {
+        let first = table.insert_marked_async(&b, mark, None).await.unwrap();
+        assert_eq!((first.stored, first.duplicates), (10, 0));
+        let again = table.insert_marked_async(&rest, Mark::of("actor-1#7", 4, 5).unwrap(), None).await.unwrap();
+        assert_eq!((again.stored, again.duplicates), (0, 5));
+        let other = table.insert_marked_async(&b, Mark::of("actor-2#1", 4, 0).unwrap(), None).await.unwrap();
+        assert_eq!(other.stored, 10, "another writer's batch 4 is another batch");
+        assert_eq!(table.size(), 20);
+        assert_eq!(table.info().duplicates, 5);
+    }
+    let (items, _, _) = t.items();
+    assert_eq!(items.agent_id, [0, 1, 2, 3, 4], "rows in order, none twice");
+}

@@ -140,7 +140,7 @@ mod tests {
         assert_eq!(w.already_stored(m(8, 0), 10), 0, "another batch");
         assert!(Mark::of("", 3, 0).is_err());
         assert!(Mark::of(&"x".repeat(200), 0, 0).is_err());
-        assert_eq!(Mark::of("", 0, 0), None);
+        assert_eq!(Mark::of("", 0, 0).unwrap(), None);
     }
 
     #[test]

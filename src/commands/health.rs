@@ -30,7 +30,7 @@ pub fn run(args: &HealthArgs) -> Result<()> {
     }
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     rt.block_on(async {
-        let peer = args.access.options().peer(&args.url).map_err(|e| anyhow!(e))?;
+        let peer = args.access.options()?.peer(&args.url).map_err(|e| anyhow!(e))?;
         let mut c = HealthClient::new(peer.channel);
         let ask = c.check(HealthCheckRequest { service: args.service.clone() });
         let answer = tokio::time::timeout(Duration::from_secs_f64(args.timeout_s), ask)

@@ -52,15 +52,80 @@ struct Proc {
     restarts: u32,
 }
 
+/// Makes a file readable by its owner only (on Unix).
+fn restrict_to_owner(path: &Path) {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let _ = std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600));
+    }
+    #[cfg(not(unix))]
+    let _ = path;
+}
+
 fn free_port() -> Result<u16> {
     Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
 }
 
-fn spawn(exe: &Path, role: &str, args: &[String], token: &str) -> Result<Child> {
-    let mut child = Command::new(exe)
+/// One fresh token per role for this launch: each child gets only the tokens its role needs.
+#[derive(Debug, Clone)]
+struct Tokens {
+    actor: String,
+    evaluator: String,
+    learner: String,
+    operator: String,
+}
+
+/// Every token variable a child could read, removed before its own are set.
+const TOKEN_VARS: &[&str] = &[
+    "GENEPI_TOKEN",
+    "GENEPI_TOKEN_FILE",
+    "GENEPI_TOKENS_FILE",
+    "GENEPI_ACTOR_TOKEN",
+    "GENEPI_EVALUATOR_TOKEN",
+    "GENEPI_LEARNER_TOKEN",
+    "GENEPI_OPERATOR_TOKEN",
+];
+
+impl Tokens {
+    fn fresh() -> Self {
+        let one = || -> String {
+            use rand::Rng;
+            rand::rng().random::<[u8; 24]>().iter().map(|b| format!("{b:02x}")).collect()
+        };
+        Self { actor: one(), evaluator: one(), learner: one(), operator: one() }
+    }
+
+    /// The environment of a child of `role`: the tokens its server accepts, and the one it presents.
+    fn env(&self, role: &str) -> Vec<(&'static str, String)> {
+        let kind = role.split('-').next().unwrap_or(role);
+        match kind {
+            "replay" => vec![
+                ("GENEPI_ACTOR_TOKEN", self.actor.clone()),
+                ("GENEPI_LEARNER_TOKEN", self.learner.clone()),
+                ("GENEPI_OPERATOR_TOKEN", self.operator.clone()),
+            ],
+            "learner" => vec![
+                ("GENEPI_ACTOR_TOKEN", self.actor.clone()),
+                ("GENEPI_EVALUATOR_TOKEN", self.evaluator.clone()),
+                ("GENEPI_LEARNER_TOKEN", self.learner.clone()),
+                ("GENEPI_OPERATOR_TOKEN", self.operator.clone()),
+            ],
+            "evaluator" => vec![("GENEPI_TOKEN", self.evaluator.clone())],
+            _ => vec![("GENEPI_TOKEN", self.actor.clone())],
+        }
+    }
+}
+
+fn spawn(exe: &Path, role: &str, args: &[String], tokens: &Tokens) -> Result<Child> {
+    let mut cmd = Command::new(exe);
+    for v in TOKEN_VARS {
+        cmd.env_remove(v);
+    }
+    let mut child = cmd
         .args(args)
+        .envs(tokens.env(role))
         .env("NO_COLOR", "1")
-        .env("GENEPI_TOKEN", token)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -129,11 +194,16 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     rt.block_on(async move {
         let path = |p: &PathBuf| p.display().to_string();
-        // A fresh token for this launch: the children require it of each other.
-        let token: String = {
-            use rand::Rng;
-            rand::rng().random::<[u8; 24]>().iter().map(|b| format!("{b:02x}")).collect()
-        };
+        // Fresh tokens for this launch, one per role: the children require them of each other.
+        let token = Tokens::fresh();
+        std::fs::write(
+            out.join("tokens.toml"),
+            format!(
+                "# This launch's tokens (genepi --tokens-file / --token-file); readable by its owner only.\noperator = \"{}\"\n",
+                token.operator
+            ),
+        )?;
+        restrict_to_owner(&out.join("tokens.toml"));
         // Refuse a base port whose last child would not fit before anything starts.
         metrics_flag(args.metrics_base_port, 1 + args.shards + args.actors)?;
         let mut procs: Vec<Proc> = Vec::new();
@@ -250,7 +320,20 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::metrics_flag;
+    use super::{Tokens, metrics_flag};
+
+    #[test]
+    fn each_child_gets_only_its_roles_tokens() {
+        let t = Tokens::fresh();
+        let names = |role: &str| t.env(role).into_iter().map(|(k, _)| k).collect::<Vec<_>>();
+        assert_eq!(names("actor-3"), ["GENEPI_TOKEN"]);
+        assert_eq!(t.env("actor-0")[0].1, t.actor);
+        assert_eq!(t.env("evaluator")[0].1, t.evaluator);
+        assert!(!names("replay-1").contains(&"GENEPI_EVALUATOR_TOKEN"));
+        assert!(names("learner").contains(&"GENEPI_LEARNER_TOKEN"));
+        let all = [&t.actor, &t.evaluator, &t.learner, &t.operator];
+        assert!(all.iter().enumerate().all(|(i, a)| all[i + 1..].iter().all(|b| a != b)), "distinct tokens");
+    }
 
     #[test]
     fn metrics_ports_follow_the_base() {

@@ -122,6 +122,8 @@ impl ReplayArgs {
 /// Runs `genepi replay` until SIGINT or SIGTERM.
 pub fn run(args: &ReplayArgs) -> Result<()> {
     let cfg = args.resolve()?;
+    let access = args.access.options()?;
+    access.warn_if_open(args.listen, "this replay shard");
     let tables = Arc::new(TableSet::open(&cfg)?);
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     rt.block_on(async {
@@ -132,7 +134,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         crate::metrics::roles::replay(&registry, &id, tables.clone());
         let names: Vec<String> = tables.iter().map(|t| t.name().to_owned()).collect();
         tracing::info!(listen = %listener.local_addr()?, tables = ?names, "replay shard serving");
-        serve(&cfg, tables, &args.access.options(), listener, crate::shutdown::signal()).await?;
+        serve(&cfg, tables, &access, listener, crate::shutdown::signal()).await?;
         tracing::info!("replay shard stopped");
         Ok(())
     })

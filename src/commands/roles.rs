@@ -63,8 +63,10 @@ pub fn learner(args: &LearnerArgs) -> Result<()> {
     };
     let mut lcfg = roles::learner_role_config(&cfg, run_dir.clone(), ckpt, resume);
     lcfg.checkpoint_every_s = args.checkpoint_every_s;
-    lcfg.server = args.access.options();
-    let client = genepi_proto::access::ClientOptions { token: args.access.token.clone(), tls_ca: args.tls_ca.clone() };
+    lcfg.server = args.access.options()?;
+    lcfg.server.warn_if_open(args.listen, "this learner");
+    let client =
+        genepi_proto::access::ClientOptions { token: args.access.learner_client_token()?, tls_ca: args.tls_ca.clone() };
     runtime()?.block_on(async {
         let replay = ShardedClient::connect_lazy(&args.replay, ClientConfig::default(), &client)?;
         let listener = tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
@@ -167,7 +169,7 @@ pub fn actor(args: &ActorArgs) -> Result<()> {
     a.insert_batch = cfg.run.insert_batch;
     runtime()?.block_on(async {
         crate::metrics::roles::actor(&*args.metrics.start().await?, &id, a.stats.clone());
-        let opts = args.access.options();
+        let opts = args.access.options()?;
         let replay = ShardedClient::connect_lazy(&args.replay, ClientConfig::default(), &opts)?;
         let learner = opts.peer(&args.learner).map_err(|e| anyhow!(e))?;
         tracing::info!(actor = %id, agents, segments = args.segments, learner = %args.learner, "actor starting; waiting for parameters");
@@ -211,7 +213,7 @@ pub fn evaluator(args: &EvaluatorArgs) -> Result<()> {
     let e = roles::evaluator_role_config(&cfg)?;
     runtime()?.block_on(async {
         crate::metrics::roles::evaluator(&*args.metrics.start().await?, e.stats.clone());
-        let learner = args.access.options().peer(&args.learner).map_err(|e| anyhow!(e))?;
+        let learner = args.access.options()?.peer(&args.learner).map_err(|e| anyhow!(e))?;
         tracing::info!(learner = %args.learner, agents = cfg.run.agents, "evaluator starting; waiting for parameters");
         run_evaluator(e, learner, crate::shutdown::signal()).await?;
         Ok(())

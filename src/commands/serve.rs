@@ -42,7 +42,7 @@ pub fn run(args: &ServeArgs) -> Result<()> {
         tracing::info!(listen = %listener.local_addr()?, version, %sharing, checkpoint = %args.checkpoint.display(), "policy service serving");
         let service = PolicyService::fixed(set);
         crate::metrics::roles::policy(&*args.metrics.start().await?, service.stats());
-        serve(service, &args.access.options(), listener, crate::shutdown::signal()).await.map_err(|e| anyhow!(e))?;
+        serve(service, &args.access.options()?, listener, crate::shutdown::signal()).await.map_err(|e| anyhow!(e))?;
         tracing::info!("policy service stopped");
         Ok(())
     })

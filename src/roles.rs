@@ -68,6 +68,7 @@ pub fn learner_role_config(
         config_toml: toml::to_string(cfg).ok(),
         training: cfg.training_info(),
         server: Default::default(),
+        criteria: genepi_learner::reports::Criteria { pass_score: cfg.eval.pass_score, seeds: cfg.eval.seeds.len() },
     }
 }
 

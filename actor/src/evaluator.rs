@@ -109,6 +109,10 @@ pub struct RoundResult {
     pub passed: bool,
     /// Agent decisions the round took.
     pub decisions: u64,
+    /// Per seed: the mean agent score of its episode.
+    pub seed_mean_score: Vec<f32>,
+    /// Per seed: the collisions of its episode.
+    pub seed_collisions: Vec<u32>,
 }
 
 /// The discrimination checks.
@@ -268,6 +272,8 @@ impl Evaluator {
             collisions: collisions.iter().sum(),
             passed,
             decisions,
+            seed_mean_score: means,
+            seed_collisions: collisions,
         })
     }
 

@@ -36,6 +36,8 @@ pub fn evaluation_to_proto(
         follower_mean_risk: d
             .map_or_else(Vec::new, |d| d.follower_mean_risk.iter().map(|r| r.unwrap_or(f32::NAN)).collect()),
         wall_time_s,
+        seed_mean_score: r.seed_mean_score.clone(),
+        seed_collisions: r.seed_collisions.clone(),
     }
 }
 
@@ -78,7 +80,15 @@ mod tests {
 
     #[test]
     fn missing_follower_risks_travel_as_nan() {
-        let r = RoundResult { mean_score: 0.95, worst_score: 0.9, collisions: 0, passed: true, decisions: 10 };
+        let r = RoundResult {
+            mean_score: 0.95,
+            worst_score: 0.9,
+            collisions: 0,
+            passed: true,
+            decisions: 10,
+            seed_mean_score: vec![0.95],
+            seed_collisions: vec![0],
+        };
         let d = Discrimination {
             follower_risk_threshold: vec![2.0, 1.8],
             follower_mean_risk: vec![Some(1.9), None],
@@ -101,7 +111,15 @@ mod tests {
     #[test]
     fn qualified_needs_convergence_discrimination_and_the_whole_driving_test() {
         use crate::driver::IdmDriver;
-        let r = RoundResult { mean_score: 0.95, worst_score: 0.9, collisions: 0, passed: true, decisions: 10 };
+        let r = RoundResult {
+            mean_score: 0.95,
+            worst_score: 0.9,
+            collisions: 0,
+            passed: true,
+            decisions: 10,
+            seed_mean_score: vec![0.95],
+            seed_collisions: vec![0],
+        };
         let d = |passed| Discrimination {
             follower_risk_threshold: vec![],
             follower_mean_risk: vec![],
@@ -125,7 +143,7 @@ mod tests {
         let p = evaluation_to_proto(&r, Some(&d(true)), Some(&probes), 1, 1, 1.0);
         assert_eq!((p.qualified, p.probes_passed, p.drive_collisions), (None, Some(true), None));
         assert_eq!(evaluation_to_proto(&r, Some(&d(false)), Some(&full), 1, 1, 1.0).qualified, Some(false));
-        let failed = RoundResult { passed: false, ..r };
+        let failed = RoundResult { passed: false, ..r.clone() };
         assert_eq!(evaluation_to_proto(&failed, Some(&d(true)), Some(&full), 1, 1, 1.0).qualified, Some(false));
     }
 }

@@ -20,6 +20,7 @@ pub mod error;
 pub mod learner;
 pub mod policy_service;
 pub mod projection;
+pub mod reports;
 pub mod role;
 pub mod run;
 pub mod service;

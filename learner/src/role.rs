@@ -65,6 +65,8 @@ pub struct LearnerRoleConfig {
     pub training: TrainingInfo,
     /// Token and TLS of its server.
     pub server: ServerOptions,
+    /// What convergence means (the evaluator's bar and seeds): the learner judges rounds itself.
+    pub criteria: crate::reports::Criteria,
 }
 
 /// Handles to a running learner role.
@@ -120,6 +122,7 @@ pub async fn run(
     let (eval_tx, mut eval_rx) = tokio::sync::mpsc::unbounded_channel();
     let summary = Summary::new(cfg.agents, cfg.sharing, cfg.seed);
     let shared = LearnerShared::new(initial, summary, replay.clone(), eval_tx)?;
+    shared.set_criteria(cfg.criteria.clone());
     let policy_service = PolicyService::new(shared.policy());
     if let Some(tx) = started {
         let _ = tx.send(LearnerHandle { shared: shared.clone(), policy: policy_service.stats() });
@@ -158,7 +161,10 @@ pub async fn run(
             if let Some(t) = &cfg.config_toml {
                 std::fs::write(dir.join("config.toml"), t).map_err(|e| io_err(dir, e))?;
             }
-            Some(MetricsWriter::create(&dir.join("metrics.csv")).map_err(|e| io_err(dir, e))?)
+            let file = dir.join("metrics.csv");
+            // A resumed learner continues its run's rows.
+            let m = if cfg.resume { MetricsWriter::append(&file) } else { MetricsWriter::create(&file) };
+            Some(m.map_err(|e| io_err(&file, e))?)
         }
         None => None,
     };
@@ -428,6 +434,7 @@ mod tests {
                 decision_interval_s: 0.5,
             },
             server: Default::default(),
+            criteria: Default::default(),
         };
         assert_eq!(stop_milestone(&c), Some("qualified"));
         c.stop_on_qualification = false;

@@ -181,6 +181,15 @@ impl MetricsWriter {
         Ok(Self { out })
     }
 
+    /// Opens an existing file to add rows (a resumed run), or creates it.
+    pub fn append(path: &Path) -> std::io::Result<Self> {
+        if !path.exists() {
+            return Self::create(path);
+        }
+        let f = std::fs::OpenOptions::new().append(true).open(path)?;
+        Ok(Self { out: std::io::BufWriter::new(f) })
+    }
+
     /// Writes one row.
     pub fn row(&mut self, r: &MetricsRow) -> std::io::Result<()> {
         let e = r.eval.as_ref();

@@ -2,7 +2,9 @@
 //! evaluation reports in. [`LearnerShared`] is the state the service, the learner thread and the run
 //! folder writer share.
 
+use crate::reports::{self, Criteria};
 use crate::run::Summary;
+use genepi_proto::access::{Caller, Role};
 use genepi_policy::PolicySet;
 use genepi_proto::pb;
 use genepi_replay::ShardedClient;
@@ -35,6 +37,7 @@ struct State {
     sources: std::collections::BTreeMap<String, u64>,
     rate_mark: (Instant, u64),
     steps_per_second: f64,
+    criteria: Criteria,
 }
 
 /// Reporting sources remembered for the version-lag metric (bounds memory against bad clients).
@@ -89,6 +92,7 @@ impl LearnerShared {
                 sources: Default::default(),
                 rate_mark: (now, steps),
                 steps_per_second: 0.0,
+                criteria: Criteria::default(),
             }),
             evals,
             stop: watch::channel(false).0,
@@ -160,10 +164,23 @@ impl LearnerShared {
         self.state().last_losses
     }
 
-    /// Records an evaluation round on the learner's clock; returns the updated summary.
-    pub fn record_evaluation(&self, mut ev: pb::EvaluationReport) -> Summary {
-        ev.wall_time_s = self.elapsed_s();
+    /// Sets what convergence means to this learner.
+    pub fn set_criteria(&self, c: Criteria) {
+        self.state().criteria = c;
+    }
+
+    /// Adds reported decisions (saturating: a counter never wraps).
+    pub fn add_decisions(&self, n: u64) {
+        let _ = self.decisions.fetch_update(Ordering::Relaxed, Ordering::Relaxed, |d| Some(d.saturating_add(n)));
+    }
+
+    /// Judges an evaluation round by the learner's criteria (see [`reports::judge`]) and records it on
+    /// the learner's clock; returns the updated summary.
+    pub fn record_evaluation(&self, ev: pb::EvaluationReport) -> Summary {
         let mut s = self.state();
+        let (converged, discriminated) = (s.summary.converged, s.summary.time_to_discrimination_s.is_some());
+        let mut ev = reports::judge(ev, &s.criteria, converged, discriminated);
+        ev.wall_time_s = self.elapsed_s();
         s.summary.record(&ev);
         // The milestone policy travels to the run folder once; the latest round is kept without it.
         s.latest = Some(pb::EvaluationReport { milestone_policy: Vec::new(), ..ev.clone() });
@@ -312,14 +329,25 @@ impl pb::learner_server::Learner for LearnerService {
         &self,
         request: Request<Streaming<pb::EpisodeReport>>,
     ) -> Result<Response<pb::ReportSummary>, Status> {
+        let caller = Caller::of(&request);
         let mut stream = request.into_inner();
         let mut received = 0;
-        while let Some(r) = stream.message().await? {
+        let taken = |received: u64, s: Status| {
+            Status::new(s.code(), format!("report {received}: {}; the {received} reports before it are taken", s.message()))
+        };
+        while let Some(r) = stream.message().await.map_err(|s| taken(received, genepi_proto::grpc::read_error(s)))? {
+            reports::validate(&r).map_err(|s| taken(received, s))?;
+            if r.evaluation.is_some() && !caller.may_act_as(Role::Evaluator) {
+                return Err(taken(
+                    received,
+                    Status::permission_denied("evaluation rounds are taken only from the evaluator role's token"),
+                ));
+            }
             received += 1;
             if !r.source.is_empty() {
                 self.shared.record_source(&r.source, r.policy_version);
             }
-            self.shared.decisions.fetch_add(r.decisions, Ordering::Relaxed);
+            self.shared.add_decisions(r.decisions);
             if r.episode.is_some() {
                 self.shared.episodes.fetch_add(1, Ordering::Relaxed);
             }
@@ -330,7 +358,7 @@ impl pb::learner_server::Learner for LearnerService {
                     mean = ev.mean_score,
                     worst = ev.worst_score,
                     collisions = ev.collisions,
-                    passed = ev.passed,
+                    claimed_passed = ev.passed,
                     discriminated = ?ev.discriminated,
                     "evaluation round"
                 );

@@ -1,6 +1,8 @@
 //! `genepi launch`: the replay shards, the learner, the evaluator and N actors as local processes on
-//! loopback, with ports chosen automatically and logs prefixed by role; an actor that dies is
-//! restarted; everything is torn down on Ctrl-C or when the learner stops (convergence, time limit).
+//! loopback, with ports chosen automatically and logs prefixed by role. Every child is supervised: one
+//! that dies is restarted with backoff, up to a restart budget (a shard restores its checkpoint, the
+//! learner resumes from its own), each restart logged and counted in `supervision.json`; everything is
+//! torn down on Ctrl-C or when the learner stops (a milestone, the time limit).
 
 use crate::commands::train::TrainArgs;
 use crate::roles;
@@ -21,9 +23,12 @@ pub struct LaunchArgs {
     /// Replay shard processes.
     #[arg(long, default_value_t = 1)]
     pub shards: usize,
-    /// Restarts of one actor before it is given up.
+    /// Restarts of one child (shard, learner, evaluator or actor) before it is given up.
     #[arg(long, default_value_t = 5)]
     pub max_restarts: u32,
+    /// Seconds between the learner's and the shards' checkpoints (what a restarted one resumes from).
+    #[arg(long, default_value_t = 30.0)]
+    pub checkpoint_every_s: f64,
     /// Seconds the processes get to stop cleanly before they are killed.
     #[arg(long, default_value_t = 15.0)]
     pub grace_s: f64,
@@ -48,8 +53,38 @@ fn metrics_flag(base: Option<u16>, offset: usize) -> Result<Vec<String>> {
 struct Proc {
     role: String,
     args: Vec<String>,
-    child: Child,
+    /// `None` while it waits for its restart.
+    child: Option<Child>,
     restarts: u32,
+    /// When it may be started again (backoff).
+    restart_at: Option<tokio::time::Instant>,
+    /// Given up: no more restarts.
+    gone: bool,
+}
+
+impl Proc {
+    fn start(exe: &Path, role: String, args: Vec<String>, tokens: &Tokens) -> Result<Self> {
+        let child = spawn(exe, &role, &args, tokens)?;
+        Ok(Self { role, args, child: Some(child), restarts: 0, restart_at: None, gone: false })
+    }
+}
+
+/// The wait before restart number `n` (1, 2, ...): 0.5 s doubling, at most 10 s.
+fn backoff(n: u32) -> Duration {
+    Duration::from_millis(500u64.saturating_mul(1 << n.saturating_sub(1).min(5))).min(Duration::from_secs(10))
+}
+
+/// A restarted learner continues from its checkpoint when it has written one: `--checkpoint-dir D`
+/// becomes `--resume D`.
+fn resume_args(args: &[String]) -> Vec<String> {
+    let mut out = args.to_vec();
+    if let Some(i) = out.iter().position(|a| a == "--checkpoint-dir")
+        && let Some(dir) = out.get(i + 1)
+        && genepi_learner::checkpoint::path_in(Path::new(dir)).exists()
+    {
+        out[i] = "--resume".into();
+    }
+    out
 }
 
 /// Makes a file readable by its owner only (on Unix).
@@ -158,18 +193,24 @@ async fn terminate(child: &Child) {
 }
 
 async fn teardown(procs: &mut [Proc], grace: Duration) {
-    for p in procs.iter() {
-        terminate(&p.child).await;
+    for c in procs.iter().filter_map(|p| p.child.as_ref()) {
+        terminate(c).await;
     }
     let deadline = tokio::time::Instant::now() + grace;
     for p in procs.iter_mut() {
-        match tokio::time::timeout_at(deadline, p.child.wait()).await {
-            Ok(_) => {}
-            Err(_) => {
-                tracing::warn!(role = %p.role, "did not stop within the grace period; killing it");
-                let _ = p.child.kill().await;
-            }
+        let Some(c) = p.child.as_mut() else { continue };
+        if tokio::time::timeout_at(deadline, c.wait()).await.is_err() {
+            tracing::warn!(role = %p.role, "did not stop within the grace period; killing it");
+            let _ = c.kill().await;
         }
+    }
+}
+
+/// `supervision.json` in the run folder: restarts per child so far.
+fn write_supervision(out: &Path, restarts: &std::collections::BTreeMap<String, u32>) {
+    let text = serde_json::json!({ "restarts": restarts, "total": restarts.values().sum::<u32>() });
+    if let Err(e) = std::fs::write(out.join("supervision.json"), format!("{text:#}\n")) {
+        tracing::warn!(error = %e, "could not write supervision.json");
     }
 }
 
@@ -210,15 +251,16 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
         let mut replay_urls = Vec::new();
         for s in 0..args.shards {
             let port = free_port()?;
-            let rc = roles::replay_server_config(&cfg, args.shards, None);
+            // Checkpointed, so that a shard that dies comes back with what it held.
+            let mut rc = roles::replay_server_config(&cfg, args.shards, Some(out.join(format!("replay-{s}-checkpoint"))));
+            rc.checkpoint_interval_s = args.checkpoint_every_s;
             let file = out.join(format!("replay-{s}.toml"));
             std::fs::write(&file, toml::to_string(&rc)?)?;
             let mut a =
                 vec!["replay".into(), "--listen".into(), format!("127.0.0.1:{port}"), "--config".into(), path(&file)];
             a.extend(["--id".into(), format!("replay-{s}")]);
             a.extend(metrics_flag(args.metrics_base_port, 2 + s)?);
-            let role = format!("replay-{s}");
-            procs.push(Proc { child: spawn(&exe, &role, &a, &token)?, role, args: a, restarts: 0 });
+            procs.push(Proc::start(&exe, format!("replay-{s}"), a, &token)?);
             replay_urls.push(format!("http://127.0.0.1:{port}"));
         }
         let lport = free_port()?;
@@ -234,6 +276,10 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
             "--out".into(),
             path(&out),
             "--quiet".into(),
+            "--checkpoint-dir".into(),
+            path(&out.join("learner-checkpoint")),
+            "--checkpoint-every-s".into(),
+            args.checkpoint_every_s.to_string(),
         ];
         if cfg.run.stop_on_qualification {
             la.push("--stop-on-qualification".into());
@@ -243,10 +289,10 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
             la.push("--stop-on-converge".into());
         }
         la.extend(metrics_flag(args.metrics_base_port, 0)?);
-        procs.push(Proc { child: spawn(&exe, "learner", &la, &token)?, role: "learner".into(), args: la, restarts: 0 });
+        procs.push(Proc::start(&exe, "learner".into(), la, &token)?);
         let mut ea = vec!["evaluator".into(), "--learner".into(), learner_url.clone(), "--config".into(), path(&launch_cfg)];
         ea.extend(metrics_flag(args.metrics_base_port, 1)?);
-        procs.push(Proc { child: spawn(&exe, "evaluator", &ea, &token)?, role: "evaluator".into(), args: ea, restarts: 0 });
+        procs.push(Proc::start(&exe, "evaluator".into(), ea, &token)?);
         for k in 0..args.actors {
             let (first, n) = roles::actor_share(cfg.run.agents, args.actors, k);
             let mut aa = vec![
@@ -267,41 +313,58 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
                 path(&launch_cfg),
             ];
             aa.extend(metrics_flag(args.metrics_base_port, 2 + args.shards + k)?);
-            let role = format!("actor-{k}");
-            procs.push(Proc { child: spawn(&exe, &role, &aa, &token)?, role, args: aa, restarts: 0 });
+            procs.push(Proc::start(&exe, format!("actor-{k}"), aa, &token)?);
         }
         tracing::info!(run = %out.display(), learner = %learner_url, shards = ?replay_urls, actors = args.actors, "launched");
 
         let grace = Duration::from_secs_f64(args.grace_s);
         let signal = crate::shutdown::signal();
         tokio::pin!(signal);
+        let mut restarts: std::collections::BTreeMap<String, u32> = Default::default();
         let outcome: Result<()> = loop {
             tokio::select! {
                 _ = &mut signal => break Err(anyhow!("interrupted")),
                 _ = tokio::time::sleep(Duration::from_millis(200)) => {}
             }
             let mut done = None;
-            for p in procs.iter_mut() {
-                let Ok(Some(status)) = p.child.try_wait() else { continue };
-                if p.role == "learner" {
-                    done = Some(if status.success() { Ok(()) } else { Err(anyhow!("the learner exited with {status}")) });
+            for p in procs.iter_mut().filter(|p| !p.gone) {
+                // A child waiting for its restart.
+                if p.child.is_none() {
+                    if p.restart_at.is_some_and(|t| tokio::time::Instant::now() >= t) {
+                        let a = if p.role == "learner" { resume_args(&p.args) } else { p.args.clone() };
+                        let resumed = a.iter().any(|x| x == "--resume");
+                        p.child = Some(spawn(&exe, &p.role, &a, &token)?);
+                        p.restart_at = None;
+                        tracing::warn!(role = %p.role, restart = p.restarts, resumed, "restarted");
+                    }
+                    continue;
+                }
+                let Some(Ok(Some(status))) = p.child.as_mut().map(|c| c.try_wait()) else { continue };
+                p.child = None;
+                if p.role == "learner" && status.success() {
+                    // It stopped by its rule (a milestone or the time limit).
+                    done = Some(Ok(()));
                     break;
                 }
-                if p.role.starts_with("actor-") && p.restarts < args.max_restarts {
+                if p.restarts < args.max_restarts {
                     p.restarts += 1;
-                    tracing::warn!(role = %p.role, %status, restart = p.restarts, "actor died; restarting it");
-                    tokio::time::sleep(Duration::from_millis(500 * p.restarts as u64)).await;
-                    p.child = spawn(&exe, &p.role, &p.args, &token)?;
+                    let wait = backoff(p.restarts);
+                    p.restart_at = Some(tokio::time::Instant::now() + wait);
+                    restarts.insert(p.role.clone(), p.restarts);
+                    tracing::warn!(role = %p.role, %status, restart = p.restarts, ?wait, "child died; restarting it");
+                    write_supervision(&out, &restarts);
                 } else {
-                    tracing::error!(role = %p.role, %status, "process exited");
-                    // Forget it: a dead shard leaves the others serving; a dead evaluator stops evaluation.
-                    p.restarts = u32::MAX;
+                    tracing::error!(role = %p.role, %status, restarts = p.restarts, "child died too often; giving it up");
+                    p.gone = true;
+                    if p.role == "learner" {
+                        done = Some(Err(anyhow!("the learner exited with {status} after {} restarts", p.restarts)));
+                        break;
+                    }
                 }
             }
             if let Some(d) = done {
                 break d;
             }
-            procs.retain(|p| p.restarts != u32::MAX);
         };
         teardown(&mut procs, grace).await;
         match &outcome {
@@ -320,7 +383,20 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::{Tokens, metrics_flag};
+    use super::{Tokens, backoff, metrics_flag, resume_args};
+
+    #[test]
+    fn restarts_back_off_and_a_learner_resumes_only_from_a_checkpoint_it_has() {
+        assert_eq!(backoff(1), std::time::Duration::from_millis(500));
+        assert_eq!(backoff(3), std::time::Duration::from_secs(2));
+        assert_eq!(backoff(30), std::time::Duration::from_secs(10));
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path().display().to_string();
+        let args: Vec<String> = ["learner", "--checkpoint-dir", &d, "--quiet"].map(String::from).to_vec();
+        assert_eq!(resume_args(&args), args, "no checkpoint yet: a fresh start");
+        std::fs::write(genepi_learner::checkpoint::path_in(dir.path()), b"x").unwrap();
+        assert_eq!(resume_args(&args)[1], "--resume");
+    }
 
     #[test]
     fn each_child_gets_only_its_roles_tokens() {

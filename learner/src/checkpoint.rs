@@ -133,7 +133,7 @@ mod tests {
         let meta: BTreeMap<String, String> = header.metadata().clone().unwrap().into_iter().collect();
         let mut tensors: BTreeMap<String, candle_core::Tensor> =
             candle_core::safetensors::load_buffer(&bytes, &candle_core::Device::Cpu).unwrap().into_iter().collect();
-        let name = st.names().into_iter().find(|n| n.contains("weight")).unwrap().clone();
+        let name = st.names().into_iter().find(|n| n.contains("weight")).unwrap().to_string();
         let t = &tensors[&name];
         let mut v = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
         v[0] = f32::NAN;

@@ -152,7 +152,26 @@ pub fn to_safetensors(tensors: &BTreeMap<String, Tensor>, metadata: &BTreeMap<St
     let st = safetensors::SafeTensors::deserialize(&unsigned)?;
     let mut views = st.tensors();
     meta.insert(CHECKSUM_KEY.to_owned(), format!("{:08x}", checksum(metadata.iter(), &mut views)));
-    Ok(safetensors::tensor::serialize(data, Some(meta))?)
+    canonical_header(safetensors::tensor::serialize(data, Some(meta))?)
+}
+
+/// The same file with its JSON header's keys in sorted order: safetensors writes metadata from a hash
+/// map, so that a file with several metadata entries would otherwise differ from write to write. The
+/// data offsets are relative to the data, and the sorted header has the same length, so only the
+/// header's bytes change.
+fn canonical_header(mut bytes: Vec<u8>) -> Result<Vec<u8>> {
+    let bad = |m: &str| Error::Weights(format!("serialised safetensors: {m}"));
+    let n = u64::from_le_bytes(bytes.get(..8).ok_or_else(|| bad("too short"))?.try_into().expect("8 bytes")) as usize;
+    let header = bytes.get(8..8 + n).ok_or_else(|| bad("header out of range"))?;
+    // serde_json's map is ordered by key.
+    let value: serde_json::Value = serde_json::from_slice(header).map_err(|e| bad(&e.to_string()))?;
+    let sorted = serde_json::to_vec(&value).map_err(|e| bad(&e.to_string()))?;
+    if sorted.len() > n {
+        return Err(bad("the sorted header is longer"));
+    }
+    bytes[8..8 + sorted.len()].copy_from_slice(&sorted);
+    bytes[8 + sorted.len()..8 + n].fill(b' ');
+    Ok(bytes)
 }
 
 /// Reads safetensors bytes into named tensors on `device`, with their metadata. Refuses a file whose

@@ -55,7 +55,8 @@ struct TokensFile {
 
 fn read_tokens_file(path: &Path) -> Result<TokensFile> {
     let text = std::fs::read_to_string(path).with_context(|| format!("--tokens-file {}", path.display()))?;
-    toml::from_str(&text).with_context(|| format!("--tokens-file {}: expected token/actor/evaluator/learner/operator", path.display()))
+    toml::from_str(&text)
+        .with_context(|| format!("--tokens-file {}: expected token/actor/evaluator/learner/operator", path.display()))
 }
 
 impl ServerAccess {

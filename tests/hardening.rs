@@ -200,9 +200,10 @@ async fn learner(opts: ServerOptions) -> (Running, Arc<LearnerShared>) {
     let (tx, rx) = oneshot::channel::<()>();
     let sh = shared.clone();
     tokio::spawn(async move {
-        let router = opts.builder().unwrap().add_service(
-            LearnerServer::new(LearnerService::new(sh)).max_decoding_message_size(64 << 20),
-        );
+        let router = opts
+            .builder()
+            .unwrap()
+            .add_service(LearnerServer::new(LearnerService::new(sh)).max_decoding_message_size(64 << 20));
         serve_router(router, listener.into(), async {
             let _ = rx.await;
         })

@@ -216,7 +216,7 @@ pub async fn send_loop(
                 continue;
             }
             Sent::Partial { error, .. } | Sent::Unknown { error, .. } | Sent::NotSent { error } => {
-                let wait = backoff.next();
+                let wait = backoff.next_wait();
                 tracing::debug!(%error, ?wait, "replay did not take every batch; holding the rest");
                 wait
             }

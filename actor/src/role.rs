@@ -7,13 +7,13 @@
 use crate::actor::{Actor, ActorConfig};
 use crate::error::{Error, Result};
 use crate::evaluator::Evaluator;
+use crate::outbox::{Outbox, SenderStats, send_loop};
 use crate::wire::{episode_to_proto, evaluation_to_proto};
 use genepi_policy::PolicySet;
 use genepi_proto::access::{AuthChannel, Peer};
 use genepi_proto::grpc::MAX_MESSAGE_BYTES;
 use genepi_proto::pb;
 use genepi_proto::pb::learner_client::LearnerClient;
-use crate::outbox::{Outbox, SenderStats, send_loop};
 use genepi_replay::ShardedClient;
 use genepi_replay::client::Backoff;
 use genepi_sim::SegmentConfig;
@@ -97,7 +97,7 @@ pub async fn first_parameters(
             },
             _ = stop.wait_for(|s| *s) => return Ok(None),
         }
-        let wait = backoff.next();
+        let wait = backoff.next_wait();
         tokio::select! {
             _ = tokio::time::sleep(wait) => {}
             _ = stop.wait_for(|s| *s) => return Ok(None),
@@ -153,7 +153,7 @@ pub async fn follow_parameters(
             }
             Err(e) => tracing::debug!(%subscriber, error = %e.message(), "learner unreachable"),
         }
-        let wait = backoff.next();
+        let wait = backoff.next_wait();
         tokio::select! {
             _ = tokio::time::sleep(wait) => {}
             _ = stop.wait_for(|s| *s) => return,
@@ -585,29 +585,4 @@ pub async fn run_evaluator(
     let _ = stop_tx.send(true);
     follower.abort();
     result
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use genepi_proto::transitions::TransitionRef;
-
-    fn batch(n: usize, first: u32) -> genepi_proto::Transitions {
-        let mut t = genepi_proto::Transitions::with_capacity(2, 1, n);
-        for i in 0..n as u32 {
-            let o = [i as f32, 0.0];
-            let r = TransitionRef {
-                observation: &o,
-                action: &[0.0],
-                reward: 0.0,
-                discount: 0.9,
-                next_observation: &o,
-                agent_id: first + i,
-                policy_version: 1,
-            };
-            t.push(r).unwrap();
-        }
-        t
-    }
-
 }

@@ -139,7 +139,7 @@ mod tests {
         v[0] = f32::NAN;
         tensors.insert(name.clone(), candle_core::Tensor::from_vec(v, t.shape(), t.device()).unwrap());
         std::fs::write(&path, genepi_policy::params::to_safetensors(&tensors, &meta).unwrap()).unwrap();
-        let e = load(&path, cfg, net, Sharing::Shared, 1).err().expect("NaN refused");
+        let Err(e) = load(&path, cfg, net, Sharing::Shared, 1) else { panic!("NaN refused") };
         assert!(e.to_string().contains("NaN") && e.to_string().contains(&name), "{e}");
     }
 
@@ -172,7 +172,9 @@ mod tests {
             let mut bad = good.clone();
             bad[at] ^= 0x10;
             std::fs::write(&path, &bad).unwrap();
-            let e = load(&path, cfg.clone(), net.clone(), Sharing::Individual, 2).err().expect("corrupt file refused");
+            let Err(e) = load(&path, cfg.clone(), net.clone(), Sharing::Individual, 2) else {
+                panic!("corrupt file refused")
+            };
             assert!(e.to_string().contains("checksum"), "{e}");
         }
     }

@@ -4,8 +4,8 @@
 
 use crate::reports::{self, Criteria};
 use crate::run::Summary;
-use genepi_proto::access::{Caller, Role};
 use genepi_policy::PolicySet;
+use genepi_proto::access::{Caller, Role};
 use genepi_proto::pb;
 use genepi_replay::ShardedClient;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -333,7 +333,10 @@ impl pb::learner_server::Learner for LearnerService {
         let mut stream = request.into_inner();
         let mut received = 0;
         let taken = |received: u64, s: Status| {
-            Status::new(s.code(), format!("report {received}: {}; the {received} reports before it are taken", s.message()))
+            Status::new(
+                s.code(),
+                format!("report {received}: {}; the {received} reports before it are taken", s.message()),
+            )
         };
         while let Some(r) = stream.message().await.map_err(|s| taken(received, genepi_proto::grpc::read_error(s)))? {
             reports::validate(&r).map_err(|s| taken(received, s))?;

@@ -221,7 +221,9 @@ type BoxFuture<T> = Pin<Box<dyn Future<Output = T> + Send>>;
 fn oversize_to_resource_exhausted(resp: &mut http::Response<Body>) {
     let h = resp.headers_mut();
     let too_large = h.get("grpc-status").is_some_and(|v| v == "11")
-        && h.get("grpc-message").and_then(|v| v.to_str().ok()).is_some_and(|m| m.contains("too") && m.contains("large"));
+        && h.get("grpc-message")
+            .and_then(|v| v.to_str().ok())
+            .is_some_and(|m| m.contains("too") && m.contains("large"));
     if too_large {
         h.insert("grpc-status", http::HeaderValue::from_static("8"));
     }

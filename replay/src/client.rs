@@ -43,7 +43,7 @@ pub struct Backoff(u32);
 
 impl Backoff {
     /// The wait before the next retry (and counts the failure).
-    pub fn next(&mut self) -> Duration {
+    pub fn next_wait(&mut self) -> Duration {
         self.0 = (self.0 + 1).min(7);
         Duration::from_millis(100 << (self.0 - 1)).min(Duration::from_secs(5))
     }

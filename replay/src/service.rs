@@ -3,9 +3,9 @@
 use crate::error::Error;
 use crate::server::TableSet;
 use crate::table::{SampledBatch, TableInfo};
+use crate::writers::Mark;
 use genepi_proto::Transitions;
 use genepi_proto::pb;
-use crate::writers::Mark;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
@@ -196,7 +196,9 @@ impl pb::replay_server::Replay for ReplayService {
         table.check_sample(req.batch_size as usize, &mut SampledBatch::default())?;
         let prefetch = if req.prefetch == 0 { DEFAULT_PREFETCH } else { req.prefetch as usize };
         if prefetch > MAX_PREFETCH {
-            return Err(Status::resource_exhausted(format!("prefetch {prefetch} is above the limit of {MAX_PREFETCH}")));
+            return Err(Status::resource_exhausted(format!(
+                "prefetch {prefetch} is above the limit of {MAX_PREFETCH}"
+            )));
         }
         // Batches waiting in the stream's queue, plus the one being sent.
         let buffered = (prefetch + 1).saturating_mul(bytes);

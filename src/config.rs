@@ -245,7 +245,7 @@ impl Config {
     }
 
     /// Bytes a run plans for: every replay table full, every policy's networks with their targets and
-    /// Adam moments, and per agent its vehicle, observation and N-step buffer.
+    /// Adam moments, and per agent its vehicle, N-step buffer and share of the batched forward pass.
     pub fn memory_bytes(&self) -> u64 {
         let r = &self.run;
         let tables = match r.sharing {
@@ -257,7 +257,11 @@ impl Config {
         // Online, target, two Adam moments, one gradient; f32.
         let policy = params * 5 * 4;
         let obs = self.network.observation_dim as u64;
-        let per_agent = 512 + 4 * (obs + 4) * (self.actor.n_step as u64 + 2);
+        let net = &self.network;
+        // Vehicle and metrics state, the N-step buffer, and the batched forward pass over every agent
+        // (activations and their copies, layer by layer).
+        let forward = 4 * (net.hidden + net.observation_dim) as u64 * (net.layers as u64 + 1) * 2;
+        let per_agent = 1024 + 4 * (obs + 4) * (self.actor.n_step as u64 + 2) + forward;
         (tables * (table + policy)).saturating_add(r.agents as u64 * per_agent)
     }
 }
@@ -291,5 +295,20 @@ mod tests {
         let mut c = Config::default();
         c.replay.rate_limiter.error_buffer = 1.0;
         assert!(c.validate_training().unwrap_err().to_string().contains("error_buffer"));
+    }
+
+    #[test]
+    fn a_run_that_cannot_fit_its_memory_budget_is_refused_before_it_starts() {
+        let mut c = Config::default();
+        c.run.agents = 1_000_000;
+        let e = c.validate_training().unwrap_err().to_string();
+        assert!(e.contains("run.agents") && e.contains("--memory-budget-mib") && e.contains("MiB"), "{e}");
+        let mut c = Config::default();
+        (c.run.agents, c.run.sharing) = (2000, Sharing::Individual);
+        assert!(c.validate_training().unwrap_err().to_string().contains("budget"), "2,000 policies and tables");
+        c.run.memory_budget_mib = 1 << 30;
+        c.validate_training().unwrap();
+        // The default run stays far inside the default budget.
+        assert!(Config::default().memory_bytes() < 256 << 20);
     }
 }

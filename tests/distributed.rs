@@ -354,3 +354,22 @@ async fn a_slow_subscriber_gets_the_newest_version_not_a_backlog() {
     shared.request_stop();
     shard.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn metrics_rows_reach_the_file_every_second_without_an_evaluator() {
+    let mut cfg = config();
+    cfg.run.stop_on_convergence = false;
+    let run = tempfile::tempdir().unwrap();
+    let (shard, conn) = start_shard(&cfg, 1);
+    let (incoming, _lconn) = in_process();
+    let lcfg = roles::learner_role_config(&cfg, Some(run.path().to_path_buf()), None, false);
+    let learner = start_learner(lcfg, client(&[&conn]), incoming).await;
+    // No evaluator, no actor: the once-a-second rows must still be on disk while the learner runs (a
+    // killed learner keeps them).
+    tokio::time::sleep(Duration::from_millis(3500)).await;
+    let text = std::fs::read_to_string(run.path().join("metrics.csv")).unwrap();
+    let rows = text.lines().count().saturating_sub(1);
+    assert!(rows >= 2, "{rows} rows after 3.5 s:\n{text}");
+    learner.stop().await;
+    shard.stop().await;
+}

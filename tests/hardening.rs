@@ -280,3 +280,23 @@ async fn bad_reports_are_refused_by_field_and_counters_never_wrap() {
     let e = c.report_episodes(tokio_stream::iter(vec![big])).await.unwrap_err();
     assert_eq!(e.code(), Code::ResourceExhausted, "{e:?}");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_oversized_act_is_resource_exhausted_like_every_other_oversized_message() {
+    use genepi_learner::policy_service::{PolicyService, serve as serve_policy};
+    use genepi_proto::pb::policy_client::PolicyClient;
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let url = format!("http://{}", listener.local_addr().unwrap());
+    let (_tx, rx) = oneshot::channel::<()>();
+    tokio::spawn(async move {
+        serve_policy(PolicyService::fixed(policy_set()), &Default::default(), listener, async {
+            let _ = rx.await;
+        })
+        .await
+    });
+    let mut c = PolicyClient::new(peer(&url, None).await.auth_channel()).max_encoding_message_size(256 << 20);
+    let driver = pb::DriverState { speed: 20.0, desired_speed: 30.0, risk_threshold: 1.5, ..Default::default() };
+    let req = pb::ActRequest { drivers: vec![driver; 4 << 20] };
+    let e = c.act(req).await.unwrap_err();
+    assert_eq!(e.code(), Code::ResourceExhausted, "{e:?}");
+}

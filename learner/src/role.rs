@@ -408,8 +408,16 @@ mod tests {
     use super::*;
 
     #[test]
-    fn qualification_takes_precedence_over_discrimination_and_convergence() {
-        let mut c = LearnerRoleConfig {
+    fn resuming_from_a_checkpoint_that_is_not_there_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = config();
+        (c.resume, c.checkpoint_dir) = (true, Some(dir.path().join("nope")));
+        let Err(e) = build_learner(&c) else { panic!("a missing checkpoint must not start from step 0") };
+        assert!(e.to_string().contains("resume") && e.to_string().contains("nope"), "{e}");
+    }
+
+    fn config() -> LearnerRoleConfig {
+        LearnerRoleConfig {
             learner: LearnerConfig::default(),
             network: Default::default(),
             sharing: Sharing::Shared,
@@ -435,7 +443,12 @@ mod tests {
             },
             server: Default::default(),
             criteria: Default::default(),
-        };
+        }
+    }
+
+    #[test]
+    fn qualification_takes_precedence_over_discrimination_and_convergence() {
+        let mut c = config();
         assert_eq!(stop_milestone(&c), Some("qualified"));
         c.stop_on_qualification = false;
         assert_eq!(stop_milestone(&c), Some("discriminated"));

@@ -755,6 +755,25 @@ impl Table {
         Ok(updated)
     }
 
+    /// The probability with which the next draw picks each stored item, by key, oldest first: what the
+    /// sampler uses (for tests and tools).
+    pub fn item_probabilities(&self) -> Vec<(u64, f64)> {
+        let core = self.lock();
+        let n = core.size as f64;
+        let prioritized = match (&core.tree, &core.cfg.sampler) {
+            (Some(tree), SamplerConfig::Prioritized { .. }) if tree.total() > 0.0 && tree.total().is_finite() => {
+                Some(tree)
+            }
+            _ => None,
+        };
+        core.live_slots()
+            .map(|s| {
+                let p = prioritized.map_or(1.0 / n, |tree| tree.get(s) / tree.total());
+                (core.key[s], p)
+            })
+            .collect()
+    }
+
     /// Every stored item, oldest first, with its key and times sampled (for tests and tools).
     pub fn items(&self) -> (Transitions, Vec<u64>, Vec<u32>) {
         let core = self.lock();

@@ -121,6 +121,14 @@ async fn bad_drivers_are_refused_with_their_index_and_field() {
         (pb::DriverState { zone_speeds: vec![30.0, -2.0], ..ok.clone() }, "drivers[1].zone_speeds[1]"),
         (pb::DriverState { zone_speeds: vec![30.0; 5], ..ok.clone() }, "drivers[1].zone_speeds"),
         (pb::DriverState { speed_limit: Some(0.0), ..ok.clone() }, "drivers[1].speed_limit"),
+        // Found by fuzzing: finite but unphysical values made features infinite.
+        (pb::DriverState { speed_limit: Some(8e-44), ..ok.clone() }, "drivers[1].speed_limit"),
+        (pb::DriverState { speed: 1.8e28, ..ok.clone() }, "drivers[1].speed"),
+        (pb::DriverState { desired_speed: 1e30, ..ok.clone() }, "drivers[1].desired_speed"),
+        (
+            pb::DriverState { leaders: vec![pb::Leader { gap: 1e30, speed: 10.0 }], ..ok.clone() },
+            "drivers[1].leaders[0].gap",
+        ),
     ];
     for (bad, field) in cases {
         let e = c.act(pb::ActRequest { drivers: vec![ok.clone(), bad] }).await.unwrap_err();

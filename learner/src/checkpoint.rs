@@ -72,10 +72,22 @@ pub fn load(
     agents: usize,
 ) -> Result<(Learner, u64)> {
     let bytes = std::fs::read(path).map_err(|e| Error::Batch(format!("reading {}: {e}", path.display())))?;
+    decode(&bytes, path, cfg, net, sharing, agents)
+}
+
+/// [`load`] of bytes read from `path` (named in errors).
+pub fn decode(
+    bytes: &[u8],
+    path: &Path,
+    cfg: LearnerConfig,
+    net: NetworkConfig,
+    sharing: Sharing,
+    agents: usize,
+) -> Result<(Learner, u64)> {
     let bad = |m: String| Error::Batch(format!("learner checkpoint {}: {m}", path.display()));
     // Checksum and finiteness of every tensor checked here: a corrupt or diverged checkpoint loads nothing.
     let (tensors, meta) =
-        genepi_policy::params::from_safetensors(&bytes, &candle_core::Device::Cpu).map_err(|e| bad(e.to_string()))?;
+        genepi_policy::params::from_safetensors(bytes, &candle_core::Device::Cpu).map_err(|e| bad(e.to_string()))?;
     if !meta.contains_key(genepi_policy::params::CHECKSUM_KEY) {
         return Err(bad("has no checksum (written by an older genepi?): refusing to trust it".into()));
     }

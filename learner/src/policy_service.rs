@@ -59,12 +59,23 @@ fn bad(i: usize, field: &str, problem: String) -> Status {
     Status::invalid_argument(format!("drivers[{i}].{field}: {problem}"))
 }
 
-fn non_negative(i: usize, field: &str, v: f32) -> Result<f32, Status> {
-    if v.is_finite() && v >= 0.0 { Ok(v) } else { Err(bad(i, field, format!("{v} must be a finite number ≥ 0"))) }
+/// Fastest speed (own, leaders', zones', desired, limit) a driver state may give, m/s (540 km/h).
+pub const MAX_SPEED: f32 = 150.0;
+/// Slowest speed limit, m/s (the observation divides by it).
+pub const MIN_SPEED_LIMIT: f32 = 1.0;
+/// Longest gap to a leader, m.
+pub const MAX_GAP: f32 = 100_000.0;
+/// Largest accepted risk δ.
+pub const MAX_RISK_THRESHOLD: f32 = 100.0;
+
+fn within(i: usize, field: &str, v: f32, lo: f32, hi: f32, lo_open: bool) -> Result<f32, Status> {
+    let ok = v.is_finite() && (if lo_open { v > lo } else { v >= lo }) && v <= hi;
+    let lo_sign = if lo_open { ">" } else { "≥" };
+    if ok { Ok(v) } else { Err(bad(i, field, format!("{v} must be a finite number {lo_sign} {lo} and ≤ {hi}"))) }
 }
 
-fn positive(i: usize, field: &str, v: f32) -> Result<f32, Status> {
-    if v.is_finite() && v > 0.0 { Ok(v) } else { Err(bad(i, field, format!("{v} must be a finite number > 0"))) }
+fn speed(i: usize, field: &str, v: f32) -> Result<f32, Status> {
+    within(i, field, v, 0.0, MAX_SPEED, false)
 }
 
 /// The simulator's driver state of wire driver `i`, every field checked.
@@ -74,23 +85,23 @@ pub fn driver_state(i: usize, d: &pb::DriverState, speed_limit: f32) -> Result<D
     }
     let mut zone_speeds = [None; ZONES];
     for (k, &z) in d.zone_speeds.iter().enumerate() {
-        zone_speeds[k] = Some(non_negative(i, &format!("zone_speeds[{k}]"), z)?);
+        zone_speeds[k] = Some(speed(i, &format!("zone_speeds[{k}]"), z)?);
     }
     let mut leaders = [None; LEADERS];
     for (k, l) in d.leaders.iter().take(LEADERS).enumerate() {
         leaders[k] = Some(Leader {
-            gap: non_negative(i, &format!("leaders[{k}].gap"), l.gap)?,
-            speed: non_negative(i, &format!("leaders[{k}].speed"), l.speed)?,
+            gap: within(i, &format!("leaders[{k}].gap"), l.gap, 0.0, MAX_GAP, false)?,
+            speed: speed(i, &format!("leaders[{k}].speed"), l.speed)?,
         });
     }
     Ok(DriverState {
-        speed: non_negative(i, "speed", d.speed)?,
-        desired_speed: positive(i, "desired_speed", d.desired_speed)?,
-        risk_threshold: positive(i, "risk_threshold", d.risk_threshold)?,
+        speed: speed(i, "speed", d.speed)?,
+        desired_speed: within(i, "desired_speed", d.desired_speed, 0.0, MAX_SPEED, true)?,
+        risk_threshold: within(i, "risk_threshold", d.risk_threshold, 0.0, MAX_RISK_THRESHOLD, true)?,
         zone_speeds,
         leaders,
         speed_limit: match d.speed_limit {
-            Some(l) => positive(i, "speed_limit", l)?,
+            Some(l) => within(i, "speed_limit", l, MIN_SPEED_LIMIT, MAX_SPEED, false)?,
             None => speed_limit,
         },
     })
@@ -146,6 +157,10 @@ impl PolicyService {
         let ids = vec![0u32; n];
         let mut u = vec![0.0f32; n];
         set.act(&obs, &ids, &mut u).map_err(|e| Status::internal(e.to_string()))?;
+        // Never answer a number a vehicle cannot apply.
+        if let Some(k) = u.iter().position(|a| !a.is_finite()) {
+            return Err(Status::internal(format!("the policy gave a non-finite action for drivers[{k}]")));
+        }
         Ok((u.into_iter().map(|u| u * info.max_acceleration).collect(), set.version))
     }
 }

@@ -121,6 +121,9 @@ impl Policy {
     }
 }
 
+/// Largest weight magnitude a policy file may hold.
+pub const MAX_WEIGHT: f32 = 1e4;
+
 /// The format tag of a policy file.
 const FORMAT: &str = "genepi.policy.v1";
 /// The one safetensors metadata key of a policy file; its value is a JSON [`Header`].
@@ -330,6 +333,13 @@ impl PolicySet {
         if h.policies != set.len() {
             return Err(Error::Mismatch(format!("{} policies for {} {} agents", h.policies, h.agents, h.sharing)));
         }
+        // No trained actor has weights this large; they would overflow to non-finite actions.
+        for (name, t) in &tensors {
+            let max = t.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()?;
+            if max > MAX_WEIGHT {
+                return Err(Error::Weights(format!("tensor {name:?} holds a weight of magnitude {max}, above {MAX_WEIGHT}")));
+            }
+        }
         set.load_tensors(&tensors)?;
         set.version = h.version;
         set.learner_step = h.learner_step;
@@ -390,6 +400,14 @@ mod tests {
         let e = PolicySet::from_bytes(&bytes, &dev).unwrap_err().to_string();
         assert!(e.contains("NaN") && e.contains(&name), "{e}");
         assert!(PolicySet::from_bytes(b"\xff\xff\xff\xff\xff\xff\xff\x7f", &dev).is_err());
+        // Finite but huge weights (found by fuzzing) overflow to NaN actions: refused too.
+        let (mut tensors, meta) = crate::params::from_safetensors(&good, &dev).unwrap();
+        let name = tensors.keys().find(|k| k.ends_with("weight")).unwrap().clone();
+        let huge = (tensors[&name].clone() * 1e30).unwrap();
+        tensors.insert(name.clone(), huge);
+        let bytes = crate::params::to_safetensors(&tensors.into_iter().collect(), &meta).unwrap();
+        let e = PolicySet::from_bytes(&bytes, &dev).unwrap_err().to_string();
+        assert!(e.contains("magnitude") && e.contains(&name), "{e}");
     }
 
     #[test]

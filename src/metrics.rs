@@ -319,6 +319,10 @@ pub mod roles {
                 Family::counter("genepi_replay_rejected_batches_total", "Inserted batches refused as bad input."),
                 Family::counter("genepi_replay_limiter_insert_waits_total", "Insert calls the rate limiter held."),
                 Family::counter("genepi_replay_limiter_sample_waits_total", "Sample calls the rate limiter held."),
+                Family::counter(
+                    "genepi_replay_duplicates_total",
+                    "Rows a writer sent again that the table already held (skipped, not stored twice).",
+                ),
             ];
             for t in tables.iter() {
                 let i = t.info();
@@ -332,6 +336,7 @@ pub mod roles {
                     i.rejected_batches as f64,
                     i.limiter.insert_waits as f64,
                     i.limiter.sample_waits as f64,
+                    i.duplicates as f64,
                 ];
                 for (fam, v) in f.iter_mut().zip(values) {
                     fam.labelled(l(), v);

@@ -62,6 +62,25 @@ pub enum BenchWhat {
         #[arg(long, default_value_t = 2.0)]
         seconds: f64,
     },
+    /// Load on a running shard (`genepi replay`): many concurrent insert streams, beside sample streams
+    /// that ask for the most prefetch allowed and never read; measure the shard's memory meanwhile.
+    ReplayLoad {
+        /// The shard (`http://host:port`).
+        #[arg(long)]
+        target: String,
+        /// Concurrent insert streams.
+        #[arg(long, default_value_t = 1000)]
+        streams: usize,
+        /// Hostile sample streams (prefetch 64, batches of 1,024, never read).
+        #[arg(long, default_value_t = 8)]
+        hostile: usize,
+        /// Seconds of load.
+        #[arg(long, default_value_t = 60.0)]
+        seconds: f64,
+        /// Table to write.
+        #[arg(long, default_value = "shared")]
+        table: String,
+    },
 }
 
 /// Flags of `genepi bench convergence`.
@@ -104,6 +123,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         BenchWhat::Convergence(a) => convergence(a),
         BenchWhat::Replay { seconds } => crate::commands::bench_replay::run(*seconds),
         BenchWhat::Policy { seconds, clients } => crate::commands::bench_replay::policy(*seconds, *clients),
+        BenchWhat::ReplayLoad { target, streams, hostile, seconds, table } => {
+            crate::commands::bench_replay::load(target, *streams, *hostile, *seconds, table)
+        }
     }
 }
 

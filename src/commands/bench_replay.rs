@@ -209,3 +209,70 @@ pub fn policy(seconds: f64, clients: usize) -> Result<()> {
     print!("{}", t.render());
     Ok(())
 }
+
+/// Loads a running shard: `streams` long-lived insert streams (batches of 16 from distinct writers, each
+/// paced by the shard's answers), beside `hostile` sample streams with the largest prefetch allowed that
+/// are never read. Prints the transitions stored, the refusals, and what the hostile streams got.
+pub fn load(target: &str, streams: usize, hostile: usize, seconds: f64, table: &str) -> Result<()> {
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    rt.block_on(async {
+        let channel = tonic::transport::Endpoint::from_shared(target.to_owned())?.connect().await?;
+        let client = ReplayClient::new(channel).max_decoding_message_size(64 << 20).max_encoding_message_size(64 << 20);
+        let end = Instant::now() + Duration::from_secs_f64(seconds);
+        // Hostile readers first: they hold their streams open for the whole run.
+        let mut held = Vec::new();
+        let mut refused_hostile = 0;
+        for _ in 0..hostile {
+            let req = pb::SampleRequest { table: table.into(), batch_size: 1024, num_batches: 0, timeout_ms: 0, prefetch: 64 };
+            match client.clone().sample(req).await {
+                Ok(s) => held.push(s),
+                Err(_) => refused_hostile += 1,
+            }
+        }
+        let mut tasks = Vec::new();
+        for w in 0..streams {
+            let mut c = client.clone();
+            let (table, writer) = (table.to_owned(), format!("load-{w}"));
+            tasks.push(tokio::spawn(async move {
+                let batch = random_batch(16, w as u64);
+                let mut seq = 0u64;
+                let (mut stored, mut failed) = (0u64, 0u64);
+                while Instant::now() < end {
+                    // One stream of 20 batches per call, then a new call (a writer's usual pattern).
+                    let msgs: Vec<pb::TransitionBatch> = (0..20)
+                        .map(|_| {
+                            let mut m = batch.to_proto(&table);
+                            (m.writer, m.sequence) = (writer.clone(), seq);
+                            seq += 1;
+                            m
+                        })
+                        .collect();
+                    match c.insert(tokio_stream::iter(msgs)).await {
+                        Ok(r) => stored += r.into_inner().transitions,
+                        Err(_) => {
+                            failed += 1;
+                            tokio::time::sleep(Duration::from_millis(50)).await;
+                        }
+                    }
+                }
+                (stored, failed)
+            }));
+        }
+        let (mut stored, mut failed) = (0u64, 0u64);
+        for t in tasks {
+            let (s, f) = t.await?;
+            stored += s;
+            failed += f;
+        }
+        drop(held);
+        let mut out = TextTable::new(["measurement", "value"]);
+        out.row(["insert streams".to_owned(), streams.to_string()]);
+        out.row(["transitions stored".to_owned(), stored.to_string()]);
+        out.row(["transitions/s".to_owned(), format!("{:.0}", stored as f64 / seconds)]);
+        out.row(["insert calls refused or failed".to_owned(), failed.to_string()]);
+        out.row(["hostile sample streams held open".to_owned(), (hostile - refused_hostile).to_string()]);
+        out.row(["hostile sample streams refused".to_owned(), refused_hostile.to_string()]);
+        print!("{}", out.render());
+        anyhow::Ok(())
+    })
+}

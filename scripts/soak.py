@@ -209,6 +209,10 @@ def main():
             "held_by_shards_not_back_at_the_end": unrestored,
             "duplicates_skipped": duplicates,
             "unexplained": unexplained,
+            # A call in flight when its actor was killed may be stored without being acknowledged, and one
+            # in flight at the end likewise: at most 1,024 transitions a call.
+            "in_flight_bound": 1024 * (sum(1 for f in faults if f["killed"] and f["role"].startswith("actor-")) + actors),
+            "reconciled": abs(unexplained) <= 1024 * (sum(1 for f in faults if f["killed"] and f["role"].startswith("actor-")) + actors),
         },
         "rss": growth,
         "learner_summary": {k: summary.get(k) for k in ["converged", "time_to_convergence_s", "learner_steps",

@@ -91,6 +91,11 @@ pub struct ReplayServerConfig {
     pub insert_timeout_ms: u64,
     /// Largest message accepted or sent, bytes (larger ones get RESOURCE_EXHAUSTED).
     pub max_message_bytes: usize,
+    /// Largest message accepted (an Insert batch, UpdatePriorities), bytes, when below
+    /// `max_message_bytes`; larger ones get RESOURCE_EXHAUSTED.
+    pub max_insert_message_bytes: usize,
+    /// Insert streams read at once (each may hold one message while it is read); more wait.
+    pub max_insert_streams: usize,
     /// Seed of the samplers.
     pub seed: u64,
     /// Sample streams served at once; more get RESOURCE_EXHAUSTED.
@@ -113,6 +118,8 @@ impl Default for ReplayServerConfig {
             checkpoint_interval_s: 0.0,
             insert_timeout_ms: 30_000,
             max_message_bytes: MAX_MESSAGE_BYTES,
+            max_insert_message_bytes: 16 << 20,
+            max_insert_streams: StreamLimits::default().insert_streams,
             seed: 1,
             max_sample_streams: StreamLimits::default().sample_streams,
             max_stream_bytes: StreamLimits::default().stream_bytes,
@@ -153,6 +160,12 @@ impl ReplayServerConfig {
         if self.max_message_bytes < 1024 {
             return Err(Error::config("max_message_bytes", "must be at least 1024"));
         }
+        if self.max_insert_message_bytes < 1024 {
+            return Err(Error::config("max_insert_message_bytes", "must be at least 1024"));
+        }
+        if self.max_insert_streams == 0 {
+            return Err(Error::config("max_insert_streams", "must be at least 1"));
+        }
         if self.max_sample_streams == 0 {
             return Err(Error::config("max_sample_streams", "must be at least 1"));
         }
@@ -175,15 +188,23 @@ impl ReplayServerConfig {
         Ok(())
     }
 
-    /// Bytes the shard plans for: every table full and every sample stream's buffer full.
+    /// Bytes the shard plans for: every table full, every sample stream's buffer full, and every insert
+    /// stream read at once holding a message of the largest size.
     pub fn memory_bytes(&self) -> Result<u64> {
         let tables: u64 = self.table_configs()?.iter().map(TableConfig::memory_bytes).sum();
-        Ok(tables.saturating_add((self.max_sample_streams as u64).saturating_mul(self.max_stream_bytes as u64)))
+        let samples = (self.max_sample_streams as u64).saturating_mul(self.max_stream_bytes as u64);
+        let message = self.max_insert_message_bytes.min(self.max_message_bytes) as u64;
+        let inserts = (self.max_insert_streams as u64).saturating_mul(message);
+        Ok(tables.saturating_add(samples).saturating_add(inserts))
     }
 
     /// The sample-stream bounds.
     pub fn stream_limits(&self) -> StreamLimits {
-        StreamLimits { sample_streams: self.max_sample_streams, stream_bytes: self.max_stream_bytes }
+        StreamLimits {
+            sample_streams: self.max_sample_streams,
+            stream_bytes: self.max_stream_bytes,
+            insert_streams: self.max_insert_streams,
+        }
     }
 }
 
@@ -300,7 +321,7 @@ pub async fn serve(
         stop_rx.clone(),
         cfg.stream_limits(),
     );
-    let max = cfg.max_message_bytes;
+    let (max, max_in) = (cfg.max_message_bytes, cfg.max_insert_message_bytes.min(cfg.max_message_bytes));
     let (health, health_service) = health_reporter();
     health.set_serving::<ReplayServer<ReplayService>>().await;
     let reflection = reflection().map_err(|e| Error::config("reflection", e.to_string()))?;
@@ -328,7 +349,7 @@ pub async fn serve(
         .map_err(|e| Error::config("tls", e))?
         .add_service(health_service)
         .add_service(reflection)
-        .add_service(ReplayServer::new(service).max_decoding_message_size(max).max_encoding_message_size(max));
+        .add_service(ReplayServer::new(service).max_decoding_message_size(max_in).max_encoding_message_size(max));
     let closing = tables.clone();
     let server = serve_router(router, incoming.into(), async move {
         shutdown.await;

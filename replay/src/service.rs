@@ -24,20 +24,23 @@ pub struct ReplayService {
     stop: watch::Receiver<bool>,
     limits: StreamLimits,
     streams: Arc<AtomicUsize>,
+    inserts: Arc<tokio::sync::Semaphore>,
 }
 
-/// Bounds on what sample streams may hold.
+/// Bounds on what streams may hold.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct StreamLimits {
     /// Sample streams served at once.
     pub sample_streams: usize,
     /// Bytes one sample stream may buffer ahead of its caller.
     pub stream_bytes: usize,
+    /// Insert streams read at once; more wait their turn (HTTP/2 flow control holds their data).
+    pub insert_streams: usize,
 }
 
 impl Default for StreamLimits {
     fn default() -> Self {
-        Self { sample_streams: 64, stream_bytes: 16 << 20 }
+        Self { sample_streams: 64, stream_bytes: 16 << 20, insert_streams: 64 }
     }
 }
 
@@ -54,7 +57,8 @@ impl ReplayService {
         stop: watch::Receiver<bool>,
         limits: StreamLimits,
     ) -> Self {
-        Self { tables, insert_timeout, stop, limits, streams: Arc::new(AtomicUsize::new(0)) }
+        let inserts = Arc::new(tokio::sync::Semaphore::new(limits.insert_streams.max(1)));
+        Self { tables, insert_timeout, stop, limits, streams: Arc::new(AtomicUsize::new(0)), inserts }
     }
 }
 
@@ -140,6 +144,9 @@ impl pb::replay_server::Replay for ReplayService {
         &self,
         request: Request<Streaming<pb::TransitionBatch>>,
     ) -> Result<Response<pb::InsertSummary>, Status> {
+        // Only so many insert streams are read at once: each may hold a message of up to the decoding
+        // limit while it is read.
+        let _permit = self.inserts.clone().acquire_owned().await.map_err(|_| Status::unavailable("the shard is closing"))?;
         let mut stream = request.into_inner();
         let (mut batches, mut transitions) = (0u64, 0u64);
         loop {

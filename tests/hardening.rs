@@ -339,8 +339,23 @@ fn write_fuzz_seeds() {
         speed_limit: Some(36.11),
     };
     put("requests", "act", tagged(3, pb::ActRequest { drivers: vec![d.clone(); 2] }.encode_to_vec()));
-    let floats: Vec<f32> =
-        vec![f32::from_bits(2), f32::from_bits(2), 20.0, 30.0, 1.5, 25.0, 30.0, 0.0, 0.0, 15.0, 0.0, 40.0, 10.0, 0.0, 36.11];
+    let floats: Vec<f32> = vec![
+        f32::from_bits(2),
+        f32::from_bits(2),
+        20.0,
+        30.0,
+        1.5,
+        25.0,
+        30.0,
+        0.0,
+        0.0,
+        15.0,
+        0.0,
+        40.0,
+        10.0,
+        0.0,
+        36.11,
+    ];
     put("observe", "follower", floats.iter().flat_map(|f| f.to_le_bytes()).collect());
     let small = genepi_policy::NetworkConfig { hidden: 8, layers: 2, atoms: 5, ..Default::default() };
     let set = PolicySet::init(&small, Sharing::Shared, 2, 1, &candle_core::Device::Cpu).unwrap();
@@ -350,11 +365,8 @@ fn write_fuzz_seeds() {
     let path = dir.path().join("l.safetensors");
     genepi_learner::checkpoint::save(&l, 1, 2, &path).unwrap();
     put("learner_checkpoint", "small", std::fs::read(&path).unwrap());
-    let cfg = genepi_replay::TableConfig {
-        capacity: 64,
-        rate_limiter: RateLimiterConfig::min_size(1),
-        ..Default::default()
-    };
+    let cfg =
+        genepi_replay::TableConfig { capacity: 64, rate_limiter: RateLimiterConfig::min_size(1), ..Default::default() };
     let t = genepi_replay::Table::new(cfg, 1).unwrap();
     t.insert(&batch(10, 0), None).unwrap();
     let p = dir.path().join("t.replay");

@@ -78,9 +78,9 @@ pub fn episode_to_proto(m: &EpisodeMetrics) -> pb::EpisodeMetrics {
 mod tests {
     use super::*;
 
-    #[test]
-    fn missing_follower_risks_travel_as_nan() {
-        let r = RoundResult {
+    /// A round of one seed that passed.
+    fn passing_round() -> RoundResult {
+        RoundResult {
             mean_score: 0.95,
             worst_score: 0.9,
             collisions: 0,
@@ -88,7 +88,12 @@ mod tests {
             decisions: 10,
             seed_mean_score: vec![0.95],
             seed_collisions: vec![0],
-        };
+        }
+    }
+
+    #[test]
+    fn missing_follower_risks_travel_as_nan() {
+        let r = passing_round();
         let d = Discrimination {
             follower_risk_threshold: vec![2.0, 1.8],
             follower_mean_risk: vec![Some(1.9), None],
@@ -111,15 +116,7 @@ mod tests {
     #[test]
     fn qualified_needs_convergence_discrimination_and_the_whole_driving_test() {
         use crate::driver::IdmDriver;
-        let r = RoundResult {
-            mean_score: 0.95,
-            worst_score: 0.9,
-            collisions: 0,
-            passed: true,
-            decisions: 10,
-            seed_mean_score: vec![0.95],
-            seed_collisions: vec![0],
-        };
+        let r = passing_round();
         let d = |passed| Discrimination {
             follower_risk_threshold: vec![],
             follower_mean_risk: vec![],

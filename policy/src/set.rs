@@ -337,7 +337,9 @@ impl PolicySet {
         for (name, t) in &tensors {
             let max = t.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()?;
             if max > MAX_WEIGHT {
-                return Err(Error::Weights(format!("tensor {name:?} holds a weight of magnitude {max}, above {MAX_WEIGHT}")));
+                return Err(Error::Weights(format!(
+                    "tensor {name:?} holds a weight of magnitude {max}, above {MAX_WEIGHT}"
+                )));
             }
         }
         set.load_tensors(&tensors)?;

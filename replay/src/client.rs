@@ -3,7 +3,7 @@
 //! carry on.
 
 use crate::error::{Error, Result};
-use crate::service::{ACCEPTED_BATCHES, PARTIAL_ROWS};
+use crate::service::{ACCEPTED_BATCHES, PARTIAL_ROWS, RETRYABLE};
 use crate::table::SampledBatch;
 use genepi_proto::access::{AuthChannel, ClientOptions, Peer};
 use genepi_proto::grpc::MAX_MESSAGE_BYTES;
@@ -298,7 +298,8 @@ impl ShardedClient {
             if let Some((batches, rows)) = accepted(&status) {
                 // The shard answered: exactly these rows are stored. A rate limiter's timeout or a
                 // closing shard is no fault of the shard's transport.
-                let retry = matches!(status.code(), tonic::Code::DeadlineExceeded | tonic::Code::Unavailable);
+                let retry = matches!(status.code(), tonic::Code::DeadlineExceeded | tonic::Code::Unavailable)
+                    || (status.code() == tonic::Code::ResourceExhausted && status.metadata().get(RETRYABLE).is_some());
                 if status.code() == tonic::Code::Unavailable {
                     shard.failed(&self.cfg, "insert", &status);
                 }

@@ -86,15 +86,16 @@ pub struct ReplayServerConfig {
     pub checkpoint_dir: Option<PathBuf>,
     /// Seconds between periodic checkpoints; 0 checkpoints only on request and at shutdown.
     pub checkpoint_interval_s: f64,
-    /// How long one inserted batch may wait on a rate limiter before the call ends with
-    /// DEADLINE_EXCEEDED, ms.
+    /// How long one Insert call may wait on the rate limiter in all before it ends with
+    /// DEADLINE_EXCEEDED (saying what it stored), ms; below the clients' call deadline (30 s), so that a
+    /// limited call is answered rather than cut off.
     pub insert_timeout_ms: u64,
     /// Largest message accepted or sent, bytes (larger ones get RESOURCE_EXHAUSTED).
     pub max_message_bytes: usize,
     /// Largest message accepted (an Insert batch, UpdatePriorities), bytes, when below
     /// `max_message_bytes`; larger ones get RESOURCE_EXHAUSTED.
     pub max_insert_message_bytes: usize,
-    /// Insert streams read at once (each may hold one message while it is read); more wait.
+    /// Insert streams read at once (each may hold one message while it is read); more are refused.
     pub max_insert_streams: usize,
     /// Seed of the samplers.
     pub seed: u64,
@@ -116,9 +117,9 @@ impl Default for ReplayServerConfig {
             tables: vec![TableSpec::default()],
             checkpoint_dir: None,
             checkpoint_interval_s: 0.0,
-            insert_timeout_ms: 30_000,
+            insert_timeout_ms: 10_000,
             max_message_bytes: MAX_MESSAGE_BYTES,
-            max_insert_message_bytes: 16 << 20,
+            max_insert_message_bytes: 1 << 20,
             max_insert_streams: StreamLimits::default().insert_streams,
             seed: 1,
             max_sample_streams: StreamLimits::default().sample_streams,

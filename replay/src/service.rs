@@ -34,13 +34,13 @@ pub struct StreamLimits {
     pub sample_streams: usize,
     /// Bytes one sample stream may buffer ahead of its caller.
     pub stream_bytes: usize,
-    /// Insert streams read at once; more wait their turn (HTTP/2 flow control holds their data).
+    /// Insert streams read at once; more are refused (RESOURCE_EXHAUSTED, nothing stored).
     pub insert_streams: usize,
 }
 
 impl Default for StreamLimits {
     fn default() -> Self {
-        Self { sample_streams: 64, stream_bytes: 16 << 20, insert_streams: 64 }
+        Self { sample_streams: 64, stream_bytes: 16 << 20, insert_streams: 1024 }
     }
 }
 
@@ -105,6 +105,9 @@ pub const ACCEPTED_BATCHES: &str = "genepi-accepted-batches";
 pub const ACCEPTED_TRANSITIONS: &str = "genepi-accepted-transitions";
 /// Metadata key: rows of the failing message, from its first, that the shard holds.
 pub const PARTIAL_ROWS: &str = "genepi-partial-rows";
+/// Metadata key, set on a RESOURCE_EXHAUSTED refusal that a later call may not meet (a busy shard),
+/// unlike an oversized message.
+pub const RETRYABLE: &str = "genepi-retryable";
 
 /// Adds exactly what of the stream is stored, in the message and in metadata ([`ACCEPTED_BATCHES`],
 /// [`PARTIAL_ROWS`], [`ACCEPTED_TRANSITIONS`]): a client resends only the rest.
@@ -144,11 +147,23 @@ impl pb::replay_server::Replay for ReplayService {
         &self,
         request: Request<Streaming<pb::TransitionBatch>>,
     ) -> Result<Response<pb::InsertSummary>, Status> {
-        // Only so many insert streams are read at once: each may hold a message of up to the decoding
-        // limit while it is read.
-        let _permit = self.inserts.clone().acquire_owned().await.map_err(|_| Status::unavailable("the shard is closing"))?;
+        // Only so many insert streams are read at once (each may hold a message of up to the decoding
+        // limit while it is read); one more is refused, not queued: a queued stream's data would hold the
+        // connection's flow-control window and stall the streams being read. It stored nothing.
+        let Ok(_permit) = self.inserts.clone().try_acquire_owned() else {
+            let s = Status::resource_exhausted(format!(
+                "this shard already reads {} insert streams (max_insert_streams)",
+                self.limits.insert_streams
+            ));
+            let mut s = with_accepted(s, 0, 0, 0);
+            s.metadata_mut().insert(RETRYABLE, "1".parse().expect("ascii"));
+            return Err(s);
+        };
         let mut stream = request.into_inner();
         let (mut batches, mut transitions) = (0u64, 0u64);
+        // The rate limiter may hold the whole call this long (not each batch): the answer, with exactly
+        // what was stored, reaches the client before its own deadline, which would say nothing.
+        let deadline = tokio::time::Instant::now() + self.insert_timeout;
         loop {
             let msg = match stream.message().await {
                 Ok(Some(m)) => m,
@@ -172,7 +187,8 @@ impl pb::replay_server::Replay for ReplayService {
                     return Err(fail(e.into(), 0));
                 }
             };
-            match table.insert_marked_async(&batch, mark, Some(self.insert_timeout)).await {
+            let left = deadline.saturating_duration_since(tokio::time::Instant::now());
+            match table.insert_marked_async(&batch, mark, Some(left)).await {
                 Ok(_) => {
                     batches += 1;
                     transitions += batch.len() as u64;

@@ -216,15 +216,29 @@ pub fn policy(seconds: f64, clients: usize) -> Result<()> {
 pub fn load(target: &str, streams: usize, hostile: usize, seconds: f64, table: &str) -> Result<()> {
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     rt.block_on(async {
-        let channel = tonic::transport::Endpoint::from_shared(target.to_owned())?.connect().await?;
-        let client = ReplayClient::new(channel).max_decoding_message_size(64 << 20).max_encoding_message_size(64 << 20);
+        let connect = || async {
+            let channel = tonic::transport::Endpoint::from_shared(target.to_owned())?.connect().await?;
+            anyhow::Ok(
+                ReplayClient::new(channel).max_decoding_message_size(64 << 20).max_encoding_message_size(64 << 20),
+            )
+        };
+        // The hostile client has a connection of its own, as an attacker would: its unread streams hold
+        // that connection's flow-control window, not the writers'.
+        let hostile_client = connect().await?;
+        let client = connect().await?;
         let end = Instant::now() + Duration::from_secs_f64(seconds);
         // Hostile readers first: they hold their streams open for the whole run.
         let mut held = Vec::new();
         let mut refused_hostile = 0;
         for _ in 0..hostile {
-            let req = pb::SampleRequest { table: table.into(), batch_size: 1024, num_batches: 0, timeout_ms: 0, prefetch: 64 };
-            match client.clone().sample(req).await {
+            let req = pb::SampleRequest {
+                table: table.into(),
+                batch_size: 1024,
+                num_batches: 0,
+                timeout_ms: 0,
+                prefetch: 64,
+            };
+            match hostile_client.clone().sample(req).await {
                 Ok(s) => held.push(s),
                 Err(_) => refused_hostile += 1,
             }

@@ -133,7 +133,13 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         let id = crate::logging::expand_id(&args.id).map_err(|e| anyhow::anyhow!("--id: {e}"))?;
         crate::metrics::roles::replay(&registry, &id, tables.clone());
         let names: Vec<String> = tables.iter().map(|t| t.name().to_owned()).collect();
-        tracing::info!(listen = %listener.local_addr()?, tables = ?names, "replay shard serving");
+        tracing::info!(
+            listen = %listener.local_addr()?,
+            tables = ?names,
+            planned_mib = cfg.memory_bytes()?.div_ceil(1 << 20),
+            budget_mib = cfg.memory_budget_mib,
+            "replay shard serving"
+        );
         serve(&cfg, tables, &access, listener, crate::shutdown::signal()).await?;
         tracing::info!("replay shard stopped");
         Ok(())

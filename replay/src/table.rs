@@ -553,17 +553,8 @@ impl Table {
     /// size whose wait could deadlock the limiter is refused.
     pub fn try_sample_into(&self, batch_size: usize, out: &mut SampledBatch, timeout: Duration) -> Result<bool> {
         let start = Instant::now();
+        self.check_sample(batch_size, out)?;
         let mut core = self.lock();
-        out.clear(core.cfg.observation_dim, core.cfg.action_dim);
-        if batch_size == 0 {
-            return Err(Error::invalid("batch_size", "must be at least 1"));
-        }
-        if !core.limiter.batch_fits(batch_size) {
-            return Err(Error::invalid(
-                "batch_size",
-                format!("{batch_size} does not fit the rate limiter's band: waiting for it could deadlock"),
-            ));
-        }
         let mut waited = false;
         loop {
             if core.size > 0 && core.limiter.can_sample_n(core.size, batch_size) {

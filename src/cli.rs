@@ -41,6 +41,8 @@ pub enum Command {
     Replay(commands::replay::ReplayArgs),
     /// Ask a server's gRPC health service whether it is serving (exit status 0 when it is).
     Health(commands::health::HealthArgs),
+    /// Print what a learner (`Learner.Status`) or a replay shard (`Replay.Info`) reports, as JSON.
+    Status(commands::status::StatusArgs),
     /// Drive one episode of a scenario with IDM drivers and print its metrics.
     Sim(commands::sim::SimArgs),
     /// The scalability report (Table 2, Figure 6) from a `bench convergence` folder.
@@ -66,6 +68,7 @@ impl Cli {
             }
             Command::Sim(_) => ("sim", "sim".to_owned()),
             Command::Health(_) => ("health", "health".to_owned()),
+            Command::Status(_) => ("status", "status".to_owned()),
             Command::Report(_) => ("report", "report".to_owned()),
             Command::Bench(_) => ("bench", "bench".to_owned()),
         };
@@ -86,6 +89,7 @@ impl Cli {
             Command::Evaluator(a) => commands::roles::evaluator(&a),
             Command::Sim(a) => commands::sim::run(&a),
             Command::Health(a) => commands::health::run(&a),
+            Command::Status(a) => commands::status::run(&a),
             Command::Bench(a) => commands::bench::run(&a),
             Command::Report(a) => commands::report::run(&a),
         }

@@ -179,6 +179,12 @@ async fn the_sharded_client_tells_refused_connections_from_broken_calls() {
         assert!(matches!(sent, Sent::Stored { shard: 1 }), "{sent:?}");
     }
     assert_eq!(tables.get("shared").unwrap().size(), 4);
+    // A name that does not resolve (a stopped container's, on a Compose network): nothing was sent
+    // either, so the batch may go to another shard rather than wait, pinned, for this one.
+    let gone = "http://genepi-no-such-host.invalid:50051";
+    let client = ShardedClient::from_peers(vec![(gone.into(), peer(gone, None).await)], ClientConfig::default());
+    let sent = client.send("shared", "w#1", &out, Some(0)).await;
+    assert!(matches!(sent, Sent::NotSent { .. }), "{sent:?}");
 }
 
 fn policy_set() -> PolicySet {

@@ -36,7 +36,8 @@ pub struct OutState {
     pub queue: VecDeque<Queued>,
     /// The next sequence number.
     pub next_seq: u64,
-    /// Whether the last call reached replay (while it does, a full queue waits instead of dropping).
+    /// Whether replay takes batches: the last call reached a shard, or one that broke left another
+    /// shard to try (while it does, a full queue waits instead of dropping).
     pub replay_ok: bool,
 }
 
@@ -59,9 +60,17 @@ impl OutState {
         self.queue.push_back(Queued { seq, table, offset: 0, batch, pin: None });
     }
 
-    /// Drops the oldest batch; returns its transitions.
+    /// Drops the oldest batch, the oldest unpinned one if there is one (a pinned batch may already be
+    /// stored on its shard); returns its transitions.
     pub fn drop_oldest(&mut self) -> Option<usize> {
-        self.queue.pop_front().map(|q| q.batch.len())
+        let i = self.queue.iter().position(|q| q.pin.is_none()).unwrap_or(0);
+        self.queue.remove(i).map(|q| q.batch.len())
+    }
+
+    /// Batches not pinned to a shard: what the bound counts. Pinned batches wait for their shard; they
+    /// are at most one call's worth per broken call, and the sender makes one call at a time.
+    pub fn unpinned(&self) -> usize {
+        self.queue.iter().filter(|q| q.pin.is_none()).count()
     }
 
     /// The oldest sendable batch (unpinned, or pinned to a shard `available` says can take calls)
@@ -199,7 +208,13 @@ pub async fn send_loop(
         let (stored, dropped) = {
             let mut st = outbox.lock();
             let r = st.settle(&call, &sent);
-            st.replay_ok = matches!(sent, Sent::Stored { .. } | Sent::Partial { .. });
+            st.replay_ok = match &sent {
+                Sent::Stored { .. } | Sent::Partial { .. } => true,
+                // Every shard was tried or is in backoff.
+                Sent::NotSent { .. } => false,
+                // Its shard is in backoff now; others may still take batches.
+                Sent::Unknown { .. } => replay.shards().iter().any(|s| s.available()),
+            };
             stats.pending.store(st.queue.len() as u64, Ordering::Relaxed);
             r
         };
@@ -275,6 +290,19 @@ mod tests {
         assert_eq!(left, [2, 3, 4]);
         let call = st.next_call(|_| true).unwrap();
         assert_eq!(call.batches.len(), 2, "batches 2 and 4 of table 0; table 1's waits");
+    }
+
+    #[test]
+    fn the_bound_counts_unpinned_batches_and_drops_them_first() {
+        let mut st = queue(&[(0, 10), (0, 10), (0, 10)]);
+        st.queue[0].pin = Some(1);
+        assert_eq!(st.unpinned(), 2);
+        assert_eq!(st.drop_oldest(), Some(10));
+        let left: Vec<(u64, Option<usize>)> = st.queue.iter().map(|q| (q.seq, q.pin)).collect();
+        assert_eq!(left, [(0, Some(1)), (2, None)], "the pinned batch may be stored already: kept");
+        st.drop_oldest();
+        assert_eq!(st.drop_oldest(), Some(10), "only pinned ones left: the oldest goes");
+        assert!(st.queue.is_empty());
     }
 
     #[test]

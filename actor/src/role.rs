@@ -437,12 +437,12 @@ fn acting_loop(
             let batch = actor.take_pending(k);
             let mut st = outbox.lock();
             // Back-pressure while replay takes batches (its rate limiter sets the pace) ...
-            while st.queue.len() >= cfg.max_buffered_batches && st.replay_ok && !stopped.load(Ordering::Acquire) {
+            while st.unpinned() >= cfg.max_buffered_batches && st.replay_ok && !stopped.load(Ordering::Acquire) {
                 st =
                     outbox.space.wait_timeout(st, Duration::from_millis(100)).unwrap_or_else(PoisonError::into_inner).0;
             }
             // ... and a bounded buffer, oldest dropped, while it is unreachable.
-            while st.queue.len() >= cfg.max_buffered_batches {
+            while st.unpinned() >= cfg.max_buffered_batches {
                 if let Some(n) = st.drop_oldest() {
                     stats.transitions_dropped.fetch_add(n as u64, Ordering::Relaxed);
                 }

@@ -136,20 +136,15 @@ fn accepted(s: &tonic::Status) -> Option<(usize, usize)> {
     Some((read(ACCEPTED_BATCHES)?, read(PARTIAL_ROWS).unwrap_or(0)))
 }
 
-/// Whether the call failed before it could reach the server: the connection was refused or could not
-/// be made, so nothing was sent.
+/// Whether the call failed before it could reach the server: tonic marks every failure of making the
+/// connection (refused, the name not resolving, the connect timeout, the TLS handshake) with
+/// [`tonic::ConnectError`], so nothing was sent. A connection that broke once established may have
+/// delivered the call, so it does not count.
 fn never_sent(s: &tonic::Status) -> bool {
     let mut cur: Option<&(dyn std::error::Error + 'static)> = std::error::Error::source(s);
     while let Some(e) = cur {
-        if let Some(io) = e.downcast_ref::<std::io::Error>()
-            && matches!(
-                io.kind(),
-                std::io::ErrorKind::ConnectionRefused
-                    | std::io::ErrorKind::NotFound
-                    | std::io::ErrorKind::AddrNotAvailable
-                    | std::io::ErrorKind::HostUnreachable
-                    | std::io::ErrorKind::NetworkUnreachable
-            )
+        if e.is::<tonic::ConnectError>()
+            || e.downcast_ref::<std::io::Error>().is_some_and(|io| io.kind() == std::io::ErrorKind::ConnectionRefused)
         {
             return true;
         }
@@ -344,12 +339,29 @@ impl ShardedClient {
 
     /// `Info` of every shard (an error for the unreachable ones).
     pub async fn info(&self) -> Vec<(String, std::result::Result<pb::InfoResponse, tonic::Status>)> {
-        let mut out = Vec::new();
-        for s in self.shards.iter() {
-            let mut client = s.client.clone();
-            let mut req = tonic::Request::new(pb::InfoRequest {});
-            req.set_timeout(Duration::from_secs(2));
-            out.push((s.addr.clone(), client.info(req).await.map(tonic::Response::into_inner)));
+        // Every shard at once, each within 2 s: one that is down or cut off (whose connection attempt
+        // would take the endpoint's connect timeout) delays the answer by at most that.
+        let limit = Duration::from_secs(2);
+        let asks: Vec<_> = self
+            .shards
+            .iter()
+            .map(|s| {
+                let mut client = s.client.clone();
+                let addr = s.addr.clone();
+                tokio::spawn(async move {
+                    let mut req = tonic::Request::new(pb::InfoRequest {});
+                    req.set_timeout(limit);
+                    let r = match tokio::time::timeout(limit, client.info(req)).await {
+                        Ok(r) => r.map(tonic::Response::into_inner),
+                        Err(_) => Err(tonic::Status::deadline_exceeded(format!("{addr}: no answer within 2 s"))),
+                    };
+                    (addr, r)
+                })
+            })
+            .collect();
+        let mut out = Vec::with_capacity(asks.len());
+        for (ask, s) in asks.into_iter().zip(self.shards.iter()) {
+            out.push(ask.await.unwrap_or_else(|e| (s.addr.clone(), Err(tonic::Status::internal(e.to_string())))));
         }
         out
     }

@@ -11,4 +11,5 @@ pub mod report;
 pub mod roles;
 pub mod serve;
 pub mod sim;
+pub mod status;
 pub mod train;

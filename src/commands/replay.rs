@@ -21,6 +21,11 @@ pub struct ReplayArgs {
     /// TOML file of the shard: `tables = [...]`, `checkpoint_dir`, `checkpoint_interval_s`, ...
     #[arg(long, env = "GENEPI_REPLAY_CONFIG")]
     pub config: Option<PathBuf>,
+    /// This shard is one of N: without `--config`, the run's default table (as `genepi train` makes
+    /// it) with capacity, minimum size to sample and error buffer divided by N, as `genepi launch`
+    /// splits them.
+    #[arg(long, env = "GENEPI_REPLAY_SHARDS", conflicts_with = "config")]
+    pub shards: Option<usize>,
     /// Tables: a name (`shared`) or a numbered pattern (`agent-*:10`), comma-separated.
     #[arg(long, value_delimiter = ',', env = "GENEPI_REPLAY_TABLES")]
     pub tables: Vec<String>,
@@ -64,7 +69,11 @@ impl ReplayArgs {
                 let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
                 toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?
             }
-            None => ReplayServerConfig::default(),
+            None => match self.shards {
+                Some(0) => anyhow::bail!("--shards must be at least 1"),
+                Some(n) => crate::roles::replay_server_config(&crate::config::Config::default(), n, None),
+                None => ReplayServerConfig::default(),
+            },
         };
         let template = cfg.tables.first().cloned().unwrap_or_default();
         if !self.tables.is_empty() {

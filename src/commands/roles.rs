@@ -29,6 +29,10 @@ pub struct LearnerArgs {
     /// Continue from the checkpoint in this directory (and keep checkpointing there).
     #[arg(long, env = "GENEPI_RESUME")]
     pub resume: Option<PathBuf>,
+    /// With `--checkpoint-dir`: continue from the checkpoint there when it holds one, start afresh
+    /// when it holds none (for orchestrators that restart a learner with one fixed command line).
+    #[arg(long, env = "GENEPI_AUTO_RESUME", requires = "checkpoint_dir", conflicts_with = "resume")]
+    pub auto_resume: bool,
     /// Seconds between checkpoints.
     #[arg(long, default_value_t = 300.0)]
     pub checkpoint_every_s: f64,
@@ -59,6 +63,13 @@ pub fn learner(args: &LearnerArgs) -> Result<()> {
     let run_dir = args.train.out.clone();
     let (ckpt, resume) = match (&args.resume, &args.checkpoint_dir) {
         (Some(r), _) => (Some(r.clone()), true),
+        (None, Some(c)) if args.auto_resume => {
+            let found = genepi_learner::checkpoint::path_in(c).exists();
+            if !found {
+                tracing::info!(dir = %c.display(), "no learner checkpoint yet: starting afresh (--auto-resume)");
+            }
+            (Some(c.clone()), found)
+        }
         (None, c) => (c.clone(), false),
     };
     let mut lcfg = roles::learner_role_config(&cfg, run_dir.clone(), ckpt, resume);

@@ -173,6 +173,11 @@ impl Outbox {
     }
 }
 
+/// Whether some shard is not in backoff.
+fn any_available(replay: &ShardedClient) -> bool {
+    replay.shards().iter().any(|s| s.available())
+}
+
 /// The sender's counters.
 #[derive(Debug)]
 pub struct SenderStats<'a> {
@@ -208,12 +213,11 @@ pub async fn send_loop(
         let (stored, dropped) = {
             let mut st = outbox.lock();
             let r = st.settle(&call, &sent);
+            // A shard that failed is in backoff now; while another is not, replay still takes batches
+            // (an unpinned call that found none tried them all).
             st.replay_ok = match &sent {
                 Sent::Stored { .. } | Sent::Partial { .. } => true,
-                // Every shard was tried or is in backoff.
-                Sent::NotSent { .. } => false,
-                // Its shard is in backoff now; others may still take batches.
-                Sent::Unknown { .. } => replay.shards().iter().any(|s| s.available()),
+                Sent::NotSent { .. } | Sent::Unknown { .. } => any_available(replay),
             };
             stats.pending.store(st.queue.len() as u64, Ordering::Relaxed);
             r
@@ -230,6 +234,10 @@ pub async fn send_loop(
                 tracing::error!(%error, transitions = dropped, "replay refused a batch; dropping it");
                 continue;
             }
+            // The failed shard is in backoff: the next call goes to another one at once (so that
+            // batches pinned to a shard that is down never hold up the rest); only when none is left
+            // does the sender wait.
+            Sent::Unknown { .. } | Sent::NotSent { .. } if any_available(replay) => continue,
             Sent::Partial { error, .. } | Sent::Unknown { error, .. } | Sent::NotSent { error } => {
                 let wait = backoff.next_wait();
                 tracing::debug!(%error, ?wait, "replay did not take every batch; holding the rest");

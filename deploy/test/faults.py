@@ -279,16 +279,14 @@ class StepRate:
     def before(self, t: float, window: float = 5.0) -> float:
         return self.rate(t - window, t)
 
-    def recovery(self, healed: float, before: float, timeout: float = 90.0, window: float = 3.0) -> float | None:
-        """Seconds after `healed` until the rate over the last `window` s is back to ≥ 80 % of `before`."""
+    def recovery(self, healed: float, before: float, timeout: float = 90.0, window: float = 2.0) -> float | None:
+        """Seconds from `healed` to the start of the first `window`-second stretch whose step rate is
+        back to ≥ 80 % of `before` (0 when the first stretch after it already is)."""
         end = healed + timeout
         while time.monotonic() < end:
-            now = time.monotonic()
-            for t, _ in self.samples:
-                if t >= healed + window and self.rate(t - window, t) >= 0.8 * before:
-                    return t - healed
-            if now > healed + window and self.rate(now - window, now) >= 0.8 * before:
-                return now - healed
+            for t, _ in [x for x in self.samples if x[0] >= healed - 0.5]:
+                if t + window <= self.samples[-1][0] and self.rate(t, t + window) >= 0.8 * before:
+                    return max(0.0, t - healed)
             time.sleep(0.5)
         return None
 

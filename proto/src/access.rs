@@ -330,7 +330,15 @@ impl ClientOptions {
     /// A lazy peer at `url` (`http://` or, with a CA, `https://`).
     pub fn peer(&self, url: &str) -> Result<Peer, String> {
         let mut ep = Endpoint::from_shared(url.to_owned()).map_err(|e| format!("bad address {url:?}: {e}"))?;
-        ep = ep.tcp_nodelay(true).connect_timeout(std::time::Duration::from_secs(5));
+        // HTTP/2 pings find a peer that went away without closing its connection (a host that
+        // vanished, a network cut) within about 5 s, so calls and streams on it fail instead of
+        // hanging until their deadline.
+        ep = ep
+            .tcp_nodelay(true)
+            .connect_timeout(std::time::Duration::from_secs(5))
+            .http2_keep_alive_interval(std::time::Duration::from_secs(2))
+            .keep_alive_timeout(std::time::Duration::from_secs(3))
+            .keep_alive_while_idle(true);
         if let Some(ca) = &self.tls_ca {
             let tls = ClientTlsConfig::new().ca_certificate(Certificate::from_pem(read(ca, "TLS CA certificate")?));
             ep = ep.tls_config(tls).map_err(|e| format!("TLS for {url}: {e}"))?;

@@ -22,7 +22,9 @@ x-genepi: &genepi
     GENEPI_LOG_FORMAT: json
     GENEPI_METRICS_LISTEN: 0.0.0.0:9464
   # What the container serves, from its environment: the gRPC health service of a shard or the
-  # learner, the metrics endpoint of an actor or the evaluator.
+  # learner, the metrics endpoint of an actor or the evaluator. Every role starts at once: each
+  # waits for the ones it needs, reconnecting with backoff (waiting for health would add a check
+  # interval to every start).
   healthcheck: &health
     test: ["CMD", "/usr/local/bin/genepi", "health"]
     interval: 3s
@@ -69,9 +71,9 @@ services:
       - "127.0.0.1:${GENEPI_LEARNER_PORT:-50052}:50052"
     depends_on:
       replay-0:
-        condition: service_healthy
+        condition: service_started
       replay-1:
-        condition: service_healthy
+        condition: service_started
 
   evaluator:
     <<: *genepi
@@ -82,7 +84,7 @@ services:
       GENEPI_LEARNER: http://learner:50052
     depends_on:
       learner:
-        condition: service_healthy
+        condition: service_started
 
   # Scale with --scale actor=N. Each replica drives GENEPI_ACTOR_AGENTS agents (5: two replicas drive
   # the run's 10) and names itself after its container's host name, which also seeds its roads and
@@ -98,7 +100,7 @@ services:
       GENEPI_ACTOR_ID: "actor-{hostname}"
     depends_on:
       learner:
-        condition: service_healthy
+        condition: service_started
 
 networks:
   genepi: {}

@@ -24,14 +24,20 @@ fn deploy_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy")
 }
 
-/// Compose `${VAR...}` interpolations become a placeholder value.
+/// Compose `${VAR:-default}` (and `${VAR-default}`) interpolations become their default, others
+/// (`${VAR}`, `${VAR:?message}`) a placeholder value.
 fn interpolate(s: &str) -> String {
     let mut out = String::new();
     let mut rest = s;
     while let Some(i) = rest.find("${") {
         out.push_str(&rest[..i]);
         let end = rest[i..].find('}').map_or(rest.len(), |e| i + e + 1);
-        out.push_str("placeholder");
+        let inner = &rest[i + 2..end.saturating_sub(1).max(i + 2)];
+        let default = inner.split_once(":-").or_else(|| inner.split_once('-').filter(|(v, _)| !v.contains(':')));
+        match default {
+            Some((_, d)) if !inner.contains(":?") => out.push_str(d),
+            _ => out.push_str("placeholder"),
+        }
         rest = &rest[end..];
     }
     out.push_str(rest);
@@ -74,15 +80,49 @@ fn dockerfile() -> (Vec<String>, BTreeMap<String, String>) {
     (cmd.expect("a default CMD"), env)
 }
 
-fn compose(image_env: &BTreeMap<String, String>) -> Vec<Invocation> {
-    let text = std::fs::read_to_string(deploy_dir().join("docker-compose.yml")).unwrap();
-    let mut doc: Value = serde_yaml::from_str(&text).unwrap();
+/// Merges a Compose overlay into `base` as Compose does for these keys: mappings key by key
+/// (`environment`, `healthcheck`, services), anything else (`command`, lists) replaced.
+fn merge(base: &mut Value, overlay: &Value) {
+    match (base, overlay) {
+        (Value::Mapping(b), Value::Mapping(o)) => {
+            for (k, v) in o {
+                match b.get_mut(k) {
+                    Some(slot) if slot.is_mapping() && v.is_mapping() => merge(slot, v),
+                    _ => {
+                        b.insert(k.clone(), v.clone());
+                    }
+                }
+            }
+        }
+        (b, o) => *b = o.clone(),
+    }
+}
+
+fn compose_file(name: &str) -> Value {
+    let text = std::fs::read_to_string(deploy_dir().join(name)).unwrap();
+    let mut doc: Value = serde_yaml::from_str(&text).unwrap_or_else(|e| panic!("{name}: {e}"));
     doc.apply_merge().unwrap();
+    if let Some(services) = doc.get_mut("services").and_then(Value::as_mapping_mut) {
+        for (_, svc) in services.iter_mut() {
+            svc.apply_merge().unwrap();
+        }
+    }
+    doc
+}
+
+/// The Compose overlays of the container tests, each over the base file (`tls.yml` over the
+/// converging run, as the tests use it).
+const OVERLAYS: &[&[&str]] = &[&["test/converge.yml"], &["test/no-stop.yml"], &["test/converge.yml", "test/tls.yml"]];
+
+fn compose(image_env: &BTreeMap<String, String>, overlays: &[&str]) -> Vec<Invocation> {
+    let mut doc = compose_file("docker-compose.yml");
+    for o in overlays {
+        merge(&mut doc, &compose_file(o));
+    }
+    let origin = std::iter::once("docker-compose.yml").chain(overlays.iter().copied()).collect::<Vec<_>>().join("+");
     let services = doc["services"].as_mapping().expect("services");
     let mut out = Vec::new();
     for (name, svc) in services {
-        let mut svc = svc.clone();
-        svc.apply_merge().unwrap();
         let name = name.as_str().unwrap();
         let mut env = image_env.clone();
         if let Some(m) = svc["environment"].as_mapping() {
@@ -94,13 +134,14 @@ fn compose(image_env: &BTreeMap<String, String>) -> Vec<Invocation> {
                 env.insert(k.as_str().unwrap().to_owned(), v);
             }
         }
-        let args = strings(&svc["command"], &format!("compose {name}.command"));
-        out.push(Invocation { origin: format!("docker-compose.yml {name}"), args, env: env.clone(), strict: true });
+        assert_eq!(svc["image"].as_str().map(interpolate).as_deref(), Some("genepi:local"), "{origin} {name}: the image");
+        let args = strings(&svc["command"], &format!("{origin} {name}.command"));
+        out.push(Invocation { origin: format!("{origin} {name}"), args, env: env.clone(), strict: true });
         if let Some(test) = svc.get("healthcheck").and_then(|h| h.get("test")) {
-            let test = strings(test, &format!("compose {name}.healthcheck"));
+            let test = strings(test, &format!("{origin} {name}.healthcheck"));
             assert_eq!(test[..2], ["CMD", "/usr/local/bin/genepi"], "{name}: health checks run the binary");
             out.push(Invocation {
-                origin: format!("docker-compose.yml {name} healthcheck"),
+                origin: format!("{origin} {name} healthcheck"),
                 args: test[2..].to_vec(),
                 env,
                 strict: false,
@@ -120,7 +161,7 @@ fn kubernetes(image_env: &BTreeMap<String, String>) -> Vec<Invocation> {
         for doc in serde_yaml::Deserializer::from_str(&text) {
             let doc = Value::deserialize(doc).unwrap();
             let kind = doc["kind"].as_str().unwrap_or_default();
-            if !["Deployment", "StatefulSet"].contains(&kind) {
+            if !["Deployment", "StatefulSet", "Job"].contains(&kind) {
                 continue;
             }
             for c in doc["spec"]["template"]["spec"]["containers"].as_sequence().unwrap() {
@@ -193,7 +234,10 @@ fn check(inv: &Invocation) {
 fn every_deploy_command_line_and_variable_parses() {
     let (cmd, image_env) = dockerfile();
     let mut all = vec![Invocation { origin: "Dockerfile CMD".into(), args: cmd, env: image_env.clone(), strict: true }];
-    let compose = compose(&image_env);
+    for overlays in OVERLAYS {
+        all.extend(compose(&image_env, overlays));
+    }
+    let compose = compose(&image_env, &[]);
     let k8s = kubernetes(&image_env);
     // What the issue asks for is there.
     let roles = |invs: &[Invocation]| -> Vec<String> { invs.iter().map(|i| i.args[0].clone()).collect() };
@@ -225,4 +269,80 @@ fn the_check_refuses_what_the_binary_would() {
     assert!(fails(inv(&["replay"], &[("GENEPI_LEARNER", "http://x:1")])), "the replay reads no GENEPI_LEARNER");
     assert!(fails(inv(&["actor"], &[])), "an actor needs --learner and --replay");
     assert!(fails(inv(&["nonsense"], &[])));
+}
+
+/// The instruction lines that describe the image at run time (user, paths, environment, health check,
+/// entrypoint, command), after the last `FROM` of a Dockerfile's text.
+fn runtime_lines(text: &str) -> Vec<String> {
+    let runtime = text.rsplit("FROM ").next().unwrap();
+    let keep = ["USER ", "WORKDIR ", "ENV ", "EXPOSE ", "HEALTHCHECK ", "ENTRYPOINT ", "CMD "];
+    runtime.lines().filter(|l| keep.iter().any(|k| l.starts_with(k))).map(str::to_owned).collect()
+}
+
+#[test]
+fn the_image_built_without_a_registry_behaves_as_the_dockerfiles() {
+    // deploy/build-image.sh writes its Dockerfile from a heredoc: the same runtime lines as
+    // deploy/Dockerfile's last stage, so either image runs the same way.
+    let script = std::fs::read_to_string(deploy_dir().join("build-image.sh")).unwrap();
+    let heredoc = script.split("<<'EOF'\n").nth(1).and_then(|h| h.split("\nEOF\n").next()).expect("a heredoc Dockerfile");
+    assert!(heredoc.starts_with("FROM scratch\n"), "no base image to pull");
+    let dockerfile = std::fs::read_to_string(deploy_dir().join("Dockerfile")).unwrap();
+    let (a, b) = (runtime_lines(heredoc), runtime_lines(&dockerfile));
+    assert!(a.iter().any(|l| l.starts_with("HEALTHCHECK ")) && a.iter().any(|l| l.starts_with("USER 10001")), "{a:?}");
+    assert_eq!(a, b, "build-image.sh and deploy/Dockerfile describe different images");
+    // The image's health check is `genepi health` as the binary parses it.
+    let hc = a.iter().find(|l| l.starts_with("HEALTHCHECK ")).unwrap();
+    let cmd: Vec<String> = serde_json::from_str(hc.split(" CMD ").nth(1).expect("HEALTHCHECK ... CMD [..]")).unwrap();
+    assert_eq!(cmd[0], "/usr/local/bin/genepi");
+    Cli::try_parse_from(std::iter::once("genepi".to_owned()).chain(cmd[1..].iter().cloned())).unwrap();
+}
+
+/// A role's settings as clap sees them: every argument's values, by id, but for those that name a
+/// host, a secret or an id (which differ between Compose and Kubernetes by design).
+fn settings(inv: &Invocation) -> BTreeMap<String, Vec<String>> {
+    let argv = command_line(inv);
+    let m = Cli::command().try_get_matches_from(&argv).unwrap_or_else(|e| panic!("{}: {e}", inv.origin));
+    let (_, sub) = m.subcommand().unwrap();
+    let host_specific = ["replay", "learner", "id", "token", "tls_cert", "tls_key", "tls_ca"];
+    sub.ids()
+        .filter(|id| !host_specific.contains(&id.as_str()))
+        .filter_map(|id| {
+            let raw = sub.get_raw(id.as_str())?;
+            Some((id.to_string(), raw.map(|v| v.to_string_lossy().into_owned()).collect()))
+        })
+        .collect()
+}
+
+#[test]
+fn compose_and_kubernetes_run_the_roles_with_the_same_settings() {
+    let (_, image_env) = dockerfile();
+    let compose = compose(&image_env, &[]);
+    let k8s = kubernetes(&image_env);
+    for role in ["replay", "learner", "evaluator", "actor"] {
+        let pick = |invs: &[Invocation]| invs.iter().find(|i| i.strict && i.args[0] == role).cloned().unwrap();
+        let (c, k) = (pick(&compose), pick(&k8s));
+        assert_eq!(settings(&c), settings(&k), "{role}: {} and {} differ", c.origin, k.origin);
+    }
+}
+
+#[test]
+fn the_kubernetes_manifests_render() {
+    // `kubectl kustomize` where the tool is installed (CI installs it when its package registry has
+    // it); without it, the manifests are still parsed above.
+    let out = match std::process::Command::new("kubectl").args(["kustomize"]).arg(deploy_dir().join("k8s")).output() {
+        Ok(o) => o,
+        Err(_) => {
+            eprintln!("skipped: kubectl is not installed");
+            return;
+        }
+    };
+    assert!(out.status.success(), "kubectl kustomize: {}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8(out.stdout).unwrap();
+    let mut kinds: Vec<String> = serde_yaml::Deserializer::from_str(&text)
+        .map(|d| Value::deserialize(d).unwrap()["kind"].as_str().unwrap_or_default().to_owned())
+        .collect();
+    kinds.sort();
+    assert_eq!(kinds, ["Deployment", "Deployment", "Job", "PersistentVolumeClaim", "Service", "Service", "StatefulSet"]);
+    // The kustomization's image replaces `genepi` in every workload.
+    assert!(!text.contains("image: genepi\n"), "every image was rewritten by the kustomization");
 }

@@ -1,4 +1,5 @@
-# Actors: stateless, scale with `kubectl scale deployment/actor --replicas=N`. Each pod names itself
+# Actors: stateless, scale with `kubectl scale deployment/actor --replicas=N`. Each pod drives
+# GENEPI_ACTOR_AGENTS agents (5: the two replicas drive the run's 10, as in Compose) and names itself
 # after its pod name ({hostname}), which also seeds its roads and exploration noise.
 apiVersion: apps/v1
 kind: Deployment
@@ -6,7 +7,7 @@ metadata:
   name: actor
   labels: {app.kubernetes.io/name: genepi, app.kubernetes.io/component: actor}
 spec:
-  replicas: 4
+  replicas: 2
   selector:
     matchLabels: {app.kubernetes.io/name: genepi, app.kubernetes.io/component: actor}
   template:
@@ -19,8 +20,9 @@ spec:
       containers:
         - name: actor
           image: genepi
-          args: ["actor", "--agents", "10", "--sigma", "0.3"]
+          args: ["actor"]
           env:
+            - {name: GENEPI_ACTOR_AGENTS, value: "5"}
             - {name: GENEPI_LEARNER, value: "http://learner:50052"}
             - {name: GENEPI_REPLAY, value: "http://replay-0.replay:50051,http://replay-1.replay:50051"}
             - {name: GENEPI_ACTOR_ID, value: "actor-{hostname}"}

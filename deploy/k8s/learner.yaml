@@ -1,6 +1,8 @@
-# The learner: one replica (Recreate, never two at once) with its checkpoints and run folder on a
-# persistent volume; a restarted pod resumes from the last checkpoint. Its Service exposes the Learner
-# and Policy services (port 50052) to actors, the evaluator and policy clients.
+# The learner: a Job, as in Compose (`restart: on-failure`): it runs until `genepi train`'s stop rule
+# (qualified, or 10 minutes) and is then complete; a pod that crashes or is evicted is replaced and
+# continues from the last checkpoint on the persistent volume (--auto-resume: a fresh start while
+# there is none). Its Service exposes the Learner and Policy services (port 50052) to actors, the
+# evaluator and policy clients.
 apiVersion: v1
 kind: Service
 metadata:
@@ -22,21 +24,22 @@ spec:
   resources:
     requests: {storage: 1Gi}
 ---
-apiVersion: apps/v1
-kind: Deployment
+apiVersion: batch/v1
+kind: Job
 metadata:
   name: learner
   labels: {app.kubernetes.io/name: genepi, app.kubernetes.io/component: learner}
 spec:
-  replicas: 1
-  strategy: {type: Recreate}
-  selector:
-    matchLabels: {app.kubernetes.io/name: genepi, app.kubernetes.io/component: learner}
+  # One pod at a time; a failed one is retried (on the same volume) up to 10 times.
+  parallelism: 1
+  completions: 1
+  backoffLimit: 10
   template:
     metadata:
       labels: {app.kubernetes.io/name: genepi, app.kubernetes.io/component: learner}
       annotations: {prometheus.io/scrape: "true", prometheus.io/port: "9464"}
     spec:
+      restartPolicy: OnFailure
       securityContext: {runAsNonRoot: true, runAsUser: 10001, fsGroup: 10001}
       terminationGracePeriodSeconds: 60
       containers:
@@ -45,9 +48,10 @@ spec:
           args:
             - learner
             - --agents=10
-            - --no-stop
-            - --max-minutes=600
-            - --resume=/data/checkpoints
+            - --stop-on-qualification
+            - --checkpoint-dir=/data/checkpoints
+            - --auto-resume
+            - --checkpoint-every-s=30
             - --out=/data/run
             - --quiet
           env:

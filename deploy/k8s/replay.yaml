@@ -34,7 +34,8 @@ spec:
       containers:
         - name: replay
           image: genepi
-          args: ["replay", "--id", "{hostname}", "--checkpoint-dir", "/data/replay", "--checkpoint-interval-s", "300"]
+          # One of 2 shards (raise both with `replicas`): the run's table split as in Compose.
+          args: ["replay", "--id", "{hostname}", "--shards", "2", "--checkpoint-dir", "/data/checkpoint", "--checkpoint-interval-s", "30"]
           env:
             - {name: GENEPI_REPLAY_LISTEN, value: "0.0.0.0:50051"}
             - {name: GENEPI_METRICS_LISTEN, value: "0.0.0.0:9464"}

@@ -134,7 +134,11 @@ fn compose(image_env: &BTreeMap<String, String>, overlays: &[&str]) -> Vec<Invoc
                 env.insert(k.as_str().unwrap().to_owned(), v);
             }
         }
-        assert_eq!(svc["image"].as_str().map(interpolate).as_deref(), Some("genepi:local"), "{origin} {name}: the image");
+        assert_eq!(
+            svc["image"].as_str().map(interpolate).as_deref(),
+            Some("genepi:local"),
+            "{origin} {name}: the image"
+        );
         let args = strings(&svc["command"], &format!("{origin} {name}.command"));
         out.push(Invocation { origin: format!("{origin} {name}"), args, env: env.clone(), strict: true });
         if let Some(test) = svc.get("healthcheck").and_then(|h| h.get("test")) {
@@ -284,7 +288,8 @@ fn the_image_built_without_a_registry_behaves_as_the_dockerfiles() {
     // deploy/build-image.sh writes its Dockerfile from a heredoc: the same runtime lines as
     // deploy/Dockerfile's last stage, so either image runs the same way.
     let script = std::fs::read_to_string(deploy_dir().join("build-image.sh")).unwrap();
-    let heredoc = script.split("<<'EOF'\n").nth(1).and_then(|h| h.split("\nEOF\n").next()).expect("a heredoc Dockerfile");
+    let heredoc =
+        script.split("<<'EOF'\n").nth(1).and_then(|h| h.split("\nEOF\n").next()).expect("a heredoc Dockerfile");
     assert!(heredoc.starts_with("FROM scratch\n"), "no base image to pull");
     let dockerfile = std::fs::read_to_string(deploy_dir().join("Dockerfile")).unwrap();
     let (a, b) = (runtime_lines(heredoc), runtime_lines(&dockerfile));
@@ -342,7 +347,10 @@ fn the_kubernetes_manifests_render() {
         .map(|d| Value::deserialize(d).unwrap()["kind"].as_str().unwrap_or_default().to_owned())
         .collect();
     kinds.sort();
-    assert_eq!(kinds, ["Deployment", "Deployment", "Job", "PersistentVolumeClaim", "Service", "Service", "StatefulSet"]);
+    assert_eq!(
+        kinds,
+        ["Deployment", "Deployment", "Job", "PersistentVolumeClaim", "Service", "Service", "StatefulSet"]
+    );
     // The kustomization's image replaces `genepi` in every workload.
     assert!(!text.contains("image: genepi\n"), "every image was rewritten by the kustomization");
 }

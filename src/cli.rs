@@ -8,10 +8,10 @@ use clap::{Parser, Subcommand};
 #[command(name = "genepi", version, about)]
 pub struct Cli {
     /// Log filter (tracing's env-filter syntax).
-    #[arg(long, global = true, env = "GENEPI_LOG", default_value = "info")]
+    #[arg(long, global = true, env = "GENEPI_LOG", default_value = "info", help_heading = "Logging (every command)")]
     pub log: String,
     /// Log lines as `text` (for people) or `json` (one object per line, for machines).
-    #[arg(long, global = true, env = "GENEPI_LOG_FORMAT", value_enum, default_value_t = crate::logging::LogFormat::Text)]
+    #[arg(long, global = true, env = "GENEPI_LOG_FORMAT", value_enum, default_value_t = crate::logging::LogFormat::Text, help_heading = "Logging (every command)")]
     pub log_format: crate::logging::LogFormat,
     /// What to run.
     #[command(subcommand)]
@@ -49,6 +49,20 @@ pub enum Command {
     Report(commands::report::ReportArgs),
     /// Measure the figures of BENCHMARKS.md.
     Bench(commands::bench::BenchArgs),
+}
+
+/// A listen address: `IP:PORT` or `HOST:PORT` (a host name such as `localhost` is resolved, IPv4
+/// first).
+pub fn parse_listen(s: &str) -> Result<std::net::SocketAddr, String> {
+    if let Ok(a) = s.parse() {
+        return Ok(a);
+    }
+    use std::net::ToSocketAddrs;
+    let addrs: Vec<_> = s
+        .to_socket_addrs()
+        .map_err(|e| format!("{s:?} is not HOST:PORT (e.g. 127.0.0.1:50051 or localhost:50051): {e}"))?
+        .collect();
+    addrs.iter().find(|a| a.is_ipv4()).or(addrs.first()).copied().ok_or_else(|| format!("{s:?} resolves to no address"))
 }
 
 impl Cli {

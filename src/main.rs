@@ -43,6 +43,18 @@ fn main() -> ExitCode {
     if let Some(code) = with_thread_env() {
         return code;
     }
+    // A reader that closes stdout early (`genepi sim | head -1`) ends the command quietly with the
+    // status of a SIGPIPE, as for other Unix tools, instead of a panic: `print!` panics with this message
+    // when stdout is gone (and the binary may not restore SIGPIPE's default action: no unsafe code).
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let p = info.payload();
+        let msg = p.downcast_ref::<String>().map(String::as_str).or_else(|| p.downcast_ref::<&str>().copied());
+        if msg.is_some_and(|m| m.starts_with("failed printing to stdout") && m.contains("Broken pipe")) {
+            std::process::exit(141);
+        }
+        default_hook(info);
+    }));
     let cli = Cli::parse();
     let logging = cli
         .identity()

@@ -264,7 +264,7 @@ pub async fn serve(registry: Arc<Registry>, listener: TcpListener, shutdown: imp
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct MetricsArgs {
     /// Serve Prometheus metrics on this address (`GET /metrics`; names in docs/METRICS.md).
-    #[arg(long, env = "GENEPI_METRICS_LISTEN")]
+    #[arg(long, env = "GENEPI_METRICS_LISTEN", value_parser = crate::cli::parse_listen)]
     pub metrics_listen: Option<SocketAddr>,
 }
 

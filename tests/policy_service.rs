@@ -161,15 +161,47 @@ async fn describe_health_and_reflection() {
     assert_eq!(d.observation_layout, genepi_sim::OBSERVATION_LAYOUT);
     assert!(d.observation[5].scaling.contains("max(speed, 1)"), "{}", d.observation[5].scaling);
     let channel = Channel::from_shared(addr).unwrap().connect().await.unwrap();
-    let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+    let mut health = tonic_health::pb::health_client::HealthClient::new(channel.clone());
     let r = health
         .check(tonic_health::pb::HealthCheckRequest { service: "genepi.v1.Policy".into() })
         .await
         .unwrap()
         .into_inner();
     assert_eq!(r.status, tonic_health::pb::health_check_response::ServingStatus::Serving as i32);
+    // Reflection in both versions (v1alpha is what Python's grpcio-reflection speaks) lists what this
+    // server serves, and not the Replay or Learner services it does not.
+    let (v1, v1alpha) = (list_v1(channel.clone()).await, list_v1alpha(channel).await);
+    assert_eq!(v1, v1alpha);
+    assert!(v1.contains(&"genepi.v1.Policy".to_owned()) && v1.contains(&"grpc.health.v1.Health".to_owned()), "{v1:?}");
+    assert!(!v1.iter().any(|s| s == "genepi.v1.Replay" || s == "genepi.v1.Learner"), "{v1:?}");
     let _ = stop.send(());
 }
+
+/// The services a reflection service of version `$v` (`v1`, `v1alpha`: the same messages in two
+/// packages) lists, sorted.
+macro_rules! list_services {
+    ($name:ident, $v:ident) => {
+        async fn $name(channel: Channel) -> Vec<String> {
+            use tonic_reflection::pb::$v::{
+                ServerReflectionRequest, server_reflection_client::ServerReflectionClient,
+                server_reflection_request::MessageRequest, server_reflection_response::MessageResponse,
+            };
+            let list = MessageRequest::ListServices(String::new());
+            let req = ServerReflectionRequest { host: String::new(), message_request: Some(list) };
+            let mut c = ServerReflectionClient::new(channel);
+            let mut answers = c.server_reflection_info(tokio_stream::iter(vec![req])).await.unwrap().into_inner();
+            let answer = answers.message().await.unwrap().unwrap().message_response;
+            let Some(MessageResponse::ListServicesResponse(l)) = answer else {
+                panic!("not a service list: {answer:?}")
+            };
+            let mut names: Vec<String> = l.service.into_iter().map(|s| s.name).collect();
+            names.sort();
+            names
+        }
+    };
+}
+list_services!(list_v1, v1);
+list_services!(list_v1alpha, v1alpha);
 
 #[test]
 fn a_checkpoint_for_other_networks_is_refused_at_start() {

@@ -3,4 +3,4 @@
 # learner resumes close to where it was.
 services:
   learner:
-    command: ["learner", "--agents", "10", "--stop-on-converge", "--max-minutes", "8", "--checkpoint-dir", "/data/checkpoints", "--auto-resume", "--checkpoint-every-s", "2", "--out", "/data/run", "--quiet"]
+    command: ["learner", "--agents", "10", "--stop-on-convergence", "--max-minutes", "8", "--checkpoint-dir", "/data/checkpoints", "--auto-resume", "--checkpoint-every-s", "2", "--out", "/data/run", "--quiet"]

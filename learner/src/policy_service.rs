@@ -214,11 +214,12 @@ pub async fn serve(
 ) -> Result<(), String> {
     let (health, health_service) = health_reporter();
     health.set_serving::<PolicyServer<PolicyService>>().await;
-    let reflection = reflection().map_err(|e| e.to_string())?;
-    let router = opts.builder()?.add_service(health_service).add_service(reflection).add_service(
-        PolicyServer::new(service)
-            .max_decoding_message_size(MAX_MESSAGE_BYTES)
-            .max_encoding_message_size(MAX_MESSAGE_BYTES),
-    );
+    let reflection = reflection(&["genepi.v1.Policy"]).map_err(|e| e.to_string())?;
+    let router =
+        opts.builder()?.add_service(health_service).add_service(reflection.0).add_service(reflection.1).add_service(
+            PolicyServer::new(service)
+                .max_decoding_message_size(MAX_MESSAGE_BYTES)
+                .max_encoding_message_size(MAX_MESSAGE_BYTES),
+        );
     serve_router(router, incoming.into(), shutdown).await.map_err(|e| e.to_string())
 }

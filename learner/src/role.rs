@@ -132,13 +132,15 @@ pub async fn run(
     let (health, health_service) = health_reporter();
     health.set_serving::<LearnerServer<LearnerService>>().await;
     health.set_serving::<PolicyServer<PolicyService>>().await;
-    let reflection = reflection().map_err(|e| Error::Config { field: "reflection".into(), problem: e.to_string() })?;
+    let reflection = reflection(&["genepi.v1.Learner", "genepi.v1.Policy"])
+        .map_err(|e| Error::Config { field: "reflection".into(), problem: e.to_string() })?;
     let router = cfg
         .server
         .builder()
         .map_err(|e| Error::Config { field: "tls".into(), problem: e })?
         .add_service(health_service)
-        .add_service(reflection)
+        .add_service(reflection.0)
+        .add_service(reflection.1)
         .add_service(
             LearnerServer::new(LearnerService::new(shared.clone()))
                 .max_encoding_message_size(MAX_MESSAGE_BYTES)

@@ -325,7 +325,7 @@ pub async fn serve(
     let (max, max_in) = (cfg.max_message_bytes, cfg.max_insert_message_bytes.min(cfg.max_message_bytes));
     let (health, health_service) = health_reporter();
     health.set_serving::<ReplayServer<ReplayService>>().await;
-    let reflection = reflection().map_err(|e| Error::config("reflection", e.to_string()))?;
+    let reflection = reflection(&["genepi.v1.Replay"]).map_err(|e| Error::config("reflection", e.to_string()))?;
     let periodic = (cfg.checkpoint_interval_s > 0.0).then(|| {
         let tables = tables.clone();
         let every = Duration::from_secs_f64(cfg.checkpoint_interval_s);
@@ -349,7 +349,8 @@ pub async fn serve(
         .builder()
         .map_err(|e| Error::config("tls", e))?
         .add_service(health_service)
-        .add_service(reflection)
+        .add_service(reflection.0)
+        .add_service(reflection.1)
         .add_service(ReplayServer::new(service).max_decoding_message_size(max_in).max_encoding_message_size(max));
     let closing = tables.clone();
     let server = serve_router(router, incoming.into(), async move {

@@ -52,10 +52,14 @@ fn local(listen: SocketAddr) -> SocketAddr {
 
 /// The target of a URL: `/metrics` (or any other path) is an HTTP endpoint, none a gRPC server.
 fn parse_url(url: &str) -> Result<Target> {
+    if !url.contains("://") {
+        // `host:port` alone means plain http.
+        return parse_url(&format!("http://{url}"));
+    }
     let rest = url
         .strip_prefix("http://")
         .or_else(|| url.strip_prefix("https://"))
-        .ok_or_else(|| anyhow!("URL {url:?}: expected http://host:port or https://host:port"))?;
+        .ok_or_else(|| anyhow!("URL {url:?}: expected host:port, http://host:port or https://host:port"))?;
     match rest.split_once('/') {
         Some((addr, path)) if !path.is_empty() => {
             if url.starts_with("https://") {
@@ -175,7 +179,8 @@ mod tests {
             parse_url("http://a:9464/metrics").unwrap(),
             Target::Metrics { addr: "a:9464".into(), path: "/metrics".into() }
         );
-        assert!(parse_url("a:1").unwrap_err().to_string().contains("expected http://"));
+        assert_eq!(parse_url("127.0.0.1:1").unwrap(), Target::Grpc("http://127.0.0.1:1".into()));
+        assert!(parse_url("ftp://a:1").unwrap_err().to_string().contains("expected host:port"));
         assert!(parse_url("https://a:1/metrics").is_err());
     }
 

@@ -286,7 +286,9 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
         } else if cfg.run.stop_on_discrimination {
             la.push("--stop-on-discrimination".into());
         } else if cfg.run.stop_on_convergence {
-            la.push("--stop-on-converge".into());
+            la.push("--stop-on-convergence".into());
+        } else {
+            la.push("--no-stop".into());
         }
         la.extend(metrics_flag(args.metrics_base_port, 0)?);
         procs.push(Proc::start(&exe, "learner".into(), la, &token)?);

@@ -10,7 +10,7 @@ use std::sync::Arc;
 #[derive(clap::Args, Debug, Clone)]
 pub struct ReplayArgs {
     /// Address to serve on.
-    #[arg(long, env = "GENEPI_REPLAY_LISTEN", default_value = "127.0.0.1:50051")]
+    #[arg(long, env = "GENEPI_REPLAY_LISTEN", default_value = "127.0.0.1:50051", value_parser = crate::cli::parse_listen)]
     pub listen: SocketAddr,
     /// Its name in logs (`{hostname}` is replaced by the host name: `replay-{hostname}`).
     #[arg(long, env = "GENEPI_REPLAY_ID", default_value = "replay")]

@@ -57,8 +57,14 @@ fn minutes(x: Option<f64>) -> String {
 
 /// Runs `genepi report`.
 pub fn run(args: &ReportArgs) -> Result<()> {
+    if !args.bench.is_dir() {
+        anyhow::bail!(
+            "--bench {}: no such folder (a `genepi bench convergence --out DIR` folder)",
+            args.bench.display()
+        );
+    }
     let out = args.out.clone().unwrap_or_else(|| args.bench.clone());
-    std::fs::create_dir_all(&out)?;
+    std::fs::create_dir_all(&out).map_err(|e| anyhow::anyhow!("creating --out {}: {e}", out.display()))?;
     let mut runs: BTreeMap<(String, usize), Vec<RunData>> = BTreeMap::new();
     for entry in std::fs::read_dir(&args.bench).with_context(|| format!("reading {}", args.bench.display()))? {
         let dir = entry?.path();

@@ -18,7 +18,7 @@ fn runtime() -> Result<tokio::runtime::Runtime> {
 #[derive(clap::Args, Debug, Clone)]
 pub struct LearnerArgs {
     /// Address to serve the Learner and Policy services on.
-    #[arg(long, env = "GENEPI_LEARNER_LISTEN", default_value = "127.0.0.1:50052")]
+    #[arg(long, env = "GENEPI_LEARNER_LISTEN", default_value = "127.0.0.1:50052", value_parser = crate::cli::parse_listen)]
     pub listen: SocketAddr,
     /// Replay shards, comma-separated (`http://host:port`).
     #[arg(long, env = "GENEPI_REPLAY", value_delimiter = ',', required = true)]
@@ -36,9 +36,6 @@ pub struct LearnerArgs {
     /// Seconds between checkpoints.
     #[arg(long, default_value_t = 300.0)]
     pub checkpoint_every_s: f64,
-    /// Stop at the first passing evaluation round.
-    #[arg(long)]
-    pub stop_on_converge: bool,
     /// Token and TLS of its server (the token is also presented to the replay shards).
     #[command(flatten)]
     pub access: ServerAccess,
@@ -55,11 +52,9 @@ pub struct LearnerArgs {
 
 /// Runs `genepi learner` until it stops or SIGINT/SIGTERM.
 pub fn learner(args: &LearnerArgs) -> Result<()> {
-    let mut cfg = args.train.resolve()?;
-    // A standalone learner trains until told otherwise: --stop-on-converge, --stop-on-discrimination or
-    // --stop-on-qualification ends it.
-    cfg.run.stop_on_convergence = args.stop_on_converge;
-    cfg.run.stop_on_qualification = args.train.stop_on_qualification;
+    // The stop rule is `genepi train`'s, with the same flags: qualification (or the time limit) unless
+    // --stop-on-convergence, --stop-on-discrimination or --no-stop says otherwise.
+    let cfg = args.train.resolve()?;
     let run_dir = args.train.out.clone();
     let (ckpt, resume) = match (&args.resume, &args.checkpoint_dir) {
         (Some(r), _) => (Some(r.clone()), true),

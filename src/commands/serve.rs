@@ -13,7 +13,7 @@ pub struct ServeArgs {
     #[arg(long, env = "GENEPI_CHECKPOINT")]
     pub checkpoint: PathBuf,
     /// Address to serve on.
-    #[arg(long, env = "GENEPI_POLICY_LISTEN", default_value = "127.0.0.1:50053")]
+    #[arg(long, env = "GENEPI_POLICY_LISTEN", default_value = "127.0.0.1:50053", value_parser = crate::cli::parse_listen)]
     pub listen: SocketAddr,
     /// Token and TLS.
     #[command(flatten)]

@@ -23,10 +23,10 @@ pub struct TrainArgs {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Wall-clock limit in minutes (default 10).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub max_minutes: Option<f64>,
     /// Seconds between evaluation rounds (default 5).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub eval_every_s: Option<f64>,
     /// Run folder (default: a fresh folder under runs/).
     #[arg(long)]
@@ -35,7 +35,7 @@ pub struct TrainArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Stop at the first passing evaluation round (the paper's criterion) instead of at qualification.
-    #[arg(long, conflicts_with_all = ["stop_on_discrimination", "stop_on_qualification"])]
+    #[arg(long, alias = "stop-on-converge", conflicts_with_all = ["stop_on_discrimination", "stop_on_qualification"])]
     pub stop_on_convergence: bool,
     /// Stop once the policy also discriminates motivations (ROAD.md) instead of at qualification.
     #[arg(long, conflicts_with = "stop_on_qualification")]

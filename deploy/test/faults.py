@@ -302,8 +302,10 @@ def learner_step_at_least(p: Project, step: int):
     return lambda: (s := p.status()) and s["learner_step"] >= step and s
 
 
-def actor_counters(p: Project, c: str) -> dict[str, float]:
-    m = p.metrics(c)
+def actor_counters(p: Project, c: str, timeout: float = 15.0) -> dict[str, float]:
+    """An actor's counters; a scrape that fails is retried (a zero read as a count would skew every
+    difference taken from it)."""
+    m = wait(f"the metrics of {c}", lambda: p.metrics(c), timeout)
     return {k: m.get(f"genepi_actor_{k}_total", 0.0) for k in ("decisions", "transitions_sent", "transitions_dropped")}
 
 
@@ -321,7 +323,7 @@ def scenario_converge(p: Project, figures: dict) -> None:
         killed = time.monotonic()
         log(f"killed the process of {actor} at {sent_before:.0f} transitions sent")
         wait(f"{actor} restarted", lambda: p.inspect(actor)["RestartCount"] >= 1 and p.running(actor), 60)
-        wait(f"{actor} driving again", lambda: actor_counters(p, actor)["decisions"] > 0, 60)
+        wait(f"{actor} driving again", lambda: p.metrics(actor).get("genepi_actor_decisions_total", 0) > 0, 60)
         rec = rate.recovery(killed, before)
         s = converged_summary(p)
         figures["converge"] = {
@@ -479,7 +481,7 @@ def scenario_faults(p: Project, figures: dict) -> None:
         s_before = p.must_status()["learner_step"]
         for a in actors:
             sh(["docker", "restart", "-t", "20", a])
-            wait(f"{a} driving again", lambda: actor_counters(p, a)["transitions_sent"] > 0, 60)
+            wait(f"{a} driving again", lambda: p.metrics(a).get("genepi_actor_transitions_sent_total", 0) > 0, 60)
         healed = time.monotonic()
         if p.must_status()["learner_step"] <= s_before:
             raise Failed("the learner did not train through the rolling restart")

@@ -42,6 +42,47 @@ pub struct ServerAccess {
     pub tls_key: Option<PathBuf>,
 }
 
+/// How `genepi serve` accepts calls. It serves only `Policy` (`Act`, `Describe`), open to anyone
+/// unless `--token-all`; so it takes one token, and only with `--token-all`.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct PolicyServerAccess {
+    /// The token every `Act` and `Describe` call must present (with `--token-all`; health and
+    /// reflection stay open).
+    #[arg(long, env = "GENEPI_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+    /// Require the token on every `Act` and `Describe` call.
+    #[arg(long, env = "GENEPI_TOKEN_ALL")]
+    pub token_all: bool,
+    /// TLS certificate (PEM) to serve with.
+    #[arg(long, env = "GENEPI_TLS_CERT", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// TLS private key (PEM).
+    #[arg(long, env = "GENEPI_TLS_KEY", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+}
+
+impl PolicyServerAccess {
+    /// The server options; a token without `--token-all` protects nothing, which is said (a shell
+    /// may export `GENEPI_TOKEN` for the other roles).
+    pub fn options(&self) -> Result<ServerOptions> {
+        if self.token.is_some() && !self.token_all {
+            tracing::warn!(
+                "--token (GENEPI_TOKEN) alone protects nothing here: `genepi serve` has only Act and Describe, \
+                 open unless --token-all"
+            );
+        }
+        let opts = ServerOptions {
+            token: self.token.clone(),
+            token_all: self.token_all,
+            tls_cert: self.tls_cert.clone(),
+            tls_key: self.tls_key.clone(),
+            ..Default::default()
+        };
+        opts.tokens().map_err(|e| anyhow!(e))?;
+        Ok(opts)
+    }
+}
+
 /// A `--tokens-file`.
 #[derive(serde::Deserialize, Debug, Default)]
 #[serde(deny_unknown_fields)]

@@ -107,6 +107,23 @@ pub fn decode(
     Ok((learner, h.version))
 }
 
+/// The actors' policy set a learner checkpoint holds (with the version it published last), for
+/// `genepi eval`, `serve` and `drive-test`; `None` when `bytes` are not a learner checkpoint.
+pub fn policy_set(bytes: &[u8], path: &Path) -> Result<Option<genepi_policy::PolicySet>> {
+    let Ok((_, meta)) = genepi_policy::params::from_safetensors(bytes, &candle_core::Device::Cpu) else {
+        return Ok(None);
+    };
+    let Some(json) = meta.get(META_KEY) else { return Ok(None) };
+    let Ok(h) = serde_json::from_str::<Header>(json) else { return Ok(None) };
+    if h.format != FORMAT {
+        return Ok(None);
+    }
+    let (learner, version) = decode(bytes, path, LearnerConfig::default(), h.network, h.sharing, h.agents)?;
+    let mut set = learner.policy_set()?;
+    set.version = version;
+    Ok(Some(set))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -153,6 +170,21 @@ mod tests {
         std::fs::write(&path, genepi_policy::params::to_safetensors(&tensors, &meta).unwrap()).unwrap();
         let Err(e) = load(&path, cfg, net, Sharing::Shared, 1) else { panic!("NaN refused") };
         assert!(e.to_string().contains("NaN") && e.to_string().contains(&name), "{e}");
+    }
+
+    #[test]
+    fn a_learner_checkpoint_yields_its_policy_set_and_a_policy_file_none() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = path_in(dir.path());
+        let a = Learner::new(LearnerConfig::default(), NetworkConfig::default(), Sharing::Individual, 2, 5).unwrap();
+        save(&a, 2, 9, &path).unwrap();
+        let set = policy_set(&std::fs::read(&path).unwrap(), &path).unwrap().expect("a learner checkpoint");
+        assert_eq!((set.version, set.len()), (9, 2));
+        let mut want = a.policy_set().unwrap();
+        want.version = 9;
+        assert_eq!(set.to_bytes().unwrap(), want.to_bytes().unwrap());
+        assert!(policy_set(&want.to_bytes().unwrap(), &path).unwrap().is_none(), "a policy file is not one");
+        assert!(policy_set(b"garbage", &path).unwrap().is_none());
     }
 
     #[test]

@@ -8,7 +8,7 @@
 
 use crate::config::Config;
 use crate::table::Table;
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use genepi_actor::Actor;
 use genepi_learner::run::{Summary, utc_stamp};
 use genepi_learner::{Learner, LearnerConfig, random_batch};
@@ -314,7 +314,7 @@ fn convergence(a: &ConvergenceArgs) -> Result<()> {
     let base = Config::load_or_default(a.config.as_deref())?;
     let secs = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/bench-convergence-{}", utc_stamp(secs))));
-    std::fs::create_dir_all(&out)?;
+    std::fs::create_dir_all(&out).with_context(|| format!("creating --out {}", out.display()))?;
     let mut plan: Vec<(usize, Sharing, u64)> = Vec::new();
     for &n in &a.agents {
         plan.push((n, Sharing::Shared, a.seeds));

@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 /// Flags of `genepi eval`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct EvalArgs {
-    /// A `policy.safetensors` written by `genepi train`.
+    /// A `policy.safetensors` written by `genepi train`, or a learner checkpoint (`learner.safetensors`).
     #[arg(long)]
     pub checkpoint: PathBuf,
     /// default (with training events), paper (without), heterogeneity, genericity, or idm (the policy and
@@ -135,7 +135,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         cfg.motivation.risk_threshold = genepi_sim::Dist::PerAgent { values: d.clone() };
     }
     cfg.validate()?;
-    std::fs::create_dir_all(&args.out)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating --out {}", args.out.display()))?;
     let seeds: Vec<u64> = (args.seed..args.seed + args.episodes).collect();
     let policy_eps: Vec<Episode> =
         seeds.iter().map(|&s| run_episode(&cfg, s, Driver::Policy(&set))).collect::<Result<_>>()?;

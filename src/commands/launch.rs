@@ -36,6 +36,9 @@ pub struct LaunchArgs {
     /// evaluator on the next, then the shards, then the actors.
     #[arg(long)]
     pub metrics_base_port: Option<u16>,
+    /// Replace the run that `--out` already holds (without it, such a folder is refused).
+    #[arg(long)]
+    pub overwrite: bool,
     /// The training flags (as for `genepi train`).
     #[command(flatten)]
     pub train: TrainArgs,
@@ -228,6 +231,7 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| fresh_run_dir(Path::new("runs"), cfg.run.agents, cfg.run.sharing, cfg.run.seed));
+    crate::commands::train::check_out_dir(&out, args.overwrite)?;
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let exe = std::env::current_exe()?;
     let launch_cfg = out.join("launch.toml");

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 /// Flags of `genepi serve`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct ServeArgs {
-    /// A `policy.safetensors` written by `genepi train`.
+    /// A `policy.safetensors` written by `genepi train`, or a learner checkpoint (`learner.safetensors`).
     #[arg(long, env = "GENEPI_CHECKPOINT")]
     pub checkpoint: PathBuf,
     /// Address to serve on.
@@ -17,7 +17,7 @@ pub struct ServeArgs {
     pub listen: SocketAddr,
     /// Token and TLS.
     #[command(flatten)]
-    pub access: crate::access::ServerAccess,
+    pub access: crate::access::PolicyServerAccess,
     /// Prometheus metrics.
     #[command(flatten)]
     pub metrics: crate::metrics::MetricsArgs,
@@ -26,14 +26,19 @@ pub struct ServeArgs {
 /// Reads a policy file and checks that it can drive the road.
 pub fn load_policy(path: &Path) -> Result<PolicySet> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let set = PolicySet::from_bytes(&bytes, &candle_core::Device::Cpu)
-        .map_err(|e| anyhow!("{} is not a usable policy: {e}", path.display()))?;
+    // A learner checkpoint (`learner.safetensors`) holds the actors too.
+    let set = match genepi_learner::checkpoint::policy_set(&bytes, path).map_err(|e| anyhow!("{e}"))? {
+        Some(set) => set,
+        None => PolicySet::from_bytes(&bytes, &candle_core::Device::Cpu)
+            .map_err(|e| anyhow!("{} is not a usable policy: {e}", path.display()))?,
+    };
     check_servable(&set).map_err(|e| anyhow!("{}: {e}", path.display()))?;
     Ok(set)
 }
 
 /// Runs `genepi serve` until SIGINT or SIGTERM.
 pub fn run(args: &ServeArgs) -> Result<()> {
+    let access = args.access.options()?;
     let set = load_policy(&args.checkpoint)?;
     let (version, sharing) = (set.version, set.sharing());
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
@@ -42,7 +47,7 @@ pub fn run(args: &ServeArgs) -> Result<()> {
         tracing::info!(listen = %listener.local_addr()?, version, %sharing, checkpoint = %args.checkpoint.display(), "policy service serving");
         let service = PolicyService::fixed(set);
         crate::metrics::roles::policy(&*args.metrics.start().await?, service.stats());
-        serve(service, &args.access.options()?, listener, crate::shutdown::signal()).await.map_err(|e| anyhow!(e))?;
+        serve(service, &access, listener, crate::shutdown::signal()).await.map_err(|e| anyhow!(e))?;
         tracing::info!("policy service stopped");
         Ok(())
     })

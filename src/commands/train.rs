@@ -132,6 +132,29 @@ pub struct TrainCommand {
     /// Prometheus metrics of every role, on one endpoint.
     #[command(flatten)]
     pub metrics: crate::metrics::MetricsArgs,
+    /// Replace the run that `--out` already holds (without it, such a folder is refused).
+    #[arg(long)]
+    pub overwrite: bool,
+}
+
+/// Files that say a folder holds a run.
+const RUN_FILES: [&str; 3] = ["summary.json", "metrics.csv", "config.toml"];
+
+/// Refuses an `--out` folder that already holds a run unless `overwrite` (a run is never replaced
+/// silently).
+pub fn check_out_dir(out: &std::path::Path, overwrite: bool) -> Result<()> {
+    if out.exists() && !out.is_dir() {
+        anyhow::bail!("--out {}: is a file, not a folder", out.display());
+    }
+    if let Some(f) = RUN_FILES.iter().find(|f| out.join(f).exists())
+        && !overwrite
+    {
+        anyhow::bail!(
+            "--out {}: holds a run already ({f}); choose another folder, or pass --overwrite to replace it",
+            out.display()
+        );
+    }
+    Ok(())
 }
 
 /// Runs `genepi train`.
@@ -142,6 +165,7 @@ pub fn run(cmd: &TrainCommand) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| fresh_run_dir(std::path::Path::new("runs"), cfg.run.agents, cfg.run.sharing, cfg.run.seed));
+    check_out_dir(&out, cmd.overwrite)?;
     tracing::info!(agents = cfg.run.agents, sharing = %cfg.run.sharing, seed = cfg.run.seed, out = %out.display(), "training");
     let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
     bar.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}").expect("a valid template"));
@@ -189,4 +213,22 @@ pub fn print_summary(out: &std::path::Path, summary: &genepi_learner::run::Summa
         summary.last_mean_score.unwrap_or(f32::NAN),
         summary.last_worst_score.unwrap_or(f32::NAN)
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::check_out_dir;
+
+    #[test]
+    fn a_folder_holding_a_run_is_not_replaced_silently() {
+        let dir = tempfile::tempdir().unwrap();
+        check_out_dir(&dir.path().join("new"), false).unwrap();
+        check_out_dir(dir.path(), false).unwrap();
+        std::fs::write(dir.path().join("metrics.csv"), "t\n").unwrap();
+        let e = check_out_dir(dir.path(), false).unwrap_err().to_string();
+        assert!(e.contains("holds a run already (metrics.csv)") && e.contains("--overwrite"), "{e}");
+        check_out_dir(dir.path(), true).unwrap();
+        let file = dir.path().join("metrics.csv");
+        assert!(check_out_dir(&file, true).unwrap_err().to_string().contains("is a file"));
+    }
 }

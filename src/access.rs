@@ -34,6 +34,14 @@ pub struct ServerAccess {
     /// Require a token on every genepi call, Act and Describe included (health stays open).
     #[arg(long, env = "GENEPI_TOKEN_ALL")]
     pub token_all: bool,
+    /// TLS of the server.
+    #[command(flatten)]
+    pub tls: ServerTls,
+}
+
+/// A server's TLS certificate and key.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct ServerTls {
     /// TLS certificate (PEM) to serve with.
     #[arg(long, env = "GENEPI_TLS_CERT", requires = "tls_key")]
     pub tls_cert: Option<PathBuf>,
@@ -53,12 +61,9 @@ pub struct PolicyServerAccess {
     /// Require the token on every `Act` and `Describe` call.
     #[arg(long, env = "GENEPI_TOKEN_ALL")]
     pub token_all: bool,
-    /// TLS certificate (PEM) to serve with.
-    #[arg(long, env = "GENEPI_TLS_CERT", requires = "tls_key")]
-    pub tls_cert: Option<PathBuf>,
-    /// TLS private key (PEM).
-    #[arg(long, env = "GENEPI_TLS_KEY", requires = "tls_cert")]
-    pub tls_key: Option<PathBuf>,
+    /// TLS of the server.
+    #[command(flatten)]
+    pub tls: ServerTls,
 }
 
 impl PolicyServerAccess {
@@ -74,8 +79,8 @@ impl PolicyServerAccess {
         let opts = ServerOptions {
             token: self.token.clone(),
             token_all: self.token_all,
-            tls_cert: self.tls_cert.clone(),
-            tls_key: self.tls_key.clone(),
+            tls_cert: self.tls.tls_cert.clone(),
+            tls_key: self.tls.tls_key.clone(),
             ..Default::default()
         };
         opts.tokens().map_err(|e| anyhow!(e))?;
@@ -124,8 +129,8 @@ impl ServerAccess {
             token: pick(&self.token, file.token),
             role_tokens,
             token_all: self.token_all,
-            tls_cert: self.tls_cert.clone(),
-            tls_key: self.tls_key.clone(),
+            tls_cert: self.tls.tls_cert.clone(),
+            tls_key: self.tls.tls_key.clone(),
         };
         opts.tokens().map_err(|e| anyhow!(e))?;
         Ok(opts)

@@ -94,7 +94,7 @@ def find_genepi() -> Path:
 class Project:
     """One Compose project: its own network, volumes and containers, removed by `down`."""
 
-    def __init__(self, name: str, files: list[Path], extra_env: dict | None = None, tls: Path | None = None):
+    def __init__(self, name: str, files: list[Path], tls: Path | None = None):
         self.name = name
         self.files = files
         self.port = free_port()
@@ -107,7 +107,6 @@ class Project:
         )
         if tls:
             self.env["GENEPI_CERTS"] = str(tls)
-        self.env.update(extra_env or {})
         self.compose = compose_command()
         self.genepi = find_genepi()
 
@@ -155,7 +154,7 @@ class Project:
     def restarts(self) -> dict[str, int]:
         """Restart count of every container of the project (by name)."""
         ids = sh(["docker", "ps", "-aq", "--filter", f"label=com.docker.compose.project={self.name}"]).stdout.decode().split()
-        return {self.inspect(i)["Name"].lstrip("/"): self.inspect(i)["RestartCount"] for i in ids}
+        return {c["Name"].lstrip("/"): c["RestartCount"] for c in map(self.inspect, ids)}
 
     def running(self, container: str) -> bool:
         return self.inspect(container)["State"]["Running"]
@@ -608,7 +607,6 @@ def cmd_bench(args) -> int:
     exe = str(find_genepi())
     rows: dict[str, list[dict]] = {"compose": [], "launch": [], "train": []}
     for k in range(args.runs):
-        figures: dict = {}
         p = Project(f"genepi-bench-{os.getpid()}-{k}", [BASE, CONVERGE])
         try:
             t0 = time.monotonic()
@@ -624,7 +622,6 @@ def cmd_bench(args) -> int:
             out = Path(d) / "train"
             rows["train"].append(timed([exe, "train", "--agents", "10", "--stop-on-convergence", "--quiet", "--out", str(out)], out))
         log(f"run {k + 1}: " + ", ".join(f"{m} {r[-1]['time_to_convergence_s']:.1f} s" for m, r in rows.items()))
-        del figures
     result = {
         m: {
             "median_time_to_convergence_s": statistics.median(r["time_to_convergence_s"] for r in rs),

@@ -84,41 +84,57 @@ pub fn decode(
     sharing: Sharing,
     agents: usize,
 ) -> Result<(Learner, u64)> {
-    let bad = |m: String| Error::Batch(format!("learner checkpoint {}: {m}", path.display()));
     // Checksum and finiteness of every tensor checked here: a corrupt or diverged checkpoint loads nothing.
-    let (tensors, meta) =
-        genepi_policy::params::from_safetensors(bytes, &candle_core::Device::Cpu).map_err(|e| bad(e.to_string()))?;
-    if !meta.contains_key(genepi_policy::params::CHECKSUM_KEY) {
-        return Err(bad("has no checksum (written by an older genepi?): refusing to trust it".into()));
-    }
-    let json = meta.get(META_KEY).ok_or_else(|| bad("not a learner checkpoint".into()))?;
-    let h: Header = serde_json::from_str(json).map_err(|e| bad(format!("bad metadata: {e}")))?;
+    let (tensors, meta) = genepi_policy::params::from_safetensors(bytes, &candle_core::Device::Cpu)
+        .map_err(|e| bad(path, e.to_string()))?;
+    let json = meta.get(META_KEY).ok_or_else(|| bad(path, "not a learner checkpoint".into()))?;
+    let h: Header = serde_json::from_str(json).map_err(|e| bad(path, format!("bad metadata: {e}")))?;
     if h.format != FORMAT {
-        return Err(bad(format!("format {:?}, expected {FORMAT:?}", h.format)));
+        return Err(bad(path, format!("format {:?}, expected {FORMAT:?}", h.format)));
     }
     if h.sharing != sharing || h.agents != agents || h.network != net {
-        return Err(bad(format!(
-            "written for {} {} agents with other networks or sharing; this run has {agents} {sharing}",
-            h.agents, h.sharing
-        )));
+        return Err(bad(
+            path,
+            format!(
+                "written for {} {} agents with other networks or sharing; this run has {agents} {sharing}",
+                h.agents, h.sharing
+            ),
+        ));
     }
-    let mut learner = Learner::new(cfg, net, sharing, agents, 0)?;
-    learner.restore(&tensors, &h.counters)?;
+    restore(&tensors, &meta, h, path, cfg)
+}
+
+fn bad(path: &Path, m: String) -> Error {
+    Error::Batch(format!("learner checkpoint {}: {m}", path.display()))
+}
+
+/// A learner built from `cfg` and the header's networks, restored from a checkpoint's parsed tensors;
+/// a checkpoint without a checksum is refused.
+fn restore(
+    tensors: &std::collections::HashMap<String, candle_core::Tensor>,
+    meta: &BTreeMap<String, String>,
+    h: Header,
+    path: &Path,
+    cfg: LearnerConfig,
+) -> Result<(Learner, u64)> {
+    if !meta.contains_key(genepi_policy::params::CHECKSUM_KEY) {
+        return Err(bad(path, "has no checksum (written by an older genepi?): refusing to trust it".into()));
+    }
+    let mut learner = Learner::new(cfg, h.network, h.sharing, h.agents, 0)?;
+    learner.restore(tensors, &h.counters)?;
     Ok((learner, h.version))
 }
 
 /// The actors' policy set a learner checkpoint holds (with the version it published last), for
 /// `genepi eval`, `serve` and `drive-test`; `None` when `bytes` are not a learner checkpoint.
 pub fn policy_set(bytes: &[u8], path: &Path) -> Result<Option<genepi_policy::PolicySet>> {
-    let Ok((_, meta)) = genepi_policy::params::from_safetensors(bytes, &candle_core::Device::Cpu) else {
+    let Ok((tensors, meta)) = genepi_policy::params::from_safetensors(bytes, &candle_core::Device::Cpu) else {
         return Ok(None);
     };
-    let Some(json) = meta.get(META_KEY) else { return Ok(None) };
-    let Ok(h) = serde_json::from_str::<Header>(json) else { return Ok(None) };
-    if h.format != FORMAT {
-        return Ok(None);
-    }
-    let (learner, version) = decode(bytes, path, LearnerConfig::default(), h.network, h.sharing, h.agents)?;
+    // Policy files carry a `genepi` entry too, of another shape.
+    let header = meta.get(META_KEY).and_then(|json| serde_json::from_str::<Header>(json).ok());
+    let Some(h) = header.filter(|h| h.format == FORMAT) else { return Ok(None) };
+    let (learner, version) = restore(&tensors, &meta, h, path, LearnerConfig::default())?;
     let mut set = learner.policy_set()?;
     set.version = version;
     Ok(Some(set))

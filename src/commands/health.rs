@@ -50,12 +50,14 @@ fn local(listen: SocketAddr) -> SocketAddr {
     }
 }
 
+/// `url` with a scheme: `host:port` alone means plain `http://`.
+pub fn with_scheme(url: &str) -> String {
+    if url.contains("://") { url.to_owned() } else { format!("http://{url}") }
+}
+
 /// The target of a URL: `/metrics` (or any other path) is an HTTP endpoint, none a gRPC server.
 fn parse_url(url: &str) -> Result<Target> {
-    if !url.contains("://") {
-        // `host:port` alone means plain http.
-        return parse_url(&format!("http://{url}"));
-    }
+    let url = &with_scheme(url);
     let rest = url
         .strip_prefix("http://")
         .or_else(|| url.strip_prefix("https://"))

@@ -4,7 +4,7 @@
 
 use crate::error::{Error, Result};
 use candle_core::backprop::GradStore;
-use candle_core::{CpuStorage, InplaceOp2, Layout, Storage, Tensor, Var};
+use candle_core::{CpuStorage, InplaceOp1, InplaceOp2, Layout, Storage, Tensor, Var};
 use std::cell::RefCell;
 
 /// Adam state of one network's parameters.
@@ -72,9 +72,9 @@ pub fn grad_norm(vars: &[Var], grads: &GradStore) -> Result<f64> {
     Ok(sum.sqrt())
 }
 
-struct Update<'a> {
-    m: RefCell<&'a mut [f32]>,
-    v: RefCell<&'a mut [f32]>,
+/// One Adam update's coefficients.
+#[derive(Debug, Clone, Copy)]
+struct Coefficients {
     /// Gradient scale from clipping.
     scale: f32,
     beta1: f32,
@@ -86,38 +86,82 @@ struct Update<'a> {
     eps: f32,
 }
 
+/// The update of one parameter in place, vectorised.
+fn update(theta: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], c: Coefficients) {
+    let Coefficients { scale: s, beta1: b1, beta2: b2, step, v_corr: vc, eps } = c;
+    pulp::Arch::new().dispatch(|| {
+        for (((t, &g), m), v) in theta.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+            let gi = g * s;
+            let gi = if gi.abs() < GRAD_FLOOR { 0.0 } else { gi };
+            let mi = b1 * *m + (1.0 - b1) * gi;
+            let vi = b2 * *v + (1.0 - b2) * gi * gi;
+            let mi = if mi.abs() < MOMENT_FLOOR { 0.0 } else { mi };
+            let vi = if vi < MOMENT_FLOOR { 0.0 } else { vi };
+            *m = mi;
+            *v = vi;
+            *t -= step * mi / (vi.sqrt() * vc + eps);
+        }
+    });
+}
+
+/// The parameter's values of a contiguous f32 tensor storage.
+fn theta_of<'a>(theta: &'a mut CpuStorage, tl: &Layout) -> candle_core::Result<&'a mut [f32]> {
+    let CpuStorage::F32(theta) = theta else {
+        candle_core::bail!("genepi-adam: f32 tensors only");
+    };
+    if !tl.is_contiguous() {
+        candle_core::bail!("genepi-adam: contiguous tensors only");
+    }
+    let n = tl.shape().elem_count();
+    Ok(&mut theta[tl.start_offset()..tl.start_offset() + n])
+}
+
+/// The update with the gradient as a tensor.
+struct Update<'a> {
+    m: RefCell<&'a mut [f32]>,
+    v: RefCell<&'a mut [f32]>,
+    c: Coefficients,
+}
+
 impl InplaceOp2 for Update<'_> {
     fn name(&self) -> &'static str {
         "genepi-adam"
     }
 
     fn cpu_fwd(&self, theta: &mut CpuStorage, tl: &Layout, g: &CpuStorage, gl: &Layout) -> candle_core::Result<()> {
-        let (CpuStorage::F32(theta), CpuStorage::F32(g)) = (theta, g) else {
+        let theta = theta_of(theta, tl)?;
+        let CpuStorage::F32(g) = g else {
             candle_core::bail!("genepi-adam: f32 tensors only");
         };
-        if !tl.is_contiguous() || !gl.is_contiguous() {
+        if !gl.is_contiguous() {
             candle_core::bail!("genepi-adam: contiguous tensors only");
         }
-        let n = tl.shape().elem_count();
-        let theta = &mut theta[tl.start_offset()..tl.start_offset() + n];
+        let n = theta.len();
         let g = &g[gl.start_offset()..gl.start_offset() + n];
-        let mut m = self.m.borrow_mut();
-        let mut v = self.v.borrow_mut();
-        let (m, v) = (&mut m[..n], &mut v[..n]);
-        let (b1, b2, s, step, vc, eps) = (self.beta1, self.beta2, self.scale, self.step, self.v_corr, self.eps);
-        pulp::Arch::new().dispatch(|| {
-            for (((t, &g), m), v) in theta.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
-                let gi = g * s;
-                let gi = if gi.abs() < GRAD_FLOOR { 0.0 } else { gi };
-                let mi = b1 * *m + (1.0 - b1) * gi;
-                let vi = b2 * *v + (1.0 - b2) * gi * gi;
-                let mi = if mi.abs() < MOMENT_FLOOR { 0.0 } else { mi };
-                let vi = if vi < MOMENT_FLOOR { 0.0 } else { vi };
-                *m = mi;
-                *v = vi;
-                *t -= step * mi / (vi.sqrt() * vc + eps);
-            }
-        });
+        update(theta, g, &mut self.m.borrow_mut()[..n], &mut self.v.borrow_mut()[..n], self.c);
+        Ok(())
+    }
+}
+
+/// The update with the gradient as a slice (the fused step's buffers).
+struct UpdateFrom<'a> {
+    g: &'a [f32],
+    m: RefCell<&'a mut [f32]>,
+    v: RefCell<&'a mut [f32]>,
+    c: Coefficients,
+}
+
+impl InplaceOp1 for UpdateFrom<'_> {
+    fn name(&self) -> &'static str {
+        "genepi-adam-slice"
+    }
+
+    fn cpu_fwd(&self, theta: &mut CpuStorage, tl: &Layout) -> candle_core::Result<()> {
+        let theta = theta_of(theta, tl)?;
+        if self.g.len() != theta.len() {
+            candle_core::bail!("genepi-adam: {} gradients for {} parameters", self.g.len(), theta.len());
+        }
+        update(theta, self.g, &mut self.m.borrow_mut()[..], &mut self.v.borrow_mut()[..], self.c);
         Ok(())
     }
 }
@@ -135,31 +179,47 @@ impl Adam {
         &self.vars
     }
 
+    /// The coefficients of the next update for gradients of global norm `norm`; counts the update.
+    fn next(&mut self, norm: f64, max_norm: f64) -> Coefficients {
+        self.t += 1;
+        let t = self.t as i32;
+        Coefficients {
+            scale: if norm > max_norm { (max_norm / norm) as f32 } else { 1.0 },
+            beta1: self.beta1 as f32,
+            beta2: self.beta2 as f32,
+            step: (self.lr / (1.0 - self.beta1.powi(t))) as f32,
+            v_corr: (1.0 / (1.0 - self.beta2.powi(t)).sqrt()) as f32,
+            eps: self.eps as f32,
+        }
+    }
+
     /// Clips the gradients of its parameters to global norm `max_norm`, then applies one Adam update
     /// in place. Returns the norm before clipping.
     pub fn step(&mut self, grads: &GradStore, max_norm: f64) -> Result<f64> {
         let norm = grad_norm(&self.vars, grads)?;
-        let scale = if norm > max_norm { (max_norm / norm) as f32 } else { 1.0 };
-        self.t += 1;
-        let t = self.t as i32;
-        let step = (self.lr / (1.0 - self.beta1.powi(t))) as f32;
-        let v_corr = (1.0 / (1.0 - self.beta2.powi(t)).sqrt()) as f32;
+        let c = self.next(norm, max_norm);
         for (k, var) in self.vars.iter().enumerate() {
             let Some(g) = grads.get(var.as_tensor()) else {
                 continue;
             };
             let g = if g.is_contiguous() { g.clone() } else { g.contiguous()? };
-            let op = Update {
-                m: RefCell::new(&mut self.m[k]),
-                v: RefCell::new(&mut self.v[k]),
-                scale,
-                beta1: self.beta1 as f32,
-                beta2: self.beta2 as f32,
-                step,
-                v_corr,
-                eps: self.eps as f32,
-            };
+            let op = Update { m: RefCell::new(&mut self.m[k]), v: RefCell::new(&mut self.v[k]), c };
             var.as_tensor().inplace_op2(&g, &op)?;
+        }
+        Ok(norm)
+    }
+
+    /// [`Adam::step`] with the gradients as slices, one per parameter in the order of
+    /// [`Adam::vars`], each of its parameter's length.
+    pub fn step_slices(&mut self, grads: &[&[f32]], max_norm: f64) -> Result<f64> {
+        if grads.len() != self.vars.len() {
+            return Err(Error::Batch(format!("{} gradients for {} parameters", grads.len(), self.vars.len())));
+        }
+        let norm = grads.iter().map(|g| sum_squares(g)).sum::<f64>().sqrt();
+        let c = self.next(norm, max_norm);
+        for (k, (var, g)) in self.vars.iter().zip(grads).enumerate() {
+            let op = UpdateFrom { g, m: RefCell::new(&mut self.m[k]), v: RefCell::new(&mut self.v[k]), c };
+            var.as_tensor().inplace_op1(&op)?;
         }
         Ok(norm)
     }
@@ -192,5 +252,24 @@ mod tests {
         let want = 0.9 - 0.1 * mh / (vh.sqrt() + 1e-8);
         let got = w.as_tensor().to_vec1::<f32>().unwrap()[0] as f64;
         assert!((got - want).abs() < 1e-5, "{got} vs {want}");
+    }
+
+    #[test]
+    fn slices_update_exactly_as_tensors_do() {
+        let dev = Device::Cpu;
+        let init = [0.5f32, -1.0, 2.0];
+        let (a, b) = (Var::new(&init, &dev).unwrap(), Var::new(&init, &dev).unwrap());
+        let (mut oa, mut ob) =
+            (Adam::new(vec![a.clone()], 0.01, 0.9, 0.999, 1e-8), Adam::new(vec![b.clone()], 0.01, 0.9, 0.999, 1e-8));
+        let g = [3.0f32, -4.0, 12.0];
+        let loss = (a.as_tensor() * &Tensor::new(&g, &dev).unwrap()).unwrap().sum_all().unwrap();
+        for _ in 0..3 {
+            let na = oa.step(&loss.backward().unwrap(), 5.0).unwrap();
+            let nb = ob.step_slices(&[&g], 5.0).unwrap();
+            assert!((na - 13.0).abs() < 1e-9 && (nb - 13.0).abs() < 1e-9);
+        }
+        assert_eq!(a.as_tensor().to_vec1::<f32>().unwrap(), b.as_tensor().to_vec1::<f32>().unwrap());
+        assert_eq!((&oa.m, &oa.v, oa.t), (&ob.m, &ob.v, ob.t));
+        assert!(ob.step_slices(&[], 5.0).is_err(), "a missing gradient is refused");
     }
 }

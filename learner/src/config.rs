@@ -26,8 +26,12 @@ pub struct LearnerConfig {
     pub target_tau: Option<f64>,
     /// λ of the actor's pre-tanh penalty `λ·mean(p²)`; without it the tanh head saturates (D4PG.md).
     pub pre_tanh_penalty: f64,
-    /// CPU threads for the learner's tensor work (one is fastest for these sizes on 2 cores).
+    /// CPU threads of the learner's step: with the fused step, 2 runs its critic half and its actor
+    /// half side by side (docs/BENCHMARKS.md, "Learner"); 1 runs them one after the other.
     pub threads: usize,
+    /// The fused step (hand-written backward passes into preallocated buffers, `fused.rs`); `false`
+    /// runs the reference step on candle's autograd, which computes the same gradients more slowly.
+    pub fused: bool,
     /// An optional monotonicity prior of the actor (off by default: measured, it did not lower the
     /// driving test's violations and it slowed convergence; docs/EXPERIMENTS.md).
     pub monotonicity: Option<MonotonicityConfig>,
@@ -139,6 +143,7 @@ impl Default for LearnerConfig {
             target_tau: None,
             pre_tanh_penalty: 1e-2,
             threads: 1,
+            fused: true,
             monotonicity: None,
         }
     }

@@ -4,6 +4,7 @@
 use crate::adam::Adam;
 use crate::config::LearnerConfig;
 use crate::error::{Error, Result};
+use crate::fused::{Batch, FusedPolicy, Losses};
 use crate::projection::project;
 use candle_core::{Device, Tensor, Var};
 use candle_nn::ops::softmax_last_dim;
@@ -42,6 +43,8 @@ pub struct PolicyState {
     pub critic_opt: Adam,
     /// Updates applied to this policy.
     pub steps: u64,
+    /// The fused step's view of these networks and its buffers (`LearnerConfig::fused`).
+    fused: Option<FusedPolicy>,
 }
 
 /// The D4PG learner over a policy set.
@@ -80,13 +83,13 @@ impl Learner {
                 let online = Policy::init(&net, policy_seed(seed, k), &device)?;
                 let target = online.deep_clone(&net)?;
                 let adam = |vars| Adam::new(vars, lr, cfg.adam_beta1, cfg.adam_beta2, cfg.adam_epsilon);
-                Ok(PolicyState {
-                    actor_opt: adam(vars_with_prefix(&online, "actor.")),
-                    critic_opt: adam(vars_with_prefix(&online, "critic.")),
-                    online,
-                    target,
-                    steps: 0,
-                })
+                let (actor_opt, critic_opt) =
+                    (adam(vars_with_prefix(&online, "actor.")), adam(vars_with_prefix(&online, "critic.")));
+                let fused = match cfg.fused {
+                    true => Some(FusedPolicy::new(&net, &online, &target, &actor_opt, &critic_opt)?),
+                    false => None,
+                };
+                Ok(PolicyState { actor_opt, critic_opt, online, target, steps: 0, fused })
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(Self {
@@ -169,19 +172,81 @@ impl Learner {
         if policy >= self.policies.len() {
             return Err(Error::Batch(format!("policy {policy} of {}", self.policies.len())));
         }
+        let w = match weights {
+            Some(w) if w.len() == b => Some(w),
+            Some(w) => {
+                return Err(Error::Batch(format!("{} weights for {b} transitions", w.len())));
+            }
+            None => None,
+        };
+        let (losses, actor_norm, critic_norm, sample_loss) = match self.policies[policy].fused.is_some() {
+            true => self.step_fused(policy, batch, w)?,
+            false => self.step_autograd(policy, batch, w)?,
+        };
+        let cfg = &self.cfg;
+        let p = &mut self.policies[policy];
+        p.steps += 1;
+        self.steps += 1;
+
+        // 5. Targets.
+        match cfg.target_tau {
+            Some(tau) => p.target.params.blend_from(&p.online.params, tau)?,
+            None if p.steps.is_multiple_of(cfg.target_update_period) => p.target.params.copy_from(&p.online.params)?,
+            None => {}
+        }
+        self.next = (policy + 1) % self.policies.len();
+
+        Ok(StepMetrics {
+            policy,
+            critic_loss: losses.critic,
+            actor_loss: losses.actor,
+            q_mean: losses.q_mean,
+            critic_grad_norm: critic_norm as f32,
+            actor_grad_norm: actor_norm as f32,
+            sample_loss,
+        })
+    }
+
+    /// Steps 1–4 on the fused path: losses, norms (actor, critic) and per-transition critic loss.
+    fn step_fused(
+        &mut self,
+        policy: usize,
+        batch: &Transitions,
+        weights: Option<&[f32]>,
+    ) -> Result<(Losses, f64, f64, Vec<f32>)> {
+        let slices = Batch {
+            o: &batch.observation,
+            u: &batch.action,
+            r: &batch.reward,
+            d: &batch.discount,
+            o2: &batch.next_observation,
+            weights,
+            rows: batch.len(),
+        };
+        let p = &mut self.policies[policy];
+        let fused = p.fused.as_mut().ok_or_else(|| Error::Batch("the fused step is off".into()))?;
+        let (losses, an, cn) =
+            fused.step(&self.cfg, &self.support, &slices, &mut self.rng, &mut p.actor_opt, &mut p.critic_opt)?;
+        Ok((losses, an, cn, fused.sample_loss().to_vec()))
+    }
+
+    /// The reference losses and gradients of steps 1–3 on candle's autograd, before any update:
+    /// (actor loss, critic loss, mean Q, per-transition critic loss).
+    fn autograd_losses(
+        &mut self,
+        policy: usize,
+        batch: &Transitions,
+        weights: Option<&[f32]>,
+    ) -> Result<(Tensor, Tensor, Tensor, Tensor)> {
+        let b = batch.len();
+        let (od, ad) = (self.net.observation_dim, self.net.action_dim);
         let dev = &self.device;
         let o = Tensor::from_slice(&batch.observation, (b, od), dev)?;
         let u = Tensor::from_slice(&batch.action, (b, ad), dev)?;
         let r = Tensor::from_slice(&batch.reward, (b, 1), dev)?;
         let d = Tensor::from_slice(&batch.discount, (b, 1), dev)?;
         let o2 = Tensor::from_slice(&batch.next_observation, (b, od), dev)?;
-        let w = match weights {
-            Some(w) if w.len() == b => Some(Tensor::from_slice(w, b, dev)?),
-            Some(w) => {
-                return Err(Error::Batch(format!("{} weights for {b} transitions", w.len())));
-            }
-            None => None,
-        };
+        let w = weights.map(|w| Tensor::from_slice(w, b, dev)).transpose()?;
         let weighted_mean = |x: &Tensor| -> Result<Tensor> {
             Ok(match &w {
                 Some(w) => (x * w)?.mean_all()?,
@@ -237,31 +302,71 @@ impl Learner {
         let sample_loss = genepi_policy::ops::cross_entropy(&p.online.critic.logits(&o, &u)?, &target)?;
         let critic_loss = weighted_mean(&sample_loss)?;
 
-        // 4. Both updates.
-        let actor_grads = actor_loss.backward()?;
-        let critic_grads = critic_loss.backward()?;
-        let actor_norm = p.actor_opt.step(&actor_grads, cfg.max_grad_norm)?;
-        let critic_norm = p.critic_opt.step(&critic_grads, cfg.max_grad_norm)?;
-        p.steps += 1;
-        self.steps += 1;
+        Ok((actor_loss, critic_loss, q_mean, sample_loss))
+    }
 
-        // 5. Targets.
-        match cfg.target_tau {
-            Some(tau) => p.target.params.blend_from(&p.online.params, tau)?,
-            None if p.steps.is_multiple_of(cfg.target_update_period) => p.target.params.copy_from(&p.online.params)?,
-            None => {}
-        }
-        self.next = (policy + 1) % self.policies.len();
+    /// Steps 1–4 on candle's autograd (the reference the fused step is checked against).
+    fn step_autograd(
+        &mut self,
+        policy: usize,
+        batch: &Transitions,
+        weights: Option<&[f32]>,
+    ) -> Result<(Losses, f64, f64, Vec<f32>)> {
+        let (actor_loss, critic_loss, q_mean, sample_loss) = self.autograd_losses(policy, batch, weights)?;
+        let (actor_grads, critic_grads) = (actor_loss.backward()?, critic_loss.backward()?);
+        let max_norm = self.cfg.max_grad_norm;
+        let p = &mut self.policies[policy];
+        let actor_norm = p.actor_opt.step(&actor_grads, max_norm)?;
+        let critic_norm = p.critic_opt.step(&critic_grads, max_norm)?;
+        let losses =
+            Losses { critic: critic_loss.to_scalar()?, actor: actor_loss.to_scalar()?, q_mean: q_mean.to_scalar()? };
+        Ok((losses, actor_norm, critic_norm, sample_loss.to_vec1()?))
+    }
+}
 
-        Ok(StepMetrics {
-            policy,
-            critic_loss: critic_loss.to_scalar()?,
-            actor_loss: actor_loss.to_scalar()?,
-            q_mean: q_mean.to_scalar()?,
-            critic_grad_norm: critic_norm as f32,
-            actor_grad_norm: actor_norm as f32,
-            sample_loss: sample_loss.to_vec1()?,
-        })
+#[cfg(test)]
+impl Learner {
+    /// Gradients (actor, critic; each in its optimiser's order) and losses of one step of `policy` from
+    /// both paths, from the same parameters and the same random draws; nothing is updated.
+    pub(crate) fn gradients_both_ways(
+        &mut self,
+        policy: usize,
+        batch: &Transitions,
+        weights: Option<&[f32]>,
+    ) -> Result<[(Vec<Vec<f32>>, Vec<Vec<f32>>, Losses); 2]> {
+        let rng = self.rng.clone();
+        let (al, cl, q, _) = self.autograd_losses(policy, batch, weights)?;
+        let (ag, cg) = (al.backward()?, cl.backward()?);
+        let p = &self.policies[policy];
+        let flat = |opt: &Adam, g: &candle_core::backprop::GradStore| -> Result<Vec<Vec<f32>>> {
+            opt.vars()
+                .iter()
+                .map(|v| match g.get(v.as_tensor()) {
+                    Some(t) => Ok(t.flatten_all()?.to_vec1()?),
+                    None => Ok(vec![0.0; v.elem_count()]),
+                })
+                .collect()
+        };
+        let reference = (
+            flat(&p.actor_opt, &ag)?,
+            flat(&p.critic_opt, &cg)?,
+            Losses { critic: cl.to_scalar()?, actor: al.to_scalar()?, q_mean: q.to_scalar()? },
+        );
+        self.rng = rng;
+        let slices = Batch {
+            o: &batch.observation,
+            u: &batch.action,
+            r: &batch.reward,
+            d: &batch.discount,
+            o2: &batch.next_observation,
+            weights,
+            rows: batch.len(),
+        };
+        let p = &mut self.policies[policy];
+        let fused = p.fused.as_mut().ok_or_else(|| Error::Batch("the fused step is off".into()))?;
+        let losses = fused.gradients_only(&self.cfg, &self.support, &slices, &mut self.rng)?;
+        let (a, c) = fused.gradients();
+        Ok([reference, (a, c, losses)])
     }
 }
 

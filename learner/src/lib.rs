@@ -11,12 +11,17 @@
 //! - [`adam`]: fused in-place Adam with clipping.
 //! - [`policy_service`]: the `Policy` gRPC service (accelerations for any client).
 //! - [`run`]: the run folder (`metrics.csv`, `summary.json`).
-//! - [`learner`]: the step itself, [`Learner`] and [`StepMetrics`].
+//! - [`learner`]: the step itself, [`Learner`] and [`StepMetrics`]; the reference step on candle's
+//!   autograd lives there too.
+//! - `fused`: the default step without autograd, in two halves (critic, actor) that can run on two
+//!   threads; [`dense`]: its D2RL forward and backward passes on preallocated buffers.
 
 pub mod adam;
 pub mod checkpoint;
 pub mod config;
+pub mod dense;
 pub mod error;
+mod fused;
 pub mod learner;
 pub mod policy_service;
 pub mod projection;

@@ -7,10 +7,7 @@ use genepi_policy::Support;
 /// The projection as one CPU op: `O(batch × atoms)` work instead of a dense `[batch, atoms, atoms]`
 /// weight tensor.
 struct Project {
-    v_min: f32,
-    v_max: f32,
-    delta: f32,
-    atoms: usize,
+    support: Support,
 }
 
 fn f32s<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> candle_core::Result<&'a [f32]> {
@@ -35,29 +32,37 @@ impl CustomOp3 for Project {
         pl: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
         let (r, d, p) = (f32s(r, rl, "reward")?, f32s(d, dl, "discount")?, f32s(p, pl, "probs")?);
-        let n = self.atoms;
+        let n = self.support.n;
         let b = r.len();
         if d.len() != b || p.len() != b * n {
             candle_core::bail!("projection: {b} rewards, {} discounts, {} probabilities", d.len(), p.len());
         }
         let mut out = vec![0.0f32; b * n];
-        let last = (n - 1) as f32;
-        for row in 0..b {
-            let (probs, m) = (&p[row * n..(row + 1) * n], &mut out[row * n..(row + 1) * n]);
-            for (i, &pi) in probs.iter().enumerate() {
-                let z = self.v_min + self.delta * i as f32;
-                let t = (r[row] + d[row] * z).clamp(self.v_min, self.v_max);
-                let pos = ((t - self.v_min) / self.delta).clamp(0.0, last);
-                let lo = pos.floor();
-                let frac = pos - lo;
-                let lo = lo as usize;
-                m[lo] += pi * (1.0 - frac);
-                if frac > 0.0 {
-                    m[lo + 1] += pi * frac;
-                }
+        project_rows(&self.support, r, d, p, &mut out);
+        Ok((CpuStorage::F32(out), Shape::from((b, n))))
+    }
+}
+
+/// The projection's kernel on plain rows: row `b` of `out` (`[batch, atoms]`, overwritten) receives
+/// the distribution with probabilities `p[b]` on atoms `r_b + d_b·z_j` projected onto the support (see
+/// [`project`]).
+pub fn project_rows(support: &Support, r: &[f32], d: &[f32], p: &[f32], out: &mut [f32]) {
+    let (n, v_min, v_max, delta) = (support.n, support.v_min, support.v_max, support.delta());
+    let last = (n - 1) as f32;
+    out.fill(0.0);
+    for (row, (probs, m)) in p.chunks_exact(n).zip(out.chunks_exact_mut(n)).enumerate() {
+        for (i, &pi) in probs.iter().enumerate() {
+            let z = v_min + delta * i as f32;
+            let t = (r[row] + d[row] * z).clamp(v_min, v_max);
+            let pos = ((t - v_min) / delta).clamp(0.0, last);
+            let lo = pos.floor();
+            let frac = pos - lo;
+            let lo = lo as usize;
+            m[lo] += pi * (1.0 - frac);
+            if frac > 0.0 {
+                m[lo + 1] += pi * frac;
             }
         }
-        Ok((CpuStorage::F32(out), Shape::from((b, n))))
     }
 }
 
@@ -70,7 +75,7 @@ impl CustomOp3 for Project {
 ///
 /// reward: `[batch, 1]`, discount: `[batch, 1]`, probs: `[batch, atoms]` → `[batch, atoms]`.
 pub fn project(support: &Support, reward: &Tensor, discount: &Tensor, probs: &Tensor) -> Result<Tensor> {
-    let op = Project { v_min: support.v_min, v_max: support.v_max, delta: support.delta(), atoms: support.n };
+    let op = Project { support: support.clone() };
     let (r, d, p) = (reward.detach().contiguous()?, discount.detach().contiguous()?, probs.detach().contiguous()?);
     Ok(r.apply_op3_no_bwd(&d, &p, &op)?)
 }

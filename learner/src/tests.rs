@@ -131,3 +131,62 @@ fn bad_batches_are_refused() {
     assert!(l.step(0, &batch(4, 5), Some(&[1.0; 3])).is_err());
     assert_eq!(l.steps(), 0);
 }
+
+/// ‖a − b‖ / ‖b‖ over one parameter's gradient (0 when both are zero).
+fn relative_error(a: &[f32], b: &[f32]) -> f64 {
+    let diff: f64 = a.iter().zip(b).map(|(x, y)| ((x - y) as f64).powi(2)).sum::<f64>().sqrt();
+    let norm: f64 = b.iter().map(|y| (*y as f64).powi(2)).sum::<f64>().sqrt();
+    if norm == 0.0 { diff } else { diff / norm }
+}
+
+#[test]
+fn the_fused_step_has_autograds_gradients_and_losses() {
+    let prior = Some(crate::MonotonicityConfig::default());
+    // Random road-shaped batches (some terminal), with and without importance weights and the
+    // monotonicity prior, small and odd-sized networks as well as the default.
+    let small = NetworkConfig { hidden: 33, layers: 3, atoms: 11, ..NetworkConfig::default() };
+    let cases = [
+        (NetworkConfig::default(), 64, false, None),
+        (NetworkConfig::default(), 37, true, prior.clone()),
+        (small.clone(), 5, true, None),
+        (NetworkConfig { layers: 1, ..small }, 8, false, prior),
+    ];
+    for (case, (net, rows, weighted, monotonicity)) in cases.into_iter().enumerate() {
+        let cfg = LearnerConfig { monotonicity, ..LearnerConfig::default() };
+        let mut l = Learner::new(cfg, net, Sharing::Shared, 1, 11 + case as u64).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(case as u64);
+        let b = crate::random_batch(rows, case as u64);
+        let weights: Vec<f32> = (0..rows).map(|_| rng.random_range(0.1..1.0)).collect();
+        // A few steps first, so that the targets differ from the online networks.
+        for _ in 0..3 {
+            l.step(0, &b, None).unwrap();
+        }
+        let [(ra, rc, rl), (fa, fc, fl)] = l.gradients_both_ways(0, &b, weighted.then_some(&weights)).unwrap();
+        for (which, r, f) in [("actor", &ra, &fa), ("critic", &rc, &fc)] {
+            assert_eq!(r.len(), f.len());
+            for (k, (r, f)) in r.iter().zip(f).enumerate() {
+                let e = relative_error(f, r);
+                assert!(e <= 1e-5, "case {case}: {which} parameter {k}: relative error {e:e}");
+            }
+        }
+        for (what, r, f) in [("critic", rl.critic, fl.critic), ("actor", rl.actor, fl.actor), ("q", rl.q_mean, fl.q_mean)] {
+            assert!((r - f).abs() <= 1e-5 * r.abs().max(1.0), "case {case}: {what} loss {f} vs {r}");
+        }
+    }
+}
+
+#[test]
+fn fused_and_autograd_steps_train_the_same_weights() {
+    let run = |fused: bool| {
+        let mut l = learner(LearnerConfig { fused, ..LearnerConfig::default() });
+        let b = batch(64, 5);
+        let m: Vec<_> = (0..20).map(|_| l.step(0, &b, None).unwrap()).collect();
+        (flat(&l, "actor.", false), flat(&l, "critic.", false), m)
+    };
+    let (fa, fc, fm) = run(true);
+    let (ra, rc, rm) = run(false);
+    assert!(relative_error(&fa, &ra) < 1e-4 && relative_error(&fc, &rc) < 1e-4);
+    let (f, r) = (fm.last().unwrap(), rm.last().unwrap());
+    assert!((f.critic_loss - r.critic_loss).abs() < 1e-3 * r.critic_loss.abs().max(1.0));
+    assert!(relative_error(&f.sample_loss, &r.sample_loss) < 1e-3);
+}

@@ -85,6 +85,12 @@ impl DenseNet {
         Ok(Self { hidden, out: linear(format!("{prefix}.out"))? })
     }
 
+    /// Its parameter tensors in layer order `W1, b1, …, W_L, b_L, W_o, b_o`, sharing storage with the
+    /// parameters (for passes that read the weights directly, such as the learner's fused step).
+    pub fn tensors(&self) -> Vec<Tensor> {
+        self.hidden.iter().chain([&self.out]).flat_map(|l| [l.weight.clone(), l.bias.clone()]).collect()
+    }
+
     /// The same network with gradients stopped at its weights (gradients still flow to its input).
     pub fn detached(&self) -> Self {
         Self { hidden: self.hidden.iter().map(Linear::detached).collect(), out: self.out.detached() }
@@ -116,6 +122,11 @@ impl ActorNet {
     /// The actor over existing parameters.
     pub fn from_params(params: &Params, prefix: &str, cfg: &NetworkConfig) -> Result<Self> {
         Ok(Self { net: DenseNet::from_params(params, prefix, cfg.layers)? })
+    }
+
+    /// The underlying D2RL network.
+    pub fn dense(&self) -> &DenseNet {
+        &self.net
     }
 
     /// obs: `[batch, obs_dim]` → (action `[batch, act_dim]` = tanh(pre), pre-activation `[batch, act_dim]`).
@@ -155,6 +166,11 @@ impl CriticNet {
     /// The same critic with gradients stopped at its weights.
     pub fn detached(&self) -> Self {
         Self { net: self.net.detached() }
+    }
+
+    /// The underlying D2RL network.
+    pub fn dense(&self) -> &DenseNet {
+        &self.net
     }
 
     /// obs: `[batch, obs_dim]`, action: `[batch, act_dim]` → logits `[batch, atoms]`.

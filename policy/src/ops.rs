@@ -22,7 +22,7 @@ fn rows(l: &Layout, n: usize, op: &str) -> candle_core::Result<usize> {
 }
 
 /// Softmax of one row into `out`; returns log Σ exp.
-fn softmax_row(l: &[f32], out: &mut [f32]) -> f32 {
+pub fn softmax_row(l: &[f32], out: &mut [f32]) -> f32 {
     let max = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
     let mut sum = 0.0;
     for (o, &x) in out.iter_mut().zip(l) {
@@ -34,6 +34,27 @@ fn softmax_row(l: &[f32], out: &mut [f32]) -> f32 {
         *o *= inv;
     }
     max + sum.ln()
+}
+
+/// `−Σ_j m_j · log_softmax(l)_j` of one row, given `lse = log Σ_j exp(l_j)`.
+pub fn cross_entropy_row(l: &[f32], m: &[f32], lse: f32) -> f32 {
+    l.iter().zip(m).map(|(x, mj)| mj * (lse - x)).sum()
+}
+
+/// Turns `p = softmax(l)` of one row into `g · ∂CE/∂l = g · (p_j Σm − m_j)`, in place.
+pub fn cross_entropy_grad_in_place(p: &mut [f32], m: &[f32], g: f32) {
+    let mass: f32 = m.iter().sum();
+    for (pj, mj) in p.iter_mut().zip(m) {
+        *pj = g * (*pj * mass - mj);
+    }
+}
+
+/// Turns `p = softmax(l)` of one row, whose expectation over `atoms` is `q`, into
+/// `g · ∂q/∂l = g · p_j (z_j − q)`, in place.
+pub fn expectation_grad_in_place(p: &mut [f32], atoms: &[f32], q: f32, g: f32) {
+    for (pj, z) in p.iter_mut().zip(atoms) {
+        *pj *= g * (z - q);
+    }
 }
 
 /// `q_b = Σ_j softmax(l_b)_j · z_j`.
@@ -92,9 +113,7 @@ impl CustomOp3 for ExpectationGrad {
         let mut out = vec![0.0; b * n];
         for (r, (row, o)) in logits.chunks_exact(n).zip(out.chunks_exact_mut(n)).enumerate() {
             softmax_row(row, o);
-            for (oj, z) in o.iter_mut().zip(&self.atoms) {
-                *oj *= g[r] * (z - q[r]);
-            }
+            expectation_grad_in_place(o, &self.atoms, q[r], g[r]);
         }
         Ok((CpuStorage::F32(out), Shape::from((b, n))))
     }
@@ -126,8 +145,7 @@ impl CustomOp2 for CrossEntropy {
             .zip(target.chunks_exact(n))
             .map(|(l, m)| {
                 let max = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                let lse = max + l.iter().map(|x| (x - max).exp()).sum::<f32>().ln();
-                l.iter().zip(m).map(|(x, mj)| mj * (lse - x)).sum()
+                cross_entropy_row(l, m, max + l.iter().map(|x| (x - max).exp()).sum::<f32>().ln())
             })
             .collect();
         Ok((CpuStorage::F32(loss), Shape::from(b)))
@@ -171,10 +189,7 @@ impl CustomOp3 for CrossEntropyGrad {
             logits.chunks_exact(n).zip(target.chunks_exact(n)).zip(out.chunks_exact_mut(n)).enumerate()
         {
             softmax_row(l, o);
-            let mass: f32 = m.iter().sum();
-            for (oj, mj) in o.iter_mut().zip(m) {
-                *oj = g[r] * (*oj * mass - mj);
-            }
+            cross_entropy_grad_in_place(o, m, g[r]);
         }
         Ok((CpuStorage::F32(out), Shape::from((b, n))))
     }

@@ -1,7 +1,7 @@
 //! `genepi bench`: the figures of BENCHMARKS.md, measured and printed as tables.
 //!
-//! - `learner`: D4PG steps per second at batch 64, the FLOPs of one step, and their rate against the
-//!   machine's measured matmul peak.
+//! - `learner`: D4PG steps per second per thread count and batch size (fused step, optionally the
+//!   autograd reference), the FLOPs of one step, and their rate against the machine's matmul peak.
 //! - `actor`: agent decisions per second of one actor with the real policy and batched inference.
 //! - `convergence`: the paper's Table 2 for this project (time and learner steps to convergence and to
 //!   discrimination), one training run per row and seed.
@@ -27,15 +27,8 @@ pub struct BenchArgs {
 /// The benchmarks.
 #[derive(clap::Subcommand, Debug, Clone)]
 pub enum BenchWhat {
-    /// Learner steps per second, FLOPs per step, share of the matmul peak.
-    Learner {
-        /// Timed repeats (the median is reported).
-        #[arg(long, default_value_t = 5)]
-        repeats: usize,
-        /// Learner steps per repeat.
-        #[arg(long, default_value_t = 200)]
-        steps: usize,
-    },
+    /// Learner steps per second, FLOPs per step, share of the matmul peak, per thread count and batch.
+    Learner(LearnerBenchArgs),
     /// Agent decisions per second of one actor process.
     Actor {
         /// Agents (spread over segments of at most 100).
@@ -83,6 +76,26 @@ pub enum BenchWhat {
     },
 }
 
+/// Flags of `genepi bench learner`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct LearnerBenchArgs {
+    /// Timed repeats (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    pub repeats: usize,
+    /// Learner steps per repeat.
+    #[arg(long, default_value_t = 200)]
+    pub steps: usize,
+    /// Learner threads (`learner.threads`), one row each.
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    pub threads: Vec<usize>,
+    /// Batch sizes, one row each (`32,64,128,256` gives the batch-size curve).
+    #[arg(long, value_delimiter = ',', default_value = "64")]
+    pub batch: Vec<usize>,
+    /// Also measure the reference step on candle's autograd (`learner.fused = false`).
+    #[arg(long)]
+    pub autograd: bool,
+}
+
 /// Flags of `genepi bench convergence`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct ConvergenceArgs {
@@ -118,7 +131,7 @@ pub struct ConvergenceArgs {
 /// Runs `genepi bench`.
 pub fn run(args: &BenchArgs) -> Result<()> {
     match &args.what {
-        BenchWhat::Learner { repeats, steps } => learner(*repeats, *steps),
+        BenchWhat::Learner(a) => learner(a),
         BenchWhat::Actor { agents, seconds } => actor(agents, *seconds),
         BenchWhat::Convergence(a) => convergence(a),
         BenchWhat::Replay { seconds } => crate::commands::bench_replay::run(*seconds),
@@ -154,13 +167,14 @@ pub fn step_macs(net: &NetworkConfig, b: usize) -> f64 {
     b as f64 * (4.0 * a + 6.0 * c)
 }
 
-fn learner(repeats: usize, steps: usize) -> Result<()> {
-    let net = NetworkConfig::default();
-    let batch = random_batch(64, 1);
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+/// Median steps/s of `repeats × steps` learner steps at batch `b` on a pool of `threads` threads.
+fn learner_rate(fused: bool, threads: usize, b: usize, repeats: usize, steps: usize) -> Result<f64> {
+    let batch = random_batch(b, 1);
+    let cfg = LearnerConfig { fused, threads, batch_size: b, ..LearnerConfig::default() };
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     let mut rates = Vec::new();
     pool.install(|| -> Result<()> {
-        let mut l = Learner::new(LearnerConfig::default(), net.clone(), Sharing::Shared, 10, 1)?;
+        let mut l = Learner::new(cfg, NetworkConfig::default(), Sharing::Shared, 10, 1)?;
         for _ in 0..50 {
             l.step(0, &batch, None)?;
         }
@@ -173,21 +187,46 @@ fn learner(repeats: usize, steps: usize) -> Result<()> {
         }
         Ok(())
     })?;
-    let sps = median(&mut rates);
-    let flops = 2.0 * step_macs(&net, 64);
-    let peak = pool.install(matmul_peak)?;
-    let small = pool.install(|| matmul_rate(64, 267, 256, 2000))?;
-    let mut t = Table::new(["figure", "value"]);
-    t.row(["learner steps/s (batch 64, 1 thread), median".to_owned(), format!("{sps:.0}")]);
-    t.row(["ms per step".to_owned(), format!("{:.2}", 1e3 / sps)]);
-    t.row(["parameters (actor + critic)".to_owned(), format!("{}", net.actor_parameters() + net.critic_parameters())]);
-    t.row(["FLOPs per step".to_owned(), format!("{:.3} G", flops / 1e9)]);
-    t.row(["achieved".to_owned(), format!("{:.1} GFLOP/s", flops * sps / 1e9)]);
-    t.row(["matmul peak, 1 thread (1024³)".to_owned(), format!("{:.1} GFLOP/s", peak / 1e9)]);
-    t.row(["share of the 1-thread peak".to_owned(), format!("{:.0} %", 100.0 * flops * sps / peak)]);
-    t.row(["share of the 2-core peak".to_owned(), format!("{:.0} %", 50.0 * flops * sps / peak)]);
-    t.row(["64×267·267×256 matmul alone".to_owned(), format!("{:.1} GFLOP/s", small / 1e9)]);
+    Ok(median(&mut rates))
+}
+
+fn learner(a: &LearnerBenchArgs) -> Result<()> {
+    if a.threads.contains(&0) || a.batch.contains(&0) || a.repeats == 0 || a.steps == 0 {
+        bail!("--threads, --batch, --repeats and --steps must be at least 1");
+    }
+    let net = NetworkConfig::default();
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+    let peak = one.install(matmul_peak)?;
+    let small = one.install(|| matmul_rate(64, 267, 256, 2000))?;
+    let mut t = Table::new([
+        "step", "threads", "batch", "steps/s", "ms per step", "transitions/s", "GFLOP/s", "share of peak (threads × 1-thread)",
+    ]);
+    let paths: &[bool] = if a.autograd { &[true, false] } else { &[true] };
+    for &fused in paths {
+        for &threads in &a.threads {
+            for &b in &a.batch {
+                let sps = learner_rate(fused, threads, b, a.repeats, a.steps)?;
+                let flops = 2.0 * step_macs(&net, b) * sps;
+                t.row([
+                    if fused { "fused" } else { "autograd" }.to_owned(),
+                    threads.to_string(),
+                    b.to_string(),
+                    format!("{sps:.0}"),
+                    format!("{:.2}", 1e3 / sps),
+                    format!("{:.0}", sps * b as f64),
+                    format!("{:.1}", flops / 1e9),
+                    format!("{:.0} %", 100.0 * flops / (peak * threads as f64)),
+                ]);
+            }
+        }
+    }
     print!("{}", t.render());
+    let mut f = Table::new(["figure", "value"]);
+    f.row(["parameters (actor + critic)".to_owned(), format!("{}", net.actor_parameters() + net.critic_parameters())]);
+    f.row(["FLOPs per step at batch 64".to_owned(), format!("{:.3} G", 2.0 * step_macs(&net, 64) / 1e9)]);
+    f.row(["matmul peak, 1 thread (1024³)".to_owned(), format!("{:.1} GFLOP/s", peak / 1e9)]);
+    f.row(["64×267·267×256 matmul alone".to_owned(), format!("{:.1} GFLOP/s", small / 1e9)]);
+    print!("{}", f.render());
     Ok(())
 }
 

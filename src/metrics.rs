@@ -366,6 +366,11 @@ pub mod roles {
                     .value(s.decisions.load(Relaxed) as f64),
                 Family::counter("genepi_learner_episodes_total", "Training episodes reported by actors.")
                     .value(s.episodes.load(Relaxed) as f64),
+                Family::counter(
+                    "genepi_learner_sample_wait_seconds_total",
+                    "Seconds the learner thread waited for sampled batches (replay filling or rate limiter).",
+                )
+                .value(s.sample_wait_us.load(Relaxed) as f64 / 1e6),
                 Family::gauge("genepi_learner_uptime_seconds", "Seconds since the learner started.")
                     .value(s.elapsed_s()),
                 Family::counter("genepi_learner_evaluation_rounds_total", "Evaluation rounds received.")

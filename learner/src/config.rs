@@ -27,8 +27,9 @@ pub struct LearnerConfig {
     /// λ of the actor's pre-tanh penalty `λ·mean(p²)`; without it the tanh head saturates (D4PG.md).
     pub pre_tanh_penalty: f64,
     /// CPU threads of the learner's step: with the fused step, 2 runs its critic half and its actor
-    /// half side by side (docs/BENCHMARKS.md, "Learner"); 1 runs them one after the other.
-    pub threads: usize,
+    /// half side by side (docs/BENCHMARKS.md, "Learner"), 1 runs them one after the other. Unset:
+    /// [`LearnerConfig::threads_or`] decides by where the learner runs.
+    pub threads: Option<usize>,
     /// The fused step (hand-written backward passes into preallocated buffers, `fused.rs`); `false`
     /// runs the reference step on candle's autograd, which computes the same gradients more slowly.
     pub fused: bool,
@@ -142,7 +143,7 @@ impl Default for LearnerConfig {
             target_update_period: 100,
             target_tau: None,
             pre_tanh_penalty: 1e-2,
-            threads: 1,
+            threads: None,
             fused: true,
             monotonicity: None,
         }
@@ -150,6 +151,15 @@ impl Default for LearnerConfig {
 }
 
 impl LearnerConfig {
+    /// The threads in effect: the configured number, else 2 for a learner that has the machine to
+    /// itself (`beside_actors = false`: `genepi learner`, its own container or pod) when the machine
+    /// has two cores, and 1 beside actors on the same cores (`genepi train`, `genepi launch`), where
+    /// a second learner thread only takes time from the actors (docs/BENCHMARKS.md, "Learner").
+    pub fn threads_or(&self, beside_actors: bool) -> usize {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        self.threads.unwrap_or(if beside_actors { 1 } else { cores.min(2) })
+    }
+
     /// The learning rate in effect for `sharing`.
     pub fn learning_rate_for(&self, sharing: Sharing) -> f64 {
         self.learning_rate.unwrap_or(match sharing {
@@ -191,7 +201,7 @@ impl LearnerConfig {
         if !(self.pre_tanh_penalty.is_finite() && self.pre_tanh_penalty >= 0.0) {
             return bad("pre_tanh_penalty", format!("{} must be ≥ 0", self.pre_tanh_penalty));
         }
-        if self.threads == 0 {
+        if self.threads == Some(0) {
             return bad("threads", "must be at least 1".into());
         }
         if let Some(m) = &self.monotonicity {
@@ -240,5 +250,18 @@ mod tests {
         let bad =
             LearnerConfig { monotonicity: Some(MonotonicityConfig { gap_factor: 0.9, ..m }), ..Default::default() };
         assert!(bad.validate().unwrap_err().to_string().contains("monotonicity.gap_factor"));
+    }
+
+    #[test]
+    fn threads_follow_the_setting_else_where_the_learner_runs() {
+        let set = LearnerConfig { threads: Some(3), ..Default::default() };
+        assert_eq!((set.threads_or(true), set.threads_or(false)), (3, 3));
+        let auto = LearnerConfig::default();
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        assert_eq!((auto.threads_or(true), auto.threads_or(false)), (1, cores.min(2)));
+        let zero = LearnerConfig { threads: Some(0), ..Default::default() };
+        assert!(zero.validate().unwrap_err().to_string().contains("threads"));
+        let read: LearnerConfig = serde_json::from_str(r#"{"threads": 2, "fused": false}"#).unwrap();
+        assert_eq!((read.threads, read.fused), (Some(2), false));
     }
 }

@@ -67,24 +67,40 @@ fn fit(buf: &mut Vec<f32>, n: usize) -> &mut [f32] {
 
 /// `y = act(y + b)` over the first `b.len()` columns of each row of a buffer with rows `stride` apart.
 fn add_bias(y: &mut [f32], rows: usize, stride: usize, b: &[f32], relu: bool) {
-    for row in y.chunks_mut(stride).take(rows) {
-        for (v, &bj) in row[..b.len()].iter_mut().zip(b) {
-            let s = *v + bj;
-            *v = if relu { s.max(0.0) } else { s };
+    pulp::Arch::new().dispatch(|| {
+        for row in y.chunks_mut(stride).take(rows) {
+            for (v, &bj) in row[..b.len()].iter_mut().zip(b) {
+                let s = *v + bj;
+                *v = if relu { s.max(0.0) } else { s };
+            }
         }
-    }
+    })
 }
 
 /// `out (+)= Σ_rows g` for `g` `[rows, n]`.
 fn column_sum(g: &[f32], n: usize, out: &mut [f32], accumulate: bool) {
-    if !accumulate {
-        out.fill(0.0);
-    }
-    for row in g.chunks_exact(n) {
-        for (o, &v) in out.iter_mut().zip(row) {
-            *o += v;
+    pulp::Arch::new().dispatch(|| {
+        if !accumulate {
+            out.fill(0.0);
         }
-    }
+        for row in g.chunks_exact(n) {
+            for (o, &v) in out.iter_mut().zip(row) {
+                *o += v;
+            }
+        }
+    })
+}
+
+/// `g = 0` wherever the layer's output `y` (rows `stride` apart, the first `h` columns) is 0: the
+/// gradient through the ReLU, which clipped exactly those.
+fn relu_mask(g: &mut [f32], h: usize, y: &[f32], stride: usize) {
+    pulp::Arch::new().dispatch(|| {
+        for (g_row, y_row) in g.chunks_exact_mut(h).zip(y.chunks(stride)) {
+            for (g, &y) in g_row.iter_mut().zip(&y_row[..h]) {
+                *g = if y > 0.0 { *g } else { 0.0 };
+            }
+        }
+    })
 }
 
 /// Runs the network on `rows` inputs `x` (`[rows, input]`, row-major), keeping what
@@ -148,15 +164,7 @@ pub fn backward(
     // dh_L = g_out · W_oᵀ
     matmul(cur, h, View::dense(g_out, rows, o), View::dense(w[2 * l], h, o).t(), false);
     for k in (0..l).rev() {
-        // Through the ReLU: the layer's output is zero exactly where it was clipped.
-        let width = s.width(k + 1);
-        for (g_row, y_row) in cur.chunks_exact_mut(h).zip(tape.z[k + 1].chunks(width)) {
-            for (g, &y) in g_row.iter_mut().zip(&y_row[..h]) {
-                if y <= 0.0 {
-                    *g = 0.0;
-                }
-            }
-        }
+        relu_mask(cur, h, &tape.z[k + 1], s.width(k + 1));
         let fan_in = s.fan_in(k);
         if let Some(g) = grads.as_mut() {
             let (acc, bufs) = (g.accumulate, &mut *g.bufs);

@@ -262,6 +262,8 @@ pub async fn run(
         shared.steps.load(Ordering::Relaxed),
         shared.decisions.load(Ordering::Relaxed),
     );
+    summary.learner_sample_wait_s = Some(shared.sample_wait_us.load(Ordering::Relaxed) as f64 / 1e6);
+    summary.learner_threads = Some(cfg.learner.threads_or(false));
     if let Some(dir) = &cfg.run_dir {
         if let Some(m) = metrics.as_mut() {
             let row = metrics_row(&shared, &replay, None).await;
@@ -338,7 +340,7 @@ fn learner_thread(
     cfg: LearnerRoleConfig,
     prio_tx: tokio::sync::mpsc::UnboundedSender<(usize, String, Vec<u64>, Vec<f64>)>,
 ) -> (Option<PolicySet>, Result<()>) {
-    let pool = match rayon::ThreadPoolBuilder::new().num_threads(cfg.learner.threads).build() {
+    let pool = match rayon::ThreadPoolBuilder::new().num_threads(cfg.learner.threads_or(false)).build() {
         Ok(p) => p,
         Err(e) => return (None, Err(Error::Config { field: "learner.threads".into(), problem: e.to_string() })),
     };
@@ -348,6 +350,7 @@ fn learner_thread(
         let n = samplers.len();
         while !shared.stopping() {
             let k = learner.next_policy();
+            let waiting = Instant::now();
             let got: Option<(usize, SampledBatch)> = if n == 1 {
                 samplers[0].next_blocking_forever()
             } else {
@@ -363,10 +366,12 @@ fn learner_thread(
                 }
                 if found.is_none() {
                     std::thread::sleep(Duration::from_micros(200));
+                    shared.sample_wait_us.fetch_add(waiting.elapsed().as_micros() as u64, Ordering::Relaxed);
                     continue;
                 }
                 found
             };
+            shared.sample_wait_us.fetch_add(waiting.elapsed().as_micros() as u64, Ordering::Relaxed);
             let Some((shard, batch)) = got else { break };
             let k = learner.next_policy();
             let weights = cfg.prioritized.then_some(batch.weights.as_slice());

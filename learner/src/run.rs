@@ -43,6 +43,13 @@ pub struct Summary {
     pub decisions: u64,
     /// Seconds the run took.
     pub wall_time_s: f64,
+    /// Seconds the learner thread waited for sampled batches (the replay filling, or the rate limiter
+    /// holding it to the actors' pace).
+    #[serde(default)]
+    pub learner_sample_wait_s: Option<f64>,
+    /// Threads of the learner's step.
+    #[serde(default)]
+    pub learner_threads: Option<usize>,
     /// Evaluation rounds run.
     pub rounds: u64,
     /// Mean agent score of the last round.

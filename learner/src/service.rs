@@ -56,6 +56,9 @@ pub struct LearnerShared {
     pub decisions: AtomicU64,
     /// Training episodes reported by actors.
     pub episodes: AtomicU64,
+    /// Microseconds the learner thread waited for a sampled batch (an empty replay, or the rate
+    /// limiter holding the learner back to the actors' pace).
+    pub sample_wait_us: AtomicU64,
     start: Instant,
     state: Mutex<State>,
     evals: mpsc::UnboundedSender<pb::EvaluationReport>,
@@ -83,6 +86,7 @@ impl LearnerShared {
             version: AtomicU64::new(version),
             decisions: AtomicU64::new(0),
             episodes: AtomicU64::new(0),
+            sample_wait_us: AtomicU64::new(0),
             start: now,
             state: Mutex::new(State {
                 summary,

@@ -91,7 +91,7 @@ pub struct LearnerBenchArgs {
     /// Batch sizes, one row each (`32,64,128,256` gives the batch-size curve).
     #[arg(long, value_delimiter = ',', default_value = "64")]
     pub batch: Vec<usize>,
-    /// Also measure the reference step on candle's autograd (`learner.fused = false`).
+    /// Also measure the reference step on candle's autograd (`learner.fused = false`; one thread).
     #[arg(long)]
     pub autograd: bool,
 }
@@ -170,7 +170,7 @@ pub fn step_macs(net: &NetworkConfig, b: usize) -> f64 {
 /// Median steps/s of `repeats × steps` learner steps at batch `b` on a pool of `threads` threads.
 fn learner_rate(fused: bool, threads: usize, b: usize, repeats: usize, steps: usize) -> Result<f64> {
     let batch = random_batch(b, 1);
-    let cfg = LearnerConfig { fused, threads, batch_size: b, ..LearnerConfig::default() };
+    let cfg = LearnerConfig { fused, threads: Some(threads), batch_size: b, ..LearnerConfig::default() };
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     let mut rates = Vec::new();
     pool.install(|| -> Result<()> {
@@ -203,7 +203,9 @@ fn learner(a: &LearnerBenchArgs) -> Result<()> {
     ]);
     let paths: &[bool] = if a.autograd { &[true, false] } else { &[true] };
     for &fused in paths {
-        for &threads in &a.threads {
+        // The reference step's products are candle's, threaded by CANDLE_NUM_THREADS, not by the pool.
+        let threads: &[usize] = if fused { &a.threads } else { &[1] };
+        for &threads in threads {
             for &b in &a.batch {
                 let sps = learner_rate(fused, threads, b, a.repeats, a.steps)?;
                 let flops = 2.0 * step_macs(&net, b) * sps;

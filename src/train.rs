@@ -103,9 +103,7 @@ async fn train_services(
 
     let (incoming, learner_conn) = in_process();
     let (handle_tx, handle_rx) = tokio::sync::oneshot::channel();
-    let mut lcfg = roles::learner_role_config(cfg, Some(out.to_path_buf()), None, false);
-    // The actors and the evaluator run on the same cores.
-    lcfg.learner.threads = Some(cfg.learner.threads_or(true));
+    let lcfg = roles::learner_role_config(cfg, Some(out.to_path_buf()), None, false);
     let mut learner_task =
         tokio::spawn(role::run(lcfg, replay.clone(), incoming, std::future::pending::<()>(), Some(handle_tx)));
     let handle = handle_rx.await.map_err(|_| anyhow!("the learner failed to start"))?;

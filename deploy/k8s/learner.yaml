@@ -72,7 +72,7 @@ spec:
             initialDelaySeconds: 10
             periodSeconds: 10
           resources:
-            requests: {cpu: "1", memory: 2Gi}
+            requests: {cpu: "2", memory: 2Gi}   # the step runs its critic and actor halves on two threads
           volumeMounts:
             - {name: data, mountPath: /data}
       volumes:

@@ -11,9 +11,11 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("learner");
     g.throughput(Throughput::Elements(1));
     let batch = random_batch(64, 1);
-    for (name, fused, threads) in
-        [("fused_batch64_1thread", true, 1), ("fused_batch64_2threads", true, 2), ("autograd_batch64_1thread", false, 1)]
-    {
+    for (name, fused, threads) in [
+        ("fused_batch64_1thread", true, 1),
+        ("fused_batch64_2threads", true, 2),
+        ("autograd_batch64_1thread", false, 1),
+    ] {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         let cfg = LearnerConfig { fused, threads: Some(threads), ..LearnerConfig::default() };
         let mut learner = Learner::new(cfg, NetworkConfig::default(), Sharing::Shared, 10, 1).unwrap();

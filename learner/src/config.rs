@@ -28,7 +28,7 @@ pub struct LearnerConfig {
     pub pre_tanh_penalty: f64,
     /// CPU threads of the learner's step: with the fused step, 2 runs its critic half and its actor
     /// half side by side (docs/BENCHMARKS.md, "Learner"), 1 runs them one after the other. Unset:
-    /// [`LearnerConfig::threads_or`] decides by where the learner runs.
+    /// [`LearnerConfig::threads`] (2 where the machine has two cores).
     pub threads: Option<usize>,
     /// The fused step (hand-written backward passes into preallocated buffers, `fused.rs`); `false`
     /// runs the reference step on candle's autograd, which computes the same gradients more slowly.
@@ -151,13 +151,12 @@ impl Default for LearnerConfig {
 }
 
 impl LearnerConfig {
-    /// The threads in effect: the configured number, else 2 for a learner that has the machine to
-    /// itself (`beside_actors = false`: `genepi learner`, its own container or pod) when the machine
-    /// has two cores, and 1 beside actors on the same cores (`genepi train`, `genepi launch`), where
-    /// a second learner thread only takes time from the actors (docs/BENCHMARKS.md, "Learner").
-    pub fn threads_or(&self, beside_actors: bool) -> usize {
+    /// The threads in effect: the configured number, else 2 on a machine with two cores or more
+    /// (measured faster both alone and inside `genepi train`, where the actors share its cores:
+    /// docs/BENCHMARKS.md, "Learner"), else 1.
+    pub fn threads(&self) -> usize {
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        self.threads.unwrap_or(if beside_actors { 1 } else { cores.min(2) })
+        self.threads.unwrap_or(cores.min(2))
     }
 
     /// The learning rate in effect for `sharing`.
@@ -253,12 +252,11 @@ mod tests {
     }
 
     #[test]
-    fn threads_follow_the_setting_else_where_the_learner_runs() {
+    fn threads_follow_the_setting_else_the_machine() {
         let set = LearnerConfig { threads: Some(3), ..Default::default() };
-        assert_eq!((set.threads_or(true), set.threads_or(false)), (3, 3));
-        let auto = LearnerConfig::default();
+        assert_eq!(set.threads(), 3);
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        assert_eq!((auto.threads_or(true), auto.threads_or(false)), (1, cores.min(2)));
+        assert_eq!(LearnerConfig::default().threads(), cores.min(2));
         let zero = LearnerConfig { threads: Some(0), ..Default::default() };
         assert!(zero.validate().unwrap_err().to_string().contains("threads"));
         let read: LearnerConfig = serde_json::from_str(r#"{"threads": 2, "fused": false}"#).unwrap();

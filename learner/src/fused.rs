@@ -281,7 +281,8 @@ fn critic_half(
     dense::forward(c_shape, &c, x, b, &mut ws.critic);
     let (g, sample_loss) = (fit(&mut ws.g, b * n), fit(&mut ws.sample_loss, b));
     let mut loss = 0.0;
-    for (row, ((l, m), g)) in ws.critic.out.chunks_exact(n).zip(target.chunks_exact(n)).zip(g.chunks_exact_mut(n)).enumerate()
+    for (row, ((l, m), g)) in
+        ws.critic.out.chunks_exact(n).zip(target.chunks_exact(n)).zip(g.chunks_exact_mut(n)).enumerate()
     {
         let coef = batch.weights.map_or(1.0, |w| w[row]) / b as f32;
         let lse = softmax_row(l, g);

@@ -324,6 +324,10 @@ impl Learner {
     }
 }
 
+/// One path's gradients of a step (actor, critic; each in its optimiser's order) and its losses.
+#[cfg(test)]
+pub(crate) type PathGradients = (Vec<Vec<f32>>, Vec<Vec<f32>>, Losses);
+
 #[cfg(test)]
 impl Learner {
     /// Gradients (actor, critic; each in its optimiser's order) and losses of one step of `policy` from
@@ -333,7 +337,7 @@ impl Learner {
         policy: usize,
         batch: &Transitions,
         weights: Option<&[f32]>,
-    ) -> Result<[(Vec<Vec<f32>>, Vec<Vec<f32>>, Losses); 2]> {
+    ) -> Result<[PathGradients; 2]> {
         let rng = self.rng.clone();
         let (al, cl, q, _) = self.autograd_losses(policy, batch, weights)?;
         let (ag, cg) = (al.backward()?, cl.backward()?);

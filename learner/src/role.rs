@@ -263,7 +263,7 @@ pub async fn run(
         shared.decisions.load(Ordering::Relaxed),
     );
     summary.learner_sample_wait_s = Some(shared.sample_wait_us.load(Ordering::Relaxed) as f64 / 1e6);
-    summary.learner_threads = Some(cfg.learner.threads_or(false));
+    summary.learner_threads = Some(cfg.learner.threads());
     if let Some(dir) = &cfg.run_dir {
         if let Some(m) = metrics.as_mut() {
             let row = metrics_row(&shared, &replay, None).await;
@@ -340,7 +340,7 @@ fn learner_thread(
     cfg: LearnerRoleConfig,
     prio_tx: tokio::sync::mpsc::UnboundedSender<(usize, String, Vec<u64>, Vec<f64>)>,
 ) -> (Option<PolicySet>, Result<()>) {
-    let pool = match rayon::ThreadPoolBuilder::new().num_threads(cfg.learner.threads_or(false)).build() {
+    let pool = match rayon::ThreadPoolBuilder::new().num_threads(cfg.learner.threads()).build() {
         Ok(p) => p,
         Err(e) => return (None, Err(Error::Config { field: "learner.threads".into(), problem: e.to_string() })),
     };

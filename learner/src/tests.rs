@@ -169,7 +169,9 @@ fn the_fused_step_has_autograds_gradients_and_losses() {
                 assert!(e <= 1e-5, "case {case}: {which} parameter {k}: relative error {e:e}");
             }
         }
-        for (what, r, f) in [("critic", rl.critic, fl.critic), ("actor", rl.actor, fl.actor), ("q", rl.q_mean, fl.q_mean)] {
+        for (what, r, f) in
+            [("critic", rl.critic, fl.critic), ("actor", rl.actor, fl.actor), ("q", rl.q_mean, fl.q_mean)]
+        {
             assert!((r - f).abs() <= 1e-5 * r.abs().max(1.0), "case {case}: {what} loss {f} vs {r}");
         }
     }
@@ -189,4 +191,21 @@ fn fused_and_autograd_steps_train_the_same_weights() {
     let (f, r) = (fm.last().unwrap(), rm.last().unwrap());
     assert!((f.critic_loss - r.critic_loss).abs() < 1e-3 * r.critic_loss.abs().max(1.0));
     assert!(relative_error(&f.sample_loss, &r.sample_loss) < 1e-3);
+}
+
+#[test]
+fn two_threads_give_the_same_step_as_one() {
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let prior = Some(crate::MonotonicityConfig::default());
+            let mut l =
+                learner(LearnerConfig { threads: Some(threads), monotonicity: prior, ..LearnerConfig::default() });
+            let b = crate::random_batch(64, 9);
+            let m: Vec<_> = (0..5).map(|_| l.step(0, &b, None).unwrap()).collect();
+            (flat(&l, "", false), m)
+        })
+    };
+    // The halves read the same pre-step parameters and write disjoint buffers: bit for bit the same.
+    assert_eq!(run(1), run(2));
 }

@@ -199,7 +199,14 @@ fn learner(a: &LearnerBenchArgs) -> Result<()> {
     let peak = one.install(matmul_peak)?;
     let small = one.install(|| matmul_rate(64, 267, 256, 2000))?;
     let mut t = Table::new([
-        "step", "threads", "batch", "steps/s", "ms per step", "transitions/s", "GFLOP/s", "share of peak (threads × 1-thread)",
+        "step",
+        "threads",
+        "batch",
+        "steps/s",
+        "ms per step",
+        "transitions/s",
+        "GFLOP/s",
+        "share of peak (threads × 1-thread)",
     ]);
     let paths: &[bool] = if a.autograd { &[true, false] } else { &[true] };
     for &fused in paths {

@@ -235,9 +235,6 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let exe = std::env::current_exe()?;
     let launch_cfg = out.join("launch.toml");
-    // Every role runs on this machine: the learner beside the actors.
-    let mut cfg = cfg;
-    cfg.learner.threads = Some(cfg.learner.threads_or(true));
     std::fs::write(&launch_cfg, toml::to_string(&cfg)?)?;
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     rt.block_on(async move {

@@ -54,6 +54,10 @@ pub struct TrainArgs {
     /// more refuses to start.
     #[arg(long)]
     pub memory_budget_mib: Option<u64>,
+    /// Threads of the learner's step (`learner.threads`): 2 runs its critic and actor halves side by
+    /// side, 1 one after the other. Default: 2 on a machine with two cores or more.
+    #[arg(long, env = "GENEPI_LEARNER_THREADS")]
+    pub learner_threads: Option<usize>,
 }
 
 impl TrainArgs {
@@ -92,6 +96,9 @@ impl TrainArgs {
         }
         if let Some(e) = self.eval_every_s {
             cfg.eval.every_s = e;
+        }
+        if let Some(t) = self.learner_threads {
+            cfg.learner.threads = Some(t);
         }
         cfg.validate_training()?;
         Ok(cfg)

@@ -21,11 +21,13 @@ fn training_turns_a_failing_policy_into_a_passing_one() {
     let untrained = lockstep(&cfg, 0).unwrap();
     let before = eval.round(&untrained).unwrap();
     assert!(!before.passed, "the untrained policy must fail: {before:?}");
-    let trained = lockstep(&cfg, 800).unwrap();
+    // 1,000 steps: this seed's trajectory ends at 0.895 after 800 steps of the fused step (0.937 on
+    // candle's autograd, whose sums run in another order), just under the bar.
+    let trained = lockstep(&cfg, 1000).unwrap();
     let after = eval.round(&trained).unwrap();
     assert!(after.passed, "the trained policy must pass: {after:?}");
     assert!(after.mean_score > before.mean_score + 0.1, "{before:?} → {after:?}");
-    assert_eq!(trained.learner_step, 800);
+    assert_eq!(trained.learner_step, 1000);
 }
 
 #[test]

@@ -1,5 +1,5 @@
 //! The D2RL network's forward and backward passes on plain `f32` slices, for the fused learner step
-//! ([`crate::fused`]): every buffer preallocated in a [`Tape`] and reused, products written straight
+//! (`fused.rs`): every buffer preallocated in a [`Tape`] and reused, products written straight
 //! into place by [`genepi_kernels::matmul`], bias and ReLU fused into one pass over each output, and
 //! the dense connection `[h, x]` never concatenated at run time (each layer writes its output into the
 //! left columns of a buffer whose right columns already hold the input).
@@ -58,7 +58,8 @@ pub struct Tape {
     d: [Vec<f32>; 2],
 }
 
-fn fit(buf: &mut Vec<f32>, n: usize) -> &mut [f32] {
+/// The first `n` floats of `buf`, grown (never shrunk) to hold them.
+pub(crate) fn fit(buf: &mut Vec<f32>, n: usize) -> &mut [f32] {
     if buf.len() < n {
         buf.resize(n, 0.0);
     }

@@ -15,15 +15,16 @@
 
 use crate::adam::Adam;
 use crate::config::{LearnerConfig, MonotonicityConfig};
-use crate::dense::{self, Grads, Shape, Tape};
+use crate::dense::{self, Grads, Shape, Tape, fit};
 use crate::error::{Error, Result};
 use crate::projection::project_rows;
 use candle_core::{CpuStorage, Storage, StorageRef, Tensor};
 use genepi_policy::ops::{cross_entropy_grad_in_place, cross_entropy_row, expectation_grad_in_place, softmax_row};
 use genepi_policy::{NetworkConfig, Policy, Support};
 
-/// One network's parameter tensors in layer order (sharing storage with the policy's parameters, so
-/// they always hold the current values) and where each sits in its optimiser's order.
+/// One network's shape and parameter tensors in layer order, sharing storage with the policy's
+/// parameters (Adam, target copies and checkpoint restores write those in place, so these always hold
+/// the current values).
 #[derive(Debug, Clone)]
 struct Net {
     shape: Shape,
@@ -92,11 +93,19 @@ pub(crate) struct Batch<'a> {
     pub rows: usize,
 }
 
-fn fit(buf: &mut Vec<f32>, n: usize) -> &mut [f32] {
-    if buf.len() < n {
-        buf.resize(n, 0.0);
+impl<'a> Batch<'a> {
+    /// The columns of `t`, with optional importance weights (one per row).
+    pub(crate) fn of(t: &'a genepi_proto::Transitions, weights: Option<&'a [f32]>) -> Self {
+        Self {
+            o: &t.observation,
+            u: &t.action,
+            r: &t.reward,
+            d: &t.discount,
+            o2: &t.next_observation,
+            weights,
+            rows: t.len(),
+        }
     }
-    &mut buf[..n]
 }
 
 /// `[o, tanh(pre)]` row by row into `x`.

@@ -214,15 +214,7 @@ impl Learner {
         batch: &Transitions,
         weights: Option<&[f32]>,
     ) -> Result<(Losses, f64, f64, Vec<f32>)> {
-        let slices = Batch {
-            o: &batch.observation,
-            u: &batch.action,
-            r: &batch.reward,
-            d: &batch.discount,
-            o2: &batch.next_observation,
-            weights,
-            rows: batch.len(),
-        };
+        let slices = Batch::of(batch, weights);
         let p = &mut self.policies[policy];
         let fused = p.fused.as_mut().ok_or_else(|| Error::Batch("the fused step is off".into()))?;
         let (losses, an, cn) =
@@ -357,15 +349,7 @@ impl Learner {
             Losses { critic: cl.to_scalar()?, actor: al.to_scalar()?, q_mean: q.to_scalar()? },
         );
         self.rng = rng;
-        let slices = Batch {
-            o: &batch.observation,
-            u: &batch.action,
-            r: &batch.reward,
-            d: &batch.discount,
-            o2: &batch.next_observation,
-            weights,
-            rows: batch.len(),
-        };
+        let slices = Batch::of(batch, weights);
         let p = &mut self.policies[policy];
         let fused = p.fused.as_mut().ok_or_else(|| Error::Batch("the fused step is off".into()))?;
         let losses = fused.gradients_only(&self.cfg, &self.support, &slices, &mut self.rng)?;

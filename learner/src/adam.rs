@@ -4,7 +4,7 @@
 
 use crate::error::{Error, Result};
 use candle_core::backprop::GradStore;
-use candle_core::{CpuStorage, InplaceOp1, InplaceOp2, Layout, Storage, Tensor, Var};
+use candle_core::{CpuStorage, InplaceOp1, Layout, Storage, Tensor, Var};
 use std::cell::RefCell;
 
 /// Adam state of one network's parameters.
@@ -104,60 +104,27 @@ fn update(theta: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], c: Coeffic
     });
 }
 
-/// The parameter's values of a contiguous f32 tensor storage.
-fn theta_of<'a>(theta: &'a mut CpuStorage, tl: &Layout) -> candle_core::Result<&'a mut [f32]> {
-    let CpuStorage::F32(theta) = theta else {
-        candle_core::bail!("genepi-adam: f32 tensors only");
-    };
-    if !tl.is_contiguous() {
-        candle_core::bail!("genepi-adam: contiguous tensors only");
-    }
-    let n = tl.shape().elem_count();
-    Ok(&mut theta[tl.start_offset()..tl.start_offset() + n])
-}
-
-/// The update with the gradient as a tensor.
+/// One parameter's update in place, from its gradient's values.
 struct Update<'a> {
-    m: RefCell<&'a mut [f32]>,
-    v: RefCell<&'a mut [f32]>,
-    c: Coefficients,
-}
-
-impl InplaceOp2 for Update<'_> {
-    fn name(&self) -> &'static str {
-        "genepi-adam"
-    }
-
-    fn cpu_fwd(&self, theta: &mut CpuStorage, tl: &Layout, g: &CpuStorage, gl: &Layout) -> candle_core::Result<()> {
-        let theta = theta_of(theta, tl)?;
-        let CpuStorage::F32(g) = g else {
-            candle_core::bail!("genepi-adam: f32 tensors only");
-        };
-        if !gl.is_contiguous() {
-            candle_core::bail!("genepi-adam: contiguous tensors only");
-        }
-        let n = theta.len();
-        let g = &g[gl.start_offset()..gl.start_offset() + n];
-        update(theta, g, &mut self.m.borrow_mut()[..n], &mut self.v.borrow_mut()[..n], self.c);
-        Ok(())
-    }
-}
-
-/// The update with the gradient as a slice (the fused step's buffers).
-struct UpdateFrom<'a> {
     g: &'a [f32],
     m: RefCell<&'a mut [f32]>,
     v: RefCell<&'a mut [f32]>,
     c: Coefficients,
 }
 
-impl InplaceOp1 for UpdateFrom<'_> {
+impl InplaceOp1 for Update<'_> {
     fn name(&self) -> &'static str {
-        "genepi-adam-slice"
+        "genepi-adam"
     }
 
     fn cpu_fwd(&self, theta: &mut CpuStorage, tl: &Layout) -> candle_core::Result<()> {
-        let theta = theta_of(theta, tl)?;
+        let CpuStorage::F32(theta) = theta else {
+            candle_core::bail!("genepi-adam: f32 tensors only");
+        };
+        if !tl.is_contiguous() {
+            candle_core::bail!("genepi-adam: contiguous tensors only");
+        }
+        let theta = &mut theta[tl.start_offset()..tl.start_offset() + tl.shape().elem_count()];
         if self.g.len() != theta.len() {
             candle_core::bail!("genepi-adam: {} gradients for {} parameters", self.g.len(), theta.len());
         }
@@ -202,9 +169,8 @@ impl Adam {
             let Some(g) = grads.get(var.as_tensor()) else {
                 continue;
             };
-            let g = if g.is_contiguous() { g.clone() } else { g.contiguous()? };
-            let op = Update { m: RefCell::new(&mut self.m[k]), v: RefCell::new(&mut self.v[k]), c };
-            var.as_tensor().inplace_op2(&g, &op)?;
+            let (m, v) = (&mut self.m[k], &mut self.v[k]);
+            with_slice(g, |g| var.as_tensor().inplace_op1(&Update { g, m: RefCell::new(m), v: RefCell::new(v), c }))??;
         }
         Ok(norm)
     }
@@ -218,7 +184,7 @@ impl Adam {
         let norm = grads.iter().map(|g| sum_squares(g)).sum::<f64>().sqrt();
         let c = self.next(norm, max_norm);
         for (k, (var, g)) in self.vars.iter().zip(grads).enumerate() {
-            let op = UpdateFrom { g, m: RefCell::new(&mut self.m[k]), v: RefCell::new(&mut self.v[k]), c };
+            let op = Update { g, m: RefCell::new(&mut self.m[k]), v: RefCell::new(&mut self.v[k]), c };
             var.as_tensor().inplace_op1(&op)?;
         }
         Ok(norm)

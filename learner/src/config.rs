@@ -108,6 +108,20 @@ impl MonotonicityConfig {
         out
     }
 
+    /// The states one step holds to the prior, for a batch of observations `obs` (`[b, dim]`): the
+    /// batch's rows followed by [`MonotonicityConfig::random_states`] random ones (road layout, 11
+    /// floats, only), and their perturbed copies ([`MonotonicityConfig::perturb`]).
+    pub fn states(&self, obs: &[f32], dim: usize, rng: &mut impl rand::Rng) -> Result<PriorStates> {
+        if self.ithw_feature.max(self.ittc_feature) >= dim {
+            return Err(Error::Batch(format!("monotonicity features beyond the {dim} observation floats")));
+        }
+        let extra = if dim == 11 { self.random_states } else { 0 };
+        let mut here = obs.to_vec();
+        here.extend(self.random_observations(extra, rng));
+        let (moved, rows) = self.perturb(&here, dim);
+        Ok(PriorStates { here, extra, moved, rows })
+    }
+
     /// The perturbed copies of the rows of `obs` (`[n, dim]`, row-major) that have a leader: for each,
     /// its "closer" copy then its "slower leader" copy. Returns them and the source row of each.
     pub fn perturb(&self, obs: &[f32], dim: usize) -> (Vec<f32>, Vec<u32>) {
@@ -129,6 +143,19 @@ impl MonotonicityConfig {
         }
         (out, rows)
     }
+}
+
+/// What [`MonotonicityConfig::states`] draws for one step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PriorStates {
+    /// The batch's observations, then `extra` random ones (row-major).
+    pub here: Vec<f32>,
+    /// Random states after the batch's rows.
+    pub extra: usize,
+    /// The perturbed copies (row-major), two per row of `here` that has a leader.
+    pub moved: Vec<f32>,
+    /// The row of `here` each copy comes from.
+    pub rows: Vec<u32>,
 }
 
 impl Default for LearnerConfig {

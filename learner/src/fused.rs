@@ -14,7 +14,7 @@
 //! and runs them one after the other when it has one.
 
 use crate::adam::Adam;
-use crate::config::{LearnerConfig, MonotonicityConfig};
+use crate::config::{LearnerConfig, MonotonicityConfig, PriorStates};
 use crate::dense::{self, Grads, Shape, Tape, fit};
 use crate::error::{Error, Result};
 use crate::projection::project_rows;
@@ -208,12 +208,7 @@ impl FusedPolicy {
         actor_opt: &mut Adam,
         critic_opt: &mut Adam,
     ) -> Result<(Losses, f64, f64)> {
-        let Self { actor, critic, target_actor, target_critic, critic_work, actor_work, .. } = self;
-        let (critic_loss, actor_losses) = rayon::join(
-            || critic_half(target_actor, target_critic, critic, support, batch, critic_work),
-            || actor_half(actor, critic, support, cfg, batch, rng, actor_work),
-        );
-        let (critic_loss, (actor_loss, q_mean)) = (critic_loss?, actor_losses?);
+        let losses = self.halves(cfg, support, batch, rng)?;
         let (actor_grads, critic_grads) = (&self.actor_work.grads, &self.critic_work.grads);
         let (actor_order, critic_order) = (&self.actor_order, &self.critic_order);
         let (an, cn) = rayon::join(
@@ -226,7 +221,25 @@ impl FusedPolicy {
                 critic_opt.step_slices(&g, cfg.max_grad_norm)
             },
         );
-        Ok((Losses { critic: critic_loss, actor: actor_loss, q_mean }, an?, cn?))
+        Ok((losses, an?, cn?))
+    }
+
+    /// Both halves' gradients into the work buffers, side by side when the pool has two threads;
+    /// nothing is updated (the comparison with autograd calls it alone).
+    pub(crate) fn halves(
+        &mut self,
+        cfg: &LearnerConfig,
+        support: &Support,
+        batch: &Batch<'_>,
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> Result<Losses> {
+        let Self { actor, critic, target_actor, target_critic, critic_work, actor_work, .. } = self;
+        let (critic_loss, actor_losses) = rayon::join(
+            || critic_half(target_actor, target_critic, critic, support, batch, critic_work),
+            || actor_half(actor, critic, support, cfg, batch, rng, actor_work),
+        );
+        let (critic, (actor, q_mean)) = (critic_loss?, actor_losses?);
+        Ok(Losses { critic, actor, q_mean })
     }
 
     /// The last step's per-transition critic loss.
@@ -239,21 +252,6 @@ impl FusedPolicy {
     pub(crate) fn gradients(&self) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
         let pick = |order: &[usize], g: &[Vec<f32>]| order.iter().map(|&j| g[j].clone()).collect();
         (pick(&self.actor_order, &self.actor_work.grads), pick(&self.critic_order, &self.critic_work.grads))
-    }
-
-    /// Both halves' gradients without updating anything (for the comparison with autograd).
-    #[cfg(test)]
-    pub(crate) fn gradients_only(
-        &mut self,
-        cfg: &LearnerConfig,
-        support: &Support,
-        batch: &Batch<'_>,
-        rng: &mut rand_chacha::ChaCha8Rng,
-    ) -> Result<Losses> {
-        let Self { actor, critic, target_actor, target_critic, critic_work, actor_work, .. } = self;
-        let critic_loss = critic_half(target_actor, target_critic, critic, support, batch, critic_work)?;
-        let (actor_loss, q_mean) = actor_half(actor, critic, support, cfg, batch, rng, actor_work)?;
-        Ok(Losses { critic: critic_loss, actor: actor_loss, q_mean })
     }
 }
 
@@ -369,13 +367,7 @@ fn monotonicity(
     ws: &mut ActorWork,
 ) -> Result<f32> {
     let (b, od, ad) = (batch.rows, shape.input, shape.output);
-    if m.ithw_feature.max(m.ittc_feature) >= od {
-        return Err(Error::Batch(format!("monotonicity features beyond the {od} observation floats")));
-    }
-    let extra = if od == 11 { m.random_states } else { 0 };
-    let mut here = batch.o.to_vec();
-    here.extend(m.random_observations(extra, rng));
-    let (moved, rows) = m.perturb(&here, od);
+    let PriorStates { here, extra, moved, rows } = m.states(batch.o, od, rng)?;
     if rows.is_empty() {
         return Ok(0.0);
     }

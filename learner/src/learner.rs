@@ -2,7 +2,7 @@
 //! tensor operations per network.
 
 use crate::adam::Adam;
-use crate::config::LearnerConfig;
+use crate::config::{LearnerConfig, PriorStates};
 use crate::error::{Error, Result};
 use crate::fused::{Batch, FusedPolicy, Losses};
 use crate::projection::project;
@@ -179,9 +179,10 @@ impl Learner {
             }
             None => None,
         };
-        let (losses, actor_norm, critic_norm, sample_loss) = match self.policies[policy].fused.is_some() {
-            true => self.step_fused(policy, batch, w)?,
-            false => self.step_autograd(policy, batch, w)?,
+        let (losses, actor_norm, critic_norm, sample_loss) = if self.policies[policy].fused.is_some() {
+            self.step_fused(policy, batch, w)?
+        } else {
+            self.step_autograd(policy, batch, w)?
         };
         let cfg = &self.cfg;
         let p = &mut self.policies[policy];
@@ -263,14 +264,7 @@ impl Learner {
         if let Some(m) = &cfg.monotonicity
             && m.weight > 0.0
         {
-            if m.ithw_feature.max(m.ittc_feature) >= od {
-                return Err(Error::Batch(format!("monotonicity features beyond the {od} observation floats")));
-            }
-            // The batch's rows, then random states of the observation box (road layout only).
-            let extra = if od == 11 { m.random_states } else { 0 };
-            let mut here = batch.observation.clone();
-            here.extend(m.random_observations(extra, rng));
-            let (moved, rows) = m.perturb(&here, od);
+            let PriorStates { here, extra, moved, rows } = m.states(&batch.observation, od, rng)?;
             if !rows.is_empty() {
                 let n = rows.len();
                 let moved = Tensor::from_slice(&moved, (n, od), dev)?;
@@ -352,7 +346,7 @@ impl Learner {
         let slices = Batch::of(batch, weights);
         let p = &mut self.policies[policy];
         let fused = p.fused.as_mut().ok_or_else(|| Error::Batch("the fused step is off".into()))?;
-        let losses = fused.gradients_only(&self.cfg, &self.support, &slices, &mut self.rng)?;
+        let losses = fused.halves(&self.cfg, &self.support, &slices, &mut self.rng)?;
         let (a, c) = fused.gradients();
         Ok([reference, (a, c, losses)])
     }

@@ -1,8 +1,8 @@
 //! Trains a small lockstep run and prints the accelerations of two probe drivers (sizing helper for
 //! the policy-service test): `cargo run --release --example behaviour_probe -- AGENTS LENGTH STEPS`.
 
-use genepi::config::Config;
-use genepi::train::lockstep;
+use genepi_run::config::Config;
+use genepi_run::lockstep;
 use genepi_learner::policy_service::PolicyService;
 use genepi_proto::pb;
 

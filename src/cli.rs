@@ -109,3 +109,18 @@ impl Cli {
         }
     }
 }
+
+/// The `--metrics-listen` flag of every role.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct MetricsArgs {
+    /// Serve Prometheus metrics on this address (`GET /metrics`; names in docs/METRICS.md).
+    #[arg(long, env = "GENEPI_METRICS_LISTEN", value_parser = parse_listen)]
+    pub metrics_listen: Option<std::net::SocketAddr>,
+}
+
+impl MetricsArgs {
+    /// A registry for the role's sources, served in the background when the flag is given.
+    pub async fn start(&self) -> anyhow::Result<std::sync::Arc<genepi_run::metrics::Registry>> {
+        genepi_run::metrics::start(self.metrics_listen).await
+    }
+}

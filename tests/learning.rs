@@ -1,7 +1,7 @@
 //! The seeded learning test: a short lockstep run must turn a failing policy into a passing one.
 
-use genepi::config::Config;
-use genepi::train::lockstep;
+use genepi_run::config::Config;
+use genepi_run::lockstep;
 use genepi_actor::Evaluator;
 use genepi_policy::PolicySet;
 

@@ -1,7 +1,7 @@
 //! The Policy service in-process, on a policy trained by a short seeded run in the test.
 
-use genepi::config::Config;
-use genepi::train::lockstep;
+use genepi_run::config::Config;
+use genepi_run::lockstep;
 use genepi_learner::policy_service::{MAX_DRIVERS_PER_REQUEST, PolicyService, driver_state_to_proto, serve};
 use genepi_policy::PolicySet;
 use genepi_proto::pb;

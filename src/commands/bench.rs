@@ -6,7 +6,7 @@
 //! - `convergence`: the paper's Table 2 for this project (time and learner steps to convergence and to
 //!   discrimination), one training run per row and seed.
 
-use crate::config::Config;
+use genepi_run::config::Config;
 use crate::table::Table;
 use anyhow::{Context, Result, bail};
 use genepi_actor::Actor;
@@ -386,7 +386,7 @@ fn convergence(a: &ConvergenceArgs) -> Result<()> {
             cfg.run.stop_on_qualification = a.qualification && sharing == Sharing::Shared;
             let dir = out.join(format!("{sharing}-{agents}a-s{seed}"));
             tracing::info!(agents, %sharing, seed, dir = %dir.display(), "benchmark run");
-            let s = crate::train::train(&cfg, &dir, |_| {})?;
+            let s = genepi_run::train(&cfg, &dir, |_| {})?;
             tracing::info!(
                 converged = s.converged,
                 time_to_convergence_s = ?s.time_to_convergence_s,

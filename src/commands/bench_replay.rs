@@ -49,7 +49,7 @@ pub fn run(seconds: f64) -> Result<()> {
     ]);
 
     // One shard over loopback gRPC, in this process.
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let rt = genepi_run::runtime::build("genepi-io")?;
     rt.block_on(async {
         let cfg = ReplayServerConfig {
             tables: vec![TableSpec {
@@ -138,7 +138,7 @@ pub fn policy(seconds: f64, clients: usize) -> Result<()> {
         1,
         &candle_core::Device::Cpu,
     )?;
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let rt = genepi_run::runtime::build("genepi-io")?;
     let mut t = TextTable::new(["measurement", "value"]);
     rt.block_on(async {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
@@ -214,7 +214,7 @@ pub fn policy(seconds: f64, clients: usize) -> Result<()> {
 /// paced by the shard's answers), beside `hostile` sample streams with the largest prefetch allowed that
 /// are never read. Prints the transitions stored, the refusals, and what the hostile streams got.
 pub fn load(target: &str, streams: usize, hostile: usize, seconds: f64, table: &str) -> Result<()> {
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let rt = genepi_run::runtime::build("genepi-io")?;
     rt.block_on(async {
         let connect = || async {
             let channel = tonic::transport::Endpoint::from_shared(target.to_owned())?.connect().await?;

@@ -2,7 +2,7 @@
 //! probes and closed-loop cases with a verdict each, a table, JSON, and time–space figures of the cases.
 
 use crate::commands::serve::load_policy;
-use crate::config::Config;
+use genepi_run::config::Config;
 use crate::plot::{self, Trajectory};
 use crate::table::{Table, opt};
 use anyhow::{Context, Result, bail};

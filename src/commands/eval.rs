@@ -5,7 +5,7 @@
 
 use crate::commands::serve::load_policy;
 use crate::commands::sim::{agent_table, segment_table};
-use crate::config::Config;
+use genepi_run::config::Config;
 use crate::eval::{Driver, Episode, Reference, ordered_as_delta, reference, risk_readings, run_episode};
 use crate::plot::{self, Curve, Trajectory};
 use crate::table::{Table, opt};

@@ -106,7 +106,7 @@ pub fn run(args: &HealthArgs) -> Result<()> {
         None => from_env(|k| std::env::var(k).ok().filter(|v| !v.is_empty()))?,
     };
     let timeout = Duration::from_secs_f64(args.timeout_s);
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let rt = genepi_run::runtime::current_thread()?;
     rt.block_on(async {
         match target {
             Target::Grpc(url) => grpc(args, &url, timeout).await,

@@ -1,18 +1,10 @@
-//! `genepi launch`: the replay shards, the learner, the evaluator and N actors as local processes on
-//! loopback, with ports chosen automatically and logs prefixed by role. Every child is supervised: one
-//! that dies is restarted with backoff, up to a restart budget (a shard restores its checkpoint, the
-//! learner resumes from its own), each restart logged and counted in `supervision.json`; everything is
-//! torn down on Ctrl-C or when the learner stops (a milestone, the time limit).
+//! `genepi launch`: the run's plan as supervised local processes ([`genepi_run::launch`]).
 
 use crate::commands::train::TrainArgs;
-use crate::roles;
-use anyhow::{Context, Result, anyhow, bail};
+use anyhow::{Result, bail};
 use genepi_learner::run::fresh_run_dir;
+use genepi_run::launch::{self, LaunchOptions};
 use std::path::{Path, PathBuf};
-use std::process::Stdio;
-use std::time::Duration;
-use tokio::io::{AsyncBufReadExt, BufReader};
-use tokio::process::{Child, Command};
 
 /// Flags of `genepi launch`.
 #[derive(clap::Args, Debug, Clone)]
@@ -44,383 +36,43 @@ pub struct LaunchArgs {
     pub train: TrainArgs,
 }
 
-/// `--metrics-listen` for the child at `offset` from the base port (nothing without a base port).
-fn metrics_flag(base: Option<u16>, offset: usize) -> Result<Vec<String>> {
-    let Some(base) = base else { return Ok(Vec::new()) };
-    let port = u16::try_from(usize::from(base) + offset)
-        .map_err(|_| anyhow!("--metrics-base-port {base}: the ports of every child must stay below 65536"))?;
-    Ok(vec!["--metrics-listen".into(), format!("127.0.0.1:{port}")])
-}
-
-/// A child process and how to start it again.
-struct Proc {
-    role: String,
-    args: Vec<String>,
-    /// `None` while it waits for its restart.
-    child: Option<Child>,
-    restarts: u32,
-    /// When it may be started again (backoff).
-    restart_at: Option<tokio::time::Instant>,
-    /// Given up: no more restarts.
-    gone: bool,
-}
-
-impl Proc {
-    fn start(exe: &Path, role: String, args: Vec<String>, tokens: &Tokens) -> Result<Self> {
-        let child = spawn(exe, &role, &args, tokens)?;
-        Ok(Self { role, args, child: Some(child), restarts: 0, restart_at: None, gone: false })
-    }
-}
-
-/// The wait before restart number `n` (1, 2, ...): 0.5 s doubling, at most 10 s.
-fn backoff(n: u32) -> Duration {
-    Duration::from_millis(500u64.saturating_mul(1 << n.saturating_sub(1).min(5))).min(Duration::from_secs(10))
-}
-
-/// A restarted learner continues from its checkpoint when it has written one: `--checkpoint-dir D`
-/// becomes `--resume D`.
-fn resume_args(args: &[String]) -> Vec<String> {
-    let mut out = args.to_vec();
-    if let Some(i) = out.iter().position(|a| a == "--checkpoint-dir")
-        && let Some(dir) = out.get(i + 1)
-        && genepi_learner::checkpoint::path_in(Path::new(dir)).exists()
-    {
-        out[i] = "--resume".into();
-    }
-    out
-}
-
-/// Makes a file readable by its owner only (on Unix).
-fn restrict_to_owner(path: &Path) {
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        let _ = std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600));
-    }
-    #[cfg(not(unix))]
-    let _ = path;
-}
-
-fn free_port() -> Result<u16> {
-    Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
-}
-
-/// One fresh token per role for this launch: each child gets only the tokens its role needs.
-#[derive(Debug, Clone)]
-struct Tokens {
-    actor: String,
-    evaluator: String,
-    learner: String,
-    operator: String,
-}
-
-/// Every token variable a child could read, removed before its own are set.
-const TOKEN_VARS: &[&str] = &[
-    "GENEPI_TOKEN",
-    "GENEPI_TOKEN_FILE",
-    "GENEPI_TOKENS_FILE",
-    "GENEPI_ACTOR_TOKEN",
-    "GENEPI_EVALUATOR_TOKEN",
-    "GENEPI_LEARNER_TOKEN",
-    "GENEPI_OPERATOR_TOKEN",
-];
-
-impl Tokens {
-    fn fresh() -> Self {
-        let one = || -> String {
-            use rand::Rng;
-            rand::rng().random::<[u8; 24]>().iter().map(|b| format!("{b:02x}")).collect()
-        };
-        Self { actor: one(), evaluator: one(), learner: one(), operator: one() }
-    }
-
-    /// The environment of a child of `role`: the tokens its server accepts, and the one it presents.
-    fn env(&self, role: &str) -> Vec<(&'static str, String)> {
-        let kind = role.split('-').next().unwrap_or(role);
-        match kind {
-            "replay" => vec![
-                ("GENEPI_ACTOR_TOKEN", self.actor.clone()),
-                ("GENEPI_LEARNER_TOKEN", self.learner.clone()),
-                ("GENEPI_OPERATOR_TOKEN", self.operator.clone()),
-            ],
-            "learner" => vec![
-                ("GENEPI_ACTOR_TOKEN", self.actor.clone()),
-                ("GENEPI_EVALUATOR_TOKEN", self.evaluator.clone()),
-                ("GENEPI_LEARNER_TOKEN", self.learner.clone()),
-                ("GENEPI_OPERATOR_TOKEN", self.operator.clone()),
-            ],
-            "evaluator" => vec![("GENEPI_TOKEN", self.evaluator.clone())],
-            _ => vec![("GENEPI_TOKEN", self.actor.clone())],
-        }
-    }
-}
-
-fn spawn(exe: &Path, role: &str, args: &[String], tokens: &Tokens) -> Result<Child> {
-    let mut cmd = Command::new(exe);
-    for v in TOKEN_VARS {
-        cmd.env_remove(v);
-    }
-    let mut child = cmd
-        .args(args)
-        .envs(tokens.env(role))
-        .env("NO_COLOR", "1")
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .kill_on_drop(true)
-        .spawn()
-        .with_context(|| format!("starting {role}"))?;
-    for pipe in [
-        child.stdout.take().map(|p| Box::new(p) as Box<dyn tokio::io::AsyncRead + Unpin + Send>),
-        child.stderr.take().map(|p| Box::new(p) as _),
-    ]
-    .into_iter()
-    .flatten()
-    {
-        let role = role.to_owned();
-        tokio::spawn(async move {
-            let mut lines = BufReader::new(pipe).lines();
-            while let Ok(Some(line)) = lines.next_line().await {
-                eprintln!("[{role}] {line}");
-            }
-        });
-    }
-    Ok(child)
-}
-
-/// Asks a child to stop with SIGTERM (via `kill`, no unsafe signal calls).
-async fn terminate(child: &Child) {
-    if let Some(pid) = child.id() {
-        let _ = Command::new("kill").arg("-TERM").arg(pid.to_string()).status().await;
-    }
-}
-
-async fn teardown(procs: &mut [Proc], grace: Duration) {
-    for c in procs.iter().filter_map(|p| p.child.as_ref()) {
-        terminate(c).await;
-    }
-    let deadline = tokio::time::Instant::now() + grace;
-    for p in procs.iter_mut() {
-        let Some(c) = p.child.as_mut() else { continue };
-        if tokio::time::timeout_at(deadline, c.wait()).await.is_err() {
-            tracing::warn!(role = %p.role, "did not stop within the grace period; killing it");
-            let _ = c.kill().await;
-        }
-    }
-}
-
-/// `supervision.json` in the run folder: restarts per child so far.
-fn write_supervision(out: &Path, restarts: &std::collections::BTreeMap<String, u32>) {
-    let text = serde_json::json!({ "restarts": restarts, "total": restarts.values().sum::<u32>() });
-    if let Err(e) = std::fs::write(out.join("supervision.json"), format!("{text:#}\n")) {
-        tracing::warn!(error = %e, "could not write supervision.json");
-    }
-}
-
 /// Runs `genepi launch`.
 pub fn run(args: &LaunchArgs) -> Result<()> {
-    let cfg = args.train.resolve()?;
+    let mut cfg = args.train.resolve()?;
     if args.actors == 0 || args.actors > cfg.run.agents {
         bail!("--actors must be between 1 and the {} agents", cfg.run.agents);
     }
     if args.shards == 0 {
         bail!("--shards must be at least 1");
     }
+    (cfg.run.actors, cfg.run.shards) = (args.actors, args.shards);
     let out = args
         .train
         .out
         .clone()
         .unwrap_or_else(|| fresh_run_dir(Path::new("runs"), cfg.run.agents, cfg.run.sharing, cfg.run.seed));
     crate::commands::train::check_out_dir(&out, args.overwrite)?;
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let exe = std::env::current_exe()?;
-    let launch_cfg = out.join("launch.toml");
-    std::fs::write(&launch_cfg, toml::to_string(&cfg)?)?;
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
-    rt.block_on(async move {
-        let path = |p: &PathBuf| p.display().to_string();
-        // Fresh tokens for this launch, one per role: the children require them of each other.
-        let token = Tokens::fresh();
-        std::fs::write(
-            out.join("tokens.toml"),
-            format!(
-                "# This launch's tokens (genepi --tokens-file / --token-file); readable by its owner only.\noperator = \"{}\"\n",
-                token.operator
-            ),
-        )?;
-        restrict_to_owner(&out.join("tokens.toml"));
-        // Refuse a base port whose last child would not fit before anything starts.
-        metrics_flag(args.metrics_base_port, 1 + args.shards + args.actors)?;
-        let mut procs: Vec<Proc> = Vec::new();
-        let mut replay_urls = Vec::new();
-        for s in 0..args.shards {
-            let port = free_port()?;
-            // Checkpointed, so that a shard that dies comes back with what it held.
-            let mut rc = roles::replay_server_config(&cfg, args.shards, Some(out.join(format!("replay-{s}-checkpoint"))));
-            rc.checkpoint_interval_s = args.checkpoint_every_s;
-            let file = out.join(format!("replay-{s}.toml"));
-            std::fs::write(&file, toml::to_string(&rc)?)?;
-            let mut a =
-                vec!["replay".into(), "--listen".into(), format!("127.0.0.1:{port}"), "--config".into(), path(&file)];
-            a.extend(["--id".into(), format!("replay-{s}")]);
-            a.extend(metrics_flag(args.metrics_base_port, 2 + s)?);
-            procs.push(Proc::start(&exe, format!("replay-{s}"), a, &token)?);
-            replay_urls.push(format!("http://127.0.0.1:{port}"));
+    let opts = options(args, out, std::env::current_exe()?);
+    match launch::run(&genepi_run::plan(&cfg)?, &opts) {
+        Ok(s) => {
+            crate::commands::train::print_summary(&opts.out, &s);
+            Ok(())
         }
-        let lport = free_port()?;
-        let learner_url = format!("http://127.0.0.1:{lport}");
-        let mut la = vec![
-            "learner".into(),
-            "--listen".into(),
-            format!("127.0.0.1:{lport}"),
-            "--replay".into(),
-            replay_urls.join(","),
-            "--config".into(),
-            path(&launch_cfg),
-            "--out".into(),
-            path(&out),
-            "--quiet".into(),
-            "--checkpoint-dir".into(),
-            path(&out.join("learner-checkpoint")),
-            "--checkpoint-every-s".into(),
-            args.checkpoint_every_s.to_string(),
-        ];
-        if cfg.run.stop_on_qualification {
-            la.push("--stop-on-qualification".into());
-        } else if cfg.run.stop_on_discrimination {
-            la.push("--stop-on-discrimination".into());
-        } else if cfg.run.stop_on_convergence {
-            la.push("--stop-on-convergence".into());
-        } else {
-            la.push("--no-stop".into());
+        Err(e) => {
+            eprintln!("launch: {e:#}");
+            Err(e)
         }
-        la.extend(metrics_flag(args.metrics_base_port, 0)?);
-        procs.push(Proc::start(&exe, "learner".into(), la, &token)?);
-        let mut ea = vec!["evaluator".into(), "--learner".into(), learner_url.clone(), "--config".into(), path(&launch_cfg)];
-        ea.extend(metrics_flag(args.metrics_base_port, 1)?);
-        procs.push(Proc::start(&exe, "evaluator".into(), ea, &token)?);
-        for k in 0..args.actors {
-            let (first, n) = roles::actor_share(cfg.run.agents, args.actors, k);
-            let mut aa = vec![
-                "actor".into(),
-                "--learner".into(),
-                learner_url.clone(),
-                "--replay".into(),
-                replay_urls.join(","),
-                "--agents".into(),
-                n.to_string(),
-                "--vehicles".into(),
-                cfg.actor.max_vehicles_per_segment.to_string(),
-                "--first-agent".into(),
-                first.to_string(),
-                "--id".into(),
-                format!("actor-{k}"),
-                "--config".into(),
-                path(&launch_cfg),
-            ];
-            aa.extend(metrics_flag(args.metrics_base_port, 2 + args.shards + k)?);
-            procs.push(Proc::start(&exe, format!("actor-{k}"), aa, &token)?);
-        }
-        tracing::info!(run = %out.display(), learner = %learner_url, shards = ?replay_urls, actors = args.actors, "launched");
-
-        let grace = Duration::from_secs_f64(args.grace_s);
-        let signal = crate::shutdown::signal();
-        tokio::pin!(signal);
-        let mut restarts: std::collections::BTreeMap<String, u32> = Default::default();
-        let outcome: Result<()> = loop {
-            tokio::select! {
-                _ = &mut signal => break Err(anyhow!("interrupted")),
-                _ = tokio::time::sleep(Duration::from_millis(200)) => {}
-            }
-            let mut done = None;
-            for p in procs.iter_mut().filter(|p| !p.gone) {
-                // A child waiting for its restart.
-                if p.child.is_none() {
-                    if p.restart_at.is_some_and(|t| tokio::time::Instant::now() >= t) {
-                        let a = if p.role == "learner" { resume_args(&p.args) } else { p.args.clone() };
-                        let resumed = a.iter().any(|x| x == "--resume");
-                        p.child = Some(spawn(&exe, &p.role, &a, &token)?);
-                        p.restart_at = None;
-                        tracing::warn!(role = %p.role, restart = p.restarts, resumed, "restarted");
-                    }
-                    continue;
-                }
-                let Some(Ok(Some(status))) = p.child.as_mut().map(|c| c.try_wait()) else { continue };
-                p.child = None;
-                if p.role == "learner" && status.success() {
-                    // It stopped by its rule (a milestone or the time limit).
-                    done = Some(Ok(()));
-                    break;
-                }
-                if p.restarts < args.max_restarts {
-                    p.restarts += 1;
-                    let wait = backoff(p.restarts);
-                    p.restart_at = Some(tokio::time::Instant::now() + wait);
-                    restarts.insert(p.role.clone(), p.restarts);
-                    tracing::warn!(role = %p.role, %status, restart = p.restarts, ?wait, "child died; restarting it");
-                    write_supervision(&out, &restarts);
-                } else {
-                    tracing::error!(role = %p.role, %status, restarts = p.restarts, "child died too often; giving it up");
-                    p.gone = true;
-                    if p.role == "learner" {
-                        done = Some(Err(anyhow!("the learner exited with {status} after {} restarts", p.restarts)));
-                        break;
-                    }
-                }
-            }
-            if let Some(d) = done {
-                break d;
-            }
-        };
-        teardown(&mut procs, grace).await;
-        match &outcome {
-            Ok(()) => {
-                let file = out.join("summary.json");
-                match genepi_learner::run::Summary::read(&file) {
-                    Ok(s) => crate::commands::train::print_summary(&out, &s),
-                    Err(e) => eprintln!("launch: the learner stopped but {} is unreadable: {e}", file.display()),
-                }
-            }
-            Err(e) => eprintln!("launch: {e}"),
-        }
-        outcome
-    })
+    }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::{Tokens, backoff, metrics_flag, resume_args};
-
-    #[test]
-    fn restarts_back_off_and_a_learner_resumes_only_from_a_checkpoint_it_has() {
-        assert_eq!(backoff(1), std::time::Duration::from_millis(500));
-        assert_eq!(backoff(3), std::time::Duration::from_secs(2));
-        assert_eq!(backoff(30), std::time::Duration::from_secs(10));
-        let dir = tempfile::tempdir().unwrap();
-        let d = dir.path().display().to_string();
-        let args: Vec<String> = ["learner", "--checkpoint-dir", &d, "--quiet"].map(String::from).to_vec();
-        assert_eq!(resume_args(&args), args, "no checkpoint yet: a fresh start");
-        std::fs::write(genepi_learner::checkpoint::path_in(dir.path()), b"x").unwrap();
-        assert_eq!(resume_args(&args)[1], "--resume");
-    }
-
-    #[test]
-    fn each_child_gets_only_its_roles_tokens() {
-        let t = Tokens::fresh();
-        let names = |role: &str| t.env(role).into_iter().map(|(k, _)| k).collect::<Vec<_>>();
-        assert_eq!(names("actor-3"), ["GENEPI_TOKEN"]);
-        assert_eq!(t.env("actor-0")[0].1, t.actor);
-        assert_eq!(t.env("evaluator")[0].1, t.evaluator);
-        assert!(!names("replay-1").contains(&"GENEPI_EVALUATOR_TOKEN"));
-        assert!(names("learner").contains(&"GENEPI_LEARNER_TOKEN"));
-        let all = [&t.actor, &t.evaluator, &t.learner, &t.operator];
-        assert!(all.iter().enumerate().all(|(i, a)| all[i + 1..].iter().all(|b| a != b)), "distinct tokens");
-    }
-
-    #[test]
-    fn metrics_ports_follow_the_base() {
-        assert!(metrics_flag(None, 3).unwrap().is_empty());
-        assert_eq!(metrics_flag(Some(9400), 3).unwrap(), ["--metrics-listen", "127.0.0.1:9403"]);
-        assert!(metrics_flag(Some(65535), 1).unwrap_err().to_string().contains("below 65536"));
+/// The launch options of `args`, writing to `out` and starting `exe`.
+pub fn options(args: &LaunchArgs, out: PathBuf, exe: PathBuf) -> LaunchOptions {
+    LaunchOptions {
+        exe,
+        out,
+        max_restarts: args.max_restarts,
+        checkpoint_every_s: args.checkpoint_every_s,
+        grace_s: args.grace_s,
+        metrics_base_port: args.metrics_base_port,
     }
 }

@@ -17,7 +17,7 @@ pub struct ReplayArgs {
     pub id: String,
     /// Prometheus metrics.
     #[command(flatten)]
-    pub metrics: crate::metrics::MetricsArgs,
+    pub metrics: crate::cli::MetricsArgs,
     /// TOML file of the shard: `tables = [...]`, `checkpoint_dir`, `checkpoint_interval_s`, ...
     #[arg(long, env = "GENEPI_REPLAY_CONFIG")]
     pub config: Option<PathBuf>,
@@ -71,7 +71,7 @@ impl ReplayArgs {
             }
             None => match self.shards {
                 Some(0) => anyhow::bail!("--shards must be at least 1"),
-                Some(n) => crate::roles::replay_server_config(&crate::config::Config::default(), n, None),
+                Some(n) => genepi_run::plan::replay_server_config(&genepi_run::Config::default(), n, None),
                 None => ReplayServerConfig::default(),
             },
         };
@@ -134,13 +134,13 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     let access = args.access.options()?;
     access.warn_if_open(args.listen, "this replay shard");
     let tables = Arc::new(TableSet::open(&cfg)?);
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let rt = genepi_run::runtime::build("genepi-io")?;
     rt.block_on(async {
         let listener =
             tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
         let registry = args.metrics.start().await?;
         let id = crate::logging::expand_id(&args.id).map_err(|e| anyhow::anyhow!("--id: {e}"))?;
-        crate::metrics::roles::replay(&registry, &id, tables.clone());
+        genepi_run::metrics::sources::replay(&registry, &id, tables.clone());
         let names: Vec<String> = tables.iter().map(|t| t.name().to_owned()).collect();
         tracing::info!(
             listen = %listener.local_addr()?,
@@ -149,7 +149,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             budget_mib = cfg.memory_budget_mib,
             "replay shard serving"
         );
-        serve(&cfg, tables, &access, listener, crate::shutdown::signal()).await?;
+        serve(&cfg, tables, &access, listener, genepi_run::shutdown::signal()).await?;
         tracing::info!("replay shard stopped");
         Ok(())
     })

@@ -2,17 +2,14 @@
 
 use crate::access::{ClientAccess, ServerAccess};
 use crate::commands::train::TrainArgs;
-use crate::config::Config;
-use crate::roles;
 use anyhow::{Context, Result, anyhow};
 use genepi_actor::role::{ActorRoleConfig, run_actor, run_evaluator};
 use genepi_replay::{ClientConfig, ShardedClient};
+use genepi_run::config::Config;
+use genepi_run::plan;
+use genepi_run::runtime::build as runtime;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-
-fn runtime() -> Result<tokio::runtime::Runtime> {
-    Ok(tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?)
-}
 
 /// Flags of `genepi learner`.
 #[derive(clap::Args, Debug, Clone)]
@@ -34,7 +31,7 @@ pub struct LearnerArgs {
     #[arg(long, env = "GENEPI_AUTO_RESUME", requires = "checkpoint_dir", conflicts_with = "resume")]
     pub auto_resume: bool,
     /// Seconds between checkpoints.
-    #[arg(long, default_value_t = 300.0)]
+    #[arg(long, default_value_t = plan::CHECKPOINT_EVERY_S)]
     pub checkpoint_every_s: f64,
     /// Token and TLS of its server (the token is also presented to the replay shards).
     #[command(flatten)]
@@ -44,7 +41,7 @@ pub struct LearnerArgs {
     pub tls_ca: Option<PathBuf>,
     /// Prometheus metrics.
     #[command(flatten)]
-    pub metrics: crate::metrics::MetricsArgs,
+    pub metrics: crate::cli::MetricsArgs,
     /// The training flags.
     #[command(flatten)]
     pub train: TrainArgs,
@@ -67,13 +64,14 @@ pub fn learner(args: &LearnerArgs) -> Result<()> {
         }
         (None, c) => (c.clone(), false),
     };
-    let mut lcfg = roles::learner_role_config(&cfg, run_dir.clone(), ckpt, resume);
+    let mut lcfg = plan::plan(&cfg)?.learner;
+    (lcfg.run_dir, lcfg.checkpoint_dir, lcfg.resume) = (run_dir, ckpt, resume);
     lcfg.checkpoint_every_s = args.checkpoint_every_s;
     lcfg.server = args.access.options()?;
     lcfg.server.warn_if_open(args.listen, "this learner");
     let client =
         genepi_proto::access::ClientOptions { token: args.access.learner_client_token()?, tls_ca: args.tls_ca.clone() };
-    runtime()?.block_on(async {
+    runtime("genepi-io")?.block_on(async {
         let replay = ShardedClient::connect_lazy(&args.replay, ClientConfig::default(), &client)?;
         let listener = tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
         tracing::info!(listen = %listener.local_addr()?, shards = args.replay.len(), agents = cfg.run.agents, sharing = %cfg.run.sharing, "learner serving");
@@ -81,11 +79,11 @@ pub fn learner(args: &LearnerArgs) -> Result<()> {
         let (started, handle) = tokio::sync::oneshot::channel::<genepi_learner::role::LearnerHandle>();
         tokio::spawn(async move {
             if let Ok(h) = handle.await {
-                crate::metrics::roles::learner(&registry, h.shared);
-                crate::metrics::roles::policy(&registry, h.policy);
+                genepi_run::metrics::sources::learner(&registry, h.shared);
+                genepi_run::metrics::sources::policy(&registry, h.policy);
             }
         });
-        let s = genepi_learner::role::run(lcfg, replay, listener, crate::shutdown::signal(), Some(started)).await?;
+        let s = genepi_learner::role::run(lcfg, replay, listener, genepi_run::shutdown::signal(), Some(started)).await?;
         tracing::info!(stopped_by = %s.stopped_by, converged = s.converged, time_to_convergence_s = ?s.time_to_convergence_s, learner_steps = s.learner_steps, "learner done");
         if s.stopped_by == "error" {
             return Err(anyhow!("the learner stopped on an error"));
@@ -122,8 +120,8 @@ pub struct ActorArgs {
     /// host name, so that replicas with one command line differ (`actor-{hostname}`).
     #[arg(long, env = "GENEPI_ACTOR_ID")]
     pub id: Option<String>,
-    /// Seed of its roads and noise (default: from the run seed and its first agent, or its id when
-    /// one is given).
+    /// Seed of its roads and noise (default: from the run seed and its id, the formula of every
+    /// actor of a run).
     #[arg(long)]
     pub seed: Option<u64>,
     /// TOML config (road, traffic, motivation, actor sections).
@@ -134,7 +132,7 @@ pub struct ActorArgs {
     pub access: ClientAccess,
     /// Prometheus metrics.
     #[command(flatten)]
-    pub metrics: crate::metrics::MetricsArgs,
+    pub metrics: crate::cli::MetricsArgs,
 }
 
 impl ActorArgs {
@@ -147,39 +145,37 @@ impl ActorArgs {
     }
 }
 
-/// A stable 64-bit FNV-1a hash (seeds from names).
-fn fnv1a(s: &str) -> u64 {
-    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
-}
-
-/// Runs `genepi actor` until SIGINT/SIGTERM.
-pub fn actor(args: &ActorArgs) -> Result<()> {
-    let cfg = Config::load_or_default(args.config.as_deref())?;
-    let mut actor = cfg.actor.clone();
-    actor.max_vehicles_per_segment = args.vehicles;
+/// The actor role `args` describe: the config file's run seed, road and acting settings with the
+/// flags applied, seeded by [`plan::actor_seed`] unless `--seed` says otherwise.
+pub fn actor_config(args: &ActorArgs) -> Result<ActorRoleConfig> {
+    let mut cfg = Config::load_or_default(args.config.as_deref())?;
+    cfg.actor.max_vehicles_per_segment = args.vehicles;
     if let Some(s) = args.sigma {
-        actor.sigma = s;
+        cfg.actor.sigma = s;
     }
-    actor.validate()?;
+    cfg.actor.validate()?;
     let agents = args.agents.unwrap_or(args.segments * args.vehicles);
     if agents == 0 {
         return Err(anyhow!("--agents (or --segments × --vehicles) must be at least 1"));
     }
-    let id = args.resolved_id()?;
-    // Replicas started with one command line differ only by id: their roads and noise must too.
-    let seed = args.seed.unwrap_or_else(|| match &args.id {
-        Some(_) => genepi_policy::policy_seed(cfg.run.seed ^ fnv1a(&id), 1000 + args.first_agent as usize),
-        None => genepi_policy::policy_seed(cfg.run.seed, 1000 + args.first_agent as usize),
-    });
-    let mut a = ActorRoleConfig::new(&id, actor, cfg.segment(), args.first_agent, agents, seed);
-    a.insert_batch = cfg.run.insert_batch;
-    runtime()?.block_on(async {
-        crate::metrics::roles::actor(&*args.metrics.start().await?, &id, a.stats.clone());
+    let mut a = plan::actor_role(&cfg, &args.resolved_id()?, args.first_agent, agents);
+    if let Some(seed) = args.seed {
+        a.seed = seed;
+    }
+    Ok(a)
+}
+
+/// Runs `genepi actor` until SIGINT/SIGTERM.
+pub fn actor(args: &ActorArgs) -> Result<()> {
+    let a = actor_config(args)?;
+    let (id, agents) = (a.id.clone(), a.agents);
+    runtime("genepi-io")?.block_on(async {
+        genepi_run::metrics::sources::actor(&*args.metrics.start().await?, &id, a.stats.clone());
         let opts = args.access.options()?;
         let replay = ShardedClient::connect_lazy(&args.replay, ClientConfig::default(), &opts)?;
         let learner = opts.peer(&args.learner).map_err(|e| anyhow!(e))?;
         tracing::info!(actor = %id, agents, segments = args.segments, learner = %args.learner, "actor starting; waiting for parameters");
-        run_actor(a, learner, replay, crate::shutdown::signal()).await?;
+        run_actor(a, learner, replay, genepi_run::shutdown::signal()).await?;
         Ok(())
     })
 }
@@ -204,7 +200,7 @@ pub struct EvaluatorArgs {
     pub access: ClientAccess,
     /// Prometheus metrics.
     #[command(flatten)]
-    pub metrics: crate::metrics::MetricsArgs,
+    pub metrics: crate::cli::MetricsArgs,
 }
 
 /// Runs `genepi evaluator` until SIGINT/SIGTERM.
@@ -216,12 +212,12 @@ pub fn evaluator(args: &EvaluatorArgs) -> Result<()> {
     if let Some(e) = args.eval_every_s {
         cfg.eval.every_s = e;
     }
-    let e = roles::evaluator_role_config(&cfg)?;
-    runtime()?.block_on(async {
-        crate::metrics::roles::evaluator(&*args.metrics.start().await?, e.stats.clone());
+    let e = plan::evaluator_role_config(&cfg)?;
+    runtime("genepi-io")?.block_on(async {
+        genepi_run::metrics::sources::evaluator(&*args.metrics.start().await?, e.stats.clone());
         let learner = args.access.options()?.peer(&args.learner).map_err(|e| anyhow!(e))?;
         tracing::info!(learner = %args.learner, agents = cfg.run.agents, "evaluator starting; waiting for parameters");
-        run_evaluator(e, learner, crate::shutdown::signal()).await?;
+        run_evaluator(e, learner, genepi_run::shutdown::signal()).await?;
         Ok(())
     })
 }

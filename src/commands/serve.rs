@@ -20,7 +20,7 @@ pub struct ServeArgs {
     pub access: crate::access::PolicyServerAccess,
     /// Prometheus metrics.
     #[command(flatten)]
-    pub metrics: crate::metrics::MetricsArgs,
+    pub metrics: crate::cli::MetricsArgs,
 }
 
 /// Reads a policy file and checks that it can drive the road.
@@ -41,13 +41,13 @@ pub fn run(args: &ServeArgs) -> Result<()> {
     let access = args.access.options()?;
     let set = load_policy(&args.checkpoint)?;
     let (version, sharing) = (set.version, set.sharing());
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let rt = genepi_run::runtime::build("genepi-io")?;
     rt.block_on(async {
         let listener = tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
         tracing::info!(listen = %listener.local_addr()?, version, %sharing, checkpoint = %args.checkpoint.display(), "policy service serving");
         let service = PolicyService::fixed(set);
-        crate::metrics::roles::policy(&*args.metrics.start().await?, service.stats());
-        serve(service, &access, listener, crate::shutdown::signal()).await.map_err(|e| anyhow!(e))?;
+        genepi_run::metrics::sources::policy(&*args.metrics.start().await?, service.stats());
+        serve(service, &access, listener, genepi_run::shutdown::signal()).await.map_err(|e| anyhow!(e))?;
         tracing::info!("policy service stopped");
         Ok(())
     })

@@ -1,7 +1,7 @@
 //! `genepi sim`: one episode of a scenario driven by IDM drivers, with its metrics as a table, the
 //! trajectories as CSV and a time–space diagram.
 
-use crate::config::Config;
+use genepi_run::config::Config;
 use crate::plot::{self, Trajectory};
 use crate::table::{Table, opt};
 use anyhow::{Context, Result};

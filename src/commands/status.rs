@@ -27,7 +27,7 @@ pub fn run(args: &StatusArgs) -> Result<()> {
     }
     let timeout = Duration::from_secs_f64(args.timeout_s);
     let args = &StatusArgs { url: crate::commands::health::with_scheme(&args.url), ..args.clone() };
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let rt = genepi_run::runtime::current_thread()?;
     let v = rt.block_on(async {
         let peer = args.access.options()?.peer(&args.url).map_err(|e| anyhow!(e))?;
         let late = || anyhow!("{}: no answer within {} s", args.url, args.timeout_s);

@@ -1,8 +1,8 @@
 //! `genepi train`: trains the shared policy (or the per-agent baseline) in one process and writes a run
 //! folder.
 
-use crate::config::Config;
-use crate::train::Progress;
+use genepi_run::config::Config;
+use genepi_run::Progress;
 use anyhow::Result;
 use genepi_learner::run::fresh_run_dir;
 use genepi_policy::Sharing;
@@ -138,7 +138,7 @@ pub struct TrainCommand {
     pub train: TrainArgs,
     /// Prometheus metrics of every role, on one endpoint.
     #[command(flatten)]
-    pub metrics: crate::metrics::MetricsArgs,
+    pub metrics: crate::cli::MetricsArgs,
     /// Replace the run that `--out` already holds (without it, such a folder is refused).
     #[arg(long)]
     pub overwrite: bool,
@@ -180,7 +180,7 @@ pub fn run(cmd: &TrainCommand) -> Result<()> {
     let mut last = (0.0, 0, 0);
     let mut last_log = 0.0;
     let quiet = args.quiet || bar.is_hidden();
-    let summary = crate::train::train_with_metrics(&cfg, &out, cmd.metrics.metrics_listen, |p| {
+    let summary = genepi_run::train_with_metrics(&cfg, &out, cmd.metrics.metrics_listen, |p| {
         if p.elapsed_s - last.0 >= 1.0 || last.0 == 0.0 {
             let msg = describe(p, &mut last);
             if quiet && p.elapsed_s - last_log >= 10.0 {

@@ -260,24 +260,14 @@ pub async fn serve(registry: Arc<Registry>, listener: TcpListener, shutdown: imp
     }
 }
 
-/// The `--metrics-listen` flag of every role.
-#[derive(clap::Args, Debug, Clone, Default)]
-pub struct MetricsArgs {
-    /// Serve Prometheus metrics on this address (`GET /metrics`; names in docs/METRICS.md).
-    #[arg(long, env = "GENEPI_METRICS_LISTEN", value_parser = crate::cli::parse_listen)]
-    pub metrics_listen: Option<SocketAddr>,
-}
-
-impl MetricsArgs {
-    /// A registry for the role's sources, served in the background (until the runtime ends) when
-    /// the flag is given.
-    pub async fn start(&self) -> anyhow::Result<Arc<Registry>> {
-        let registry = Registry::new();
-        if let Some(addr) = self.metrics_listen {
-            spawn(registry.clone(), addr, std::future::pending()).await?;
-        }
-        Ok(registry)
+/// A registry for a role's sources, served in the background (until the runtime ends) on `listen`
+/// when given (`--metrics-listen`).
+pub async fn start(listen: Option<SocketAddr>) -> anyhow::Result<Arc<Registry>> {
+    let registry = Registry::new();
+    if let Some(addr) = listen {
+        spawn(registry.clone(), addr, std::future::pending()).await?;
     }
+    Ok(registry)
 }
 
 /// Binds `addr` and serves `registry` there in the background of the current runtime until
@@ -296,7 +286,7 @@ pub async fn spawn(
 }
 
 /// The sources of each role; every name here is listed in `docs/METRICS.md`.
-pub mod roles {
+pub mod sources {
     use super::{Family, Registry};
     use genepi_actor::role::{ActorStats, EvaluatorStats, unix_ms};
     use genepi_learner::service::LearnerShared;

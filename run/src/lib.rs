@@ -1,0 +1,28 @@
+//! The assembly layer: how one run config becomes the running system, in the spirit of Acme's
+//! builders and linkerd's `app` crate. No argument parsing here: the `genepi` command line parses its
+//! flags into a [`Config`] and calls this crate.
+//!
+//! # Layout
+//! - [`config`]: the run's TOML configuration, [`Config`], and its validation.
+//! - [`plan`]: [`plan()`], the only place role configs, seeds and defaults come from ([`RunPlan`]).
+//! - [`embedded`]: the in-process runner (`genepi train`): every part of a plan in one process over
+//!   in-process gRPC; tests reuse it instead of their own start-up code.
+//! - [`lockstep`]: the deterministic trainer (actor and learner taking turns on one thread).
+//! - [`launch`]: the same plan as supervised local processes (`genepi launch`): command lines,
+//!   tokens, restarts.
+//! - [`metrics`]: the Prometheus registry, its HTTP endpoint and every role's [`metrics::sources`].
+//! - [`runtime`], [`shutdown`]: the one runtime builder, and SIGINT/SIGTERM.
+
+pub mod config;
+pub mod embedded;
+pub mod launch;
+pub mod lockstep;
+pub mod metrics;
+pub mod plan;
+pub mod runtime;
+pub mod shutdown;
+
+pub use config::Config;
+pub use embedded::{Progress, milestone, train, train_with_metrics};
+pub use lockstep::lockstep;
+pub use plan::{RunPlan, plan};

@@ -169,7 +169,7 @@ async fn a_resumed_learner_continues_at_the_same_step_and_version() {
     lcfg.resume = true;
     let learner = LocalLearner::start_tcp(lcfg, replay.clone(), listener).await.unwrap();
     assert_eq!(learner.steps(), steps, "the same learner step");
-    assert_eq!(learner.handle.shared.version.load(Ordering::Relaxed), version, "the same policy version");
+    assert_eq!(learner.handle.shared.params.version(), version, "the same policy version");
     // The actor picks up the new stream: it keeps feeding replay and the learner moves on.
     wait_steps(&learner, steps + 100, Duration::from_secs(60)).await;
     let stats = actor.stop().await.unwrap();
@@ -225,7 +225,7 @@ async fn a_slow_subscriber_gets_the_newest_version_not_a_backlog() {
     for v in 1..=50 {
         let mut s = set.clone();
         s.version = v;
-        shared.publish(s).unwrap();
+        shared.params.publish(s).unwrap();
     }
     tokio::time::sleep(Duration::from_millis(200)).await;
     let mut got = Vec::new();

@@ -200,7 +200,7 @@ async fn learner(opts: ServerOptions) -> (Running, Arc<LearnerShared>) {
     let (evals, mut evals_rx) = tokio::sync::mpsc::unbounded_channel();
     tokio::spawn(async move { while evals_rx.recv().await.is_some() {} });
     let shared = LearnerShared::new(policy_set(), Summary::default(), replay, evals).unwrap();
-    shared.set_criteria(genepi_learner::reports::Criteria { pass_score: 0.9, seeds: 2 });
+    shared.record.set_criteria(genepi_learner::reports::Criteria { pass_score: 0.9, seeds: 2 });
     let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
     let url = format!("http://{}", listener.local_addr().unwrap());
     let (tx, rx) = oneshot::channel::<()>();
@@ -238,11 +238,11 @@ async fn no_client_can_declare_convergence() {
     // The evaluator's can, but "passed" is the learner's to decide, from the per-seed figures.
     let mut evaluator = LearnerClient::new(peer(&s.url, Some(EVALUATOR)).await.auth_channel());
     evaluator.report_episodes(tokio_stream::iter(vec![report(forged_round())])).await.unwrap();
-    assert!(!shared.summary().converged);
+    assert!(!shared.record.summary().converged);
     let one_seed =
         pb::EvaluationReport { seed_mean_score: vec![0.95], seed_collisions: vec![0], passed: true, ..forged_round() };
     evaluator.report_episodes(tokio_stream::iter(vec![report(one_seed)])).await.unwrap();
-    assert!(!shared.summary().converged, "one seed of the two the criteria ask for");
+    assert!(!shared.record.summary().converged, "one seed of the two the criteria ask for");
     let real = pb::EvaluationReport {
         mean_score: 0.95,
         seed_mean_score: vec![0.95, 0.94],
@@ -252,8 +252,8 @@ async fn no_client_can_declare_convergence() {
         ..Default::default()
     };
     evaluator.report_episodes(tokio_stream::iter(vec![report(real)])).await.unwrap();
-    assert!(shared.summary().converged, "the figures pass, whatever the flag says");
-    assert_eq!(shared.summary().rounds, 3);
+    assert!(shared.record.summary().converged, "the figures pass, whatever the flag says");
+    assert_eq!(shared.record.summary().rounds, 3);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -268,15 +268,15 @@ async fn bad_reports_are_refused_by_field_and_counters_never_wrap() {
     let e = c.report_episodes(tokio_stream::iter(vec![ok.clone(), nan])).await.unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
     assert!(e.message().contains("evaluation.mean_score") && e.message().contains("report 1"), "{}", e.message());
-    assert_eq!(shared.summary().rounds, 0, "the NaN round was not recorded");
+    assert_eq!(shared.record.summary().rounds, 0, "the NaN round was not recorded");
     let huge = pb::EpisodeReport { decisions: u64::MAX, ..ok.clone() };
     assert_eq!(c.report_episodes(tokio_stream::iter(vec![huge])).await.unwrap_err().code(), Code::InvalidArgument);
     let long = pb::EpisodeReport { source: "x".repeat(1 << 20), ..ok.clone() };
     assert_eq!(c.report_episodes(tokio_stream::iter(vec![long])).await.unwrap_err().code(), Code::InvalidArgument);
-    assert_eq!(shared.decisions.load(std::sync::atomic::Ordering::Relaxed), 5, "only the good report counted");
-    shared.decisions.store(u64::MAX - 1, std::sync::atomic::Ordering::Relaxed);
+    assert_eq!(shared.counters.decisions.load(std::sync::atomic::Ordering::Relaxed), 5, "only the good report counted");
+    shared.counters.decisions.store(u64::MAX - 1, std::sync::atomic::Ordering::Relaxed);
     c.report_episodes(tokio_stream::iter(vec![ok.clone()])).await.unwrap();
-    assert_eq!(shared.decisions.load(std::sync::atomic::Ordering::Relaxed), u64::MAX, "saturates");
+    assert_eq!(shared.counters.decisions.load(std::sync::atomic::Ordering::Relaxed), u64::MAX, "saturates");
     // Over the message limit: RESOURCE_EXHAUSTED, as Replay answers.
     let big = pb::EpisodeReport {
         evaluation: Some(pb::EvaluationReport { milestone_policy: vec![0; 65 << 20], ..Default::default() }),

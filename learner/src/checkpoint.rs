@@ -44,21 +44,20 @@ pub fn save(learner: &Learner, agents: usize, version: u64, path: &Path) -> Resu
         counters,
     };
     let mut meta = BTreeMap::new();
-    meta.insert(META_KEY.to_owned(), serde_json::to_string(&header).map_err(|e| Error::Batch(e.to_string()))?);
+    meta.insert(META_KEY.to_owned(), serde_json::to_string(&header).map_err(|e| Error::internal("checkpoint header", e))?);
     let tensors: BTreeMap<String, candle_core::Tensor> = tensors.into_iter().collect();
     // With a checksum over metadata and tensors, checked at load.
     let bytes = genepi_policy::params::to_safetensors(&tensors, &meta)?;
-    let io = |e: std::io::Error| Error::Batch(format!("writing {}: {e}", path.display()));
     if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(io)?;
+        std::fs::create_dir_all(dir).map_err(Error::io(dir))?;
     }
     let tmp = path.with_extension("tmp");
     {
-        let mut f = std::fs::File::create(&tmp).map_err(io)?;
-        f.write_all(&bytes).map_err(io)?;
-        f.sync_all().map_err(io)?;
+        let mut f = std::fs::File::create(&tmp).map_err(Error::io(&tmp))?;
+        f.write_all(&bytes).map_err(Error::io(&tmp))?;
+        f.sync_all().map_err(Error::io(&tmp))?;
     }
-    std::fs::rename(&tmp, path).map_err(io)?;
+    std::fs::rename(&tmp, path).map_err(Error::io(path))?;
     Ok(())
 }
 
@@ -71,7 +70,7 @@ pub fn load(
     sharing: Sharing,
     agents: usize,
 ) -> Result<(Learner, u64)> {
-    let bytes = std::fs::read(path).map_err(|e| Error::Batch(format!("reading {}: {e}", path.display())))?;
+    let bytes = std::fs::read(path).map_err(Error::io(path))?;
     decode(&bytes, path, cfg, net, sharing, agents)
 }
 
@@ -105,7 +104,7 @@ pub fn decode(
 }
 
 fn bad(path: &Path, m: String) -> Error {
-    Error::Batch(format!("learner checkpoint {}: {m}", path.display()))
+    Error::Checkpoint { path: path.to_path_buf(), problem: m }
 }
 
 /// A learner built from `cfg` and the header's networks, restored from a checkpoint's parsed tensors;

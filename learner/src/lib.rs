@@ -10,7 +10,11 @@
 //! - [`projection`]: the C51 projection.
 //! - [`adam`]: fused in-place Adam with clipping.
 //! - [`policy_service`]: the `Policy` gRPC service (accelerations for any client).
-//! - [`run`]: the run folder (`metrics.csv`, `summary.json`).
+//! - [`role`]: the learner as a process role (services, samplers, the stop decision); its thread in
+//!   `thread`, its run folder in [`folder`] (rows, milestone policies, the final files).
+//! - [`service`]: the `Learner` gRPC service; [`shared`]: what the role's parts share (parameter hub,
+//!   counters, run record).
+//! - [`run`]: the run summary and the `metrics.csv` format; [`checkpoint`]: continuing a run.
 //! - [`learner`]: the step itself, [`Learner`] and [`StepMetrics`]; the reference step on candle's
 //!   autograd lives there too.
 //! - `fused`: the default step without autograd, in two halves (critic, actor) that can run on two
@@ -21,6 +25,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod dense;
 pub mod error;
+pub mod folder;
 mod fused;
 pub mod learner;
 pub mod policy_service;
@@ -29,6 +34,8 @@ pub mod reports;
 pub mod role;
 pub mod run;
 pub mod service;
+pub mod shared;
+mod thread;
 
 pub use config::{LearnerConfig, MonotonicityConfig};
 pub use error::{Error, Result};

@@ -102,12 +102,12 @@ pub async fn run_plan(plan: RunPlan, registry: &Registry, mut on_progress: impl 
             r = learner.finished() => break r?,
             _ = tokio::time::sleep(Duration::from_millis(200)) => {
                 on_progress(&Progress {
-                    elapsed_s: shared.elapsed_s(),
-                    learner_steps: shared.steps.load(Ordering::Relaxed),
-                    decisions: shared.decisions.load(Ordering::Relaxed),
+                    elapsed_s: shared.counters.elapsed_s(),
+                    learner_steps: shared.counters.steps.load(Ordering::Relaxed),
+                    decisions: shared.counters.decisions.load(Ordering::Relaxed),
                     replay_size: shards.iter().flat_map(|s| s.tables.iter().map(|t| t.size())).sum(),
-                    latest: shared.latest_evaluation(),
-                    milestone: milestone(&shared.summary()),
+                    latest: shared.record.latest_evaluation(),
+                    milestone: milestone(&shared.record.summary()),
                 });
             }
         }
@@ -241,7 +241,7 @@ impl LocalLearner {
 
     /// Its learner steps so far.
     pub fn steps(&self) -> u64 {
-        self.handle.shared.steps.load(Ordering::Relaxed)
+        self.handle.shared.counters.steps.load(Ordering::Relaxed)
     }
 
     /// Waits until it stops by its own rule (a milestone, the time limit, an error); cancel-safe.

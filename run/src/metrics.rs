@@ -340,12 +340,12 @@ pub mod sources {
     pub fn learner(registry: &Registry, shared: Arc<LearnerShared>) {
         registry.register(move || {
             let s = &shared;
-            let version = s.version.load(Relaxed);
-            let summary = s.summary();
+            let version = s.params.version();
+            let summary = s.record.summary();
             let mut out = vec![
                 Family::counter("genepi_learner_steps_total", "Learner steps (gradient updates).")
                     .with_rate("genepi_learner_steps_per_second", "Learner steps per second (last ~10 s).")
-                    .value(s.steps.load(Relaxed) as f64),
+                    .value(s.counters.steps.load(Relaxed) as f64),
                 Family::gauge("genepi_learner_policy_version", "Latest published policy version.")
                     .value(version as f64),
                 Family::counter("genepi_learner_decisions_total", "Agent decisions reported by actors.")
@@ -353,16 +353,16 @@ pub mod sources {
                         "genepi_learner_decisions_per_second",
                         "Reported agent decisions per second (last ~10 s).",
                     )
-                    .value(s.decisions.load(Relaxed) as f64),
+                    .value(s.counters.decisions.load(Relaxed) as f64),
                 Family::counter("genepi_learner_episodes_total", "Training episodes reported by actors.")
-                    .value(s.episodes.load(Relaxed) as f64),
+                    .value(s.counters.episodes.load(Relaxed) as f64),
                 Family::counter(
                     "genepi_learner_sample_wait_seconds_total",
                     "Seconds the learner thread waited for sampled batches (replay filling or rate limiter).",
                 )
-                .value(s.sample_wait_us.load(Relaxed) as f64 / 1e6),
+                .value(s.counters.sample_wait_us.load(Relaxed) as f64 / 1e6),
                 Family::gauge("genepi_learner_uptime_seconds", "Seconds since the learner started.")
-                    .value(s.elapsed_s()),
+                    .value(s.counters.elapsed_s()),
                 Family::counter("genepi_learner_evaluation_rounds_total", "Evaluation rounds received.")
                     .value(summary.rounds as f64),
                 Family::gauge("genepi_learner_converged", "1 once an evaluation round passed the bar (ROAD.md).")
@@ -370,7 +370,7 @@ pub mod sources {
                 Family::gauge("genepi_learner_discriminated", "1 once the policy discriminated motivations.")
                     .value(f64::from(u8::from(summary.time_to_discrimination_s.is_some()))),
             ];
-            if let Some([critic, actor, q]) = s.last_losses() {
+            if let Some([critic, actor, q]) = s.counters.last_losses() {
                 out.push(
                     Family::gauge("genepi_learner_critic_loss", "Mean critic loss, last metrics window.").value(critic),
                 );
@@ -381,7 +381,7 @@ pub mod sources {
                     Family::gauge("genepi_learner_q_mean", "Mean Q of the policy's actions, last window.").value(q),
                 );
             }
-            if let Some(ev) = s.latest_evaluation() {
+            if let Some(ev) = s.record.latest_evaluation() {
                 out.push(
                     Family::gauge("genepi_eval_mean_score", "Mean agent score, latest round.")
                         .value(ev.mean_score.into()),
@@ -402,7 +402,7 @@ pub mod sources {
                 "genepi_learner_source_version_lag",
                 "Published version minus the version a reporting actor or evaluator drives with.",
             );
-            for (source, v) in s.source_versions() {
+            for (source, v) in s.record.source_versions() {
                 lag.labelled(vec![("source", source)], version.saturating_sub(v) as f64);
             }
             out.push(lag);

@@ -3,7 +3,7 @@
 
 use genepi_run::config::Config;
 use genepi_run::lockstep;
-use genepi_learner::policy_service::PolicyService;
+use genepi_policy::service::PolicyService;
 use genepi_proto::pb;
 
 fn main() -> anyhow::Result<()> {

@@ -2,7 +2,7 @@
 //! UNAUTHENTICATED and changes nothing, with the token it works, open calls stay open unless
 //! `token_all`, health stays open always; a TLS client with the right CA connects and others are refused.
 
-use genepi_learner::policy_service::{PolicyService, serve as serve_policy};
+use genepi_policy::service::{PolicyService, serve as serve_policy};
 use genepi_learner::run::Summary;
 use genepi_learner::service::{LearnerService, LearnerShared};
 use genepi_policy::{PolicySet, Sharing};

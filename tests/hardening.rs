@@ -289,7 +289,7 @@ async fn bad_reports_are_refused_by_field_and_counters_never_wrap() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_oversized_act_is_resource_exhausted_like_every_other_oversized_message() {
-    use genepi_learner::policy_service::{PolicyService, serve as serve_policy};
+    use genepi_policy::service::{PolicyService, serve as serve_policy};
     use genepi_proto::pb::policy_client::PolicyClient;
     let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
     let url = format!("http://{}", listener.local_addr().unwrap());

@@ -2,7 +2,7 @@
 
 use genepi_run::config::Config;
 use genepi_run::lockstep;
-use genepi_learner::policy_service::{MAX_DRIVERS_PER_REQUEST, PolicyService, driver_state_to_proto, serve};
+use genepi_policy::service::{MAX_DRIVERS_PER_REQUEST, PolicyService, driver_state_to_proto, serve};
 use genepi_policy::PolicySet;
 use genepi_proto::pb;
 use genepi_proto::pb::policy_client::PolicyClient;

@@ -2,7 +2,7 @@
 //! (finite, non-negative speeds and gaps, positive motivations) gives finite features.
 #![no_main]
 
-use genepi_learner::policy_service::driver_state;
+use genepi_policy::service::driver_state;
 use genepi_proto::pb;
 use libfuzzer_sys::fuzz_target;
 

@@ -53,7 +53,7 @@ fuzz_target!(|data: &[u8]| {
         3 => {
             let Ok(a) = pb::ActRequest::decode(bytes) else { return };
             for (i, d) in a.drivers.iter().enumerate() {
-                if let Ok(s) = genepi_learner::policy_service::driver_state(i, d, 36.11) {
+                if let Ok(s) = genepi_policy::service::driver_state(i, d, genepi_sim::RoadConfig::default().speed_limit) {
                     let o = genepi_sim::observe(&s);
                     assert!(o.iter().all(|v| v.is_finite()), "{s:?} gives {o:?}");
                 }

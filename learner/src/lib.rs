@@ -9,7 +9,6 @@
 //! - [`config`]: the hyper-parameters, [`LearnerConfig`].
 //! - [`projection`]: the C51 projection.
 //! - [`adam`]: fused in-place Adam with clipping.
-//! - [`policy_service`]: the `Policy` gRPC service (accelerations for any client).
 //! - [`role`]: the learner as a process role (services, samplers, the stop decision); its thread in
 //!   `thread`, its run folder in [`folder`] (rows, milestone policies, the final files).
 //! - [`service`]: the `Learner` gRPC service; [`shared`]: what the role's parts share (parameter hub,
@@ -28,7 +27,6 @@ pub mod error;
 pub mod folder;
 mod fused;
 pub mod learner;
-pub mod policy_service;
 pub mod projection;
 pub mod reports;
 pub mod role;

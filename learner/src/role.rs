@@ -9,7 +9,7 @@ use crate::error::{Error, Result};
 use crate::folder::RunFolder;
 pub use crate::folder::MILESTONES;
 use crate::learner::Learner;
-use crate::policy_service::PolicyService;
+use genepi_policy::service::PolicyService;
 use crate::run::Summary;
 use crate::service::{LearnerService, LearnerShared};
 use crate::thread::{PriorityUpdate, learner_thread};
@@ -77,7 +77,7 @@ pub struct LearnerHandle {
     /// Its shared state (steps, versions, summary).
     pub shared: Arc<LearnerShared>,
     /// Counters of its policy service.
-    pub policy: Arc<crate::policy_service::PolicyStats>,
+    pub policy: Arc<genepi_policy::service::PolicyStats>,
 }
 
 fn build_learner(cfg: &LearnerRoleConfig) -> Result<(Learner, u64)> {
@@ -302,12 +302,7 @@ mod tests {
             max_duration: None,
             run_dir: None,
             config_toml: None,
-            training: TrainingInfo {
-                scenario: "default".into(),
-                speed_limit: 36.11,
-                max_acceleration: 5.0,
-                decision_interval_s: 0.5,
-            },
+            training: genepi_policy::service::default_training(),
             server: Default::default(),
             criteria: Default::default(),
         }

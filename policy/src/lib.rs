@@ -1,4 +1,4 @@
-//! The policy: the D2RL actor and distributional critic of D4PG (`D4PG.md`), the categorical support,
+//! The policy: the D2RL actor and distributional critic of D4PG (docs/ALGORITHM.md), the categorical support,
 //! policy sets (`shared` or `individual`), and weights as versioned safetensors.
 //!
 //! # Layout
@@ -8,12 +8,15 @@
 //! - [`network`]: the networks, [`ActorNet`], [`CriticNet`] and [`Support`].
 //! - [`set`]: [`Policy`] (a learner's online networks), [`PolicySet`] (the actors that drive agents),
 //!   [`Sharing`].
+//! - [`service`]: the `Policy` gRPC service (accelerations for any client) next to the inference it
+//!   serves, so that `genepi serve` of a saved file needs no learner.
 
 pub mod config;
 pub mod error;
 pub mod network;
 pub mod ops;
 pub mod params;
+pub mod service;
 pub mod set;
 
 pub use config::NetworkConfig;

@@ -156,6 +156,18 @@ pub struct TrainingInfo {
     pub decision_interval_s: f32,
 }
 
+impl TrainingInfo {
+    /// What a policy trained on `road` in scenario `scenario` was trained on.
+    pub fn of_road(scenario: &str, road: &genepi_sim::RoadConfig) -> Self {
+        Self {
+            scenario: scenario.to_owned(),
+            speed_limit: road.speed_limit,
+            max_acceleration: road.max_acceleration,
+            decision_interval_s: road.decision_interval_s,
+        }
+    }
+}
+
 /// The actor networks of a run and which agent each drives, at one version.
 #[derive(Debug, Clone)]
 pub struct PolicySet {

@@ -176,12 +176,7 @@ impl Config {
 
     /// What a policy trained with this config was trained on (saved with its weights).
     pub fn training_info(&self) -> genepi_policy::TrainingInfo {
-        genepi_policy::TrainingInfo {
-            scenario: "default".to_owned(),
-            speed_limit: self.road.speed_limit,
-            max_acceleration: self.road.max_acceleration,
-            decision_interval_s: self.road.decision_interval_s,
-        }
+        genepi_policy::TrainingInfo::of_road("default", &self.road)
     }
 
     /// Checks every section of a training run before anything starts.

@@ -453,7 +453,7 @@ pub mod sources {
     }
 
     /// The policy service.
-    pub fn policy(registry: &Registry, stats: Arc<genepi_learner::policy_service::PolicyStats>) {
+    pub fn policy(registry: &Registry, stats: Arc<genepi_policy::service::PolicyStats>) {
         registry.register(move || {
             vec![
                 Family::counter("genepi_policy_act_requests_total", "Act calls.")

@@ -128,7 +128,7 @@ pub fn run(seconds: f64) -> Result<()> {
 
 /// Runs the policy-service benchmark: an untrained shared policy served on 127.0.0.1 in this process.
 pub fn policy(seconds: f64, clients: usize) -> Result<()> {
-    use genepi_learner::policy_service::{PolicyService, serve as serve_policy};
+    use genepi_policy::service::{PolicyService, serve as serve_policy};
     use genepi_proto::pb::policy_client::PolicyClient;
     let dur = Duration::from_secs_f64(seconds);
     let set = genepi_policy::PolicySet::init(

@@ -1,7 +1,7 @@
 //! `genepi serve`: the policy service over a saved policy.
 
 use anyhow::{Context, Result, anyhow};
-use genepi_learner::policy_service::{PolicyService, check_servable, serve};
+use genepi_policy::service::{PolicyService, check_servable, serve};
 use genepi_policy::PolicySet;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};

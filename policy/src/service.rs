@@ -5,7 +5,7 @@
 //! The served policy sits behind a `watch` channel: a live learner publishes new versions into it, a
 //! `genepi serve` process holds a fixed one.
 
-use genepi_policy::{PolicySet, TrainingInfo};
+use crate::{PolicySet, TrainingInfo};
 use genepi_proto::access::ServerOptions;
 use genepi_proto::grpc::{Incoming, MAX_MESSAGE_BYTES, health_reporter, reflection, serve_router};
 use genepi_proto::pb;
@@ -20,9 +20,10 @@ use tonic::{Request, Response, Status};
 /// Most drivers one `Act` call may carry.
 pub const MAX_DRIVERS_PER_REQUEST: usize = 10_000;
 
-/// Road figures assumed when a policy file does not say what it was trained on (ROAD.md defaults).
+/// Road figures assumed when a policy file does not say what it was trained on: the default road's
+/// (docs/ROAD.md).
 pub fn default_training() -> TrainingInfo {
-    TrainingInfo { scenario: "default".into(), speed_limit: 36.11, max_acceleration: 5.0, decision_interval_s: 0.5 }
+    TrainingInfo::of_road("default", &genepi_sim::RoadConfig::default())
 }
 
 /// The service over the latest policy set.

@@ -1,4 +1,4 @@
-//! The learner's hyper-parameters (D4PG.md), one documented default each.
+//! The learner's hyper-parameters (docs/ALGORITHM.md), one documented default each.
 
 use crate::error::{Error, Result};
 use genepi_policy::Sharing;
@@ -24,7 +24,7 @@ pub struct LearnerConfig {
     pub target_update_period: u64,
     /// Soft target updates `θ' ← (1 − τ)θ' + τθ` every step instead of hard copies, when set.
     pub target_tau: Option<f64>,
-    /// λ of the actor's pre-tanh penalty `λ·mean(p²)`; without it the tanh head saturates (D4PG.md).
+    /// λ of the actor's pre-tanh penalty `λ·mean(p²)`; without it the tanh head saturates (docs/ALGORITHM.md).
     pub pre_tanh_penalty: f64,
     /// CPU threads of the learner's step: with the fused step, 2 runs its critic half and its actor
     /// half side by side (docs/BENCHMARKS.md, "Learner"), 1 runs them one after the other. Unset:
@@ -43,7 +43,7 @@ pub struct LearnerConfig {
 /// towards "closer" (inverse headway and inverse TTC scaled up, as a shorter gap does) and towards
 /// "slower leader" (inverse TTC raised), clipped as the observation clips them, and the actor pays
 /// `weight × mean(relu(π(o′) − π(o)))` with π(o) held fixed. The feature indices and clips are those of
-/// the road's observation (ROAD.md).
+/// the road's observation (docs/ROAD.md).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MonotonicityConfig {
@@ -82,7 +82,7 @@ impl Default for MonotonicityConfig {
 }
 
 impl MonotonicityConfig {
-    /// `n` observations of the road's layout (ROAD.md; 11 floats) drawn uniformly over the box its
+    /// `n` observations of the road's layout (docs/ROAD.md; 11 floats) drawn uniformly over the box its
     /// features span: speeds up to 1.2 × the limit, inverse headways in [0, clip] with the inverse TTC in
     /// [−clip, ithw] (a leader never drives backwards), a second leader in 70 % of them, v* in
     /// [0.85, 1.15] × the limit and δ in [0.8, 3.2] (beyond the trained [1, 2]).

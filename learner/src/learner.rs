@@ -1,4 +1,4 @@
-//! [`Learner::step`]: one D4PG update of one policy from one batch (D4PG.md), as a handful of batched
+//! [`Learner::step`]: one D4PG update of one policy from one batch (docs/ALGORITHM.md), as a handful of batched
 //! tensor operations per network.
 
 use crate::adam::Adam;

@@ -1,4 +1,4 @@
-//! The D4PG learner with parameter sharing (`D4PG.md`).
+//! The D4PG learner with parameter sharing (`docs/ALGORITHM.md`).
 //!
 //! [`Learner::step`] is one update of one policy: the categorical target projection, the
 //! cross-entropy critic loss, the actor loss through the critic with the pre-tanh penalty, Adam with

@@ -15,7 +15,7 @@ pub const MAX_AGENTS_PER_EPISODE: usize = 100_000;
 /// Most seeds or followers an evaluation round may list.
 pub const MAX_EVAL_ENTRIES: usize = 10_000;
 
-/// What convergence means to the learner (ROAD.md, "What converged means"): the bar every seed's mean
+/// What convergence means to the learner (docs/ROAD.md, "What converged means"): the bar every seed's mean
 /// agent score must reach with no collision, over this many evaluation seeds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Criteria {

@@ -16,7 +16,7 @@ pub struct Summary {
     pub sharing: String,
     /// The run's seed.
     pub seed: u64,
-    /// A round passed (ROAD.md).
+    /// A round passed (docs/ROAD.md).
     pub converged: bool,
     /// Wall-clock seconds from the start of training to the end of the first passing round.
     pub time_to_convergence_s: Option<f64>,
@@ -27,7 +27,7 @@ pub struct Summary {
     /// Learner steps of the weights that first discriminated.
     pub steps_to_discrimination: Option<u64>,
     /// Wall-clock seconds to the end of the first round that qualified (converged, discriminates and
-    /// passed the driving test, ROAD.md).
+    /// passed the driving test, docs/ROAD.md).
     #[serde(default)]
     pub time_to_qualification_s: Option<f64>,
     /// Learner steps of the weights that first qualified.

@@ -1,4 +1,4 @@
-//! Network and support configuration (D4PG.md).
+//! Network and support configuration (docs/ALGORITHM.md).
 
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -17,7 +17,7 @@ pub struct NetworkConfig {
     pub layers: usize,
     /// Atoms of the critic's categorical support.
     pub atoms: usize,
-    /// Smallest atom: low enough for the collision penalty (−10 − 0.2 × closing speed, ROAD.md) after a
+    /// Smallest atom: low enough for the collision penalty (−10 − 0.2 × closing speed, docs/ROAD.md) after a
     /// few decisions at −1.
     pub v_min: f32,
     /// Largest atom.

@@ -13,7 +13,7 @@
 //! [replay]
 //! capacity = 50000
 //! ```
-//! Every section and field is optional (defaults of ROAD.md and D4PG.md); unknown names are refused.
+//! Every section and field is optional (defaults of docs/ROAD.md and docs/ALGORITHM.md); unknown names are refused.
 //! Command-line flags override the file.
 
 use anyhow::{Context, Result, bail};
@@ -42,7 +42,7 @@ pub struct RunConfig {
     /// End the run when the policy also discriminates (instead of at convergence).
     pub stop_on_discrimination: bool,
     /// End the run when the policy qualifies: converged, discriminates and passes the driving test
-    /// (ROAD.md). Takes precedence over the two above; the default, so that the policy a run leaves is
+    /// (docs/ROAD.md). Takes precedence over the two above; the default, so that the policy a run leaves is
     /// one that can be trusted.
     pub stop_on_qualification: bool,
     /// The learner publishes its actors' weights every this many steps.
@@ -133,7 +133,7 @@ pub struct Config {
     pub traffic: TrafficConfig,
     /// Intrinsic motivations.
     pub motivation: MotivationConfig,
-    /// The collision penalty (ROAD.md, "Risk and reward").
+    /// The collision penalty (docs/ROAD.md, "Risk and reward").
     pub reward: RewardConfig,
     /// The IDM reference driver.
     pub idm: Idm,

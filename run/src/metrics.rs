@@ -365,7 +365,7 @@ pub mod sources {
                     .value(s.counters.elapsed_s()),
                 Family::counter("genepi_learner_evaluation_rounds_total", "Evaluation rounds received.")
                     .value(summary.rounds as f64),
-                Family::gauge("genepi_learner_converged", "1 once an evaluation round passed the bar (ROAD.md).")
+                Family::gauge("genepi_learner_converged", "1 once an evaluation round passed the bar (docs/ROAD.md).")
                     .value(f64::from(u8::from(summary.converged))),
                 Family::gauge("genepi_learner_discriminated", "1 once the policy discriminated motivations.")
                     .value(f64::from(u8::from(summary.time_to_discrimination_s.is_some()))),

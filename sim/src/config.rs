@@ -1,4 +1,4 @@
-//! Typed configuration of a road segment, with the defaults of `ROAD.md`.
+//! Typed configuration of a road segment, with the defaults of `docs/ROAD.md`.
 //!
 //! Every struct is serde-(de)serialisable (TOML), has `Default`, and is checked by
 //! [`SegmentConfig::validate`] before a segment is built.
@@ -97,7 +97,7 @@ impl Default for TrafficConfig {
     }
 }
 
-/// The terminal reward of a collision (ROAD.md, "Risk and reward"). A collision must cost more than any
+/// The terminal reward of a collision (docs/ROAD.md, "Risk and reward"). A collision must cost more than any
 /// continuation: every other reward lies in [−1, 1], so a continuation is worth at least −1/(1 − γ)
 /// (−6.7 at γ = 0.85). The crashing driver gets
 /// `−(collision_penalty + collision_penalty_per_mps × closing speed at impact)`, so braking also pays in
@@ -135,7 +135,7 @@ impl RewardConfig {
 pub struct MotivationConfig {
     /// Desired speed v* as a factor of the speed limit (paper: N(1, 0.03)).
     pub desired_speed_factor: Dist,
-    /// Accepted risk δ (U[1, 2]; see ROAD.md on the paper's N(1.5, 2)).
+    /// Accepted risk δ (U[1, 2]; see docs/ROAD.md on the paper's N(1.5, 2)).
     pub risk_threshold: Dist,
 }
 

@@ -1,4 +1,4 @@
-//! Training events (ROAD.md, "Qualified"): scripted, non-learning vehicles and entry variations, drawn
+//! Training events (docs/ROAD.md, "Qualified"): scripted, non-learning vehicles and entry variations, drawn
 //! once per episode from the segment's seed, so that training traffic shows what drivers meet off the
 //! paper's benign road: a vehicle ahead braking hard (possibly to a stop), a stopped vehicle on the lane,
 //! slow vehicles, stop-and-go waves, and dense, slow entries.
@@ -196,7 +196,7 @@ impl Default for DenseEntry {
     }
 }
 
-/// Every event family, each with its chance per episode (ROAD.md, "Qualified").
+/// Every event family, each with its chance per episode (docs/ROAD.md, "Qualified").
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EventsConfig {

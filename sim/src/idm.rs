@@ -3,7 +3,7 @@
 use crate::observation::DriverState;
 use serde::{Deserialize, Serialize};
 
-/// IDM parameters (ROAD.md); the desired speed v0 is each driver's own v*.
+/// IDM parameters (docs/ROAD.md); the desired speed v0 is each driver's own v*.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Idm {

@@ -1,4 +1,4 @@
-//! The road: single-lane segments full of intrinsically motivated drivers (`ROAD.md`).
+//! The road: single-lane segments full of intrinsically motivated drivers (`docs/ROAD.md`).
 //!
 //! Pure, synchronous and deterministic from a seed: no async, no tensors. A [`Segment`] steps all its
 //! vehicles at once from a slice of actions and reports one [`Outcome`] per agent slot; it allocates
@@ -6,7 +6,7 @@
 //! [`DriverState`] into the 11-float observation, for the simulator and the policy service alike.
 //!
 //! # Layout
-//! - [`config`]: typed configs with the defaults of ROAD.md, and `validate()`.
+//! - [`config`]: typed configs with the defaults of docs/ROAD.md, and `validate()`.
 //! - [`dist`]: distributions as data (fixed, uniform, normal, per-agent).
 //! - [`events`]: training events: scripted vehicles (hard braking, stopped, slow, stop-and-go) and dense entries.
 //! - [`observation`]: driver state, evaluated risk, reward, the observation function.

@@ -1,4 +1,4 @@
-//! Per-agent and per-segment metrics of an episode (ROAD.md), accumulated without allocation.
+//! Per-agent and per-segment metrics of an episode (docs/ROAD.md), accumulated without allocation.
 
 use serde::{Deserialize, Serialize};
 

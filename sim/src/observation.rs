@@ -24,7 +24,7 @@ pub const ITTC_CLIP: f32 = 5.0;
 /// In the observation's inverse headway and TTC (features 5–8), a follower slower than this counts as
 /// this fast, m/s, so that a standing driver still sees how close its leader is (at v = 0 both would be
 /// 0 whatever the gap: a stopped car 1 m ahead looked like an empty road). Risk and reward use the true
-/// speed. Layout 2 (ROAD.md); layout 1 had no floor.
+/// speed. Layout 2 (docs/ROAD.md); layout 1 had no floor.
 pub const FEATURE_SPEED_FLOOR: f32 = 1.0;
 /// Version of the observation layout: bumped whenever a feature's meaning changes (`Describe` reports it).
 pub const OBSERVATION_LAYOUT: u32 = 2;

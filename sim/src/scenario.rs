@@ -1,4 +1,4 @@
-//! The scenarios the project ships (ROAD.md): a scenario turns a base segment config into the one to run.
+//! The scenarios the project ships (docs/ROAD.md): a scenario turns a base segment config into the one to run.
 
 use crate::config::SegmentConfig;
 use crate::dist::Dist;

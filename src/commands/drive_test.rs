@@ -1,4 +1,4 @@
-//! `genepi drive-test`: the driving test (ROAD.md, "Qualified") of a saved policy or of IDM: state
+//! `genepi drive-test`: the driving test (docs/ROAD.md, "Qualified") of a saved policy or of IDM: state
 //! probes and closed-loop cases with a verdict each, a table, JSON, and time–space figures of the cases.
 
 use crate::commands::serve::load_policy;

@@ -37,7 +37,7 @@ pub struct TrainArgs {
     /// Stop at the first passing evaluation round (the paper's criterion) instead of at qualification.
     #[arg(long, alias = "stop-on-converge", conflicts_with_all = ["stop_on_discrimination", "stop_on_qualification"])]
     pub stop_on_convergence: bool,
-    /// Stop once the policy also discriminates motivations (ROAD.md) instead of at qualification.
+    /// Stop once the policy also discriminates motivations (docs/ROAD.md) instead of at qualification.
     #[arg(long, conflicts_with = "stop_on_qualification")]
     pub stop_on_discrimination: bool,
     /// Stop once the policy qualifies: converged, discriminates and passes the driving test (the default

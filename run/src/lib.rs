@@ -11,8 +11,10 @@
 //! - [`launch`]: the same plan as supervised local processes (`genepi launch`): command lines,
 //!   tokens, restarts.
 //! - [`metrics`]: the Prometheus registry, its HTTP endpoint and every role's [`metrics::sources`].
+//! - [`bench`]: the measurements behind `genepi bench`.
 //! - [`runtime`], [`shutdown`]: the one runtime builder, and SIGINT/SIGTERM.
 
+pub mod bench;
 pub mod config;
 pub mod embedded;
 pub mod launch;

@@ -6,15 +6,14 @@
 //! - `convergence`: the paper's Table 2 for this project (time and learner steps to convergence and to
 //!   discrimination), one training run per row and seed.
 
-use genepi_run::config::Config;
 use crate::table::Table;
 use anyhow::{Context, Result, bail};
-use genepi_actor::Actor;
 use genepi_learner::run::{Summary, utc_stamp};
-use genepi_learner::{Learner, LearnerConfig, random_batch};
-use genepi_policy::{NetworkConfig, PolicySet, Sharing};
+use genepi_policy::{NetworkConfig, Sharing};
+use genepi_run::bench::{self, learner_rate, matmul_peak, matmul_rate, median, step_macs};
+use genepi_run::config::Config;
 use std::path::PathBuf;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{SystemTime, UNIX_EPOCH};
 
 /// `genepi bench <what>`.
 #[derive(clap::Args, Debug, Clone)]
@@ -142,54 +141,6 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
 }
 
-fn median(xs: &mut [f64]) -> f64 {
-    xs.sort_by(|a, b| a.total_cmp(b));
-    let n = xs.len();
-    if n == 0 {
-        f64::NAN
-    } else if n % 2 == 1 {
-        xs[n / 2]
-    } else {
-        0.5 * (xs[n / 2 - 1] + xs[n / 2])
-    }
-}
-
-/// Multiply-adds of one learner step at batch `b`: forward passes of the target actor and critic,
-/// the actor, and the critic twice (on replayed and on policy actions); the critic-loss backward
-/// (weight and input gradients), the actor-loss backward through the critic (input gradients) and
-/// through the actor (weight and input gradients).
-pub fn step_macs(net: &NetworkConfig, b: usize) -> f64 {
-    let dense = |input: usize, out: usize| {
-        (input * net.hidden + (net.layers - 1) * (net.hidden + input) * net.hidden + net.hidden * out) as f64
-    };
-    let a = dense(net.observation_dim, net.action_dim);
-    let c = dense(net.observation_dim + net.action_dim, net.atoms);
-    b as f64 * (4.0 * a + 6.0 * c)
-}
-
-/// Median steps/s of `repeats × steps` learner steps at batch `b` on a pool of `threads` threads.
-fn learner_rate(fused: bool, threads: usize, b: usize, repeats: usize, steps: usize) -> Result<f64> {
-    let batch = random_batch(b, 1);
-    let cfg = LearnerConfig { fused, threads: Some(threads), batch_size: b, ..LearnerConfig::default() };
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
-    let mut rates = Vec::new();
-    pool.install(|| -> Result<()> {
-        let mut l = Learner::new(cfg, NetworkConfig::default(), Sharing::Shared, 10, 1)?;
-        for _ in 0..50 {
-            l.step(0, &batch, None)?;
-        }
-        for _ in 0..repeats {
-            let t = Instant::now();
-            for _ in 0..steps {
-                l.step(0, &batch, None)?;
-            }
-            rates.push(steps as f64 / t.elapsed().as_secs_f64());
-        }
-        Ok(())
-    })?;
-    Ok(median(&mut rates))
-}
-
 fn learner(a: &LearnerBenchArgs) -> Result<()> {
     if a.threads.contains(&0) || a.batch.contains(&0) || a.repeats == 0 || a.steps == 0 {
         bail!("--threads, --batch, --repeats and --steps must be at least 1");
@@ -239,55 +190,15 @@ fn learner(a: &LearnerBenchArgs) -> Result<()> {
     Ok(())
 }
 
-/// FLOP/s of repeated `m×k · k×n` candle matmuls (median of 5).
-fn matmul_rate(m: usize, k: usize, n: usize, reps: usize) -> Result<f64> {
-    use candle_core::{Device, Tensor};
-    let a = Tensor::rand(-1f32, 1.0, (m, k), &Device::Cpu)?;
-    let b = Tensor::rand(-1f32, 1.0, (k, n), &Device::Cpu)?;
-    let mut rates = Vec::new();
-    for _ in 0..5 {
-        let t = Instant::now();
-        for _ in 0..reps {
-            std::hint::black_box(a.matmul(&b)?);
-        }
-        rates.push(2.0 * (m * k * n * reps) as f64 / t.elapsed().as_secs_f64());
-    }
-    Ok(median(&mut rates))
-}
-
-/// The machine's single-thread matmul peak, as candle reaches it on a large square product.
-fn matmul_peak() -> Result<f64> {
-    matmul_rate(1024, 1024, 1024, 8)
-}
-
 fn actor(agents: &[usize], seconds: f64) -> Result<()> {
-    let cfg = Config::default();
     let mut t = Table::new(["agents", "segments", "decisions/s", "µs per decision step"]);
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
     for &n in agents {
-        let set = PolicySet::init(&cfg.network, Sharing::Shared, n, 1, &candle_core::Device::Cpu)?;
-        let mut a = Actor::new(cfg.actor.clone(), &cfg.segment(), 0, n, set, 1)?;
-        let (decisions, steps, dt) = pool.install(|| -> Result<(u64, u64, f64)> {
-            for _ in 0..200 {
-                a.step()?;
-            }
-            let (d0, start) = (a.decisions(), Instant::now());
-            let mut steps = 0;
-            while start.elapsed() < Duration::from_secs_f64(seconds) {
-                a.step()?;
-                for k in 0..a.policy().len() {
-                    a.take_pending(k);
-                }
-                a.take_episodes();
-                steps += 1;
-            }
-            Ok((a.decisions() - d0, steps, start.elapsed().as_secs_f64()))
-        })?;
+        let r = bench::actor_rate(n, seconds)?;
         t.row([
             n.to_string(),
-            a.segments().len().to_string(),
-            format!("{:.0}", decisions as f64 / dt),
-            format!("{:.0}", 1e6 * dt / steps as f64),
+            r.segments.to_string(),
+            format!("{:.0}", r.decisions_per_s),
+            format!("{:.0}", r.us_per_step),
         ]);
     }
     print!("{}", t.render());
@@ -376,14 +287,8 @@ fn convergence(a: &ConvergenceArgs) -> Result<()> {
     for (agents, sharing, seeds) in plan {
         let mut row = Row { agents, sharing, runs: Vec::new() };
         for seed in 1..=seeds {
-            let mut cfg = base.clone();
-            cfg.run.agents = agents;
-            cfg.run.sharing = sharing;
-            cfg.run.seed = seed;
-            cfg.run.max_minutes = a.cap_minutes;
-            cfg.run.stop_on_convergence = true;
-            cfg.run.stop_on_discrimination = a.discrimination && sharing == Sharing::Shared;
-            cfg.run.stop_on_qualification = a.qualification && sharing == Sharing::Shared;
+            let stop = bench::Milestones { discrimination: a.discrimination, qualification: a.qualification };
+            let cfg = bench::convergence_config(&base, agents, sharing, seed, a.cap_minutes, stop);
             let dir = out.join(format!("{sharing}-{agents}a-s{seed}"));
             tracing::info!(agents, %sharing, seed, dir = %dir.display(), "benchmark run");
             let s = genepi_run::train(&cfg, &dir, |_| {})?;
@@ -401,35 +306,8 @@ fn convergence(a: &ConvergenceArgs) -> Result<()> {
             t.row(r.cells());
         }
         std::fs::write(out.join("table.md"), t.markdown())?;
-        let mut csv = String::from(
-            "agents,sharing,seed,converged,time_to_convergence_s,steps_to_convergence,time_to_discrimination_s,steps_to_discrimination,time_to_qualification_s,steps_to_qualification,last_probe_braked_share,last_probe_violation_share,last_drive_collisions,wall_time_s,learner_steps\n",
-        );
-        for r in &rows {
-            for s in &r.runs {
-                let o = |x: Option<f64>| x.map_or(String::new(), |v| format!("{v:.3}"));
-                let u = |x: Option<u64>| x.map_or(String::new(), |v| v.to_string());
-                let f = |x: Option<f32>| x.map_or(String::new(), |v| format!("{v:.4}"));
-                csv.push_str(&format!(
-                    "{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3},{}\n",
-                    s.agents,
-                    s.sharing,
-                    s.seed,
-                    s.converged,
-                    o(s.time_to_convergence_s),
-                    u(s.steps_to_convergence),
-                    o(s.time_to_discrimination_s),
-                    u(s.steps_to_discrimination),
-                    o(s.time_to_qualification_s),
-                    u(s.steps_to_qualification),
-                    f(s.last_probe_braked_share),
-                    f(s.last_probe_violation_share),
-                    s.last_drive_collisions.map_or(String::new(), |c| c.to_string()),
-                    s.wall_time_s,
-                    s.learner_steps
-                ));
-            }
-        }
-        std::fs::write(out.join("table.csv"), csv)?;
+        let runs: Vec<&Summary> = rows.iter().flat_map(|r| &r.runs).collect();
+        std::fs::write(out.join("table.csv"), bench::summaries_csv(&runs))?;
     }
     let mut t = Table::new(HEADER);
     for r in &rows {

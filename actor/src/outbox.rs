@@ -199,7 +199,7 @@ pub async fn send_loop(
     stats: SenderStats<'_>,
     mut stop: tokio::sync::watch::Receiver<bool>,
 ) {
-    let mut backoff = genepi_replay::client::Backoff::default();
+    let mut backoff = genepi_proto::Backoff::default();
     loop {
         let call = outbox.lock().next_call(|i| replay.shards().get(i).is_some_and(|s| s.available()));
         let Some(call) = call else {

@@ -37,26 +37,12 @@ impl Default for ClientConfig {
     }
 }
 
-/// Exponential backoff between retries: 100 ms, doubling per failure, at most 5 s.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct Backoff(u32);
+/// The wait between retries, shared with every genepi client (it lives in `genepi_proto`).
+pub use genepi_proto::Backoff;
 
-impl Backoff {
-    /// The wait before the next retry (and counts the failure).
-    pub fn next_wait(&mut self) -> Duration {
-        self.0 = (self.0 + 1).min(7);
-        Duration::from_millis(100 << (self.0 - 1)).min(Duration::from_secs(5))
-    }
-
-    /// After a success: the next failure waits the shortest time again.
-    pub fn reset(&mut self) {
-        self.0 = 0;
-    }
-}
-
-#[derive(Debug, Default)]
+#[derive(Debug)]
 struct Health {
-    failures: u32,
+    backoff: Backoff,
     retry_at: Option<Instant>,
 }
 
@@ -154,11 +140,12 @@ fn never_sent(s: &tonic::Status) -> bool {
 }
 
 impl Shard {
-    fn new(addr: String, peer: Peer) -> Self {
+    fn new(addr: String, peer: Peer, cfg: &ClientConfig) -> Self {
         let client = ReplayClient::new(peer.auth_channel())
             .max_decoding_message_size(MAX_MESSAGE_BYTES)
             .max_encoding_message_size(MAX_MESSAGE_BYTES);
-        Self { addr, client, health: Mutex::new(Health::default()) }
+        let health = Health { backoff: Backoff::new(cfg.backoff_min, cfg.backoff_max), retry_at: None };
+        Self { addr, client, health: Mutex::new(health) }
     }
 
     /// Its address.
@@ -175,24 +162,25 @@ impl Shard {
         self.health().retry_at.is_none_or(|t| Instant::now() >= t)
     }
 
-    fn failed(&self, cfg: &ClientConfig, what: &str, err: &tonic::Status) {
+    fn failed(&self, what: &str, err: &tonic::Status) {
         let mut h = self.health();
-        h.failures = h.failures.saturating_add(1);
-        let wait = cfg.backoff_min.saturating_mul(1 << h.failures.min(16).saturating_sub(1)).min(cfg.backoff_max);
+        let wait = h.backoff.next_wait();
         h.retry_at = Some(Instant::now() + wait);
-        if h.failures == 1 {
+        let failures = h.backoff.failures();
+        if failures == 1 {
             tracing::warn!(shard = %self.addr, %what, code = ?err.code(), error = %err.message(), "replay shard failed; skipping it");
         } else {
-            tracing::debug!(shard = %self.addr, failures = h.failures, ?wait, "replay shard still failing");
+            tracing::debug!(shard = %self.addr, failures, ?wait, "replay shard still failing");
         }
     }
 
     fn succeeded(&self) {
         let mut h = self.health();
-        if h.failures > 0 {
-            tracing::info!(shard = %self.addr, after_failures = h.failures, "replay shard is back");
+        if h.backoff.failures() > 0 {
+            tracing::info!(shard = %self.addr, after_failures = h.backoff.failures(), "replay shard is back");
         }
-        *h = Health::default();
+        h.backoff.reset();
+        h.retry_at = None;
     }
 }
 
@@ -213,19 +201,19 @@ impl ShardedClient {
         }
         let mut shards = Vec::new();
         for a in addrs {
-            shards.push(Shard::new(a.clone(), opts.peer(a).map_err(|e| Error::config("replay", e))?));
+            shards.push(Shard::new(a.clone(), opts.peer(a).map_err(|e| Error::config("replay", e))?, &cfg));
         }
         Ok(Self::from_shards(shards, cfg))
     }
 
     /// A client over channels made elsewhere (in-process connectors), named for logs, without a token.
     pub fn from_channels(channels: Vec<(String, Channel)>, cfg: ClientConfig) -> Self {
-        Self::from_shards(channels.into_iter().map(|(a, c)| Shard::new(a, Peer::open(c))).collect(), cfg)
+        Self::from_shards(channels.into_iter().map(|(a, c)| Shard::new(a, Peer::open(c), &cfg)).collect(), cfg)
     }
 
     /// A client over peers made elsewhere.
     pub fn from_peers(peers: Vec<(String, Peer)>, cfg: ClientConfig) -> Self {
-        Self::from_shards(peers.into_iter().map(|(a, p)| Shard::new(a, p)).collect(), cfg)
+        Self::from_shards(peers.into_iter().map(|(a, p)| Shard::new(a, p, &cfg)).collect(), cfg)
     }
 
     fn from_shards(shards: Vec<Shard>, cfg: ClientConfig) -> Self {
@@ -296,14 +284,14 @@ impl ShardedClient {
                 let retry = matches!(status.code(), tonic::Code::DeadlineExceeded | tonic::Code::Unavailable)
                     || (status.code() == tonic::Code::ResourceExhausted && status.metadata().get(RETRYABLE).is_some());
                 if status.code() == tonic::Code::Unavailable {
-                    shard.failed(&self.cfg, "insert", &status);
+                    shard.failed("insert", &status);
                 }
                 return Sent::Partial { shard: i, batches, rows, retry, error: status_to_error(status) };
             }
             if !is_transport(&status) {
                 return Sent::Partial { shard: i, batches: 0, rows: 0, retry: false, error: status_to_error(status) };
             }
-            shard.failed(&self.cfg, "insert", &status);
+            shard.failed("insert", &status);
             if !never_sent(&status) {
                 return Sent::Unknown { shard: i, error: Error::Unavailable(status.message().into()) };
             }
@@ -330,7 +318,7 @@ impl ShardedClient {
         match client.update_priorities(req).await {
             Ok(r) => Ok(r.into_inner().updated),
             Err(st) if is_transport(&st) => {
-                s.failed(&self.cfg, "update_priorities", &st);
+                s.failed("update_priorities", &st);
                 Err(Error::Unavailable(st.message().into()))
             }
             Err(st) => Err(status_to_error(st)),
@@ -413,17 +401,17 @@ impl ShardedClient {
                                     }
                                 }
                                 Ok(None) => {
-                                    shard.failed(&self.cfg, "sample", &tonic::Status::unavailable("the stream ended"));
+                                    shard.failed("sample", &tonic::Status::unavailable("the stream ended"));
                                     break;
                                 }
                                 Err(s) => {
-                                    shard.failed(&self.cfg, "sample", &s);
+                                    shard.failed("sample", &s);
                                     break;
                                 }
                             }
                         }
                     }
-                    Err(s) => shard.failed(&self.cfg, "sample", &s),
+                    Err(s) => shard.failed("sample", &s),
                 }
             }
             let wait =
@@ -494,3 +482,4 @@ impl Drop for ShardedSampler {
         }
     }
 }
+

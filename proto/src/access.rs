@@ -216,15 +216,13 @@ pub struct Auth<S> {
 
 type BoxFuture<T> = Pin<Box<dyn Future<Output = T> + Send>>;
 
-/// tonic answers a request over the message limit with OUT_OF_RANGE before any handler runs; genepi
-/// answers every oversized message with RESOURCE_EXHAUSTED.
+/// tonic answers a request over the message limit with OUT_OF_RANGE before any handler runs (and no
+/// genepi handler answers OUT_OF_RANGE itself: [`crate::grpc::is_oversized`]); genepi answers every
+/// oversized message with RESOURCE_EXHAUSTED. The code decides, never the message's text.
 fn oversize_to_resource_exhausted(resp: &mut http::Response<Body>) {
     let h = resp.headers_mut();
-    let too_large = h.get("grpc-status").is_some_and(|v| v == "11")
-        && h.get("grpc-message")
-            .and_then(|v| v.to_str().ok())
-            .is_some_and(|m| m.contains("too") && m.contains("large"));
-    if too_large {
+    let code = h.get("grpc-status").and_then(|v| v.to_str().ok()).and_then(|v| v.parse::<i32>().ok());
+    if code.is_some_and(|c| crate::grpc::is_oversized(tonic::Code::from_i32(c))) {
         h.insert("grpc-status", http::HeaderValue::from_static("8"));
     }
 }
@@ -467,6 +465,19 @@ mod tests {
         assert!(Caller::Role(Role::Evaluator).may_act_as(Role::Evaluator));
         assert!(!Caller::Role(Role::Actor).may_act_as(Role::Evaluator));
         assert!(Caller::Open.may_act_as(Role::Evaluator) && Caller::Role(Role::Operator).may_act_as(Role::Actor));
+    }
+
+    #[test]
+    fn an_oversized_answer_is_known_by_its_code_whatever_the_text() {
+        let code = |s: tonic::Status| {
+            let mut resp = s.into_http::<Body>();
+            oversize_to_resource_exhausted(&mut resp);
+            resp.headers().get("grpc-status").and_then(|v| v.to_str().ok()).map(str::to_owned)
+        };
+        assert_eq!(code(tonic::Status::out_of_range("decoded message length too large")).as_deref(), Some("8"));
+        assert_eq!(code(tonic::Status::out_of_range("the limit was passed")).as_deref(), Some("8"));
+        assert_eq!(code(tonic::Status::internal("message too large")).as_deref(), Some("13"));
+        assert_eq!(code(tonic::Status::invalid_argument("")).as_deref(), Some("3"));
     }
 
     #[test]

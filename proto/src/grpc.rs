@@ -6,11 +6,12 @@ use crate::FILE_DESCRIPTOR_SET;
 /// parameter snapshots of per-agent policy sets and for large transition batches).
 pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
 
-/// A status for a failure to read a request stream: tonic reports an oversized message as OUT_OF_RANGE
-/// ("... message length too large ..."); genepi answers every oversized message with
-/// RESOURCE_EXHAUSTED, naming the limit.
+/// A status for a failure to read a request stream: tonic's decoder reports a message over the limit
+/// as OUT_OF_RANGE, and nothing else it reports has that code (other failures are INTERNAL, CANCELLED,
+/// UNAVAILABLE, …); genepi answers every oversized message with RESOURCE_EXHAUSTED, naming the limit.
+/// The code decides, never the message's text.
 pub fn read_error(status: tonic::Status) -> tonic::Status {
-    if status.code() == tonic::Code::OutOfRange && status.message().contains("too large") {
+    if is_oversized(status.code()) {
         tonic::Status::resource_exhausted(format!(
             "{} (the limit is {MAX_MESSAGE_BYTES} bytes per message)",
             status.message()
@@ -18,6 +19,13 @@ pub fn read_error(status: tonic::Status) -> tonic::Status {
     } else {
         status
     }
+}
+
+/// Whether a status code from tonic's codec says a message was over the size limit: tonic answers an
+/// oversized message (decoded or encoded) with OUT_OF_RANGE, a code no genepi service answers with
+/// itself.
+pub fn is_oversized(code: tonic::Code) -> bool {
+    code == tonic::Code::OutOfRange
 }
 
 /// The reflection services, v1 and v1alpha (what Python's grpcio-reflection and older grpcurl speak),
@@ -150,5 +158,22 @@ pub async fn serve_router(
             router.serve_with_incoming_shutdown(streams, shutdown).await
         }
         Incoming::InProcess(i) => router.serve_with_incoming_shutdown(i, shutdown).await,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_oversized_read_is_known_by_its_code_whatever_the_text() {
+        for text in ["Error, decoded message length too large: found 9 bytes, the limit is: 4 bytes", "", "anything"] {
+            let s = read_error(tonic::Status::out_of_range(text));
+            assert_eq!(s.code(), tonic::Code::ResourceExhausted, "{text:?}");
+            assert!(s.message().starts_with(text) && s.message().contains("limit"), "{}", s.message());
+        }
+        // Another failure stays what it is, even when its text speaks of size.
+        let s = read_error(tonic::Status::internal("message too large"));
+        assert_eq!((s.code(), s.message()), (tonic::Code::Internal, "message too large"));
     }
 }

@@ -154,7 +154,7 @@ pub fn write(table: &Table, path: &Path) -> Result<u64> {
         h.items
     };
     let tmp = path.with_extension("tmp");
-    let io = |e: std::io::Error| err(path, e.to_string());
+    let io = |source| Error::Io { path: path.to_path_buf(), source };
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(io)?;
     }
@@ -299,6 +299,6 @@ fn restore_limiter(saved: RateLimiter, cfg: &TableConfig) -> RateLimiter {
 
 /// Reads and decodes `path` (see [`decode`]).
 pub fn read(path: &Path, cfg: &TableConfig) -> Result<Table> {
-    let bytes = std::fs::read(path).map_err(|e| err(path, e.to_string()))?;
+    let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
     decode(&bytes, cfg, path)
 }

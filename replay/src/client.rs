@@ -122,6 +122,19 @@ fn accepted(s: &tonic::Status) -> Option<(usize, usize)> {
     Some((read(ACCEPTED_BATCHES)?, read(PARTIAL_ROWS).unwrap_or(0)))
 }
 
+/// Whether the rest of a call that a shard answered with `s` (what it stored being in [`accepted`]) may
+/// be sent again: the shard's rate limiter held it past the insert timeout (DEADLINE_EXCEEDED), the
+/// shard is closing (UNAVAILABLE), or it was busy (RESOURCE_EXHAUSTED with [`RETRYABLE`]). Any other
+/// refusal is of the batch itself (bad input, an oversized message: RESOURCE_EXHAUSTED without the key)
+/// and would be refused again. The code and the key decide, never the message's text.
+fn may_resend(s: &tonic::Status) -> bool {
+    match s.code() {
+        tonic::Code::DeadlineExceeded | tonic::Code::Unavailable => true,
+        tonic::Code::ResourceExhausted => s.metadata().get(RETRYABLE).is_some(),
+        _ => false,
+    }
+}
+
 /// Whether the call failed before it could reach the server: tonic marks every failure of making the
 /// connection (refused, the name not resolving, the connect timeout, the TLS handshake) with
 /// [`tonic::ConnectError`], so nothing was sent. A connection that broke once established may have
@@ -281,8 +294,7 @@ impl ShardedClient {
             if let Some((batches, rows)) = accepted(&status) {
                 // The shard answered: exactly these rows are stored. A rate limiter's timeout or a
                 // closing shard is no fault of the shard's transport.
-                let retry = matches!(status.code(), tonic::Code::DeadlineExceeded | tonic::Code::Unavailable)
-                    || (status.code() == tonic::Code::ResourceExhausted && status.metadata().get(RETRYABLE).is_some());
+                let retry = may_resend(&status);
                 if status.code() == tonic::Code::Unavailable {
                     shard.failed("insert", &status);
                 }
@@ -429,7 +441,7 @@ fn status_to_error(s: tonic::Status) -> Error {
         tonic::Code::NotFound => Error::UnknownTable(s.message().into()),
         tonic::Code::DeadlineExceeded => Error::Unavailable(s.message().into()),
         tonic::Code::Unauthenticated | tonic::Code::PermissionDenied => Error::Refused(s.message().into()),
-        _ => Error::InvalidArgument { field: format!("{:?}", s.code()), problem: s.message().into() },
+        code => Error::Rejected { code, message: s.message().into() },
     }
 }
 
@@ -483,3 +495,30 @@ impl Drop for ShardedSampler {
     }
 }
 
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tonic::{Code, Status};
+
+    fn status(code: Code, text: &str, retryable: bool) -> Status {
+        let mut s = Status::new(code, text);
+        if retryable {
+            s.metadata_mut().insert(RETRYABLE, "1".parse().unwrap());
+        }
+        s
+    }
+
+    #[test]
+    fn a_refusal_is_read_by_its_code_and_key_not_its_text() {
+        // Rate-limited and closing shards: resend, whatever the message says.
+        for text in ["insert waited 10s on the rate limiter of table \"shared\"", "", "too large"] {
+            assert!(may_resend(&status(Code::DeadlineExceeded, text, false)), "{text:?}");
+            assert!(may_resend(&status(Code::Unavailable, text, false)), "{text:?}");
+        }
+        // Busy (the key) against oversized (no key): the text does not matter either way.
+        assert!(may_resend(&status(Code::ResourceExhausted, "message length too large", true)));
+        assert!(!may_resend(&status(Code::ResourceExhausted, "busy: rate limiter", false)));
+        assert!(!may_resend(&status(Code::ResourceExhausted, "", false)));
+        assert!(!may_resend(&status(Code::InvalidArgument, "rate limiter", true)));
+    }
+}

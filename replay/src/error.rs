@@ -49,7 +49,9 @@ pub enum Error {
     /// A shard refused the client's credentials (no token, or a wrong one).
     #[error("replay refused the credentials: {0}")]
     Refused(String),
-    /// A checkpoint that cannot be written or read; a refused checkpoint loads nothing.
+    /// A checkpoint whose content cannot be read (corrupt, truncated, another table's, another format),
+    /// or a checkpoint asked of a shard without a checkpoint directory; a refused checkpoint loads
+    /// nothing.
     #[error("checkpoint {path}: {problem}")]
     Checkpoint {
         /// The file.
@@ -57,6 +59,28 @@ pub enum Error {
         /// What is wrong.
         problem: String,
     },
+    /// Reading or writing a file failed (a checkpoint: the disk, not its content).
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What the file system said.
+        source: std::io::Error,
+    },
+    /// A shard answered with a refusal that no other variant names (its gRPC code and message).
+    #[error("{code:?}: {message}")]
+    Rejected {
+        /// The status code of the answer.
+        code: tonic::Code,
+        /// Its message.
+        message: String,
+    },
+    /// The server's transport failed (binding, accepting, serving connections).
+    #[error("replay transport: {0}")]
+    Transport(String),
+    /// A failure inside the shard that no input caused (a task that panicked or was cancelled).
+    #[error("replay internal error: {0}")]
+    Internal(String),
 }
 
 impl Error {
@@ -86,8 +110,10 @@ impl From<Error> for tonic::Status {
             Error::UnknownTable(_) => Status::not_found(msg),
             Error::Timeout { .. } => Status::deadline_exceeded(msg),
             Error::Closed(_) | Error::Unavailable(_) => Status::unavailable(msg),
-            Error::Checkpoint { .. } => Status::internal(msg),
+            Error::Checkpoint { .. } | Error::Io { .. } | Error::Internal(_) => Status::internal(msg),
             Error::Refused(_) => Status::unauthenticated(msg),
+            Error::Rejected { code, .. } => Status::new(code, msg),
+            Error::Transport(_) => Status::unavailable(msg),
         }
     }
 }

@@ -325,7 +325,7 @@ pub async fn serve(
     let (max, max_in) = (cfg.max_message_bytes, cfg.max_insert_message_bytes.min(cfg.max_message_bytes));
     let (health, health_service) = health_reporter();
     health.set_serving::<ReplayServer<ReplayService>>().await;
-    let reflection = reflection(&["genepi.v1.Replay"]).map_err(|e| Error::config("reflection", e.to_string()))?;
+    let reflection = reflection(&["genepi.v1.Replay"]).map_err(|e| Error::Internal(format!("reflection: {e}")))?;
     let periodic = (cfg.checkpoint_interval_s > 0.0).then(|| {
         let tables = tables.clone();
         let every = Duration::from_secs_f64(cfg.checkpoint_interval_s);
@@ -361,7 +361,7 @@ pub async fn serve(
         let _ = stop_tx.send(true);
         closing.close();
     });
-    let result = server.await.map_err(|e| Error::config("listen", e.to_string()));
+    let result = server.await.map_err(|e| Error::Transport(e.to_string()));
     tables.close();
     if let Some(p) = periodic {
         p.abort();
@@ -371,7 +371,7 @@ pub async fn serve(
         match tokio::task::spawn_blocking(move || t.checkpoint()).await {
             Ok(Ok((paths, items))) => tracing::info!(items, files = paths.len(), "final checkpoint written"),
             Ok(Err(e)) => return Err(e),
-            Err(e) => return Err(Error::config("checkpoint", e.to_string())),
+            Err(e) => return Err(Error::Internal(format!("the final checkpoint's task: {e}"))),
         }
     }
     result

@@ -12,8 +12,10 @@
 //! - [`limiter`]: the rate limiter's counters and admission rules.
 //! - [`sum_tree`]: the prioritized sampler's tree.
 //! - [`checkpoint`]: the versioned, checksummed checkpoint format.
-//! - [`service`]: the `Replay` gRPC service; [`server`]: a shard as a process role (table
-//!   declarations, restore, periodic and final checkpoints, health, reflection).
+//! - [`tables`]: [`TableSet`], a shard's named tables with their restore and checkpoint.
+//! - [`service`]: the `Replay` gRPC service over a [`TableSet`]; [`server`]: a shard as a process role
+//!   (table declarations, `TableSet::open`, periodic and final checkpoints, health, reflection). The
+//!   server uses the service and both use `tables`; nothing points back.
 //! - [`client`]: the sharded client of actors and learners.
 //! - [`error`]: [`Error`] and its mapping to gRPC status codes.
 
@@ -26,14 +28,16 @@ pub mod server;
 pub mod service;
 pub mod sum_tree;
 pub mod table;
+pub mod tables;
 pub mod writers;
 
 pub use client::{ClientConfig, Outgoing, Sent, ShardedClient, ShardedSampler};
 pub use config::{RateLimiterConfig, SamplerConfig, TableConfig};
 pub use error::{Error, Result};
 pub use limiter::RateLimiter;
-pub use server::{ReplayServerConfig, TableSet, TableSpec, serve};
+pub use server::{ReplayServerConfig, TableSpec, serve};
 pub use table::{InsertError, Inserted, SampledBatch, Table, TableInfo};
+pub use tables::TableSet;
 pub use writers::Mark;
 
 #[cfg(test)]

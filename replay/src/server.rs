@@ -1,20 +1,19 @@
 //! One replay shard as a process role: tables declared by configuration, restored from checkpoints
 //! at start, checkpointed periodically and at shutdown, served over gRPC with health and reflection.
 
-use crate::checkpoint;
 use crate::config::{RateLimiterConfig, SamplerConfig, TableConfig};
 use crate::error::{Error, Result};
 use crate::service::{ReplayService, StreamLimits};
-use crate::table::Table;
 use genepi_proto::access::ServerOptions;
 use genepi_proto::grpc::{Incoming, MAX_MESSAGE_BYTES, health_reporter, reflection, serve_router};
 use genepi_proto::pb::replay_server::ReplayServer;
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
 use std::future::Future;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
+
+pub use crate::tables::{TableSet, check_checkpoint_dir};
 
 /// Tables declared by one line of configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -209,99 +208,12 @@ impl ReplayServerConfig {
     }
 }
 
-/// The tables of one shard, by name.
-#[derive(Debug)]
-pub struct TableSet {
-    tables: BTreeMap<String, Arc<Table>>,
-    dir: Option<PathBuf>,
-}
-
-/// Makes `dir` if needed and checks that checkpoints can be written there, so that a bad directory
-/// fails at start rather than at shutdown, with the data.
-pub fn check_checkpoint_dir(dir: &Path) -> Result<()> {
-    let bad = |problem: String| Error::config("checkpoint_dir", format!("{}: {problem}", dir.display()));
-    if dir.exists() && !dir.is_dir() {
-        return Err(bad("exists and is not a directory".into()));
-    }
-    std::fs::create_dir_all(dir).map_err(|e| bad(format!("cannot be created: {e}")))?;
-    let probe = dir.join(format!(".genepi-write-check-{}", std::process::id()));
-    std::fs::write(&probe, b"").map_err(|e| bad(format!("is not writable: {e}")))?;
-    let _ = std::fs::remove_file(&probe);
-    Ok(())
-}
-
-fn checkpoint_path(dir: &Path, name: &str) -> PathBuf {
-    dir.join(format!("{name}.replay"))
-}
-
 impl TableSet {
     /// Builds the configured tables, restoring each from its checkpoint when one exists (a corrupt
     /// checkpoint is an error: the shard refuses to start rather than lose or half-load data).
     pub fn open(cfg: &ReplayServerConfig) -> Result<Self> {
         cfg.validate()?;
-        if let Some(dir) = &cfg.checkpoint_dir {
-            check_checkpoint_dir(dir)?;
-        }
-        let mut tables = BTreeMap::new();
-        for (k, t) in cfg.table_configs()?.into_iter().enumerate() {
-            let restored = match &cfg.checkpoint_dir {
-                Some(dir) if checkpoint_path(dir, &t.name).exists() => {
-                    let table = checkpoint::read(&checkpoint_path(dir, &t.name), &t)?;
-                    tracing::info!(table = %t.name, items = table.size(), "restored from checkpoint");
-                    Some(table)
-                }
-                _ => None,
-            };
-            let table = match restored {
-                Some(t) => t,
-                None => Table::new(t.clone(), cfg.seed.wrapping_add(k as u64))?,
-            };
-            tables.insert(t.name.clone(), Arc::new(table));
-        }
-        Ok(Self { tables, dir: cfg.checkpoint_dir.clone() })
-    }
-
-    /// Tables built in memory (no checkpoints).
-    pub fn from_tables(tables: Vec<Arc<Table>>) -> Self {
-        Self { tables: tables.into_iter().map(|t| (t.name().to_owned(), t)).collect(), dir: None }
-    }
-
-    /// The table `name`.
-    pub fn get(&self, name: &str) -> Result<&Arc<Table>> {
-        self.tables.get(name).ok_or_else(|| Error::UnknownTable(name.to_owned()))
-    }
-
-    /// Every table, by name.
-    pub fn iter(&self) -> impl Iterator<Item = &Arc<Table>> {
-        self.tables.values()
-    }
-
-    /// Writes every table's checkpoint; returns the files and the items written.
-    pub fn checkpoint(&self) -> Result<(Vec<PathBuf>, u64)> {
-        let dir = self.dir.as_ref().ok_or_else(|| Error::Checkpoint {
-            path: String::new(),
-            problem: "no checkpoint_dir is configured".into(),
-        })?;
-        let mut paths = Vec::new();
-        let mut items = 0;
-        for (name, t) in &self.tables {
-            let p = checkpoint_path(dir, name);
-            items += checkpoint::write(t, &p)?;
-            paths.push(p);
-        }
-        Ok((paths, items))
-    }
-
-    /// Whether checkpoints are configured.
-    pub fn checkpoints(&self) -> bool {
-        self.dir.is_some()
-    }
-
-    /// Closes every table: waiting calls end.
-    pub fn close(&self) {
-        for t in self.tables.values() {
-            t.close();
-        }
+        Self::restore(cfg.table_configs()?, cfg.checkpoint_dir.clone(), cfg.seed)
     }
 }
 

@@ -1,8 +1,8 @@
 //! The `Replay` gRPC service over a [`TableSet`].
 
 use crate::error::Error;
-use crate::server::TableSet;
 use crate::table::{SampledBatch, TableInfo};
+use crate::tables::TableSet;
 use crate::writers::Mark;
 use genepi_proto::Transitions;
 use genepi_proto::pb;

@@ -369,6 +369,80 @@ fn normalise(weights: &mut [f32]) {
     }
 }
 
+/// Which of the limiter's wait counters a held call counts in.
+#[derive(Debug, Clone, Copy)]
+enum Op {
+    Insert,
+    Sample,
+}
+
+impl Op {
+    fn name(self) -> &'static str {
+        match self {
+            Op::Insert => "insert",
+            Op::Sample => "sample",
+        }
+    }
+}
+
+/// What a waiting call does when its time runs out before it is done.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Expiry {
+    /// It fails with [`Error::Timeout`]; the limiter held it, so it counts as a wait even when its time
+    /// was up at the first look.
+    Fail,
+    /// It returns what it did (a poll: zero timeouts are common); it counts as a wait only if it waits.
+    Return,
+}
+
+/// The one rule of every waiting call, blocking or async: after an attempt that did not finish it, a
+/// closed table ends the call, the first wait is counted in the limiter, and a call out of time ends.
+#[derive(Debug)]
+struct Waiting {
+    op: Op,
+    expiry: Expiry,
+    start: Instant,
+    waited: bool,
+}
+
+/// What a waiting call does after an attempt that did not finish it.
+enum Turn {
+    Closed,
+    Expired,
+    Wait,
+}
+
+/// How a waiting call ended.
+enum Ended<'a, T> {
+    /// Its attempt finished it.
+    Done(T),
+    /// The table was closed first.
+    Closed,
+    /// Its time ran out first, after the duration given; the lock is still held (the limiter's state
+    /// goes into the error).
+    Expired(MutexGuard<'a, Core>, Duration),
+}
+
+impl Waiting {
+    fn new(op: Op, expiry: Expiry) -> Self {
+        Self { op, expiry, start: Instant::now(), waited: false }
+    }
+
+    fn turn(&mut self, core: &mut Core, expired: bool) -> Turn {
+        if core.closed {
+            return Turn::Closed;
+        }
+        if !self.waited && (self.expiry == Expiry::Fail || !expired) {
+            match self.op {
+                Op::Insert => core.limiter.insert_waits += 1,
+                Op::Sample => core.limiter.sample_waits += 1,
+            }
+            self.waited = true;
+        }
+        if expired { Turn::Expired } else { Turn::Wait }
+    }
+}
+
 impl Table {
     /// An empty table; `seed` drives its sampler.
     pub fn new(cfg: TableConfig, seed: u64) -> Result<Self> {
@@ -430,85 +504,133 @@ impl Table {
         self.wake();
     }
 
-    fn timeout(&self, op: &'static str, core: &Core, waited: Duration, done: usize, wanted: usize) -> Error {
-        Error::Timeout { op, table: self.name.clone(), waited, state: core.limiter.describe(core.size), done, wanted }
+    fn timeout(&self, op: Op, core: &Core, waited: Duration, done: usize, wanted: usize) -> Error {
+        let (op, table, state) = (op.name(), self.name.clone(), core.limiter.describe(core.size));
+        Error::Timeout { op, table, waited, state, done, wanted }
+    }
+
+    /// Inserts rows `done..` of `batch` that the limiter admits now, waking waiters if any went in;
+    /// returns the first row not inserted.
+    fn insert_admitted(&self, core: &mut Core, batch: &Transitions, done: usize) -> usize {
+        let next = core.insert_some(batch, done);
+        if next > done {
+            self.wake();
+        }
+        next
+    }
+
+    /// Draws a whole batch of `batch_size` into `out` if the limiter admits all of it now.
+    fn sample_whole(&self, core: &mut Core, batch_size: usize, out: &mut SampledBatch) -> bool {
+        if !(core.size > 0 && core.limiter.can_sample_n(core.size, batch_size)) {
+            return false;
+        }
+        core.sample_some(out, batch_size);
+        self.wake();
+        normalise(&mut out.weights);
+        true
+    }
+
+    /// The wait loop of every blocking call: `attempt` does, under the lock, what the limiter allows
+    /// and says when the call is done; until then the call waits for a change (see [`Waiting`]).
+    fn wait_blocking<'a, T>(
+        &'a self,
+        mut core: MutexGuard<'a, Core>,
+        mut waiting: Waiting,
+        timeout: Option<Duration>,
+        mut attempt: impl FnMut(&mut Core) -> Option<T>,
+    ) -> Ended<'a, T> {
+        loop {
+            if let Some(t) = attempt(&mut core) {
+                return Ended::Done(t);
+            }
+            let left = timeout.map(|t| t.saturating_sub(waiting.start.elapsed()));
+            match waiting.turn(&mut core, left.is_some_and(|l| l.is_zero())) {
+                Turn::Closed => return Ended::Closed,
+                Turn::Expired => return Ended::Expired(core, waiting.start.elapsed()),
+                Turn::Wait => {}
+            }
+            core = match left {
+                None => self.changed.wait(core).unwrap_or_else(PoisonError::into_inner),
+                Some(left) => self.changed.wait_timeout(core, left).unwrap_or_else(PoisonError::into_inner).0,
+            };
+        }
+    }
+
+    /// [`Table::wait_blocking`] for async callers: waits on the table's notifier, registered before each
+    /// attempt so that no change between the attempt and the wait is missed, and never blocks the
+    /// executor.
+    async fn wait_async<T>(
+        &self,
+        mut waiting: Waiting,
+        timeout: Option<Duration>,
+        mut attempt: impl FnMut(&mut Core) -> Option<T>,
+    ) -> Ended<'_, T> {
+        let deadline = timeout.map(|t| tokio::time::Instant::now() + t);
+        loop {
+            let notified = self.changed_async.notified();
+            tokio::pin!(notified);
+            notified.as_mut().enable();
+            {
+                let mut core = self.lock();
+                if let Some(t) = attempt(&mut core) {
+                    return Ended::Done(t);
+                }
+                let expired = deadline.is_some_and(|d| tokio::time::Instant::now() >= d);
+                match waiting.turn(&mut core, expired) {
+                    Turn::Closed => return Ended::Closed,
+                    Turn::Expired => return Ended::Expired(core, waiting.start.elapsed()),
+                    Turn::Wait => {}
+                }
+            }
+            match deadline {
+                None => notified.await,
+                Some(d) => {
+                    let _ = tokio::time::timeout_at(d, notified).await;
+                }
+            }
+        }
     }
 
     /// Inserts every row of `batch`, waiting on the rate limiter as needed (at most `timeout`; `None`
     /// waits until the table closes). A batch with a wrong dimension, length or value is refused whole
     /// before anything is stored. Returns the rows inserted.
     pub fn insert(&self, batch: &Transitions, timeout: Option<Duration>) -> Result<usize> {
-        let start = Instant::now();
+        let waiting = Waiting::new(Op::Insert, Expiry::Fail);
         let mut core = self.lock();
         core.check(batch)?;
         let mut done = 0;
-        let mut waited = false;
-        loop {
-            let next = core.insert_some(batch, done);
-            if next > done {
-                done = next;
-                self.wake();
-            }
-            if done == batch.len() {
-                return Ok(done);
-            }
-            if core.closed {
-                return Err(Error::Closed(self.name.clone()));
-            }
-            if !waited {
-                core.limiter.insert_waits += 1;
-                waited = true;
-            }
-            core = match timeout {
-                None => self.changed.wait(core).unwrap_or_else(PoisonError::into_inner),
-                Some(t) => {
-                    let left = t.saturating_sub(start.elapsed());
-                    if left.is_zero() {
-                        return Err(self.timeout("insert", &core, start.elapsed(), done, batch.len()));
-                    }
-                    self.changed.wait_timeout(core, left).unwrap_or_else(PoisonError::into_inner).0
-                }
-            };
+        let ended = self.wait_blocking(core, waiting, timeout, |core| {
+            done = self.insert_admitted(core, batch, done);
+            (done == batch.len()).then_some(done)
+        });
+        match ended {
+            Ended::Done(n) => Ok(n),
+            Ended::Closed => Err(Error::Closed(self.name.clone())),
+            Ended::Expired(core, waited) => Err(self.timeout(Op::Insert, &core, waited, done, batch.len())),
         }
     }
 
     /// Draws `batch_size` items into `out` (cleared first, allocations kept), waiting on the rate
     /// limiter as needed (at most `timeout`).
     pub fn sample_into(&self, batch_size: usize, out: &mut SampledBatch, timeout: Option<Duration>) -> Result<()> {
-        let start = Instant::now();
-        let mut core = self.lock();
+        let waiting = Waiting::new(Op::Sample, Expiry::Fail);
+        let core = self.lock();
         out.clear(core.cfg.observation_dim, core.cfg.action_dim);
         if batch_size == 0 {
             return Err(Error::invalid("batch_size", "must be at least 1"));
         }
-        let mut waited = false;
-        loop {
+        let ended = self.wait_blocking(core, waiting, timeout, |core| {
             let before = out.len();
             core.sample_some(out, batch_size);
             if out.len() > before {
                 self.wake();
             }
-            if out.len() == batch_size {
-                normalise(&mut out.weights);
-                return Ok(());
-            }
-            if core.closed {
-                return Err(Error::Closed(self.name.clone()));
-            }
-            if !waited {
-                core.limiter.sample_waits += 1;
-                waited = true;
-            }
-            core = match timeout {
-                None => self.changed.wait(core).unwrap_or_else(PoisonError::into_inner),
-                Some(t) => {
-                    let left = t.saturating_sub(start.elapsed());
-                    if left.is_zero() {
-                        return Err(self.timeout("sample", &core, start.elapsed(), out.len(), batch_size));
-                    }
-                    self.changed.wait_timeout(core, left).unwrap_or_else(PoisonError::into_inner).0
-                }
-            };
+            (out.len() == batch_size).then(|| normalise(&mut out.weights))
+        });
+        match ended {
+            Ended::Done(()) => Ok(()),
+            Ended::Closed => Err(Error::Closed(self.name.clone())),
+            Ended::Expired(core, waited) => Err(self.timeout(Op::Sample, &core, waited, out.len(), batch_size)),
         }
     }
 
@@ -517,34 +639,20 @@ impl Table {
     /// running out of time is not an error: the caller keeps the rest. The batch is checked whole when
     /// `from` is 0.
     pub fn insert_some(&self, batch: &Transitions, from: usize, timeout: Duration) -> Result<usize> {
-        let start = Instant::now();
+        let waiting = Waiting::new(Op::Insert, Expiry::Return);
         let mut core = self.lock();
         if from == 0 {
             core.check(batch)?;
         }
         let mut done = from.min(batch.len());
-        let mut waited = false;
-        loop {
-            let next = core.insert_some(batch, done);
-            if next > done {
-                done = next;
-                self.wake();
-            }
-            if done == batch.len() {
-                return Ok(done);
-            }
-            if core.closed {
-                return Err(Error::Closed(self.name.clone()));
-            }
-            let left = timeout.saturating_sub(start.elapsed());
-            if left.is_zero() {
-                return Ok(done);
-            }
-            if !waited {
-                core.limiter.insert_waits += 1;
-                waited = true;
-            }
-            core = self.changed.wait_timeout(core, left).unwrap_or_else(PoisonError::into_inner).0;
+        let ended = self.wait_blocking(core, waiting, Some(timeout), |core| {
+            done = self.insert_admitted(core, batch, done);
+            (done == batch.len()).then_some(done)
+        });
+        match ended {
+            Ended::Done(n) => Ok(n),
+            Ended::Closed => Err(Error::Closed(self.name.clone())),
+            Ended::Expired(..) => Ok(done),
         }
     }
 
@@ -552,29 +660,15 @@ impl Table {
     /// at once, waiting at most `timeout`; returns false (nothing drawn) when time runs out. A batch
     /// size whose wait could deadlock the limiter is refused.
     pub fn try_sample_into(&self, batch_size: usize, out: &mut SampledBatch, timeout: Duration) -> Result<bool> {
-        let start = Instant::now();
+        let waiting = Waiting::new(Op::Sample, Expiry::Return);
         self.check_sample(batch_size, out)?;
-        let mut core = self.lock();
-        let mut waited = false;
-        loop {
-            if core.size > 0 && core.limiter.can_sample_n(core.size, batch_size) {
-                core.sample_some(out, batch_size);
-                self.wake();
-                normalise(&mut out.weights);
-                return Ok(true);
-            }
-            if core.closed {
-                return Err(Error::Closed(self.name.clone()));
-            }
-            let left = timeout.saturating_sub(start.elapsed());
-            if left.is_zero() {
-                return Ok(false);
-            }
-            if !waited {
-                core.limiter.sample_waits += 1;
-                waited = true;
-            }
-            core = self.changed.wait_timeout(core, left).unwrap_or_else(PoisonError::into_inner).0;
+        let core = self.lock();
+        match self
+            .wait_blocking(core, waiting, Some(timeout), |core| self.sample_whole(core, batch_size, out).then_some(()))
+        {
+            Ended::Done(()) => Ok(true),
+            Ended::Closed => Err(Error::Closed(self.name.clone())),
+            Ended::Expired(..) => Ok(false),
         }
     }
 
@@ -601,20 +695,16 @@ impl Table {
         timeout: Option<Duration>,
     ) -> std::result::Result<Inserted, InsertError> {
         let fail = |error, held| InsertError { error, held };
-        let deadline = timeout.map(|t| tokio::time::Instant::now() + t);
-        let start = Instant::now();
+        let waiting = Waiting::new(Op::Insert, Expiry::Fail);
         let mut done = 0;
         let mut skipped = 0;
-        let mut waited = false;
         let mut checked = false;
-        loop {
-            let notified = self.changed_async.notified();
-            tokio::pin!(notified);
-            notified.as_mut().enable();
-            {
-                let mut core = self.lock();
+        let ended = self
+            .wait_async(waiting, timeout, |core| {
                 if !checked {
-                    core.check(batch).map_err(|e| fail(e, 0))?;
+                    if let Err(e) = core.check(batch) {
+                        return Some(Err(e));
+                    }
                     checked = true;
                     if let Some(m) = mark {
                         skipped = core.writers.already_stored(m, batch.len());
@@ -622,34 +712,19 @@ impl Table {
                         done = skipped;
                     }
                 }
-                let next = core.insert_some(batch, done);
-                if next > done {
-                    if let Some(m) = mark {
-                        core.writers.record(m, m.offset + done as u32, m.offset + next as u32);
-                    }
-                    done = next;
-                    self.wake();
+                let next = self.insert_admitted(core, batch, done);
+                if let Some(m) = mark.filter(|_| next > done) {
+                    core.writers.record(m, m.offset + done as u32, m.offset + next as u32);
                 }
-                if done == batch.len() {
-                    return Ok(Inserted { stored: done - skipped, duplicates: skipped });
-                }
-                if core.closed {
-                    return Err(fail(Error::Closed(self.name.clone()), done));
-                }
-                if !waited {
-                    core.limiter.insert_waits += 1;
-                    waited = true;
-                }
-                if deadline.is_some_and(|d| tokio::time::Instant::now() >= d) {
-                    return Err(fail(self.timeout("insert", &core, start.elapsed(), done, batch.len()), done));
-                }
-            }
-            match deadline {
-                None => notified.await,
-                Some(d) => {
-                    let _ = tokio::time::timeout_at(d, notified).await;
-                }
-            }
+                done = next;
+                (done == batch.len()).then_some(Ok(()))
+            })
+            .await;
+        match ended {
+            Ended::Done(Ok(())) => Ok(Inserted { stored: done - skipped, duplicates: skipped }),
+            Ended::Done(Err(e)) => Err(fail(e, 0)),
+            Ended::Closed => Err(fail(Error::Closed(self.name.clone()), done)),
+            Ended::Expired(core, waited) => Err(fail(self.timeout(Op::Insert, &core, waited, done, batch.len()), done)),
         }
     }
 
@@ -663,39 +738,12 @@ impl Table {
         out: &mut SampledBatch,
         timeout: Option<Duration>,
     ) -> Result<()> {
-        let deadline = timeout.map(|t| tokio::time::Instant::now() + t);
-        let start = Instant::now();
+        let waiting = Waiting::new(Op::Sample, Expiry::Fail);
         self.check_sample(batch_size, out)?;
-        let mut waited = false;
-        loop {
-            let notified = self.changed_async.notified();
-            tokio::pin!(notified);
-            notified.as_mut().enable();
-            {
-                let mut core = self.lock();
-                if core.size > 0 && core.limiter.can_sample_n(core.size, batch_size) {
-                    core.sample_some(out, batch_size);
-                    self.wake();
-                    normalise(&mut out.weights);
-                    return Ok(());
-                }
-                if core.closed {
-                    return Err(Error::Closed(self.name.clone()));
-                }
-                if !waited {
-                    core.limiter.sample_waits += 1;
-                    waited = true;
-                }
-                if deadline.is_some_and(|d| tokio::time::Instant::now() >= d) {
-                    return Err(self.timeout("sample", &core, start.elapsed(), 0, batch_size));
-                }
-            }
-            match deadline {
-                None => notified.await,
-                Some(d) => {
-                    let _ = tokio::time::timeout_at(d, notified).await;
-                }
-            }
+        match self.wait_async(waiting, timeout, |core| self.sample_whole(core, batch_size, out).then_some(())).await {
+            Ended::Done(()) => Ok(()),
+            Ended::Closed => Err(Error::Closed(self.name.clone())),
+            Ended::Expired(core, waited) => Err(self.timeout(Op::Sample, &core, waited, 0, batch_size)),
         }
     }
 

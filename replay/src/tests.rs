@@ -424,3 +424,24 @@ async fn a_partial_insert_says_what_it_stored_and_a_resend_stores_each_row_once(
     let (items, _, _) = t.items();
     assert_eq!(items.agent_id, [0, 1, 2, 3, 4], "rows in order, none twice");
 }
+
+#[test]
+fn a_poll_out_of_time_is_no_wait_a_timed_out_call_is_one() {
+    // The one wait rule of every call: polls with no time left return without counting a wait (the
+    // learner polls with zero timeouts); calls that fail with a timeout were held, and count once.
+    let t = Table::new(config(8, RateLimiterConfig::min_size(2)), 1).unwrap();
+    let mut out = SampledBatch::default();
+    assert!(!t.try_sample_into(1, &mut out, Duration::ZERO).unwrap());
+    assert_eq!(t.info().limiter.sample_waits, 0);
+    assert!(matches!(t.sample_into(1, &mut out, Some(Duration::ZERO)), Err(Error::Timeout { op: "sample", .. })));
+    assert!(matches!(t.sample_into(1, &mut out, Some(Duration::from_millis(5))), Err(Error::Timeout { .. })));
+    assert_eq!(t.info().limiter.sample_waits, 2);
+    t.insert(&batch(0, 2), None).unwrap();
+    assert!(t.try_sample_into(1, &mut out, Duration::ZERO).unwrap());
+    // A closed table ends a call that would wait, before its time is looked at.
+    let empty = Table::new(config(8, RateLimiterConfig::min_size(2)), 1).unwrap();
+    empty.close();
+    assert!(matches!(empty.sample_into(1, &mut out, None), Err(Error::Closed(_))));
+    assert!(matches!(empty.try_sample_into(1, &mut out, Duration::ZERO), Err(Error::Closed(_))));
+    assert_eq!(empty.info().limiter.sample_waits, 0);
+}

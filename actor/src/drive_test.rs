@@ -388,7 +388,7 @@ pub fn probes(cfg: &DriveTestConfig, road: &RoadConfig, driver: &mut dyn Driver)
     driver.act(&states, &agents, &mut u)?;
     let acc: Vec<f32> = u.iter().map(|&x| x.clamp(-1.0, 1.0) * max_a).collect();
     if let Some(k) = acc.iter().position(|a| !a.is_finite()) {
-        return Err(Error::Config { field: "driver".into(), problem: format!("answered {} to probe {k}", u[k]) });
+        return Err(Error::Driver { driver: driver.name(), problem: format!("answered {} to probe {k}", u[k]) });
     }
 
     let (mut dangerous, mut braked) = (0, 0);

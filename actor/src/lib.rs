@@ -12,18 +12,31 @@
 //! - [`driver`]: who drives an evaluation ([`Driver`]: the policy, IDM, or any other).
 //! - [`drive_test`]: the driving test (state probes and closed-loop cases) behind qualification.
 //! - [`layout`]: how agents spread over segments.
-//! - [`role`]: actor and evaluator processes over gRPC (parameter subscription, inserts, reports).
+//! - Processes over gRPC, one job a module:
+//!   - [`role`]: the actor process ([`role::run_actor`]: config, counters, the acting loop, shutdown);
+//!     it re-exports the evaluator's and the parameter items, so `role::*` names every one.
+//!   - [`evaluator_role`]: the evaluator process ([`role::run_evaluator`]).
+//!   - [`parameters`]: the first parameter fetch, the parameter stream, [`role::ParameterSlot`].
+//!   - [`outbox`]: transition batches between the acting thread and replay, and their sender.
+//!   - [`reporter`]: episode reports between the acting thread and the learner, and their reporter.
+//!   - [`stats`]: the actor process's live counters ([`role::ActorStats`]).
 //! - [`wire`]: conversions to the wire.
+//! - [`error`]: [`Error`], a variant per kind of failure.
 
 pub mod actor;
 pub mod drive_test;
 pub mod driver;
 pub mod error;
 pub mod evaluator;
+pub mod evaluator_role;
 pub mod layout;
 pub mod nstep;
 pub mod outbox;
+pub mod parameters;
+pub mod reporter;
 pub mod role;
+pub mod stats;
+mod threads;
 pub mod wire;
 
 pub use actor::{Actor, ActorConfig};

@@ -7,7 +7,7 @@
 use genepi_proto::Transitions;
 use genepi_replay::{Outgoing, Sent, ShardedClient};
 use std::collections::VecDeque;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Condvar, Mutex, MutexGuard, PoisonError};
 use std::time::Duration;
 
@@ -171,6 +171,31 @@ impl Outbox {
     pub fn lock(&self) -> MutexGuard<'_, OutState> {
         self.state.lock().unwrap_or_else(PoisonError::into_inner)
     }
+
+    /// Queues `batch` of policy (table) `table` for the sender, keeping at most `max_unpinned`
+    /// unpinned batches: while replay takes batches (and `stopped` is false) a full queue waits for
+    /// room, so that replay's rate limiter sets the acting pace; while replay is unreachable, or once
+    /// stopping, the oldest are dropped instead ([`OutState::drop_oldest`]). Returns the transitions
+    /// dropped and the batches queued now.
+    pub fn put(&self, table: usize, batch: Transitions, max_unpinned: usize, stopped: &AtomicBool) -> (u64, usize) {
+        let mut st = self.lock();
+        // Back-pressure while replay takes batches ...
+        while st.unpinned() >= max_unpinned && st.replay_ok && !stopped.load(Ordering::Acquire) {
+            st = self.space.wait_timeout(st, Duration::from_millis(100)).unwrap_or_else(PoisonError::into_inner).0;
+        }
+        // ... and a bounded buffer, oldest dropped, while it is unreachable.
+        let mut dropped = 0;
+        while st.unpinned() >= max_unpinned
+            && let Some(n) = st.drop_oldest()
+        {
+            dropped += n as u64;
+        }
+        st.push(table, batch);
+        let queued = st.queue.len();
+        drop(st);
+        self.ready.notify_one();
+        (dropped, queued)
+    }
 }
 
 /// Whether some shard is not in backoff.
@@ -311,6 +336,32 @@ mod tests {
         st.drop_oldest();
         assert_eq!(st.drop_oldest(), Some(10), "only pinned ones left: the oldest goes");
         assert!(st.queue.is_empty());
+    }
+
+    #[test]
+    fn put_waits_while_replay_takes_batches_and_drops_the_oldest_while_it_does_not() {
+        let outbox = Outbox::new();
+        let stopped = AtomicBool::new(false);
+        assert_eq!(outbox.put(0, batch(5, 0), 2, &stopped), (0, 1));
+        assert_eq!(outbox.put(0, batch(6, 100), 2, &stopped), (0, 2));
+        // Full, replay unreachable: the oldest goes.
+        outbox.lock().replay_ok = false;
+        assert_eq!(outbox.put(1, batch(7, 200), 2, &stopped), (5, 2));
+        // Full, replay reachable: it waits until the sender makes room.
+        outbox.lock().replay_ok = true;
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                std::thread::sleep(Duration::from_millis(50));
+                outbox.lock().queue.pop_front();
+                outbox.space.notify_all();
+            });
+            assert_eq!(outbox.put(0, batch(8, 300), 2, &stopped), (0, 2));
+        });
+        let left: Vec<usize> = outbox.lock().queue.iter().map(|q| q.batch.len()).collect();
+        assert_eq!(left, [7, 8]);
+        // Stopping: no more waiting.
+        stopped.store(true, Ordering::Release);
+        assert_eq!(outbox.put(0, batch(9, 400), 2, &stopped), (7, 2));
     }
 
     #[test]

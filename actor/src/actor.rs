@@ -2,12 +2,13 @@
 //! every vehicle of every segment in one batched forward pass per decision, and an N-step writer per
 //! agent.
 
+use crate::decision::DecisionBatch;
 use crate::error::{Error, Result};
-use crate::layout::{segment_seed, segment_sizes};
+use crate::layout::build_segments;
 use crate::nstep::{Decision, NStepWriter};
 use genepi_policy::PolicySet;
 use genepi_proto::Transitions;
-use genepi_sim::{EpisodeMetrics, OBS_DIM, Segment, SegmentConfig};
+use genepi_sim::{EpisodeMetrics, OBS_DIM, Observation, Segment, SegmentConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -65,10 +66,7 @@ pub struct Actor {
     policy: PolicySet,
     rng: ChaCha8Rng,
     // Per-decision scratch, reused.
-    ids: Vec<u32>,
-    places: Vec<(usize, usize)>,
-    obs: Vec<f32>,
-    act: Vec<f32>,
+    batch: DecisionBatch<Observation>,
     seg_actions: Vec<Vec<f32>>,
     /// Written transitions per policy of the set, waiting to be sent.
     pending: Vec<Transitions>,
@@ -98,16 +96,8 @@ impl Actor {
                 problem: format!("agents {first_agent}.. + {agents} exceed the policy set's {}", policy.agents()),
             });
         }
-        let mut segments = Vec::new();
-        let mut offsets = Vec::new();
-        let mut next = first_agent;
-        for (i, size) in segment_sizes(agents, cfg.max_vehicles_per_segment).into_iter().enumerate() {
-            let mut c = segment.clone();
-            c.traffic.vehicles = size;
-            segments.push(Segment::new(c, segment_seed(seed, i))?);
-            offsets.push(next);
-            next += size as u32;
-        }
+        let (segments, offsets) =
+            build_segments(agents, cfg.max_vehicles_per_segment, first_agent, seed, |_| segment.clone())?;
         let writers = (0..agents as u32).map(|a| NStepWriter::new(first_agent + a, cfg.n_step, cfg.discount)).collect();
         let seg_actions = segments.iter().map(|s| vec![0.0; s.agents()]).collect();
         let pending = (0..policy.len()).map(|_| Transitions::with_capacity(OBS_DIM, 1, 256)).collect();
@@ -119,10 +109,7 @@ impl Actor {
             first_agent,
             writers,
             policy,
-            ids: Vec::with_capacity(agents),
-            places: Vec::with_capacity(agents),
-            obs: Vec::with_capacity(agents * OBS_DIM),
-            act: Vec::with_capacity(agents),
+            batch: DecisionBatch::new(),
             seg_actions,
             pending,
             episodes: Vec::new(),
@@ -157,26 +144,16 @@ impl Actor {
     /// One decision on every segment: one batched forward pass for every vehicle on the road, noise,
     /// the physics, and the N-step writers. Returns the agent decisions made.
     pub fn step(&mut self) -> Result<usize> {
-        self.ids.clear();
-        self.places.clear();
-        self.obs.clear();
-        for (s, seg) in self.segments.iter().enumerate() {
-            for &slot in seg.active() {
-                self.ids.push(self.offsets[s] + slot);
-                self.places.push((s, slot as usize));
-                self.obs.extend_from_slice(&seg.observations()[slot as usize]);
-            }
-        }
-        let n = self.ids.len();
-        self.act.resize(n, 0.0);
-        self.policy.act(&self.obs, &self.ids, &mut self.act)?;
+        let b = &mut self.batch;
+        b.gather_observations(&self.segments, &self.offsets);
+        b.act(&self.policy)?;
         let sigma = self.cfg.sigma;
-        for (i, &(s, slot)) in self.places.iter().enumerate() {
+        for u in &mut b.actions {
             let z: f32 = self.rng.sample(StandardNormal);
-            let u = (self.act[i] + sigma * z).clamp(-1.0, 1.0);
-            self.act[i] = u;
-            self.seg_actions[s][slot] = u;
+            *u = (*u + sigma * z).clamp(-1.0, 1.0);
         }
+        b.scatter(&mut self.seg_actions);
+        let n = b.len();
         for (s, seg) in self.segments.iter_mut().enumerate() {
             let info = seg.step(&self.seg_actions[s])?;
             if info.episode_ended
@@ -191,17 +168,17 @@ impl Actor {
         }
         let version = self.policy.version;
         let sharing = self.policy.sharing();
-        for (i, &(s, slot)) in self.places.iter().enumerate() {
+        let b = &self.batch;
+        for (i, &(s, slot)) in b.places.iter().enumerate() {
             let o = self.segments[s].outcomes()[slot];
             if !o.acted {
                 continue;
             }
-            let agent = self.ids[i];
-            let obs: &[f32; OBS_DIM] = self.obs[i * OBS_DIM..(i + 1) * OBS_DIM].try_into().expect("one row");
+            let agent = b.ids[i];
             let out = &mut self.pending[sharing.policy_of(agent as usize)];
             let d = Decision {
-                obs,
-                action: self.act[i],
+                obs: &b.inputs[i],
+                action: b.actions[i],
                 version,
                 reward: o.reward,
                 end: o.end,

@@ -1,10 +1,11 @@
 //! The [`Evaluator`]: noise-free rounds on fixed evaluation seeds, the convergence criterion and the
 //! discrimination checks of ROAD.md. It writes nothing to replay.
 
+use crate::decision::DecisionBatch;
 use crate::drive_test::{DriveTestConfig, DriveTestReport, drive_test};
 use crate::driver::{Driver, PolicyDriver};
 use crate::error::{Error, Result};
-use crate::layout::{segment_seed, segment_sizes};
+use crate::layout::build_segments;
 use genepi_policy::PolicySet;
 use genepi_sim::scenario::{HETEROGENEITY_RISK, free_road};
 use genepi_sim::{EpisodeMetrics, Scenario, Segment, SegmentConfig};
@@ -151,26 +152,11 @@ pub fn rollout(
 ) -> Result<Vec<EpisodeMetrics>> {
     let mut done: Vec<Option<EpisodeMetrics>> = vec![None; segments.len()];
     let mut actions: Vec<Vec<f32>> = segments.iter().map(|s| vec![0.0; s.agents()]).collect();
-    let (mut ids, mut places, mut states, mut act) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut batch = DecisionBatch::new();
     while done.iter().any(Option::is_none) {
-        ids.clear();
-        places.clear();
-        states.clear();
-        for (s, seg) in segments.iter().enumerate() {
-            if done[s].is_some() {
-                continue;
-            }
-            for &slot in seg.active() {
-                ids.push(offsets[s] + slot);
-                places.push((s, slot as usize));
-                states.push(*seg.driver_state(slot as usize));
-            }
-        }
-        act.resize(ids.len(), 0.0);
-        driver.act(&states, &ids, &mut act)?;
-        for (i, &(s, slot)) in places.iter().enumerate() {
-            actions[s][slot] = act[i];
-        }
+        batch.gather(segments, offsets, |s| done[s].is_none(), |seg, slot| *seg.driver_state(slot));
+        batch.decide(|states, ids, out| driver.act(states, ids, out))?;
+        batch.scatter(&mut actions);
         for (s, seg) in segments.iter_mut().enumerate() {
             if done[s].is_some() {
                 continue;
@@ -223,19 +209,9 @@ impl Evaluator {
 
     /// The training scenario's segments for evaluation seed `seed`, with their agent offsets.
     pub fn segments(&self, seed: u64) -> Result<(Vec<Segment>, Vec<u32>)> {
-        let mut segs = Vec::new();
-        let mut offsets = Vec::new();
-        let mut next = 0u32;
-        for (i, size) in segment_sizes(self.agents, self.max_per_segment).into_iter().enumerate() {
-            // Convergence is the paper's criterion, judged on the paper's traffic; the events are the
-            // driving test's business (a follower stuck behind a slow truck cannot score 0.9).
-            let mut c = Scenario::Paper.config(&self.segment, size);
-            c.traffic.vehicles = size;
-            segs.push(Segment::new(c, segment_seed(seed, i))?);
-            offsets.push(next);
-            next += size as u32;
-        }
-        Ok((segs, offsets))
+        // Convergence is the paper's criterion, judged on the paper's traffic; the events are the
+        // driving test's business (a follower stuck behind a slow truck cannot score 0.9).
+        build_segments(self.agents, self.max_per_segment, 0, seed, |size| Scenario::Paper.config(&self.segment, size))
     }
 
     /// One noise-free round over every evaluation seed, all segments batched together.
@@ -364,12 +340,23 @@ impl Evaluator {
     }
 }
 
-/// Whether readings `r` are ordered as their thresholds `delta`, in the order given (slot order): every
-/// neighbouring pair moves the same way. The order of the heterogeneity road is its slot order; a
-/// missing reading is never ordered.
+/// Sorts `agents` by their motivation δ, lowest first, ties by agent id: the order in which "ordered as
+/// δ" reads them. `key` gives an agent's (δ, id).
+pub fn sort_by_delta<T>(agents: &mut [T], key: impl Fn(&T) -> (f32, u32)) {
+    agents.sort_by(|a, b| {
+        let ((da, ia), (db, ib)) = (key(a), key(b));
+        da.total_cmp(&db).then(ia.cmp(&ib))
+    });
+}
+
+/// Whether readings `r[k]` rise with thresholds `delta[k]` (agent k, over the shorter of the two): in
+/// δ order ([`sort_by_delta`]) each reading is above the one before, and so is each δ (two agents with
+/// one δ cannot be told apart). A missing reading is never ordered.
 pub fn ordered_as(r: &[Option<f32>], delta: &[f32]) -> bool {
-    r.windows(2).zip(delta.windows(2)).all(|(r, d)| match (r[0], r[1]) {
-        (Some(a), Some(b)) => (a - b) * (d[0] - d[1]) > 0.0,
+    let mut order: Vec<usize> = (0..r.len().min(delta.len())).collect();
+    sort_by_delta(&mut order, |&k| (delta[k], k as u32));
+    order.windows(2).all(|w| match (r[w[0]], r[w[1]]) {
+        (Some(a), Some(b)) => b > a && delta[w[1]] > delta[w[0]],
         _ => false,
     })
 }
@@ -395,5 +382,21 @@ mod tests {
         assert_eq!(regression_slope(&x, &[Some(2.0), Some(4.0), Some(6.0)]), Some(2.0));
         assert_eq!(regression_slope(&x, &[Some(1.0), None, Some(3.0)]), None);
         assert_eq!(regression_slope(&[1.0, 1.0], &[Some(1.0), Some(2.0)]), None);
+    }
+
+    #[test]
+    fn ordered_as_delta_whatever_the_slot_order() {
+        let mut agents = [(7u32, 1.8f32), (3, 1.4), (5, 1.8), (1, 2.0)];
+        sort_by_delta(&mut agents, |&(id, d)| (d, id));
+        assert_eq!(agents.map(|a| a.0), [3, 5, 7, 1], "δ first, then id");
+        // The heterogeneity road's followers: δ falls with the slot, so must the readings.
+        let delta = [2.0, 1.8, 1.6, 1.4];
+        assert!(ordered_as(&[Some(1.9), Some(1.7), Some(1.5), Some(1.3)], &delta));
+        assert!(!ordered_as(&[Some(1.9), Some(1.5), Some(1.7), Some(1.3)], &delta));
+        assert!(!ordered_as(&[Some(1.9), None, Some(1.5), Some(1.3)], &delta));
+        // Slot order does not matter, δ order does; equal δ cannot be ordered.
+        assert!(ordered_as(&[Some(1.0), Some(3.0), Some(2.0)], &[1.0, 3.0, 2.0]));
+        assert!(!ordered_as(&[Some(1.0), Some(3.0), Some(0.5)], &[1.0, 3.0, 2.0]));
+        assert!(!ordered_as(&[Some(1.0), Some(2.0)], &[1.5, 1.5]));
     }
 }

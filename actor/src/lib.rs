@@ -7,11 +7,13 @@
 //!
 //! # Layout
 //! - [`actor`]: [`Actor`] and [`ActorConfig`].
+//! - [`decision`]: [`DecisionBatch`], one batched decision over several segments (gather, act,
+//!   scatter), for the actor, the evaluator and `genepi eval`.
 //! - [`nstep`]: the N-step writer.
-//! - [`evaluator`]: [`Evaluator`], [`EvalConfig`], [`rollout`].
+//! - [`evaluator`]: [`Evaluator`], [`EvalConfig`], [`rollout`], and "ordered as δ" ([`sort_by_delta`]).
 //! - [`driver`]: who drives an evaluation ([`Driver`]: the policy, IDM, or any other).
 //! - [`drive_test`]: the driving test (state probes and closed-loop cases) behind qualification.
-//! - [`layout`]: how agents spread over segments.
+//! - [`layout`]: how agents spread over segments, and the segments of a run ([`layout::build_segments`]).
 //! - Processes over gRPC, one job a module:
 //!   - [`role`]: the actor process ([`role::run_actor`]: config, counters, the acting loop, shutdown);
 //!     it re-exports the evaluator's and the parameter items, so `role::*` names every one.
@@ -24,6 +26,7 @@
 //! - [`error`]: [`Error`], a variant per kind of failure.
 
 pub mod actor;
+pub mod decision;
 pub mod drive_test;
 pub mod driver;
 pub mod error;
@@ -40,8 +43,9 @@ mod threads;
 pub mod wire;
 
 pub use actor::{Actor, ActorConfig};
+pub use decision::DecisionBatch;
 pub use drive_test::{DriveTestConfig, DriveTestReport, drive_test};
 pub use driver::{Driver, IdmDriver, PolicyDriver};
 pub use error::{Error, Result};
-pub use evaluator::{Discrimination, EvalConfig, Evaluator, RoundResult, rollout};
+pub use evaluator::{Discrimination, EvalConfig, Evaluator, RoundResult, rollout, sort_by_delta};
 pub use nstep::{Decision, NStepWriter};

@@ -7,28 +7,45 @@
 //!
 //! # Layout
 //! - [`actor`]: [`Actor`] and [`ActorConfig`].
+//! - [`decision`]: [`DecisionBatch`], one batched decision over several segments (gather, act,
+//!   scatter), for the actor, the evaluator and `genepi eval`.
 //! - [`nstep`]: the N-step writer.
-//! - [`evaluator`]: [`Evaluator`], [`EvalConfig`], [`rollout`].
+//! - [`evaluator`]: [`Evaluator`], [`EvalConfig`], [`rollout`], and "ordered as δ" ([`sort_by_delta`]).
 //! - [`driver`]: who drives an evaluation ([`Driver`]: the policy, IDM, or any other).
 //! - [`drive_test`]: the driving test (state probes and closed-loop cases) behind qualification.
-//! - [`layout`]: how agents spread over segments.
-//! - [`role`]: actor and evaluator processes over gRPC (parameter subscription, inserts, reports).
+//! - [`layout`]: how agents spread over segments, and the segments of a run ([`layout::build_segments`]).
+//! - Processes over gRPC, one job a module:
+//!   - [`role`]: the actor process ([`role::run_actor`]: config, counters, the acting loop, shutdown);
+//!     it re-exports the evaluator's and the parameter items, so `role::*` names every one.
+//!   - [`evaluator_role`]: the evaluator process ([`role::run_evaluator`]).
+//!   - [`parameters`]: the first parameter fetch, the parameter stream, [`role::ParameterSlot`].
+//!   - [`outbox`]: transition batches between the acting thread and replay, and their sender.
+//!   - [`reporter`]: episode reports between the acting thread and the learner, and their reporter.
+//!   - [`stats`]: the actor process's live counters ([`role::ActorStats`]).
 //! - [`wire`]: conversions to the wire.
+//! - [`error`]: [`Error`], a variant per kind of failure.
 
 pub mod actor;
+pub mod decision;
 pub mod drive_test;
 pub mod driver;
 pub mod error;
 pub mod evaluator;
+pub mod evaluator_role;
 pub mod layout;
 pub mod nstep;
 pub mod outbox;
+pub mod parameters;
+pub mod reporter;
 pub mod role;
+pub mod stats;
+mod threads;
 pub mod wire;
 
 pub use actor::{Actor, ActorConfig};
+pub use decision::DecisionBatch;
 pub use drive_test::{DriveTestConfig, DriveTestReport, drive_test};
 pub use driver::{Driver, IdmDriver, PolicyDriver};
 pub use error::{Error, Result};
-pub use evaluator::{Discrimination, EvalConfig, Evaluator, RoundResult, rollout};
+pub use evaluator::{Discrimination, EvalConfig, Evaluator, RoundResult, rollout, sort_by_delta};
 pub use nstep::{Decision, NStepWriter};

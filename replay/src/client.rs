@@ -37,26 +37,12 @@ impl Default for ClientConfig {
     }
 }
 
-/// Exponential backoff between retries: 100 ms, doubling per failure, at most 5 s.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct Backoff(u32);
+/// The wait between retries, shared with every genepi client (it lives in `genepi_proto`).
+pub use genepi_proto::Backoff;
 
-impl Backoff {
-    /// The wait before the next retry (and counts the failure).
-    pub fn next_wait(&mut self) -> Duration {
-        self.0 = (self.0 + 1).min(7);
-        Duration::from_millis(100 << (self.0 - 1)).min(Duration::from_secs(5))
-    }
-
-    /// After a success: the next failure waits the shortest time again.
-    pub fn reset(&mut self) {
-        self.0 = 0;
-    }
-}
-
-#[derive(Debug, Default)]
+#[derive(Debug)]
 struct Health {
-    failures: u32,
+    backoff: Backoff,
     retry_at: Option<Instant>,
 }
 
@@ -136,6 +122,19 @@ fn accepted(s: &tonic::Status) -> Option<(usize, usize)> {
     Some((read(ACCEPTED_BATCHES)?, read(PARTIAL_ROWS).unwrap_or(0)))
 }
 
+/// Whether the rest of a call that a shard answered with `s` (what it stored being in [`accepted`]) may
+/// be sent again: the shard's rate limiter held it past the insert timeout (DEADLINE_EXCEEDED), the
+/// shard is closing (UNAVAILABLE), or it was busy (RESOURCE_EXHAUSTED with [`RETRYABLE`]). Any other
+/// refusal is of the batch itself (bad input, an oversized message: RESOURCE_EXHAUSTED without the key)
+/// and would be refused again. The code and the key decide, never the message's text.
+fn may_resend(s: &tonic::Status) -> bool {
+    match s.code() {
+        tonic::Code::DeadlineExceeded | tonic::Code::Unavailable => true,
+        tonic::Code::ResourceExhausted => s.metadata().get(RETRYABLE).is_some(),
+        _ => false,
+    }
+}
+
 /// Whether the call failed before it could reach the server: tonic marks every failure of making the
 /// connection (refused, the name not resolving, the connect timeout, the TLS handshake) with
 /// [`tonic::ConnectError`], so nothing was sent. A connection that broke once established may have
@@ -154,11 +153,12 @@ fn never_sent(s: &tonic::Status) -> bool {
 }
 
 impl Shard {
-    fn new(addr: String, peer: Peer) -> Self {
+    fn new(addr: String, peer: Peer, cfg: &ClientConfig) -> Self {
         let client = ReplayClient::new(peer.auth_channel())
             .max_decoding_message_size(MAX_MESSAGE_BYTES)
             .max_encoding_message_size(MAX_MESSAGE_BYTES);
-        Self { addr, client, health: Mutex::new(Health::default()) }
+        let health = Health { backoff: Backoff::new(cfg.backoff_min, cfg.backoff_max), retry_at: None };
+        Self { addr, client, health: Mutex::new(health) }
     }
 
     /// Its address.
@@ -175,24 +175,25 @@ impl Shard {
         self.health().retry_at.is_none_or(|t| Instant::now() >= t)
     }
 
-    fn failed(&self, cfg: &ClientConfig, what: &str, err: &tonic::Status) {
+    fn failed(&self, what: &str, err: &tonic::Status) {
         let mut h = self.health();
-        h.failures = h.failures.saturating_add(1);
-        let wait = cfg.backoff_min.saturating_mul(1 << h.failures.min(16).saturating_sub(1)).min(cfg.backoff_max);
+        let wait = h.backoff.next_wait();
         h.retry_at = Some(Instant::now() + wait);
-        if h.failures == 1 {
+        let failures = h.backoff.failures();
+        if failures == 1 {
             tracing::warn!(shard = %self.addr, %what, code = ?err.code(), error = %err.message(), "replay shard failed; skipping it");
         } else {
-            tracing::debug!(shard = %self.addr, failures = h.failures, ?wait, "replay shard still failing");
+            tracing::debug!(shard = %self.addr, failures, ?wait, "replay shard still failing");
         }
     }
 
     fn succeeded(&self) {
         let mut h = self.health();
-        if h.failures > 0 {
-            tracing::info!(shard = %self.addr, after_failures = h.failures, "replay shard is back");
+        if h.backoff.failures() > 0 {
+            tracing::info!(shard = %self.addr, after_failures = h.backoff.failures(), "replay shard is back");
         }
-        *h = Health::default();
+        h.backoff.reset();
+        h.retry_at = None;
     }
 }
 
@@ -213,19 +214,19 @@ impl ShardedClient {
         }
         let mut shards = Vec::new();
         for a in addrs {
-            shards.push(Shard::new(a.clone(), opts.peer(a).map_err(|e| Error::config("replay", e))?));
+            shards.push(Shard::new(a.clone(), opts.peer(a).map_err(|e| Error::config("replay", e))?, &cfg));
         }
         Ok(Self::from_shards(shards, cfg))
     }
 
     /// A client over channels made elsewhere (in-process connectors), named for logs, without a token.
     pub fn from_channels(channels: Vec<(String, Channel)>, cfg: ClientConfig) -> Self {
-        Self::from_shards(channels.into_iter().map(|(a, c)| Shard::new(a, Peer::open(c))).collect(), cfg)
+        Self::from_shards(channels.into_iter().map(|(a, c)| Shard::new(a, Peer::open(c), &cfg)).collect(), cfg)
     }
 
     /// A client over peers made elsewhere.
     pub fn from_peers(peers: Vec<(String, Peer)>, cfg: ClientConfig) -> Self {
-        Self::from_shards(peers.into_iter().map(|(a, p)| Shard::new(a, p)).collect(), cfg)
+        Self::from_shards(peers.into_iter().map(|(a, p)| Shard::new(a, p, &cfg)).collect(), cfg)
     }
 
     fn from_shards(shards: Vec<Shard>, cfg: ClientConfig) -> Self {
@@ -293,17 +294,16 @@ impl ShardedClient {
             if let Some((batches, rows)) = accepted(&status) {
                 // The shard answered: exactly these rows are stored. A rate limiter's timeout or a
                 // closing shard is no fault of the shard's transport.
-                let retry = matches!(status.code(), tonic::Code::DeadlineExceeded | tonic::Code::Unavailable)
-                    || (status.code() == tonic::Code::ResourceExhausted && status.metadata().get(RETRYABLE).is_some());
+                let retry = may_resend(&status);
                 if status.code() == tonic::Code::Unavailable {
-                    shard.failed(&self.cfg, "insert", &status);
+                    shard.failed("insert", &status);
                 }
                 return Sent::Partial { shard: i, batches, rows, retry, error: status_to_error(status) };
             }
             if !is_transport(&status) {
                 return Sent::Partial { shard: i, batches: 0, rows: 0, retry: false, error: status_to_error(status) };
             }
-            shard.failed(&self.cfg, "insert", &status);
+            shard.failed("insert", &status);
             if !never_sent(&status) {
                 return Sent::Unknown { shard: i, error: Error::Unavailable(status.message().into()) };
             }
@@ -330,7 +330,7 @@ impl ShardedClient {
         match client.update_priorities(req).await {
             Ok(r) => Ok(r.into_inner().updated),
             Err(st) if is_transport(&st) => {
-                s.failed(&self.cfg, "update_priorities", &st);
+                s.failed("update_priorities", &st);
                 Err(Error::Unavailable(st.message().into()))
             }
             Err(st) => Err(status_to_error(st)),
@@ -413,17 +413,17 @@ impl ShardedClient {
                                     }
                                 }
                                 Ok(None) => {
-                                    shard.failed(&self.cfg, "sample", &tonic::Status::unavailable("the stream ended"));
+                                    shard.failed("sample", &tonic::Status::unavailable("the stream ended"));
                                     break;
                                 }
                                 Err(s) => {
-                                    shard.failed(&self.cfg, "sample", &s);
+                                    shard.failed("sample", &s);
                                     break;
                                 }
                             }
                         }
                     }
-                    Err(s) => shard.failed(&self.cfg, "sample", &s),
+                    Err(s) => shard.failed("sample", &s),
                 }
             }
             let wait =
@@ -441,7 +441,7 @@ fn status_to_error(s: tonic::Status) -> Error {
         tonic::Code::NotFound => Error::UnknownTable(s.message().into()),
         tonic::Code::DeadlineExceeded => Error::Unavailable(s.message().into()),
         tonic::Code::Unauthenticated | tonic::Code::PermissionDenied => Error::Refused(s.message().into()),
-        _ => Error::InvalidArgument { field: format!("{:?}", s.code()), problem: s.message().into() },
+        code => Error::Rejected { code, message: s.message().into() },
     }
 }
 
@@ -492,5 +492,33 @@ impl Drop for ShardedSampler {
         for t in &self.tasks {
             t.abort();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tonic::{Code, Status};
+
+    fn status(code: Code, text: &str, retryable: bool) -> Status {
+        let mut s = Status::new(code, text);
+        if retryable {
+            s.metadata_mut().insert(RETRYABLE, "1".parse().unwrap());
+        }
+        s
+    }
+
+    #[test]
+    fn a_refusal_is_read_by_its_code_and_key_not_its_text() {
+        // Rate-limited and closing shards: resend, whatever the message says.
+        for text in ["insert waited 10s on the rate limiter of table \"shared\"", "", "too large"] {
+            assert!(may_resend(&status(Code::DeadlineExceeded, text, false)), "{text:?}");
+            assert!(may_resend(&status(Code::Unavailable, text, false)), "{text:?}");
+        }
+        // Busy (the key) against oversized (no key): the text does not matter either way.
+        assert!(may_resend(&status(Code::ResourceExhausted, "message length too large", true)));
+        assert!(!may_resend(&status(Code::ResourceExhausted, "busy: rate limiter", false)));
+        assert!(!may_resend(&status(Code::ResourceExhausted, "", false)));
+        assert!(!may_resend(&status(Code::InvalidArgument, "rate limiter", true)));
     }
 }

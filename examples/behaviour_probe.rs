@@ -1,10 +1,10 @@
 //! Trains a small lockstep run and prints the accelerations of two probe drivers (sizing helper for
 //! the policy-service test): `cargo run --release --example behaviour_probe -- AGENTS LENGTH STEPS`.
 
-use genepi_run::config::Config;
-use genepi_run::lockstep;
 use genepi_policy::service::PolicyService;
 use genepi_proto::pb;
+use genepi_run::config::Config;
+use genepi_run::lockstep;
 
 fn main() -> anyhow::Result<()> {
     let a: Vec<String> = std::env::args().collect();

@@ -1,29 +1,11 @@
 //! Noise-free evaluation episodes with full recording, for `genepi eval`: trajectories, metrics, the
 //! heterogeneity and genericity readings, and the human-driver (IDM) reference.
 
-use anyhow::Result;
-use genepi_policy::PolicySet;
-use genepi_sim::{EpisodeMetrics, Idm, Segment, SegmentConfig};
+use anyhow::{Context, Result};
+use genepi_actor::evaluator::ordered_as;
+use genepi_actor::{DecisionBatch, Driver};
+use genepi_sim::{EpisodeMetrics, Segment, SegmentConfig};
 use serde::Serialize;
-
-/// Who drives.
-#[derive(Debug, Clone, Copy)]
-pub enum Driver<'a> {
-    /// The learned policy, noise-free (agent k uses policy k mod the set's policies).
-    Policy(&'a PolicySet),
-    /// Intelligent Driver Model drivers.
-    Idm(&'a Idm),
-}
-
-impl Driver<'_> {
-    /// `policy` or `idm`.
-    pub fn name(&self) -> &'static str {
-        match self {
-            Driver::Policy(_) => "policy",
-            Driver::Idm(_) => "idm",
-        }
-    }
-}
 
 /// One vehicle at one decision.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -59,14 +41,13 @@ pub struct Episode {
     pub metrics: EpisodeMetrics,
 }
 
-/// Drives one episode of `cfg` from `seed` and records it.
-pub fn run_episode(cfg: &SegmentConfig, seed: u64, driver: Driver<'_>) -> Result<Episode> {
+/// Drives one episode of `cfg` from `seed` with `driver` (one batched decision per step, as the
+/// evaluator decides) and records it.
+pub fn run_episode(cfg: &SegmentConfig, seed: u64, driver: &mut dyn Driver) -> Result<Episode> {
     let mut seg = Segment::new(cfg.clone(), seed)?;
-    let n = seg.agents();
-    let max_a = cfg.road.max_acceleration;
-    let mut actions = vec![0.0f32; n];
+    let mut actions = vec![vec![0.0f32; seg.agents()]];
     let mut samples = Vec::new();
-    let (mut ids, mut obs, mut u) = (Vec::new(), Vec::new(), Vec::new());
+    let mut batch = DecisionBatch::new();
     loop {
         let t = seg.time_s();
         samples.extend(seg.vehicles().map(|v| Sample {
@@ -80,28 +61,11 @@ pub fn run_episode(cfg: &SegmentConfig, seed: u64, driver: Driver<'_>) -> Result
             desired: v.desired_speed,
             scripted: v.scripted.is_some(),
         }));
-        match driver {
-            Driver::Policy(set) => {
-                ids.clear();
-                obs.clear();
-                for &i in seg.active() {
-                    ids.push(i % set.agents() as u32);
-                    obs.extend_from_slice(&seg.observations()[i as usize]);
-                }
-                u.resize(ids.len(), 0.0);
-                set.act(&obs, &ids, &mut u)?;
-                for (k, &i) in seg.active().iter().enumerate() {
-                    actions[i as usize] = u[k];
-                }
-            }
-            Driver::Idm(idm) => {
-                for &i in seg.active() {
-                    actions[i as usize] = idm.action(seg.driver_state(i as usize), max_a);
-                }
-            }
-        }
-        if seg.step(&actions)?.episode_ended {
-            let metrics = seg.last_episode().cloned().expect("a finished episode has metrics");
+        batch.gather(std::slice::from_ref(&seg), &[0], |_| true, |seg, slot| seg.driver_state(slot).clone());
+        batch.decide(|states, ids, out| driver.act(states, ids, out))?;
+        batch.scatter(&mut actions);
+        if seg.step(&actions[0])?.episode_ended {
+            let metrics = seg.last_episode().cloned().context("a finished episode without metrics")?;
             return Ok(Episode { seed, samples, metrics });
         }
     }
@@ -151,11 +115,12 @@ pub fn risk_readings(ep: &Episode, window: usize) -> Vec<RiskReading> {
         .collect()
 }
 
-/// Whether the readings that have a risk are ordered as their δ (higher δ, higher risk).
+/// Whether the readings of the agents that had a leader are ordered as their δ, by the evaluator's
+/// one rule ([`genepi_actor::evaluator::ordered_as`]: higher δ, higher risk; equal δs are not ordered).
 pub fn ordered_as_delta(readings: &[RiskReading]) -> bool {
-    let mut r: Vec<(f32, f32)> = readings.iter().filter_map(|x| x.mean_risk.map(|m| (x.delta, m))).collect();
-    r.sort_by(|a, b| a.0.total_cmp(&b.0));
-    r.len() >= 2 && r.windows(2).all(|w| w[1].1 > w[0].1)
+    let (risk, delta): (Vec<Option<f32>>, Vec<f32>) =
+        readings.iter().filter(|x| x.mean_risk.is_some()).map(|x| (x.mean_risk, x.delta)).unzip();
+    risk.len() >= 2 && ordered_as(&risk, &delta)
 }
 
 /// Figures of the human-driver comparison, averaged over episodes and agents.

@@ -2,9 +2,9 @@
 //! UNAUTHENTICATED and changes nothing, with the token it works, open calls stay open unless
 //! `token_all`, health stays open always; a TLS client with the right CA connects and others are refused.
 
-use genepi_policy::service::{PolicyService, serve as serve_policy};
 use genepi_learner::run::Summary;
 use genepi_learner::service::{LearnerService, LearnerShared};
+use genepi_policy::service::{PolicyService, serve as serve_policy};
 use genepi_policy::{PolicySet, Sharing};
 use genepi_proto::access::{ClientOptions, Peer, ServerOptions};
 use genepi_proto::grpc::serve_router;

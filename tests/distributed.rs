@@ -38,7 +38,10 @@ fn client(shards: &[&LocalShard]) -> ShardedClient {
         backoff_max: Duration::from_millis(200),
         ..Default::default()
     };
-    ShardedClient::from_channels(shards.iter().enumerate().map(|(i, s)| (format!("shard-{i}"), s.channel())).collect(), cfg)
+    ShardedClient::from_channels(
+        shards.iter().enumerate().map(|(i, s)| (format!("shard-{i}"), s.channel())).collect(),
+        cfg,
+    )
 }
 
 async fn wait_steps(learner: &LocalLearner, n: u64, within: Duration) {

@@ -1,9 +1,9 @@
 //! The seeded learning test: a short lockstep run must turn a failing policy into a passing one.
 
-use genepi_run::config::Config;
-use genepi_run::lockstep;
 use genepi_actor::Evaluator;
 use genepi_policy::PolicySet;
+use genepi_run::config::Config;
+use genepi_run::lockstep;
 
 /// 3 agents on a 600 m road: small enough for CI.
 fn config() -> Config {

@@ -1,11 +1,11 @@
 //! The Policy service in-process, on a policy trained by a short seeded run in the test.
 
-use genepi_run::config::Config;
-use genepi_run::lockstep;
-use genepi_policy::service::{MAX_DRIVERS_PER_REQUEST, PolicyService, driver_state_to_proto, serve};
 use genepi_policy::PolicySet;
+use genepi_policy::service::{MAX_DRIVERS_PER_REQUEST, PolicyService, driver_state_to_proto, serve};
 use genepi_proto::pb;
 use genepi_proto::pb::policy_client::PolicyClient;
+use genepi_run::config::Config;
+use genepi_run::lockstep;
 use genepi_sim::{Segment, SegmentConfig};
 use std::sync::OnceLock;
 use std::time::Duration;

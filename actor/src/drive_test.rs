@@ -1,4 +1,4 @@
-//! The driving test (ROAD.md, "Qualified"): a fixed, seeded battery that any [`Driver`] takes, with a
+//! The driving test (docs/ROAD.md, "Qualified"): a fixed, seeded battery that any [`Driver`] takes, with a
 //! verdict per case.
 //!
 //! - **State probes** over a grid of own speed, gap, leader speed, second leader, v* and δ, each built

@@ -1,5 +1,5 @@
 //! The [`Evaluator`]: noise-free rounds on fixed evaluation seeds, the convergence criterion and the
-//! discrimination checks of ROAD.md. It writes nothing to replay.
+//! discrimination checks of docs/ROAD.md. It writes nothing to replay.
 
 use crate::decision::DecisionBatch;
 use crate::drive_test::{DriveTestConfig, DriveTestReport, drive_test};
@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 /// Shortest pause between evaluation rounds, s.
 pub const MIN_EVERY_S: f64 = 0.5;
 
-/// Evaluation settings (ROAD.md, "What converged means").
+/// Evaluation settings (docs/ROAD.md, "What converged means").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EvalConfig {
@@ -29,7 +29,7 @@ pub struct EvalConfig {
     /// Heterogeneity episodes per discrimination check (the first evaluation seeds); every one must pass.
     pub discrimination_seeds: usize,
     /// Run the driving test once converged (probes every round, closed-loop cases once discriminating):
-    /// qualification (ROAD.md).
+    /// qualification (docs/ROAD.md).
     pub qualification: bool,
     /// Heterogeneity: decisions with a leader ahead over which each follower's ER is averaged.
     pub risk_window_decisions: usize,
@@ -254,7 +254,7 @@ impl Evaluator {
     }
 
     /// The heterogeneity checks on the first `discrimination_seeds` evaluation seeds and the free-road
-    /// check (ROAD.md, "Discriminates"), in one batched rollout.
+    /// check (docs/ROAD.md, "Discriminates"), in one batched rollout.
     pub fn discrimination(&self, policy: &PolicySet) -> Result<Discrimination> {
         let seeds = &self.cfg.seeds[..self.cfg.discrimination_seeds.min(self.cfg.seeds.len())];
         let decision_s = self.segment.road.decision_interval_s;

@@ -86,7 +86,7 @@ pub async fn run_evaluator(
         st.worst_score.store(round.worst_score.to_bits(), Ordering::Relaxed);
         st.collisions.store(u64::from(round.collisions), Ordering::Relaxed);
         // Once converged: the discrimination checks and the driving test's probes at every round, and
-        // the closed-loop cases once the policy also discriminates (qualification, ROAD.md).
+        // the closed-loop cases once the policy also discriminates (qualification, docs/ROAD.md).
         let checks = if converged {
             let (ev, p) = (evaluator.clone(), policy.clone());
             let checks = off_runtime("evaluator checks", move || {

@@ -3,7 +3,7 @@
 //! An [`Actor`] batches every vehicle of every segment it runs into one forward pass per decision,
 //! adds Gaussian exploration noise, and turns each agent's decisions into N-step transitions. The
 //! [`Evaluator`] runs noise-free rounds on fixed seeds and decides convergence and discrimination
-//! (`ROAD.md`); it writes nothing to replay.
+//! (`docs/ROAD.md`); it writes nothing to replay.
 //!
 //! # Layout
 //! - [`actor`]: [`Actor`] and [`ActorConfig`].

@@ -1,5 +1,5 @@
 //! The N-step writer: one agent's decision stream → transitions
-//! `(o_t, u_t, R = Σ_{k<n} γ^k r_{t+k}, d = γ^n or 0, o_{t+n})` with n ≤ N (D4PG.md).
+//! `(o_t, u_t, R = Σ_{k<n} γ^k r_{t+k}, d = γ^n or 0, o_{t+n})` with n ≤ N (docs/ALGORITHM.md).
 //!
 //! A termination inside the window gives d = 0 to every open window and cuts them; a truncation (exit,
 //! time limit, being hit) flushes every open window with its bootstrap discount γ^n.

@@ -44,7 +44,10 @@ pub fn save(learner: &Learner, agents: usize, version: u64, path: &Path) -> Resu
         counters,
     };
     let mut meta = BTreeMap::new();
-    meta.insert(META_KEY.to_owned(), serde_json::to_string(&header).map_err(|e| Error::internal("checkpoint header", e))?);
+    meta.insert(
+        META_KEY.to_owned(),
+        serde_json::to_string(&header).map_err(|e| Error::internal("checkpoint header", e))?,
+    );
     let tensors: BTreeMap<String, candle_core::Tensor> = tensors.into_iter().collect();
     // With a checksum over metadata and tensors, checked at load.
     let bytes = genepi_policy::params::to_safetensors(&tensors, &meta)?;

@@ -6,13 +6,13 @@
 use crate::checkpoint;
 use crate::config::LearnerConfig;
 use crate::error::{Error, Result};
-use crate::folder::RunFolder;
 pub use crate::folder::MILESTONES;
+use crate::folder::RunFolder;
 use crate::learner::Learner;
-use genepi_policy::service::PolicyService;
 use crate::run::Summary;
 use crate::service::{LearnerService, LearnerShared};
 use crate::thread::{PriorityUpdate, learner_thread};
+use genepi_policy::service::PolicyService;
 use genepi_policy::{NetworkConfig, PolicySet, Sharing, TrainingInfo};
 use genepi_proto::access::ServerOptions;
 use genepi_proto::grpc::{Incoming, MAX_MESSAGE_BYTES, health_reporter, reflection, serve_router};
@@ -119,7 +119,8 @@ async fn serve_services(
     let (health, health_service) = health_reporter();
     health.set_serving::<LearnerServer<LearnerService>>().await;
     health.set_serving::<PolicyServer<PolicyService>>().await;
-    let reflection = reflection(&["genepi.v1.Learner", "genepi.v1.Policy"]).map_err(|e| Error::Server(e.to_string()))?;
+    let reflection =
+        reflection(&["genepi.v1.Learner", "genepi.v1.Policy"]).map_err(|e| Error::Server(e.to_string()))?;
     let router = cfg
         .server
         .builder()

@@ -95,4 +95,3 @@ pub(crate) fn learner_thread(
     }
     (versioned(&learner, version, &cfg.training).ok(), result)
 }
-

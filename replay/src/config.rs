@@ -22,7 +22,7 @@ pub enum SamplerConfig {
 }
 
 impl SamplerConfig {
-    /// The prioritized sampler with the defaults of D4PG.md (α = 0.6, β = 0.4).
+    /// The prioritized sampler with the defaults of docs/ALGORITHM.md (α = 0.6, β = 0.4).
     pub fn prioritized() -> Self {
         SamplerConfig::Prioritized { alpha: 0.6, beta: 0.4 }
     }
@@ -43,7 +43,7 @@ impl SamplerConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RateLimiterConfig {
-    /// Samples wait until the table holds this many items (D4PG.md: learning starts at 1,000).
+    /// Samples wait until the table holds this many items (docs/ALGORITHM.md: learning starts at 1,000).
     pub min_size_to_sample: u64,
     /// Target samples per inserted item; `None` (0 in a file) limits nothing beyond the minimum size.
     #[serde(serialize_with = "ratio_out", deserialize_with = "ratio_in")]

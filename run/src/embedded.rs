@@ -19,16 +19,16 @@ use genepi_learner::role::{self, LearnerHandle, LearnerRoleConfig};
 use genepi_learner::run::Summary;
 use genepi_proto::access::Peer;
 use genepi_proto::grpc::{InProcessConnector, Incoming, in_process};
-use tokio::net::TcpListener;
 use genepi_proto::pb;
 use genepi_replay::{ClientConfig, ShardedClient, TableSet, serve};
-use tokio::sync::oneshot;
-use tokio::task::JoinHandle;
-use tonic::transport::Channel;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
+use tokio::net::TcpListener;
+use tokio::sync::oneshot;
+use tokio::task::JoinHandle;
+use tonic::transport::Channel;
 
 /// Live figures for progress displays.
 #[derive(Debug, Clone, Default)]
@@ -211,7 +211,12 @@ impl LocalLearner {
         Self::serve(cfg, replay, listener.into(), channel).await
     }
 
-    async fn serve(cfg: LearnerRoleConfig, replay: ShardedClient, incoming: Incoming, channel: Channel) -> Result<Self> {
+    async fn serve(
+        cfg: LearnerRoleConfig,
+        replay: ShardedClient,
+        incoming: Incoming,
+        channel: Channel,
+    ) -> Result<Self> {
         let (stop, stopped) = oneshot::channel::<()>();
         let (started, handle) = oneshot::channel();
         let task = tokio::spawn(role::run(

@@ -9,6 +9,7 @@
 use crate::plan::RunPlan;
 use anyhow::{Context, Result, anyhow};
 use genepi_learner::run::Summary;
+use genepi_proto::Backoff;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::Duration;
@@ -83,7 +84,8 @@ pub fn prepare(plan: &RunPlan, opts: &LaunchOptions, mut port: impl FnMut() -> R
     for (k, shard) in plan.shards.iter().enumerate() {
         let p = port()?;
         let file = out.join(format!("{}.toml", shard.id));
-        std::fs::write(&file, toml::to_string(&shard.server)?).with_context(|| format!("writing {}", file.display()))?;
+        std::fs::write(&file, toml::to_string(&shard.server)?)
+            .with_context(|| format!("writing {}", file.display()))?;
         let mut a: Vec<String> = vec!["replay".into(), "--listen".into(), format!("127.0.0.1:{p}")];
         a.extend(["--config".into(), path(&file), "--id".into(), shard.id.clone()]);
         a.extend(metrics_flag(opts.metrics_base_port, 2 + k)?);
@@ -120,7 +122,12 @@ pub fn prepare(plan: &RunPlan, opts: &LaunchOptions, mut port: impl FnMut() -> R
     for (k, a) in plan.actors.iter().enumerate() {
         let mut aa: Vec<String> = vec!["actor".into(), "--learner".into(), learner_url.clone()];
         aa.extend(["--replay".into(), replay.clone(), "--agents".into(), s(&a.agents)]);
-        aa.extend(["--vehicles".into(), s(&a.actor.max_vehicles_per_segment), "--first-agent".into(), s(&a.first_agent)]);
+        aa.extend([
+            "--vehicles".into(),
+            s(&a.actor.max_vehicles_per_segment),
+            "--first-agent".into(),
+            s(&a.first_agent),
+        ]);
         aa.extend(["--id".into(), a.id.clone(), "--seed".into(), s(&a.seed), "--config".into(), path(&launch_cfg)]);
         aa.extend(metrics_flag(opts.metrics_base_port, 2 + plan.shards.len() + k)?);
         children.push(ChildSpec { role: a.id.clone(), args: aa });
@@ -139,18 +146,28 @@ struct Proc {
     restart_at: Option<tokio::time::Instant>,
     /// Given up: no more restarts.
     gone: bool,
+    /// The wait before its next restart.
+    backoff: Backoff,
 }
 
 impl Proc {
     fn start(exe: &Path, role: String, args: Vec<String>, tokens: &Tokens) -> Result<Self> {
         let child = spawn(exe, &role, &args, tokens)?;
-        Ok(Self { role, args, child: Some(child), restarts: 0, restart_at: None, gone: false })
+        Ok(Self {
+            role,
+            args,
+            child: Some(child),
+            restarts: 0,
+            restart_at: None,
+            gone: false,
+            backoff: restart_backoff(),
+        })
     }
 }
 
-/// The wait before restart number `n` (1, 2, ...): 0.5 s doubling, at most 10 s.
-fn backoff(n: u32) -> Duration {
-    Duration::from_millis(500u64.saturating_mul(1 << n.saturating_sub(1).min(5))).min(Duration::from_secs(10))
+/// The wait before each restart of one child: 0.5 s doubling, at most 10 s.
+fn restart_backoff() -> Backoff {
+    Backoff::new(Duration::from_millis(500), Duration::from_secs(10))
 }
 
 /// A restarted learner continues from its checkpoint when it has written one: `--checkpoint-dir D`
@@ -346,7 +363,7 @@ pub fn run(plan: &RunPlan, opts: &LaunchOptions) -> Result<Summary> {
                 }
                 if p.restarts < opts.max_restarts {
                     p.restarts += 1;
-                    let wait = backoff(p.restarts);
+                    let wait = p.backoff.next_wait();
                     p.restart_at = Some(tokio::time::Instant::now() + wait);
                     restarts.insert(p.role.clone(), p.restarts);
                     tracing::warn!(role = %p.role, %status, restart = p.restarts, ?wait, "child died; restarting it");
@@ -373,13 +390,13 @@ pub fn run(plan: &RunPlan, opts: &LaunchOptions) -> Result<Summary> {
 
 #[cfg(test)]
 mod tests {
-    use super::{Tokens, backoff, metrics_flag, resume_args};
+    use super::{Tokens, metrics_flag, restart_backoff, resume_args};
 
     #[test]
     fn restarts_back_off_and_a_learner_resumes_only_from_a_checkpoint_it_has() {
-        assert_eq!(backoff(1), std::time::Duration::from_millis(500));
-        assert_eq!(backoff(3), std::time::Duration::from_secs(2));
-        assert_eq!(backoff(30), std::time::Duration::from_secs(10));
+        let mut b = restart_backoff();
+        let waits: Vec<u64> = (0..8).map(|_| b.next_wait().as_millis() as u64).collect();
+        assert_eq!(waits, [500, 1000, 2000, 4000, 8000, 10_000, 10_000, 10_000]);
         let dir = tempfile::tempdir().unwrap();
         let d = dir.path().display().to_string();
         let args: Vec<String> = ["learner", "--checkpoint-dir", &d, "--quiet"].map(String::from).to_vec();

@@ -47,9 +47,8 @@ pub struct RunPlan {
 pub fn plan(cfg: &Config) -> Result<RunPlan> {
     cfg.validate_training()?;
     let n = cfg.run.shards;
-    let shards = (0..n)
-        .map(|s| ShardPlan { id: format!("replay-{s}"), server: replay_server_config(cfg, n, None) })
-        .collect();
+    let shards =
+        (0..n).map(|s| ShardPlan { id: format!("replay-{s}"), server: replay_server_config(cfg, n, None) }).collect();
     let actors = (0..cfg.run.actors)
         .map(|k| {
             let (first, agents) = actor_share(cfg.run.agents, cfg.run.actors, k);

@@ -2,12 +2,12 @@
 //! probes and closed-loop cases with a verdict each, a table, JSON, and time–space figures of the cases.
 
 use crate::commands::serve::load_policy;
-use genepi_run::config::Config;
 use crate::plot::{self, Trajectory};
 use crate::table::{Table, opt};
 use anyhow::{Context, Result, bail};
 use genepi_actor::drive_test::{CaseTrace, DriveTestConfig, DriveTestReport, drive_test};
 use genepi_actor::{Driver, IdmDriver, PolicyDriver};
+use genepi_run::config::Config;
 use std::path::{Path, PathBuf};
 
 /// Flags of `genepi drive-test`.

@@ -5,11 +5,12 @@
 
 use crate::commands::serve::load_policy;
 use crate::commands::sim::{agent_table, segment_table};
-use genepi_run::config::Config;
-use crate::eval::{Driver, Episode, Reference, ordered_as_delta, reference, risk_readings, run_episode};
+use crate::eval::{Episode, Reference, ordered_as_delta, reference, risk_readings, run_episode};
 use crate::plot::{self, Curve, Trajectory};
 use crate::table::{Table, opt};
 use anyhow::{Context, Result, bail};
+use genepi_actor::{IdmDriver, PolicyDriver};
+use genepi_run::config::Config;
 use genepi_sim::{Scenario, SegmentConfig};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -138,9 +139,10 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating --out {}", args.out.display()))?;
     let seeds: Vec<u64> = (args.seed..args.seed + args.episodes).collect();
     let policy_eps: Vec<Episode> =
-        seeds.iter().map(|&s| run_episode(&cfg, s, Driver::Policy(&set))).collect::<Result<_>>()?;
+        seeds.iter().map(|&s| run_episode(&cfg, s, &mut PolicyDriver::new(&set))).collect::<Result<_>>()?;
+    let mut idm = IdmDriver { idm: base.idm.clone(), max_acceleration: cfg.road.max_acceleration };
     let idm_eps: Vec<Episode> = if args.scenario == Scenario::Idm {
-        seeds.iter().map(|&s| run_episode(&cfg, s, Driver::Idm(&base.idm))).collect::<Result<_>>()?
+        seeds.iter().map(|&s| run_episode(&cfg, s, &mut idm)).collect::<Result<_>>()?
     } else {
         Vec::new()
     };

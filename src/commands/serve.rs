@@ -1,8 +1,8 @@
 //! `genepi serve`: the policy service over a saved policy.
 
 use anyhow::{Context, Result, anyhow};
-use genepi_policy::service::{PolicyService, check_servable, serve};
 use genepi_policy::PolicySet;
+use genepi_policy::service::{PolicyService, check_servable, serve};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 

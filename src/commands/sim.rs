@@ -1,10 +1,10 @@
 //! `genepi sim`: one episode of a scenario driven by IDM drivers, with its metrics as a table, the
 //! trajectories as CSV and a time–space diagram.
 
-use genepi_run::config::Config;
 use crate::plot::{self, Trajectory};
 use crate::table::{Table, opt};
 use anyhow::{Context, Result};
+use genepi_run::config::Config;
 use genepi_sim::{EpisodeMetrics, Scenario, Segment};
 use std::io::Write;
 use std::path::PathBuf;

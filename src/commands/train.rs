@@ -1,11 +1,11 @@
 //! `genepi train`: trains the shared policy (or the per-agent baseline) in one process and writes a run
 //! folder.
 
-use genepi_run::config::Config;
-use genepi_run::Progress;
 use anyhow::Result;
 use genepi_learner::run::fresh_run_dir;
 use genepi_policy::Sharing;
+use genepi_run::Progress;
+use genepi_run::config::Config;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::time::Duration;

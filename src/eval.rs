@@ -61,7 +61,7 @@ pub fn run_episode(cfg: &SegmentConfig, seed: u64, driver: &mut dyn Driver) -> R
             desired: v.desired_speed,
             scripted: v.scripted.is_some(),
         }));
-        batch.gather(std::slice::from_ref(&seg), &[0], |_| true, |seg, slot| seg.driver_state(slot).clone());
+        batch.gather(std::slice::from_ref(&seg), &[0], |_| true, |seg, slot| *seg.driver_state(slot));
         batch.decide(|states, ids, out| driver.act(states, ids, out))?;
         batch.scatter(&mut actions);
         if seg.step(&actions[0])?.episode_ended {

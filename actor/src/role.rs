@@ -56,8 +56,12 @@ pub struct ActorRoleConfig {
     pub stats: Arc<ActorStats>,
 }
 
+/// Transitions an actor gathers per policy before one insert, when nothing says otherwise (the run
+/// config's `run.insert_batch` defaults to it).
+pub const DEFAULT_INSERT_BATCH: usize = 16;
+
 impl ActorRoleConfig {
-    /// An actor for `agents` agents from `first_agent`, with buffer defaults.
+    /// An actor for `agents` agents from `first_agent`, with insert and buffer defaults.
     pub fn new(
         id: &str,
         actor: ActorConfig,
@@ -73,7 +77,7 @@ impl ActorRoleConfig {
             first_agent,
             agents,
             seed,
-            insert_batch: 64,
+            insert_batch: DEFAULT_INSERT_BATCH,
             max_buffered_batches: 16,
             max_buffered_reports: 256,
             stats: Arc::default(),

@@ -69,7 +69,7 @@ impl Default for RunConfig {
             stop_on_discrimination: false,
             stop_on_qualification: true,
             publish_every_steps: 10,
-            insert_batch: 16,
+            insert_batch: genepi_actor::role::DEFAULT_INSERT_BATCH,
             shards: 1,
             actors: 1,
             memory_budget_mib: genepi_replay::server::DEFAULT_MEMORY_BUDGET_MIB,

@@ -51,20 +51,6 @@ pub enum Command {
     Bench(commands::bench::BenchArgs),
 }
 
-/// A listen address: `IP:PORT` or `HOST:PORT` (a host name such as `localhost` is resolved, IPv4
-/// first).
-pub fn parse_listen(s: &str) -> Result<std::net::SocketAddr, String> {
-    if let Ok(a) = s.parse() {
-        return Ok(a);
-    }
-    use std::net::ToSocketAddrs;
-    let addrs: Vec<_> = s
-        .to_socket_addrs()
-        .map_err(|e| format!("{s:?} is not HOST:PORT (e.g. 127.0.0.1:50051 or localhost:50051): {e}"))?
-        .collect();
-    addrs.iter().find(|a| a.is_ipv4()).or(addrs.first()).copied().ok_or_else(|| format!("{s:?} resolves to no address"))
-}
-
 impl Cli {
     /// The role and id every log line carries.
     pub fn identity(&self) -> anyhow::Result<crate::logging::Identity> {
@@ -107,20 +93,5 @@ impl Cli {
             Command::Bench(a) => commands::bench::run(&a),
             Command::Report(a) => commands::report::run(&a),
         }
-    }
-}
-
-/// The `--metrics-listen` flag of every role.
-#[derive(clap::Args, Debug, Clone, Default)]
-pub struct MetricsArgs {
-    /// Serve Prometheus metrics on this address (`GET /metrics`; names in docs/METRICS.md).
-    #[arg(long, env = "GENEPI_METRICS_LISTEN", value_parser = parse_listen)]
-    pub metrics_listen: Option<std::net::SocketAddr>,
-}
-
-impl MetricsArgs {
-    /// A registry for the role's sources, served in the background when the flag is given.
-    pub async fn start(&self) -> anyhow::Result<std::sync::Arc<genepi_run::metrics::Registry>> {
-        genepi_run::metrics::start(self.metrics_listen).await
     }
 }

@@ -5,7 +5,8 @@
 //! # Layout
 //! - [`cli`]: the clap definitions (also used by tests that check deploy files against the parser).
 //! - [`commands`]: one module per subcommand.
-//! - [`access`]: the token and TLS flags; [`logging`]: log set-up.
+//! - [`access`]: the token and TLS flags; [`flags`]: listen addresses and `--metrics-listen`;
+//!   [`logging`]: log set-up.
 //! - [`eval`]: recorded noise-free episodes for `genepi eval`.
 //! - [`table`], [`plot`]: terminal tables and PNG figures.
 
@@ -13,6 +14,7 @@ pub mod access;
 pub mod cli;
 pub mod commands;
 pub mod eval;
+pub mod flags;
 pub mod logging;
 pub mod plot;
 pub mod table;

@@ -2,9 +2,10 @@
 //! policy or driver once for all of them, scatter the actions back to each segment's slots. Training
 //! ([`crate::Actor`]), evaluation ([`crate::rollout`]) and `genepi eval` all decide this way.
 
+use crate::driver::Driver;
 use crate::error::Result;
 use genepi_policy::PolicySet;
-use genepi_sim::{Observation, Segment};
+use genepi_sim::{EpisodeMetrics, Observation, Segment};
 
 /// The scratch of one batched decision over several segments, reused from decision to decision.
 /// Entry `i` of each column is one acting vehicle, segment by segment, front to back.
@@ -100,6 +101,37 @@ impl DecisionBatch<Observation> {
         self.actions.resize(ids.len(), 0.0);
         Ok(policy.act(self.inputs.as_flattened(), ids, &mut self.actions)?)
     }
+}
+
+/// Runs `segments` noise-free, one batched call of `driver` per decision over all of them, until each
+/// has finished its first episode. `offsets[i]` is the agent id of slot 0 of segment i. After each
+/// decision that did not end segment i's episode, `observe(i, segment)` sees the state. Returns each
+/// segment's episode metrics.
+pub fn rollout(
+    segments: &mut [Segment],
+    offsets: &[u32],
+    driver: &mut dyn Driver,
+    mut observe: impl FnMut(usize, &Segment),
+) -> Result<Vec<EpisodeMetrics>> {
+    let mut done: Vec<Option<EpisodeMetrics>> = vec![None; segments.len()];
+    let mut actions: Vec<Vec<f32>> = segments.iter().map(|s| vec![0.0; s.agents()]).collect();
+    let mut batch = DecisionBatch::new();
+    while done.iter().any(Option::is_none) {
+        batch.gather(segments, offsets, |s| done[s].is_none(), |seg, slot| *seg.driver_state(slot));
+        batch.decide(|states, ids, out| driver.act(states, ids, out))?;
+        batch.scatter(&mut actions);
+        for (s, seg) in segments.iter_mut().enumerate() {
+            if done[s].is_some() {
+                continue;
+            }
+            if seg.step(&actions[s])?.episode_ended {
+                done[s] = seg.last_episode().cloned();
+            } else {
+                observe(s, seg);
+            }
+        }
+    }
+    Ok(done.into_iter().map(|m| m.expect("every segment finished")).collect())
 }
 
 #[cfg(test)]

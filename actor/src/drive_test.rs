@@ -11,9 +11,9 @@
 //!   a stop-and-go wave, dense entry at 1 s headways. Each case says why a collision there is the
 //!   driver's fault (`Case::why`).
 
+use crate::decision::rollout;
 use crate::driver::Driver;
 use crate::error::{Error, Result};
-use crate::evaluator::rollout;
 use genepi_sim::events::EventsConfig;
 use genepi_sim::{Dist, DriverState, LEADERS, Leader, RoadConfig, Segment, SegmentConfig, ZONES, risk};
 use serde::{Deserialize, Serialize};

@@ -1,14 +1,14 @@
 //! The [`Evaluator`]: noise-free rounds on fixed evaluation seeds, the convergence criterion and the
 //! discrimination checks of docs/ROAD.md. It writes nothing to replay.
 
-use crate::decision::DecisionBatch;
+pub use crate::decision::rollout;
 use crate::drive_test::{DriveTestConfig, DriveTestReport, drive_test};
-use crate::driver::{Driver, PolicyDriver};
+use crate::driver::PolicyDriver;
 use crate::error::{Error, Result};
 use crate::layout::build_segments;
 use genepi_policy::PolicySet;
 use genepi_sim::scenario::{HETEROGENEITY_RISK, free_road};
-use genepi_sim::{EpisodeMetrics, Scenario, Segment, SegmentConfig};
+use genepi_sim::{Scenario, Segment, SegmentConfig};
 use serde::{Deserialize, Serialize};
 
 /// Shortest pause between evaluation rounds, s.
@@ -138,37 +138,6 @@ pub struct Discrimination {
     pub slope: Option<f32>,
     /// Both checks pass.
     pub passed: bool,
-}
-
-/// Runs `segments` noise-free, one batched call of `driver` per decision over all of them, until each
-/// has finished its first episode. `offsets[i]` is the agent id of slot 0 of segment i. After each
-/// decision that did not end segment i's episode, `observe(i, segment)` sees the state. Returns each
-/// segment's episode metrics.
-pub fn rollout(
-    segments: &mut [Segment],
-    offsets: &[u32],
-    driver: &mut dyn Driver,
-    mut observe: impl FnMut(usize, &Segment),
-) -> Result<Vec<EpisodeMetrics>> {
-    let mut done: Vec<Option<EpisodeMetrics>> = vec![None; segments.len()];
-    let mut actions: Vec<Vec<f32>> = segments.iter().map(|s| vec![0.0; s.agents()]).collect();
-    let mut batch = DecisionBatch::new();
-    while done.iter().any(Option::is_none) {
-        batch.gather(segments, offsets, |s| done[s].is_none(), |seg, slot| *seg.driver_state(slot));
-        batch.decide(|states, ids, out| driver.act(states, ids, out))?;
-        batch.scatter(&mut actions);
-        for (s, seg) in segments.iter_mut().enumerate() {
-            if done[s].is_some() {
-                continue;
-            }
-            if seg.step(&actions[s])?.episode_ended {
-                done[s] = seg.last_episode().cloned();
-            } else {
-                observe(s, seg);
-            }
-        }
-    }
-    Ok(done.into_iter().map(|m| m.expect("every segment finished")).collect())
 }
 
 /// Evaluates policies on the training scenario.

@@ -253,6 +253,52 @@ impl LearnerConfig {
     }
 }
 
+/// Settings of the learner role.
+#[derive(Debug, Clone)]
+pub struct LearnerRoleConfig {
+    /// D4PG settings.
+    pub learner: LearnerConfig,
+    /// Network shapes.
+    pub network: genepi_policy::NetworkConfig,
+    /// Sharing mode (tables are `shared` or `agent-<k>`).
+    pub sharing: Sharing,
+    /// Learning agents.
+    pub agents: usize,
+    /// Seed of the networks.
+    pub seed: u64,
+    /// Publish parameters every this many steps.
+    pub publish_every_steps: u64,
+    /// Sampled batches kept ready per table.
+    pub prefetch: usize,
+    /// Prioritized replay: send priorities back.
+    pub prioritized: bool,
+    /// Where `learner.safetensors` is written.
+    pub checkpoint_dir: Option<std::path::PathBuf>,
+    /// Seconds between checkpoints (and one at shutdown).
+    pub checkpoint_every_s: f64,
+    /// Continue from the checkpoint in `checkpoint_dir`.
+    pub resume: bool,
+    /// Stop at the first passing evaluation round.
+    pub stop_on_convergence: bool,
+    /// Stop when the policy discriminates.
+    pub stop_on_discrimination: bool,
+    /// Stop when the policy qualifies (converged, discriminates, passes the driving test); takes
+    /// precedence over the two above.
+    pub stop_on_qualification: bool,
+    /// Wall-clock limit.
+    pub max_duration: Option<std::time::Duration>,
+    /// The run folder (metrics.csv, summary.json, policy.safetensors; config.toml from `config_toml`).
+    pub run_dir: Option<std::path::PathBuf>,
+    /// The run's resolved configuration, written as `config.toml`.
+    pub config_toml: Option<String>,
+    /// What the policy is trained on (saved with its weights).
+    pub training: genepi_policy::TrainingInfo,
+    /// Token and TLS of its server.
+    pub server: genepi_proto::access::ServerOptions,
+    /// What convergence means (the evaluator's bar and seeds): the learner judges rounds itself.
+    pub criteria: crate::reports::Criteria,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -11,8 +11,7 @@ use genepi_proto::pb;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 
-/// The milestones a run folder keeps a policy for.
-pub const MILESTONES: [&str; 3] = ["converged", "discriminated", "qualified"];
+pub use crate::reports::MILESTONES;
 
 /// An open run folder.
 #[derive(Debug)]

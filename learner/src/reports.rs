@@ -5,6 +5,9 @@
 use genepi_proto::pb;
 use serde::{Deserialize, Serialize};
 
+/// The milestones of a run, in the order they are reached (a run folder keeps a policy for each).
+pub const MILESTONES: [&str; 3] = ["converged", "discriminated", "qualified"];
+
 /// Longest `source` name, bytes.
 pub const MAX_SOURCE_BYTES: usize = 128;
 /// Most decisions one report may add (an actor reports about once a second; a billion decisions in a
@@ -136,8 +139,8 @@ fn validate_evaluation(ev: &pb::EvaluationReport) -> Result<(), tonic::Status> {
             share(&format!("evaluation.{name}"), v)?;
         }
     }
-    if let Some(m) = ev.milestones.iter().find(|m| !crate::role::MILESTONES.contains(&m.as_str())) {
-        return Err(invalid("evaluation.milestones", format!("{m:?} is none of {:?}", crate::role::MILESTONES)));
+    if let Some(m) = ev.milestones.iter().find(|m| !MILESTONES.contains(&m.as_str())) {
+        return Err(invalid("evaluation.milestones", format!("{m:?} is none of {:?}", MILESTONES)));
     }
     if !ev.milestones.is_empty() && ev.milestone_policy.is_empty() {
         return Err(invalid("evaluation.milestone_policy", "is empty but milestones are named"));

@@ -4,72 +4,23 @@
 //! needed to continue, and writes the run folder ([`crate::folder`]).
 
 use crate::checkpoint;
-use crate::config::LearnerConfig;
+pub use crate::config::LearnerRoleConfig;
 use crate::error::{Error, Result};
 pub use crate::folder::MILESTONES;
 use crate::folder::RunFolder;
 use crate::learner::Learner;
 use crate::run::Summary;
 use crate::service::{LearnerService, LearnerShared};
-use crate::thread::{PriorityUpdate, learner_thread};
+use crate::thread::{PriorityUpdate, learner_thread, versioned};
 use genepi_policy::service::PolicyService;
-use genepi_policy::{NetworkConfig, PolicySet, Sharing, TrainingInfo};
-use genepi_proto::access::ServerOptions;
 use genepi_proto::grpc::{Incoming, MAX_MESSAGE_BYTES, health_reporter, reflection, serve_router};
 use genepi_proto::pb::learner_server::LearnerServer;
 use genepi_proto::pb::policy_server::PolicyServer;
 use genepi_replay::ShardedClient;
 use std::future::Future;
-use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
-
-/// Settings of the learner role.
-#[derive(Debug, Clone)]
-pub struct LearnerRoleConfig {
-    /// D4PG settings.
-    pub learner: LearnerConfig,
-    /// Network shapes.
-    pub network: NetworkConfig,
-    /// Sharing mode (tables are `shared` or `agent-<k>`).
-    pub sharing: Sharing,
-    /// Learning agents.
-    pub agents: usize,
-    /// Seed of the networks.
-    pub seed: u64,
-    /// Publish parameters every this many steps.
-    pub publish_every_steps: u64,
-    /// Sampled batches kept ready per table.
-    pub prefetch: usize,
-    /// Prioritized replay: send priorities back.
-    pub prioritized: bool,
-    /// Where `learner.safetensors` is written.
-    pub checkpoint_dir: Option<PathBuf>,
-    /// Seconds between checkpoints (and one at shutdown).
-    pub checkpoint_every_s: f64,
-    /// Continue from the checkpoint in `checkpoint_dir`.
-    pub resume: bool,
-    /// Stop at the first passing evaluation round.
-    pub stop_on_convergence: bool,
-    /// Stop when the policy discriminates.
-    pub stop_on_discrimination: bool,
-    /// Stop when the policy qualifies (converged, discriminates, passes the driving test); takes
-    /// precedence over the two above.
-    pub stop_on_qualification: bool,
-    /// Wall-clock limit.
-    pub max_duration: Option<Duration>,
-    /// The run folder (metrics.csv, summary.json, policy.safetensors; config.toml from `config_toml`).
-    pub run_dir: Option<PathBuf>,
-    /// The run's resolved configuration, written as `config.toml`.
-    pub config_toml: Option<String>,
-    /// What the policy is trained on (saved with its weights).
-    pub training: TrainingInfo,
-    /// Token and TLS of its server.
-    pub server: ServerOptions,
-    /// What convergence means (the evaluator's bar and seeds): the learner judges rounds itself.
-    pub criteria: crate::reports::Criteria,
-}
 
 /// Handles to a running learner role.
 #[derive(Debug, Clone)]
@@ -99,13 +50,6 @@ fn build_learner(cfg: &LearnerRoleConfig) -> Result<(Learner, u64)> {
         return Ok((l, v));
     }
     Ok((Learner::new(cfg.learner.clone(), cfg.network.clone(), cfg.sharing, cfg.agents, cfg.seed)?, 0))
-}
-
-pub(crate) fn versioned(learner: &Learner, version: u64, training: &TrainingInfo) -> Result<PolicySet> {
-    let mut set = learner.policy_set()?;
-    set.version = version;
-    set.training = Some(training.clone());
-    Ok(set)
 }
 
 /// Serves the `Learner` and `Policy` services (with health and reflection) on `incoming` until the
@@ -274,6 +218,8 @@ fn stop_milestone(cfg: &LearnerRoleConfig) -> Option<&'static str> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::LearnerConfig;
+    use genepi_policy::Sharing;
 
     #[test]
     fn resuming_from_a_checkpoint_that_is_not_there_is_an_error() {

@@ -108,7 +108,7 @@ impl Summary {
             self.time_to_qualification_s = Some(ev.wall_time_s);
             self.steps_to_qualification = Some(ev.learner_step);
         }
-        for m in ev.milestones.iter().filter(|m| crate::role::MILESTONES.contains(&m.as_str())) {
+        for m in ev.milestones.iter().filter(|m| crate::reports::MILESTONES.contains(&m.as_str())) {
             self.milestone_versions.entry(m.clone()).or_insert(ev.policy_version);
         }
     }

@@ -2,8 +2,7 @@
 //! evaluation reports in, over the learner's [`LearnerShared`] state.
 
 use crate::reports;
-pub use crate::shared::LearnerShared;
-use genepi_policy::PolicySet;
+pub use crate::shared::{LearnerShared, snapshot};
 use genepi_proto::access::{Caller, Role};
 use genepi_proto::pb;
 use std::sync::Arc;
@@ -11,17 +10,6 @@ use std::sync::atomic::Ordering;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
-
-/// The wire snapshot of a policy set.
-pub fn snapshot(set: &PolicySet) -> Result<pb::PolicySnapshot, genepi_policy::Error> {
-    Ok(pb::PolicySnapshot {
-        version: set.version,
-        learner_step: set.learner_step,
-        sharing: set.sharing().to_string(),
-        policies: set.len() as u32,
-        weights: set.to_bytes()?.into(),
-    })
-}
 
 /// The service.
 #[derive(Debug, Clone)]

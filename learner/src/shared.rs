@@ -5,7 +5,6 @@
 
 use crate::reports::{self, Criteria};
 use crate::run::Summary;
-use crate::service::snapshot;
 use genepi_policy::PolicySet;
 use genepi_proto::pb;
 use genepi_replay::ShardedClient;
@@ -14,6 +13,17 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::Instant;
 use tokio::sync::{mpsc, watch};
+
+/// The wire snapshot of a policy set.
+pub fn snapshot(set: &PolicySet) -> Result<pb::PolicySnapshot, genepi_policy::Error> {
+    Ok(pb::PolicySnapshot {
+        version: set.version,
+        learner_step: set.learner_step,
+        sharing: set.sharing().to_string(),
+        policies: set.len() as u32,
+        weights: set.to_bytes()?.into(),
+    })
+}
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     m.lock().unwrap_or_else(PoisonError::into_inner)

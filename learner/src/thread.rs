@@ -3,11 +3,12 @@
 //! checkpoints every few minutes and at the end.
 
 use crate::checkpoint;
+use crate::config::LearnerRoleConfig;
 use crate::error::{Error, Result};
 use crate::learner::Learner;
-use crate::role::{LearnerRoleConfig, versioned};
 use crate::service::LearnerShared;
 use genepi_policy::PolicySet;
+use genepi_policy::TrainingInfo;
 use genepi_replay::SampledBatch;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -94,4 +95,12 @@ pub(crate) fn learner_thread(
         }
     }
     (versioned(&learner, version, &cfg.training).ok(), result)
+}
+
+/// The learner's policy set as version `version`, with what it was trained on.
+pub(crate) fn versioned(learner: &Learner, version: u64, training: &TrainingInfo) -> Result<PolicySet> {
+    let mut set = learner.policy_set()?;
+    set.version = version;
+    set.training = Some(training.clone());
+    Ok(set)
 }

@@ -217,12 +217,12 @@ pub struct Auth<S> {
 type BoxFuture<T> = Pin<Box<dyn Future<Output = T> + Send>>;
 
 /// tonic answers a request over the message limit with OUT_OF_RANGE before any handler runs (and no
-/// genepi handler answers OUT_OF_RANGE itself: [`crate::grpc::is_oversized`]); genepi answers every
+/// genepi handler answers OUT_OF_RANGE itself: [`is_oversized`]); genepi answers every
 /// oversized message with RESOURCE_EXHAUSTED. The code decides, never the message's text.
 fn oversize_to_resource_exhausted(resp: &mut http::Response<Body>) {
     let h = resp.headers_mut();
     let code = h.get("grpc-status").and_then(|v| v.to_str().ok()).and_then(|v| v.parse::<i32>().ok());
-    if code.is_some_and(|c| crate::grpc::is_oversized(tonic::Code::from_i32(c))) {
+    if code.is_some_and(|c| is_oversized(tonic::Code::from_i32(c))) {
         h.insert("grpc-status", http::HeaderValue::from_static("8"));
     }
 }
@@ -417,6 +417,13 @@ impl ServerOptions {
             );
         }
     }
+}
+
+/// Whether a status code from tonic's codec says a message was over the size limit: tonic answers an
+/// oversized message (decoded or encoded) with OUT_OF_RANGE, a code no genepi service answers with
+/// itself.
+pub fn is_oversized(code: tonic::Code) -> bool {
+    code == tonic::Code::OutOfRange
 }
 
 #[cfg(test)]

@@ -11,7 +11,7 @@ pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
 /// UNAVAILABLE, …); genepi answers every oversized message with RESOURCE_EXHAUSTED, naming the limit.
 /// The code decides, never the message's text.
 pub fn read_error(status: tonic::Status) -> tonic::Status {
-    if is_oversized(status.code()) {
+    if crate::access::is_oversized(status.code()) {
         tonic::Status::resource_exhausted(format!(
             "{} (the limit is {MAX_MESSAGE_BYTES} bytes per message)",
             status.message()
@@ -19,13 +19,6 @@ pub fn read_error(status: tonic::Status) -> tonic::Status {
     } else {
         status
     }
-}
-
-/// Whether a status code from tonic's codec says a message was over the size limit: tonic answers an
-/// oversized message (decoded or encoded) with OUT_OF_RANGE, a code no genepi service answers with
-/// itself.
-pub fn is_oversized(code: tonic::Code) -> bool {
-    code == tonic::Code::OutOfRange
 }
 
 /// The reflection services, v1 and v1alpha (what Python's grpcio-reflection and older grpcurl speak),

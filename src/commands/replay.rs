@@ -10,14 +10,14 @@ use std::sync::Arc;
 #[derive(clap::Args, Debug, Clone)]
 pub struct ReplayArgs {
     /// Address to serve on.
-    #[arg(long, env = "GENEPI_REPLAY_LISTEN", default_value = "127.0.0.1:50051", value_parser = crate::cli::parse_listen)]
+    #[arg(long, env = "GENEPI_REPLAY_LISTEN", default_value = "127.0.0.1:50051", value_parser = crate::flags::parse_listen)]
     pub listen: SocketAddr,
     /// Its name in logs (`{hostname}` is replaced by the host name: `replay-{hostname}`).
     #[arg(long, env = "GENEPI_REPLAY_ID", default_value = "replay")]
     pub id: String,
     /// Prometheus metrics.
     #[command(flatten)]
-    pub metrics: crate::cli::MetricsArgs,
+    pub metrics: crate::flags::MetricsArgs,
     /// TOML file of the shard: `tables = [...]`, `checkpoint_dir`, `checkpoint_interval_s`, ...
     #[arg(long, env = "GENEPI_REPLAY_CONFIG")]
     pub config: Option<PathBuf>,

@@ -15,7 +15,7 @@ use std::path::PathBuf;
 #[derive(clap::Args, Debug, Clone)]
 pub struct LearnerArgs {
     /// Address to serve the Learner and Policy services on.
-    #[arg(long, env = "GENEPI_LEARNER_LISTEN", default_value = "127.0.0.1:50052", value_parser = crate::cli::parse_listen)]
+    #[arg(long, env = "GENEPI_LEARNER_LISTEN", default_value = "127.0.0.1:50052", value_parser = crate::flags::parse_listen)]
     pub listen: SocketAddr,
     /// Replay shards, comma-separated (`http://host:port`).
     #[arg(long, env = "GENEPI_REPLAY", value_delimiter = ',', required = true)]
@@ -41,7 +41,7 @@ pub struct LearnerArgs {
     pub tls_ca: Option<PathBuf>,
     /// Prometheus metrics.
     #[command(flatten)]
-    pub metrics: crate::cli::MetricsArgs,
+    pub metrics: crate::flags::MetricsArgs,
     /// The training flags.
     #[command(flatten)]
     pub train: TrainArgs,
@@ -132,7 +132,7 @@ pub struct ActorArgs {
     pub access: ClientAccess,
     /// Prometheus metrics.
     #[command(flatten)]
-    pub metrics: crate::cli::MetricsArgs,
+    pub metrics: crate::flags::MetricsArgs,
 }
 
 impl ActorArgs {
@@ -200,7 +200,7 @@ pub struct EvaluatorArgs {
     pub access: ClientAccess,
     /// Prometheus metrics.
     #[command(flatten)]
-    pub metrics: crate::cli::MetricsArgs,
+    pub metrics: crate::flags::MetricsArgs,
 }
 
 /// Runs `genepi evaluator` until SIGINT/SIGTERM.

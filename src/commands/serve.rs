@@ -13,14 +13,14 @@ pub struct ServeArgs {
     #[arg(long, env = "GENEPI_CHECKPOINT")]
     pub checkpoint: PathBuf,
     /// Address to serve on.
-    #[arg(long, env = "GENEPI_POLICY_LISTEN", default_value = "127.0.0.1:50053", value_parser = crate::cli::parse_listen)]
+    #[arg(long, env = "GENEPI_POLICY_LISTEN", default_value = "127.0.0.1:50053", value_parser = crate::flags::parse_listen)]
     pub listen: SocketAddr,
     /// Token and TLS.
     #[command(flatten)]
     pub access: crate::access::PolicyServerAccess,
     /// Prometheus metrics.
     #[command(flatten)]
-    pub metrics: crate::cli::MetricsArgs,
+    pub metrics: crate::flags::MetricsArgs,
 }
 
 /// Reads a policy file and checks that it can drive the road.

@@ -138,7 +138,7 @@ pub struct TrainCommand {
     pub train: TrainArgs,
     /// Prometheus metrics of every role, on one endpoint.
     #[command(flatten)]
-    pub metrics: crate::cli::MetricsArgs,
+    pub metrics: crate::flags::MetricsArgs,
     /// Replace the run that `--out` already holds (without it, such a folder is refused).
     #[arg(long)]
     pub overwrite: bool,

@@ -8,9 +8,11 @@
 //! # Layout
 //! - [`actor`]: [`Actor`] and [`ActorConfig`].
 //! - [`decision`]: [`DecisionBatch`], one batched decision over several segments (gather, act,
-//!   scatter), for the actor, the evaluator and `genepi eval`.
+//!   scatter), for the actor, the evaluator and `genepi eval`; [`rollout`], noise-free episodes with a
+//!   [`Driver`] (evaluation rounds, the driving test).
 //! - [`nstep`]: the N-step writer.
-//! - [`evaluator`]: [`Evaluator`], [`EvalConfig`], [`rollout`], and "ordered as δ" ([`sort_by_delta`]).
+//! - [`evaluator`]: [`Evaluator`], [`EvalConfig`], and "ordered as δ" ([`sort_by_delta`],
+//!   [`evaluator::ordered_as`]).
 //! - [`driver`]: who drives an evaluation ([`Driver`]: the policy, IDM, or any other).
 //! - [`drive_test`]: the driving test (state probes and closed-loop cases) behind qualification.
 //! - [`layout`]: how agents spread over segments, and the segments of a run ([`layout::build_segments`]).
@@ -22,6 +24,7 @@
 //!   - [`outbox`]: transition batches between the acting thread and replay, and their sender.
 //!   - [`reporter`]: episode reports between the acting thread and the learner, and their reporter.
 //!   - [`stats`]: the actor process's live counters ([`role::ActorStats`]).
+//!   - `threads`: one-core pools for the acting and evaluating work, and panic messages.
 //! - [`wire`]: conversions to the wire.
 //! - [`error`]: [`Error`], a variant per kind of failure.
 

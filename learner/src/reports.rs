@@ -126,6 +126,14 @@ fn validate_evaluation(ev: &pb::EvaluationReport) -> Result<(), tonic::Status> {
     for (i, &m) in ev.seed_mean_score.iter().enumerate() {
         finite(&format!("evaluation.seed_mean_score[{i}]"), m)?;
     }
+    // One reading per follower of the heterogeneity road, or none (no discrimination check this round).
+    let followers = ev.follower_mean_risk.len();
+    if followers != 0 && followers != crate::run::FOLLOWERS {
+        return Err(invalid(
+            "evaluation.follower_mean_risk",
+            format!("{followers} entries; the heterogeneity road has {} followers (or none)", crate::run::FOLLOWERS),
+        ));
+    }
     // NaN marks a follower that never had a leader; an infinity is no reading.
     if let Some(i) = ev.follower_mean_risk.iter().position(|v| v.is_infinite()) {
         return Err(invalid(format!("evaluation.follower_mean_risk[{i}]"), "is infinite"));
@@ -205,6 +213,18 @@ mod tests {
             passed: true,
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn follower_readings_come_one_per_follower_or_not_at_all() {
+        let mut ev = round(&[0.9], &[0]);
+        validate_evaluation(&ev).unwrap();
+        ev.follower_mean_risk = vec![1.9, f32::NAN, 1.7, 1.6];
+        validate_evaluation(&ev).unwrap();
+        ev.follower_mean_risk = vec![1.9, 1.7];
+        let e = validate_evaluation(&ev).unwrap_err();
+        assert_eq!(e.code(), tonic::Code::InvalidArgument);
+        assert!(e.message().contains("evaluation.follower_mean_risk") && e.message().contains("2 entries"), "{e}");
     }
 
     #[test]

@@ -164,11 +164,16 @@ pub struct MetricsRow {
     pub eval: Option<EvaluationReport>,
 }
 
+/// Followers of the heterogeneity road whose mean evaluated risk an evaluation round reports (every
+/// vehicle behind the first): one `eval/follower_risk/<k>` column each, k = 1 … this.
+pub const FOLLOWERS: usize = genepi_sim::scenario::HETEROGENEITY_RISK.len() - 1;
+
 /// Column names of `metrics.csv`.
 pub const METRICS_HEADER: &str = "wall_time_s,learner_step,decisions,replay_size,losses/critic,losses/actor,losses/q_mean,\
 eval/policy_version,eval/learner_step,eval/mean_score,eval/worst_score,eval/collisions,eval/passed,\
-eval/free_road_slope,eval/follower_risk,eval/discriminated,eval/probe_braked_share,eval/probe_violation_share,\
-eval/probe_free_road_share,eval/drive_collisions,eval/qualified";
+eval/free_road_slope,eval/follower_risk/1,eval/follower_risk/2,eval/follower_risk/3,eval/follower_risk/4,\
+eval/discriminated,eval/probe_braked_share,eval/probe_violation_share,eval/probe_free_road_share,\
+eval/drive_collisions,eval/qualified";
 
 /// Appends rows to `metrics.csv`.
 #[derive(Debug)]
@@ -200,14 +205,13 @@ impl MetricsWriter {
     /// Writes one row.
     pub fn row(&mut self, r: &MetricsRow) -> std::io::Result<()> {
         let e = r.eval.as_ref();
-        let risk = e.filter(|e| !e.follower_mean_risk.is_empty()).map(|e| {
-            let cells: Vec<String> = e
-                .follower_mean_risk
-                .iter()
-                .map(|v| if v.is_finite() { format!("{v:.3}") } else { "-".into() })
-                .collect();
-            cells.join(" ")
-        });
+        // One cell per follower: its mean risk, empty when it had no leader or the round had no check.
+        let risk: Vec<String> = (0..FOLLOWERS)
+            .map(|k| {
+                let v = e.and_then(|e| e.follower_mean_risk.get(k)).filter(|v| v.is_finite());
+                cell(v.map(|v| format!("{v:.3}")))
+            })
+            .collect();
         writeln!(
             self.out,
             "{:.3},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
@@ -225,7 +229,7 @@ impl MetricsWriter {
             cell(e.map(|e| e.collisions)),
             cell(e.map(|e| e.passed)),
             cell(e.and_then(|e| e.free_road_slope).map(|s| format!("{s:.3}"))),
-            cell(risk),
+            risk.join(","),
             cell(e.and_then(|e| e.discriminated)),
             cell(e.and_then(|e| e.probe_braked_share).map(|v| format!("{v:.4}"))),
             cell(e.and_then(|e| e.probe_violation_share).map(|v| format!("{v:.4}"))),
@@ -273,6 +277,24 @@ pub fn utc_stamp(secs: u64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn metrics_rows_have_one_cell_per_column_and_per_follower() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("metrics.csv");
+        let mut w = MetricsWriter::create(&path).unwrap();
+        w.row(&MetricsRow::default()).unwrap();
+        let ev = EvaluationReport { follower_mean_risk: vec![1.9, f32::NAN, 1.7, 1.6], ..Default::default() };
+        w.row(&MetricsRow { eval: Some(ev), ..Default::default() }).unwrap();
+        w.flush().unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let rows: Vec<Vec<&str>> = text.lines().map(|l| l.split(',').collect()).collect();
+        assert!(rows.iter().all(|r| r.len() == rows[0].len()), "{text}");
+        let col = |name: &str| rows[0].iter().position(|c| *c == name).unwrap();
+        let risks: Vec<&str> = (1..=FOLLOWERS).map(|k| rows[2][col(&format!("eval/follower_risk/{k}"))]).collect();
+        assert_eq!(risks, ["1.900", "", "1.700", "1.600"], "a follower without a leader is an empty cell");
+        assert!((1..=FOLLOWERS).all(|k| rows[1][col(&format!("eval/follower_risk/{k}"))].is_empty()));
+    }
 
     #[test]
     fn stamps() {

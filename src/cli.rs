@@ -49,6 +49,8 @@ pub enum Command {
     Report(commands::report::ReportArgs),
     /// Measure the figures of BENCHMARKS.md.
     Bench(commands::bench::BenchArgs),
+    /// Print the shell completion script (bash, zsh, fish, elvish, powershell).
+    Completions(commands::completions::CompletionsArgs),
 }
 
 impl Cli {
@@ -71,6 +73,7 @@ impl Cli {
             Command::Status(_) => ("status", "status".to_owned()),
             Command::Report(_) => ("report", "report".to_owned()),
             Command::Bench(_) => ("bench", "bench".to_owned()),
+            Command::Completions(_) => ("completions", "completions".to_owned()),
         };
         Ok(crate::logging::Identity { role: role.into(), id })
     }
@@ -92,6 +95,7 @@ impl Cli {
             Command::Status(a) => commands::status::run(&a),
             Command::Bench(a) => commands::bench::run(&a),
             Command::Report(a) => commands::report::run(&a),
+            Command::Completions(a) => commands::completions::run(&a),
         }
     }
 }

@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod bench_replay;
+pub mod completions;
 pub mod drive_test;
 pub mod eval;
 pub mod health;

@@ -43,17 +43,83 @@ pub fn ensure_font() -> Result<()> {
 /// One vehicle's trajectory: `(t, x, v)` points in time order.
 pub type Trajectory = Vec<(f32, f32, f32)>;
 
-/// Speed colour: red when standing, through yellow, to green at `v_ref` and blue above.
-pub fn speed_colour(v: f32, v_ref: f32) -> HSLColor {
-    let f = (v / v_ref).clamp(0.0, 1.25) as f64;
-    let hue = if f <= 1.0 { 0.33 * f } else { 0.33 + (f - 1.0) / 0.25 * 0.27 };
-    HSLColor(hue, 0.85, 0.45)
+/// Paul Tol's "muted" qualitative scheme (colour-blind safe, <https://personal.sron.nl/~pault/>) with
+/// its pale grey last: agent `k` is drawn in `AGENT_COLOURS[k % 10]` in every figure of a run.
+pub const AGENT_COLOURS: [RGBColor; 10] = [
+    RGBColor(0x33, 0x22, 0x88),
+    RGBColor(0x88, 0xCC, 0xEE),
+    RGBColor(0x44, 0xAA, 0x99),
+    RGBColor(0x11, 0x77, 0x33),
+    RGBColor(0x99, 0x99, 0x33),
+    RGBColor(0xDD, 0xCC, 0x77),
+    RGBColor(0xCC, 0x66, 0x77),
+    RGBColor(0x88, 0x22, 0x55),
+    RGBColor(0xAA, 0x44, 0x99),
+    RGBColor(0x77, 0x77, 0x77),
+];
+
+/// The colour of agent `agent`, the same in every figure.
+pub fn agent_colour(agent: usize) -> RGBColor {
+    AGENT_COLOURS[agent % AGENT_COLOURS.len()]
 }
 
-/// Time–space diagram: position against time, one line per vehicle, coloured by speed.
-pub fn time_space(path: &Path, title: &str, trajectories: &[Trajectory], road_length: f32, v_ref: f32) -> Result<()> {
+/// viridis (matplotlib's default sequential map: perceptually uniform, readable with colour-vision
+/// deficiencies and in grey), sampled at ten evenly spaced points of its published table.
+const VIRIDIS: [(u8, u8, u8); 10] = [
+    (0x44, 0x01, 0x54),
+    (0x48, 0x28, 0x78),
+    (0x3E, 0x4A, 0x89),
+    (0x31, 0x68, 0x8E),
+    (0x26, 0x82, 0x8E),
+    (0x1F, 0x9E, 0x89),
+    (0x35, 0xB7, 0x79),
+    (0x6D, 0xCD, 0x59),
+    (0xB4, 0xDE, 0x2C),
+    (0xFD, 0xE7, 0x25),
+];
+
+/// Speed colour on the viridis map over `range` (dark: slowest of the data, yellow: fastest).
+pub fn speed_colour(v: f32, (lo, hi): (f32, f32)) -> RGBColor {
+    let f = if hi > lo { ((v - lo) / (hi - lo)).clamp(0.0, 1.0) } else { 0.5 };
+    let x = f * (VIRIDIS.len() - 1) as f32;
+    let k = (x.floor() as usize).min(VIRIDIS.len() - 2);
+    let w = x - k as f32;
+    let mix = |a: u8, b: u8| (a as f32 + w * (b as f32 - a as f32)).round() as u8;
+    let (a, b) = (VIRIDIS[k], VIRIDIS[k + 1]);
+    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}
+
+/// `(lo, hi)` of `values` with 5 % of the span added on each side, or `fallback` without finite values.
+pub fn fitted(values: impl Iterator<Item = f32>, fallback: (f32, f32)) -> (f32, f32) {
+    let (lo, hi) =
+        values.filter(|v| v.is_finite()).fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), y| (a.min(y), b.max(y)));
+    if !lo.is_finite() {
+        return fallback;
+    }
+    let pad = 0.05 * (hi - lo).max(1e-3);
+    (lo - pad, hi + pad)
+}
+
+/// Time–space diagram: position against time, one line per vehicle, coloured by speed on a scale
+/// fitted to the speeds drawn (its colour bar on the right).
+pub fn time_space(path: &Path, title: &str, trajectories: &[Trajectory], road_length: f32) -> Result<()> {
     ensure_font()?;
-    let t_max = trajectories.iter().flat_map(|t| t.last()).map(|p| p.0).fold(1.0f32, f32::max);
+    let points = || trajectories.iter().flatten();
+    let (t0, t1) = fitted(points().map(|p| p.0), (0.0, 1.0));
+    let (x0, x1) = fitted(points().map(|p| p.1), (0.0, road_length));
+    let speeds = {
+        let (lo, hi) = points()
+            .map(|p| p.2)
+            .filter(|v| v.is_finite())
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+        if lo.is_finite() && hi > lo {
+            (lo, hi)
+        } else if lo.is_finite() {
+            (lo - 0.5, lo + 0.5)
+        } else {
+            (0.0, 1.0)
+        }
+    };
     let root = BitMapBackend::new(path, (1200, 760)).into_drawing_area();
     root.fill(&WHITE)?;
     let (main, bar) = root.split_horizontally(1080);
@@ -62,7 +128,7 @@ pub fn time_space(path: &Path, title: &str, trajectories: &[Trajectory], road_le
         .margin(12)
         .x_label_area_size(44)
         .y_label_area_size(64)
-        .build_cartesian_2d(0f32..t_max, 0f32..road_length)?;
+        .build_cartesian_2d(t0.max(0.0)..t1, x0.max(0.0)..x1.min(road_length.max(x1)))?;
     chart
         .configure_mesh()
         .x_desc("time (s)")
@@ -72,27 +138,26 @@ pub fn time_space(path: &Path, title: &str, trajectories: &[Trajectory], road_le
         .draw()?;
     for tr in trajectories {
         chart.draw_series(tr.windows(2).map(|w| {
-            let colour = speed_colour(0.5 * (w[0].2 + w[1].2), v_ref);
+            let colour = speed_colour(0.5 * (w[0].2 + w[1].2), speeds);
             PathElement::new(vec![(w[0].0, w[0].1), (w[1].0, w[1].1)], colour.stroke_width(2))
         }))?;
     }
-    colour_bar(&bar, v_ref)?;
+    colour_bar(&bar, speeds)?;
     root.present().with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
 
-fn colour_bar<DB: DrawingBackend>(area: &DrawingArea<DB, plotters::coord::Shift>, v_ref: f32) -> Result<()>
+fn colour_bar<DB: DrawingBackend>(area: &DrawingArea<DB, plotters::coord::Shift>, (lo, hi): (f32, f32)) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
-    let top = 1.25 * v_ref;
     let mut c = ChartBuilder::on(area)
         .margin_top(46)
         .margin_bottom(56)
         .margin_right(8)
         .y_label_area_size(0)
         .right_y_label_area_size(64)
-        .build_cartesian_2d(0f32..1.0, 0f32..top)
+        .build_cartesian_2d(0f32..1.0, lo..hi)
         .map_err(|e| anyhow!("{e}"))?;
     c.configure_mesh()
         .disable_x_mesh()
@@ -104,9 +169,9 @@ where
         .map_err(|e| anyhow!("{e}"))?;
     let steps = 60;
     c.draw_series((0..steps).map(|k| {
-        let v0 = top * k as f32 / steps as f32;
-        let v1 = top * (k + 1) as f32 / steps as f32;
-        Rectangle::new([(0.0, v0), (1.0, v1)], speed_colour(0.5 * (v0 + v1), v_ref).filled())
+        let v0 = lo + (hi - lo) * k as f32 / steps as f32;
+        let v1 = lo + (hi - lo) * (k + 1) as f32 / steps as f32;
+        Rectangle::new([(0.0, v0), (1.0, v1)], speed_colour(0.5 * (v0 + v1), (lo, hi)).filled())
     }))
     .map_err(|e| anyhow!("{e}"))?;
     Ok(())
@@ -121,68 +186,118 @@ pub struct Curve {
     pub points: Vec<(f32, f32)>,
     /// A dashed horizontal line in the same colour (an agent's δ, say).
     pub reference: Option<f32>,
+    /// Its colour: [`agent_colour`] of the agent it belongs to, so that an agent keeps its colour
+    /// across the figures of a run.
+    pub colour: RGBColor,
+    /// Drawn dashed (the second driver of a comparison, say).
+    pub dashed: bool,
 }
 
-/// A chart of curves against time, one colour per curve, with a legend.
-pub fn time_series(
-    path: &Path,
-    title: &str,
-    y_desc: &str,
-    curves: &[Curve],
-    y_range: Option<(f32, f32)>,
-) -> Result<()> {
+impl Curve {
+    /// A solid curve in the colour of agent `agent`.
+    pub fn of_agent(agent: usize, label: String, points: Vec<(f32, f32)>, reference: Option<f32>) -> Self {
+        Self { label, points, reference, colour: agent_colour(agent), dashed: false }
+    }
+}
+
+/// The finite runs of `points` (a non-finite value ends a run).
+fn runs(points: &[(f32, f32)]) -> Vec<Vec<(f32, f32)>> {
+    let mut out = Vec::new();
+    let mut run: Vec<(f32, f32)> = Vec::new();
+    for &p in points {
+        if p.1.is_finite() {
+            run.push(p);
+        } else if !run.is_empty() {
+            out.push(std::mem::take(&mut run));
+        }
+    }
+    if !run.is_empty() {
+        out.push(run);
+    }
+    out
+}
+
+/// A chart of curves against time, axes fitted to the data (and to the reference lines), the legend in
+/// a panel of its own to the right so that it never covers a curve.
+pub fn time_series(path: &Path, title: &str, y_desc: &str, curves: &[Curve]) -> Result<()> {
     ensure_font()?;
     let finite = || curves.iter().flat_map(|c| c.points.iter().filter(|p| p.1.is_finite()));
-    let t_max = finite().map(|p| p.0).fold(1.0f32, f32::max);
-    let (lo, hi) = y_range.unwrap_or_else(|| {
-        let refs = curves.iter().filter_map(|c| c.reference);
-        let ys = finite().map(|p| p.1).chain(refs);
-        let (lo, hi) = ys.fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), y| (a.min(y), b.max(y)));
-        if lo.is_finite() { (lo - 0.05 * (hi - lo + 1e-3), hi + 0.05 * (hi - lo + 1e-3)) } else { (0.0, 1.0) }
-    });
-    let root = BitMapBackend::new(path, (1200, 700)).into_drawing_area();
+    let (t0, t1) = fitted(finite().map(|p| p.0), (0.0, 1.0));
+    let (lo, hi) = fitted(finite().map(|p| p.1).chain(curves.iter().filter_map(|c| c.reference)), (0.0, 1.0));
+    let (t0, t1) = (t0.max(0.0), t1);
+    let legend_width = 300;
+    let root = BitMapBackend::new(path, (1200 + legend_width, 700)).into_drawing_area();
     root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
+    let (main, legend) = root.split_horizontally(1200);
+    let mut chart = ChartBuilder::on(&main)
         .caption(title, ("sans-serif", 22))
         .margin(12)
         .x_label_area_size(44)
         .y_label_area_size(64)
-        .build_cartesian_2d(0f32..t_max, lo..hi)?;
+        .build_cartesian_2d(t0..t1, lo..hi)?;
     chart.configure_mesh().x_desc("time (s)").y_desc(y_desc).label_style(("sans-serif", 15)).draw()?;
-    for (k, c) in curves.iter().enumerate() {
-        let colour = Palette99::pick(k).to_rgba();
-        let mut first = true;
-        let mut run: Vec<(f32, f32)> = Vec::new();
-        let mut runs = Vec::new();
-        for &p in &c.points {
-            if p.1.is_finite() {
-                run.push((p.0, p.1.clamp(lo, hi)));
-            } else if !run.is_empty() {
-                runs.push(std::mem::take(&mut run));
-            }
-        }
-        if !run.is_empty() {
-            runs.push(run);
-        }
-        for r in runs {
-            let s = chart.draw_series(LineSeries::new(r, colour.stroke_width(2)))?;
-            if first {
-                s.label(c.label.clone())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(3)));
-                first = false;
+    for c in curves {
+        let style = c.colour.stroke_width(2);
+        for r in runs(&c.points) {
+            if c.dashed {
+                chart.draw_series(DashedLineSeries::new(r, 8, 5, style))?;
+            } else {
+                chart.draw_series(LineSeries::new(r, style))?;
             }
         }
         if let Some(y) = c.reference {
-            chart.draw_series(DashedLineSeries::new(vec![(0.0, y), (t_max, y)], 10, 6, colour.stroke_width(2)))?;
+            chart.draw_series(DashedLineSeries::new(
+                vec![(t0, y), (t1, y)],
+                10,
+                6,
+                c.colour.mix(0.6).stroke_width(1),
+            ))?;
         }
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()?;
+    // The legend: a line sample and the label per curve, top to bottom, beside the chart.
+    let row = 22;
+    for (k, c) in curves.iter().enumerate() {
+        let y = 52 + row * k as i32;
+        if y + row > 700 {
+            legend.draw(&Text::new(format!("… and {} more", curves.len() - k), (8, y), ("sans-serif", 13)))?;
+            break;
+        }
+        let style = c.colour.stroke_width(3);
+        if c.dashed {
+            for x in (6..34).step_by(9) {
+                legend.draw(&PathElement::new(vec![(x, y + 7), (x + 5, y + 7)], style))?;
+            }
+        } else {
+            legend.draw(&PathElement::new(vec![(6, y + 7), (34, y + 7)], style))?;
+        }
+        legend.draw(&Text::new(c.label.clone(), (42, y), ("sans-serif", 13)))?;
+    }
     root.present().with_context(|| format!("writing {}", path.display()))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn speed_colours_span_viridis_over_the_fitted_range() {
+        assert_eq!(speed_colour(10.0, (10.0, 20.0)), RGBColor(0x44, 0x01, 0x54));
+        assert_eq!(speed_colour(20.0, (10.0, 20.0)), RGBColor(0xFD, 0xE7, 0x25));
+        assert_eq!(speed_colour(99.0, (10.0, 20.0)), speed_colour(20.0, (10.0, 20.0)), "clamped");
+        let mid = speed_colour(15.0, (10.0, 20.0));
+        assert_ne!(mid, speed_colour(14.0, (10.0, 20.0)), "the scale resolves 1 m/s over a 10 m/s range");
+    }
+
+    #[test]
+    fn axes_fit_the_data_and_agents_keep_their_colour() {
+        let (lo, hi) = fitted([1.0, 2.0, f32::NAN].into_iter(), (0.0, 4.0));
+        assert!((lo - 0.95).abs() < 1e-6 && (hi - 2.05).abs() < 1e-6, "{lo} {hi}");
+        assert_eq!(fitted(std::iter::empty(), (0.0, 4.0)), (0.0, 4.0));
+        assert_eq!(agent_colour(3), agent_colour(13));
+        assert_ne!(agent_colour(3), agent_colour(4));
+        let c = Curve::of_agent(3, "a".into(), vec![(0.0, 1.0), (1.0, f32::NAN), (2.0, 1.0), (3.0, 2.0)], None);
+        assert_eq!(c.colour, agent_colour(3));
+        assert_eq!(runs(&c.points).len(), 2);
+    }
 }

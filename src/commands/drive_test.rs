@@ -66,7 +66,7 @@ pub fn run(args: &DriveTestArgs) -> Result<()> {
         for (name, trace) in &traces {
             let path = dir.join(format!("{name}.png"));
             let title = format!("{}: {name} (seed {})", report.driver, cfg.drive_test.case_seeds[0]);
-            draw(&path, &title, trace, road.road.speed_limit)?;
+            draw(&path, &title, trace)?;
         }
         println!("figures written to {}", dir.display());
     }
@@ -171,11 +171,11 @@ pub fn render(r: &DriveTestReport, cfg: &DriveTestConfig) -> String {
     out
 }
 
-fn draw(path: &Path, title: &str, trace: &CaseTrace, v_ref: f32) -> Result<()> {
+fn draw(path: &Path, title: &str, trace: &CaseTrace) -> Result<()> {
     let slots = trace.samples.iter().map(|s| s.1 as usize + 1).max().unwrap_or(0);
     let mut tracks: Vec<Trajectory> = vec![Vec::new(); slots];
     for &(t, slot, x, v, _) in &trace.samples {
         tracks[slot as usize].push((t, x, v));
     }
-    plot::time_space(path, title, &tracks, trace.length_m, v_ref)
+    plot::time_space(path, title, &tracks, trace.length_m)
 }

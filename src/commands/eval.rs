@@ -69,48 +69,95 @@ fn write_csv(path: &Path, runs: &[(&str, &Episode)]) -> Result<()> {
     Ok(w.flush()?)
 }
 
-fn plots(out: &Path, name: &str, ep: &Episode, cfg: &SegmentConfig) -> Result<()> {
-    let n = ep.metrics.agents.len();
-    let mut risk: Vec<Vec<(f32, f32)>> = vec![Vec::new(); n];
-    let mut speed: Vec<Vec<(f32, f32)>> = vec![Vec::new(); n];
-    let mut tracks: Vec<Trajectory> = vec![Vec::new(); n];
-    for s in ep.samples.iter().filter(|s| (s.agent as usize) < n) {
-        let k = s.agent as usize;
-        risk[k].push((s.t, s.er.unwrap_or(f32::NAN)));
-        speed[k].push((s.t, s.v));
-        tracks[k].push((s.t, s.x, s.v));
+/// Per-agent series of an episode: evaluated risk, speed, and the trajectory.
+struct Series {
+    risk: Vec<Vec<(f32, f32)>>,
+    speed: Vec<Vec<(f32, f32)>>,
+    tracks: Vec<Trajectory>,
+}
+
+impl Series {
+    fn of(ep: &Episode) -> Self {
+        let n = ep.metrics.agents.len();
+        let mut s = Series { risk: vec![Vec::new(); n], speed: vec![Vec::new(); n], tracks: vec![Vec::new(); n] };
+        for x in ep.samples.iter().filter(|x| (x.agent as usize) < n) {
+            let k = x.agent as usize;
+            s.risk[k].push((x.t, x.er.unwrap_or(f32::NAN)));
+            s.speed[k].push((x.t, x.v));
+            s.tracks[k].push((x.t, x.x, x.v));
+        }
+        s
     }
+}
+
+/// Agents drawn in the time series (the legend stays readable).
+const SHOWN: usize = 12;
+
+fn agent_label(ep: &Episode, k: usize) -> String {
+    let a = &ep.metrics.agents[k];
+    format!("agent {k}: δ {:.2}, v* {:.1}", a.risk_threshold, a.desired_speed)
+}
+
+/// The figures of one driver's episode; agent k has the same colour in each (and in the comparison).
+fn plots(out: &Path, name: &str, ep: &Episode, cfg: &SegmentConfig) -> Result<()> {
+    let s = Series::of(ep);
     let agents = &ep.metrics.agents;
-    let label = |k: usize| format!("agent {k}: δ {:.2}, v* {:.1}", agents[k].risk_threshold, agents[k].desired_speed);
-    let show = n.min(12);
+    let show = agents.len().min(SHOWN);
     let risk_curves: Vec<Curve> = (0..show)
-        .filter(|&k| risk[k].iter().any(|p| p.1.is_finite()))
-        .map(|k| Curve { label: label(k), points: risk[k].clone(), reference: Some(agents[k].risk_threshold) })
+        .filter(|&k| s.risk[k].iter().any(|p| p.1.is_finite()))
+        .map(|k| Curve::of_agent(k, agent_label(ep, k), s.risk[k].clone(), Some(agents[k].risk_threshold)))
         .collect();
     plot::time_series(
         &out.join(format!("{name}-risk.png")),
-        &format!("{name}: evaluated risk (dashed: each agent's δ)"),
+        &format!("{name}: evaluated risk (thin dashed: each agent's δ)"),
         "evaluated risk",
         &risk_curves,
-        Some((0.0, 4.0)),
     )?;
     let speed_curves: Vec<Curve> = (0..show)
-        .map(|k| Curve { label: label(k), points: speed[k].clone(), reference: Some(agents[k].desired_speed) })
+        .map(|k| Curve::of_agent(k, agent_label(ep, k), s.speed[k].clone(), Some(agents[k].desired_speed)))
         .collect();
     plot::time_series(
         &out.join(format!("{name}-speed.png")),
-        &format!("{name}: speed (dashed: each agent's v*)"),
+        &format!("{name}: speed (thin dashed: each agent's v*)"),
         "speed (m/s)",
         &speed_curves,
-        None,
     )?;
     plot::time_space(
         &out.join(format!("{name}-time-space.png")),
         &format!("{name}: time–space diagram"),
-        &tracks,
+        &s.tracks,
         cfg.road.length_m,
-        cfg.road.speed_limit,
     )?;
+    Ok(())
+}
+
+/// The policy and IDM on the same road and seed, overlaid: each agent in its colour, the policy solid
+/// and IDM dashed (`comparison-speed.png`, `comparison-risk.png`).
+fn comparison_plots(out: &Path, policy: &Episode, idm: &Episode) -> Result<()> {
+    let (p, i) = (Series::of(policy), Series::of(idm));
+    let show = policy.metrics.agents.len().min(idm.metrics.agents.len()).min(SHOWN);
+    for (what, unit, pick) in [
+        ("speed", "speed (m/s)", (|s: &Series, k: usize| s.speed[k].clone()) as fn(&Series, usize) -> Vec<(f32, f32)>),
+        ("risk", "evaluated risk", |s: &Series, k: usize| s.risk[k].clone()),
+    ] {
+        let mut curves = Vec::new();
+        for k in 0..show {
+            for (driver, series, dashed) in [("policy", &p, false), ("IDM", &i, true)] {
+                let points = pick(series, k);
+                if points.iter().any(|x| x.1.is_finite()) {
+                    let mut c = Curve::of_agent(k, format!("agent {k}, {driver}"), points, None);
+                    c.dashed = dashed;
+                    curves.push(c);
+                }
+            }
+        }
+        plot::time_series(
+            &out.join(format!("comparison-{what}.png")),
+            &format!("{what}: learned policy (solid) and IDM (dashed), seed {}", policy.seed),
+            unit,
+            &curves,
+        )?;
+    }
     Ok(())
 }
 
@@ -227,6 +274,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         plots(&args.out, "policy", first, &cfg)?;
         if let Some(e) = idm_eps.first() {
             plots(&args.out, "idm", e, &cfg)?;
+            comparison_plots(&args.out, first, e)?;
         }
     }
     println!("\nwritten to {}", args.out.display());

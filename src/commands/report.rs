@@ -153,12 +153,15 @@ pub fn run(args: &ReportArgs) -> Result<()> {
             continue;
         };
         let mut curves = Vec::new();
+        // One colour per seed; GENEPI solid, the individual baseline dashed.
         for (name, rs) in [("shared", shared), ("individual", individual)] {
-            for r in rs {
+            for (k, r) in rs.iter().enumerate() {
                 curves.push(Curve {
                     label: format!("{name}, seed {}", r.summary.seed),
                     points: r.worst.clone(),
                     reference: None,
+                    colour: plot::agent_colour(k),
+                    dashed: name == "individual",
                 });
             }
         }
@@ -168,7 +171,6 @@ pub fn run(args: &ReportArgs) -> Result<()> {
             &format!("{n} agents: worst agent's evaluation score, shared (GENEPI) vs individual"),
             "worst agent score",
             &curves,
-            Some((-1.0, 1.0)),
         )?;
         println!("{}", path.display());
     }

@@ -97,7 +97,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
     }
     if let Some(p) = &args.plot {
         let title = format!("{} scenario, IDM drivers, {n} vehicles, seed {}", args.scenario, args.seed);
-        plot::time_space(p, &title, &trajectories, seg.config().road.length_m, seg.config().road.speed_limit)?;
+        plot::time_space(p, &title, &trajectories, seg.config().road.length_m)?;
         println!("time–space diagram written to {}", p.display());
     }
     Ok(())

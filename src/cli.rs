@@ -5,7 +5,7 @@ use clap::{Parser, Subcommand};
 
 /// genepi: one shared driving policy for heterogeneous, intrinsically motivated driver agents.
 #[derive(Parser, Debug)]
-#[command(name = "genepi", version, about)]
+#[command(name = "genepi", version = genepi_policy::build::DESCRIPTION, about)]
 pub struct Cli {
     /// Log filter (tracing's env-filter syntax).
     #[arg(long, global = true, env = "GENEPI_LOG", default_value = "info", help_heading = "Logging (every command)")]
@@ -35,6 +35,8 @@ pub enum Command {
     Eval(commands::eval::EvalArgs),
     /// The driving test of a saved policy (or of IDM): state probes and closed-loop cases, pass or fail.
     DriveTest(commands::drive_test::DriveTestArgs),
+    /// Write a saved policy's actor as an ONNX model (`--checkpoint FILE --onnx OUT.onnx`).
+    Export(commands::export::ExportArgs),
     /// Serve a saved policy over gRPC (`Policy.Act`, `Policy.Describe`).
     Serve(commands::serve::ServeArgs),
     /// Serve one replay shard over gRPC.
@@ -65,6 +67,7 @@ impl Cli {
             Command::Eval(_) => ("eval", "eval".to_owned()),
             Command::DriveTest(_) => ("drive-test", "drive-test".to_owned()),
             Command::Serve(_) => ("policy", "policy".to_owned()),
+            Command::Export(_) => ("export", "export".to_owned()),
             Command::Replay(a) => {
                 ("replay", crate::logging::expand_id(&a.id).map_err(|e| anyhow::anyhow!("--id: {e}"))?)
             }
@@ -84,6 +87,7 @@ impl Cli {
             Command::Train(a) => commands::train::run(&a),
             Command::Replay(a) => commands::replay::run(&a),
             Command::Serve(a) => commands::serve::run(&a),
+            Command::Export(a) => commands::export::run(&a),
             Command::Eval(a) => commands::eval::run(&a),
             Command::DriveTest(a) => commands::drive_test::run(&a),
             Command::Launch(a) => commands::launch::run(&a),

@@ -1,11 +1,14 @@
 //! The run folder a learner writes: `config.toml`; `metrics.csv`, a row every second and one per
-//! evaluation round, each flushed so that a killed learner leaves its rows; the policy of each
+//! evaluation round, each flushed so that a killed learner leaves its rows, and the same figures (with
+//! episode returns and rates) as TensorBoard events; the policy of each
 //! milestone as it is reached; and at the end `policy.safetensors` (the policy the run is for),
 //! `policy-final.safetensors` and `summary.json`.
 
 use crate::error::{Error, Result};
+use crate::events::EventWriter;
 use crate::run::{MetricsRow, MetricsWriter, Summary};
 use crate::service::LearnerShared;
+use crate::shared::EpisodeSums;
 use genepi_policy::PolicySet;
 use genepi_proto::pb;
 use std::path::{Path, PathBuf};
@@ -13,12 +16,34 @@ use std::sync::atomic::Ordering;
 
 pub use crate::reports::MILESTONES;
 
+/// Where a resumed learner's run left off in `dir`: its `summary.json` (milestones, their times and
+/// versions, the clock and decisions) when the run wrote one and it is this run's; else a fresh summary
+/// whose clock and decisions continue from the last row of `metrics.csv` (a learner that was killed).
+pub fn previous_summary(dir: &Path, cfg: &crate::role::LearnerRoleConfig) -> Summary {
+    let fresh = Summary::new(cfg.agents, cfg.sharing, cfg.seed);
+    if let Ok(s) = Summary::read(&dir.join("summary.json"))
+        && (s.agents, s.sharing.as_str(), s.seed) == (fresh.agents, fresh.sharing.as_str(), fresh.seed)
+    {
+        return Summary { build: fresh.build, ..s };
+    }
+    let last_row = std::fs::read_to_string(dir.join("metrics.csv"))
+        .ok()
+        .and_then(|t| t.lines().rev().find(|l| !l.trim().is_empty()).map(str::to_owned));
+    let cells: Vec<String> = last_row.map(|l| l.split(',').map(str::to_owned).collect()).unwrap_or_default();
+    let wall_time_s = cells.first().and_then(|c| c.parse::<f64>().ok()).unwrap_or(0.0);
+    let decisions = cells.get(2).and_then(|c| c.parse::<u64>().ok()).unwrap_or(0);
+    Summary { wall_time_s, decisions, ..fresh }
+}
+
 /// An open run folder.
 #[derive(Debug)]
 pub struct RunFolder {
     dir: PathBuf,
     metrics: MetricsWriter,
     metrics_path: PathBuf,
+    events: EventWriter,
+    /// Wall time, learner step and decisions of the previous row (for the rates of the events).
+    last: (f64, u64, u64),
 }
 
 impl RunFolder {
@@ -32,7 +57,9 @@ impl RunFolder {
         let metrics_path = dir.join("metrics.csv");
         // A resumed learner continues its run's rows.
         let m = if resume { MetricsWriter::append(&metrics_path) } else { MetricsWriter::create(&metrics_path) };
-        Ok(Self { dir: dir.to_path_buf(), metrics: m.map_err(Error::io(&metrics_path))?, metrics_path })
+        let metrics = m.map_err(Error::io(&metrics_path))?;
+        let events = EventWriter::create(dir).map_err(Error::io(dir.join("events.out.tfevents.*")))?;
+        Ok(Self { dir: dir.to_path_buf(), metrics, metrics_path, events, last: (0.0, 0, 0) })
     }
 
     /// Writes and flushes a metrics row: the learner's figures now, and the evaluation round `eval`.
@@ -60,7 +87,55 @@ impl RunFolder {
             eval,
         };
         self.metrics.row(&row).map_err(Error::io(&self.metrics_path))?;
-        self.metrics.flush().map_err(Error::io(&self.metrics_path))
+        self.metrics.flush().map_err(Error::io(&self.metrics_path))?;
+        let episodes = c.take_episodes();
+        self.scalars(&row, &episodes)
+    }
+
+    /// The row's figures as TensorBoard scalars at its learner step.
+    fn scalars(&mut self, row: &MetricsRow, ep: &EpisodeSums) -> Result<()> {
+        let (t0, s0, d0) = std::mem::replace(&mut self.last, (row.wall_time_s, row.learner_step, row.decisions));
+        let dt = row.wall_time_s - t0;
+        let rate = |now: u64, before: u64| if dt > 0.0 { now.saturating_sub(before) as f64 / dt } else { f64::NAN };
+        let opt = |v: Option<f32>| v.map_or(f64::NAN, f64::from);
+        let mean = |sum: f64, n: u64| if n > 0 { sum / n as f64 } else { f64::NAN };
+        let mut v: Vec<(String, f64)> = vec![
+            ("losses/critic".into(), opt(row.critic_loss)),
+            ("losses/actor".into(), opt(row.actor_loss)),
+            ("losses/q_mean".into(), opt(row.q_mean)),
+            ("learner/steps_per_second".into(), rate(row.learner_step, s0)),
+            ("actors/decisions_per_second".into(), rate(row.decisions, d0)),
+            ("replay/size".into(), row.replay_size as f64),
+        ];
+        if ep.episodes > 0 {
+            v.extend([
+                ("episodes/return_mean".into(), mean(ep.returns, ep.finished)),
+                ("episodes/score_mean".into(), mean(ep.scores, ep.finished)),
+                ("episodes/collisions_per_episode".into(), ep.collisions as f64 / ep.episodes as f64),
+                ("episodes/count".into(), ep.episodes as f64),
+            ]);
+        }
+        if let Some(e) = &row.eval {
+            let flag = |b: Option<bool>| b.map_or(f64::NAN, |b| f64::from(u8::from(b)));
+            v.extend([
+                ("eval/mean_score".into(), f64::from(e.mean_score)),
+                ("eval/worst_score".into(), f64::from(e.worst_score)),
+                ("eval/collisions".into(), f64::from(e.collisions)),
+                ("eval/passed".into(), flag(Some(e.passed))),
+                ("eval/free_road_slope".into(), opt(e.free_road_slope)),
+                ("eval/discriminated".into(), flag(e.discriminated)),
+                ("eval/probe_braked_share".into(), opt(e.probe_braked_share)),
+                ("eval/probe_violation_share".into(), opt(e.probe_violation_share)),
+                ("eval/drive_collisions".into(), e.drive_collisions.map_or(f64::NAN, f64::from)),
+                ("eval/qualified".into(), flag(e.qualified)),
+            ]);
+            for (k, r) in e.follower_mean_risk.iter().enumerate() {
+                v.push((format!("eval/follower_risk/{}", k + 1), f64::from(*r)));
+            }
+        }
+        let tags: Vec<(&str, f64)> = v.iter().map(|(t, x)| (t.as_str(), *x)).collect();
+        let path = self.events.path().to_path_buf();
+        self.events.scalars(row.learner_step, &tags).map_err(Error::io(path))
     }
 
     /// Keeps the policy an evaluation round carries for each milestone it reached first, as

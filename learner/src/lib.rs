@@ -13,7 +13,7 @@
 //!   `thread`, its run folder in [`folder`] (rows, milestone policies, the final files).
 //! - [`service`]: the `Learner` gRPC service; [`shared`]: what the role's parts share (parameter hub,
 //!   counters, run record).
-//! - [`run`]: the run summary and the `metrics.csv` format; [`checkpoint`]: continuing a run.
+//! - [`run`]: the run summary and the `metrics.csv` format; [`events`]: its TensorBoard event files; [`checkpoint`]: continuing a run.
 //! - [`learner`]: the step itself, [`Learner`] and [`StepMetrics`]; the reference step on candle's
 //!   autograd lives there too.
 //! - `fused`: the default step without autograd, in two halves (critic, actor) that can run on two
@@ -24,6 +24,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod dense;
 pub mod error;
+pub mod events;
 pub mod folder;
 mod fused;
 pub mod learner;

@@ -106,7 +106,10 @@ pub async fn run(
     let (learner, version) = build_learner(&cfg)?;
     let initial = versioned(&learner, version, &cfg.training)?;
     let (eval_tx, mut eval_rx) = tokio::sync::mpsc::unbounded_channel();
-    let summary = Summary::new(cfg.agents, cfg.sharing, cfg.seed);
+    let summary = match (&cfg.run_dir, cfg.resume) {
+        (Some(dir), true) => crate::folder::previous_summary(dir, &cfg),
+        _ => Summary::new(cfg.agents, cfg.sharing, cfg.seed),
+    };
     let shared = LearnerShared::new(initial, summary, replay.clone(), eval_tx)?;
     shared.record.set_criteria(cfg.criteria.clone());
     let policy_service = PolicyService::new(shared.params.policy());

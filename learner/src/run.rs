@@ -1,6 +1,7 @@
 //! The run folder: `config.toml`, `metrics.csv`, `policy.safetensors`, `summary.json`.
 
 use genepi_policy::Sharing;
+use genepi_policy::build::BuildInfo;
 use genepi_proto::pb::EvaluationReport;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
@@ -71,12 +72,15 @@ pub struct Summary {
     pub last_drive_collisions: Option<u32>,
     /// `converged`, `discriminated`, `qualified`, `time_limit`, `shutdown` or `error`.
     pub stopped_by: String,
+    /// The genepi version and git commit of the learner that wrote it.
+    #[serde(default, flatten)]
+    pub build: Option<BuildInfo>,
 }
 
 impl Summary {
     /// An empty summary of a run.
     pub fn new(agents: usize, sharing: Sharing, seed: u64) -> Self {
-        Self { agents, sharing: sharing.to_string(), seed, ..Default::default() }
+        Self { agents, sharing: sharing.to_string(), seed, build: Some(BuildInfo::current()), ..Default::default() }
     }
 
     /// Takes an evaluation round into account (its `wall_time_s` on the run's clock).

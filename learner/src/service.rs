@@ -122,8 +122,8 @@ impl pb::learner_server::Learner for LearnerService {
                 self.shared.record.record_source(&r.source, r.policy_version);
             }
             self.shared.counters.add_decisions(r.decisions);
-            if r.episode.is_some() {
-                self.shared.counters.episodes.fetch_add(1, Ordering::Relaxed);
+            if let Some(e) = &r.episode {
+                self.shared.counters.add_episode(e);
             }
             if let Some(ev) = r.evaluation {
                 tracing::info!(

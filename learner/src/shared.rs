@@ -87,9 +87,40 @@ pub struct LossSums {
     pub n: u64,
 }
 
+/// Training episodes reported since the last read (for the run folder's TensorBoard events).
+#[derive(Debug, Default, Clone, Copy, PartialEq)]
+pub struct EpisodeSums {
+    /// Episodes.
+    pub episodes: u64,
+    /// Agents that finished their trip (left the road by the exit or by a crash).
+    pub finished: u64,
+    /// Σ over finished agents of their return (mean reward per decision × decisions).
+    pub returns: f64,
+    /// Σ over finished agents of their score (mean reward per decision).
+    pub scores: f64,
+    /// Collisions.
+    pub collisions: u64,
+}
+
+impl EpisodeSums {
+    /// Adds one episode's agents.
+    pub fn add(&mut self, e: &pb::EpisodeMetrics) {
+        self.episodes += 1;
+        for a in &e.agents {
+            self.collisions += a.collisions as u64;
+            if (a.exited || a.collisions > 0) && a.decisions > 0 {
+                self.finished += 1;
+                self.returns += a.score as f64 * a.decisions as f64;
+                self.scores += a.score as f64;
+            }
+        }
+    }
+}
+
 #[derive(Debug)]
 struct Rates {
     losses: LossSums,
+    episodes: EpisodeSums,
     last_losses: Option<[f64; 3]>,
     mark: (Instant, u64),
     steps_per_second: f64,
@@ -108,21 +139,30 @@ pub struct Counters {
     /// limiter holding the learner back to the actors' pace).
     pub sample_wait_us: AtomicU64,
     start: Instant,
+    /// Seconds of the run before this learner started (a resumed run continues its clock).
+    offset_s: f64,
     rates: Mutex<Rates>,
 }
 
 impl Counters {
     /// Counters starting at learner step `steps`, their clock now.
     pub fn new(steps: u64) -> Self {
+        Self::resumed(steps, 0.0, 0)
+    }
+
+    /// Counters of a run that already ran `elapsed_s` seconds and `decisions` decisions.
+    pub fn resumed(steps: u64, elapsed_s: f64, decisions: u64) -> Self {
         let now = Instant::now();
         Self {
             steps: AtomicU64::new(steps),
-            decisions: AtomicU64::new(0),
+            decisions: AtomicU64::new(decisions),
             episodes: AtomicU64::new(0),
             sample_wait_us: AtomicU64::new(0),
             start: now,
+            offset_s: if elapsed_s.is_finite() { elapsed_s.max(0.0) } else { 0.0 },
             rates: Mutex::new(Rates {
                 losses: LossSums::default(),
+                episodes: EpisodeSums::default(),
                 last_losses: None,
                 mark: (now, steps),
                 steps_per_second: 0.0,
@@ -132,7 +172,7 @@ impl Counters {
 
     /// Seconds since the learner started.
     pub fn elapsed_s(&self) -> f64 {
-        self.start.elapsed().as_secs_f64()
+        self.offset_s + self.start.elapsed().as_secs_f64()
     }
 
     /// Adds one step's losses.
@@ -153,6 +193,17 @@ impl Counters {
             r.last_losses = Some([l.critic / n, l.actor / n, l.q / n]);
         }
         l
+    }
+
+    /// Counts a reported training episode.
+    pub fn add_episode(&self, e: &pb::EpisodeMetrics) {
+        self.episodes.fetch_add(1, Ordering::Relaxed);
+        lock(&self.rates).episodes.add(e);
+    }
+
+    /// Takes the episode sums since the last call.
+    pub fn take_episodes(&self) -> EpisodeSums {
+        std::mem::take(&mut lock(&self.rates).episodes)
     }
 
     /// Mean critic loss, actor loss and Q over the steps of the last [`Self::take_losses`] window.
@@ -268,14 +319,14 @@ pub struct LearnerShared {
 
 impl LearnerShared {
     /// Shared state starting from `initial` (already versioned) over `replay`; evaluation reports are
-    /// forwarded to `evals`.
+    /// forwarded to `evals`. The clock and decisions continue from `summary` (zero for a new run).
     pub fn new(
         initial: PolicySet,
         summary: Summary,
         replay: ShardedClient,
         evals: mpsc::UnboundedSender<pb::EvaluationReport>,
     ) -> Result<Arc<Self>, genepi_policy::Error> {
-        let counters = Counters::new(initial.learner_step);
+        let counters = Counters::resumed(initial.learner_step, summary.wall_time_s, summary.decisions);
         Ok(Arc::new(Self {
             params: ParameterHub::new(initial)?,
             counters,

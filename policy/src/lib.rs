@@ -2,18 +2,22 @@
 //! policy sets (`shared` or `individual`), and weights as versioned safetensors.
 //!
 //! # Layout
+//! - [`build`]: the genepi version and git commit of this build, as files record them.
 //! - [`config`]: the shapes and the support, [`NetworkConfig`].
 //! - [`ops`]: fused categorical expectation and cross-entropy, with backward passes.
 //! - [`params`]: named candle `Var`s, seeded initialisation, safetensors.
 //! - [`network`]: the networks, [`ActorNet`], [`CriticNet`] and [`Support`].
+//! - [`onnx`]: the actor as an ONNX model.
 //! - [`set`]: [`Policy`] (a learner's online networks), [`PolicySet`] (the actors that drive agents),
 //!   [`Sharing`].
 //! - [`service`]: the `Policy` gRPC service (accelerations for any client) next to the inference it
 //!   serves, so that `genepi serve` of a saved file needs no learner.
 
+pub mod build;
 pub mod config;
 pub mod error;
 pub mod network;
+pub mod onnx;
 pub mod ops;
 pub mod params;
 pub mod service;

@@ -91,6 +91,16 @@ impl DenseNet {
         self.hidden.iter().chain([&self.out]).flat_map(|l| [l.weight.clone(), l.bias.clone()]).collect()
     }
 
+    /// Its hidden layers, first to last (layer k ≥ 2 takes `[h_{k−1}, x]`).
+    pub fn hidden(&self) -> &[Linear] {
+        &self.hidden
+    }
+
+    /// Its output layer.
+    pub fn output(&self) -> &Linear {
+        &self.out
+    }
+
     /// The same network with gradients stopped at its weights (gradients still flow to its input).
     pub fn detached(&self) -> Self {
         Self { hidden: self.hidden.iter().map(Linear::detached).collect(), out: self.out.detached() }

@@ -3,6 +3,7 @@
 //! `shared` (GENEPI): one policy for every agent. `individual` (the paper's decentralized baseline):
 //! one policy per agent. Both act through [`PolicySet::act`], one forward pass per policy present.
 
+use crate::build::BuildInfo;
 use crate::config::NetworkConfig;
 use crate::error::{Error, Result};
 use crate::network::{ActorNet, CriticNet};
@@ -141,6 +142,9 @@ struct Header {
     network: NetworkConfig,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     training: Option<TrainingInfo>,
+    /// The genepi version and git commit that wrote the weights (absent in files of older builds).
+    #[serde(default, flatten, skip_serializing_if = "Option::is_none")]
+    build: Option<BuildInfo>,
 }
 
 /// What a policy was trained on, so that a server can describe it and turn actions into physics.
@@ -181,6 +185,9 @@ pub struct PolicySet {
     pub learner_step: u64,
     /// What it was trained on, when known.
     pub training: Option<TrainingInfo>,
+    /// The build that trained it: this build for a new set, the file's for a loaded one (`None` for
+    /// files of builds before version metadata).
+    pub build: Option<BuildInfo>,
     device: Device,
 }
 
@@ -207,6 +214,7 @@ impl PolicySet {
             version: 0,
             learner_step: 0,
             training: None,
+            build: Some(BuildInfo::current()),
             device: device.clone(),
         })
     }
@@ -223,7 +231,17 @@ impl PolicySet {
         if actors.len() != sharing.policies(agents) {
             return Err(Error::Mismatch(format!("{} policies for {agents} {sharing} agents", actors.len())));
         }
-        Ok(Self { cfg: cfg.clone(), sharing, agents, actors, version: 0, learner_step: 0, training: None, device })
+        Ok(Self {
+            cfg: cfg.clone(),
+            sharing,
+            agents,
+            actors,
+            version: 0,
+            learner_step: 0,
+            training: None,
+            build: Some(BuildInfo::current()),
+            device,
+        })
     }
 
     /// Network shapes.
@@ -325,6 +343,7 @@ impl PolicySet {
             policies: self.actors.len(),
             network: self.cfg.clone(),
             training: self.training.clone(),
+            build: self.build.clone(),
         };
         // One metadata entry: safetensors keeps metadata in a hash map, whose order would make the
         // bytes differ from run to run.
@@ -358,6 +377,7 @@ impl PolicySet {
         set.version = h.version;
         set.learner_step = h.learner_step;
         set.training = h.training;
+        set.build = h.build;
         Ok(set)
     }
 

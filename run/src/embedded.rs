@@ -55,19 +55,39 @@ pub fn milestone(s: &Summary) -> &'static str {
 /// Trains as `cfg` says and writes the run folder `out` (config.toml, metrics.csv,
 /// policy.safetensors, summary.json). `on_progress` is called about five times a second.
 pub fn train(cfg: &Config, out: &Path, on_progress: impl FnMut(&Progress)) -> Result<Summary> {
-    train_with_metrics(cfg, out, None, on_progress)
+    train_with(cfg, out, &TrainOptions::default(), on_progress)
 }
 
-/// [`train`], serving every role's Prometheus metrics on `metrics` when given.
-pub fn train_with_metrics(
+/// What `genepi train` adds to a plain [`train`].
+#[derive(Debug, Clone, Default)]
+pub struct TrainOptions {
+    /// Serve every role's Prometheus metrics here.
+    pub metrics: Option<std::net::SocketAddr>,
+    /// Checkpoint the learner and the shards into the run folder this often (and when the run stops),
+    /// so that it can be resumed.
+    pub checkpoint_every_s: Option<f64>,
+    /// Continue the run in `out` from those checkpoints (at the learner's step and version, with the
+    /// shards' tables), appending to its metrics.csv.
+    pub resume: bool,
+}
+
+/// [`train`] with `opts`.
+pub fn train_with(
     cfg: &Config,
     out: &Path,
-    metrics: Option<std::net::SocketAddr>,
+    opts: &TrainOptions,
     on_progress: impl FnMut(&Progress),
 ) -> Result<Summary> {
-    let plan = plan(cfg)?.with_run_dir(out);
+    let mut plan = plan(cfg)?.with_run_dir(out);
+    if let Some(every_s) = opts.checkpoint_every_s {
+        plan = plan.with_checkpoints(out, every_s);
+    }
+    if opts.resume {
+        anyhow::ensure!(opts.checkpoint_every_s.is_some(), "resuming a run needs its checkpoints");
+        plan.learner.resume = true;
+    }
     crate::runtime::build("genepi-io")?.block_on(async {
-        let registry = crate::metrics::start(metrics).await?;
+        let registry = crate::metrics::start(opts.metrics).await?;
         run_plan(plan, &registry, on_progress).await
     })
 }

@@ -32,6 +32,9 @@ pub struct LaunchOptions {
     /// Prometheus metrics for every child on 127.0.0.1 from this port up: the learner on it, the
     /// evaluator on the next, then the shards, then the actors.
     pub metrics_base_port: Option<u16>,
+    /// Continue the run in `out` from its checkpoints: the learner starts with `--resume` (when its
+    /// checkpoint is there), the shards restore theirs.
+    pub resume: bool,
 }
 
 /// One child: its role name (`replay-0`, `learner`, `evaluator`, `actor-3`) and its arguments.
@@ -114,6 +117,9 @@ pub fn prepare(plan: &RunPlan, opts: &LaunchOptions, mut port: impl FnMut() -> R
         .into(),
     );
     la.extend(metrics_flag(opts.metrics_base_port, 0)?);
+    if opts.resume {
+        la = resume_args(&la);
+    }
     children.push(ChildSpec { role: "learner".into(), args: la });
     let mut ea: Vec<String> = vec!["evaluator".into(), "--learner".into(), learner_url.clone()];
     ea.extend(["--config".into(), path(&launch_cfg)]);

@@ -141,7 +141,10 @@ fn learner_role_config(cfg: &Config) -> LearnerRoleConfig {
         stop_on_qualification: cfg.run.stop_on_qualification,
         max_duration: Some(Duration::from_secs_f64(cfg.run.max_minutes * 60.0)),
         run_dir: None,
-        config_toml: toml::to_string(cfg).ok(),
+        // The build that wrote it, as a comment (the file stays a valid `--config`).
+        config_toml: toml::to_string(cfg)
+            .ok()
+            .map(|t| format!("# written by genepi {}\n{t}", genepi_policy::build::DESCRIPTION)),
         training: cfg.training_info(),
         server: Default::default(),
         criteria: genepi_learner::reports::Criteria { pass_score: cfg.eval.pass_score, seeds: cfg.eval.seeds.len() },

@@ -31,6 +31,10 @@ pub struct LaunchArgs {
     /// Replace the run that `--out` already holds (without it, such a folder is refused).
     #[arg(long)]
     pub overwrite: bool,
+    /// Continue the run in this folder where its checkpoints left it (as `train --resume`); its
+    /// config.toml is the config (flags still override it).
+    #[arg(long, value_name = "RUN", conflicts_with_all = ["out", "config", "overwrite"])]
+    pub resume: Option<PathBuf>,
     /// The training flags (as for `genepi train`).
     #[command(flatten)]
     pub train: TrainArgs,
@@ -38,7 +42,10 @@ pub struct LaunchArgs {
 
 /// Runs `genepi launch`.
 pub fn run(args: &LaunchArgs) -> Result<()> {
-    let mut cfg = args.train.resolve()?;
+    let mut cfg = match &args.resume {
+        Some(run) => crate::commands::train::resumed_config(run, &args.train)?,
+        None => args.train.resolve()?,
+    };
     if args.actors == 0 || args.actors > cfg.run.agents {
         bail!("--actors must be between 1 and the {} agents", cfg.run.agents);
     }
@@ -46,12 +53,18 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
         bail!("--shards must be at least 1");
     }
     (cfg.run.actors, cfg.run.shards) = (args.actors, args.shards);
-    let out = args
-        .train
-        .out
-        .clone()
-        .unwrap_or_else(|| fresh_run_dir(Path::new("runs"), cfg.run.agents, cfg.run.sharing, cfg.run.seed));
-    crate::commands::train::check_out_dir(&out, args.overwrite)?;
+    let out = match &args.resume {
+        Some(run) => run.clone(),
+        None => {
+            let out = args
+                .train
+                .out
+                .clone()
+                .unwrap_or_else(|| fresh_run_dir(Path::new("runs"), cfg.run.agents, cfg.run.sharing, cfg.run.seed));
+            crate::commands::train::check_out_dir(&out, args.overwrite)?;
+            out
+        }
+    };
     let opts = options(args, out, std::env::current_exe()?);
     match launch::run(&genepi_run::plan(&cfg)?, &opts) {
         Ok(s) => {
@@ -74,6 +87,7 @@ pub fn options(args: &LaunchArgs, out: PathBuf, exe: PathBuf) -> LaunchOptions {
         checkpoint_every_s: args.checkpoint_every_s,
         grace_s: args.grace_s,
         metrics_base_port: args.metrics_base_port,
+        resume: args.resume.is_some(),
     }
 }
 
@@ -104,6 +118,7 @@ mod tests {
             checkpoint_every_s: 30.0,
             grace_s: 1.0,
             metrics_base_port: None,
+            resume: false,
         };
         let mut port = 40_000;
         let prepared = prepare(&plan, &opts, || {

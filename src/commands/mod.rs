@@ -5,6 +5,7 @@ pub mod bench_replay;
 pub mod completions;
 pub mod drive_test;
 pub mod eval;
+pub mod export;
 pub mod health;
 pub mod launch;
 pub mod replay;

@@ -142,6 +142,29 @@ pub struct TrainCommand {
     /// Replace the run that `--out` already holds (without it, such a folder is refused).
     #[arg(long)]
     pub overwrite: bool,
+    /// Continue the run in this folder where its checkpoints left it (the learner at the same step and
+    /// version, replay with its tables), appending to its metrics.csv; its config.toml is the config
+    /// (flags still override it).
+    #[arg(long, value_name = "RUN", conflicts_with_all = ["out", "config", "overwrite"])]
+    pub resume: Option<PathBuf>,
+}
+
+/// The config of the run in `run` to resume, with `args` applied: refused when `run` holds no run or no
+/// learner checkpoint to continue from.
+pub fn resumed_config(run: &std::path::Path, args: &TrainArgs) -> Result<Config> {
+    let config = run.join("config.toml");
+    if !config.is_file() {
+        anyhow::bail!("--resume {}: holds no run (no config.toml)", run.display());
+    }
+    let ckpt = genepi_learner::checkpoint::path_in(&genepi_run::plan::learner_checkpoint_dir(run));
+    if !ckpt.is_file() {
+        anyhow::bail!(
+            "--resume {}: holds no learner checkpoint ({}): the run stopped before its first checkpoint, or was made by a genepi that did not checkpoint `train` runs",
+            run.display(),
+            ckpt.display()
+        );
+    }
+    TrainArgs { config: Some(config), ..args.clone() }.resolve()
 }
 
 /// Files that say a folder holds a run.
@@ -167,20 +190,31 @@ pub fn check_out_dir(out: &std::path::Path, overwrite: bool) -> Result<()> {
 /// Runs `genepi train`.
 pub fn run(cmd: &TrainCommand) -> Result<()> {
     let args = &cmd.train;
-    let cfg = args.resolve()?;
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| fresh_run_dir(std::path::Path::new("runs"), cfg.run.agents, cfg.run.sharing, cfg.run.seed));
-    check_out_dir(&out, cmd.overwrite)?;
-    tracing::info!(agents = cfg.run.agents, sharing = %cfg.run.sharing, seed = cfg.run.seed, out = %out.display(), "training");
+    let (cfg, out) = match &cmd.resume {
+        Some(run) => (resumed_config(run, args)?, run.clone()),
+        None => {
+            let cfg = args.resolve()?;
+            let out = args.out.clone().unwrap_or_else(|| {
+                fresh_run_dir(std::path::Path::new("runs"), cfg.run.agents, cfg.run.sharing, cfg.run.seed)
+            });
+            check_out_dir(&out, cmd.overwrite)?;
+            (cfg, out)
+        }
+    };
+    let resume = cmd.resume.is_some();
+    tracing::info!(agents = cfg.run.agents, sharing = %cfg.run.sharing, seed = cfg.run.seed, out = %out.display(), resume, "training");
     let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
     bar.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}").expect("a valid template"));
     bar.enable_steady_tick(Duration::from_millis(200));
     let mut last = (0.0, 0, 0);
     let mut last_log = 0.0;
     let quiet = args.quiet || bar.is_hidden();
-    let summary = genepi_run::train_with_metrics(&cfg, &out, cmd.metrics.metrics_listen, |p| {
+    let opts = genepi_run::TrainOptions {
+        metrics: cmd.metrics.metrics_listen,
+        checkpoint_every_s: Some(genepi_run::plan::CHECKPOINT_EVERY_S),
+        resume,
+    };
+    let summary = genepi_run::train_with(&cfg, &out, &opts, |p| {
         if p.elapsed_s - last.0 >= 1.0 || last.0 == 0.0 {
             let msg = describe(p, &mut last);
             if quiet && p.elapsed_s - last_log >= 10.0 {

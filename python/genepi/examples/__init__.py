@@ -1,0 +1,1 @@
+"""Runnable examples: ``python -m genepi.examples.act ADDRESS``."""

@@ -456,6 +456,11 @@ class RoadEnv(gymnasium.Env):
                 info["agent"] = json.loads(self._road.last_episode(0))["agents"][e]
         return obs, float(b["reward"][0, e]), terminated, truncated, info
 
+    def idm_action(self) -> float:
+        """The action the IDM driver would take in the ego's place now (a baseline for the learner)."""
+        self._road.idm_actions(self._u)
+        return float(self._u[0, self.ego])
+
     def render(self) -> Optional[str]:
         if self.render_mode is None:
             gymnasium.logger.warn("render() without a render_mode: make the env with render_mode='ansi'")

@@ -271,14 +271,34 @@ class RoadParallelEnv(ParallelEnv):
             s = int(self._rng.integers(0, _SEED_SPACE))
         self._road.reset(0, s)
         self.seed_used = s
+        # A scripted event vehicle may be first on the road: the segment runs on until an agent enters
+        # (an episode that ends first is followed by the segment's next one).
         n = len(self.possible_agents)
         obs = np.empty((1, n, OBS_DIM), dtype=np.float32)
         active = np.empty((1, n), dtype=np.uint8)
         self._road.state(obs, active)
+        for _ in range(10 * self.config["episode"]["max_decisions"]):
+            if active[0].any():
+                break
+            self._idle_step(obs, active)
+        else:
+            raise RuntimeError("no agent entered the road")
         slots = np.flatnonzero(active[0])
         self.agents = [self.possible_agents[i] for i in slots]
         observations = {self.possible_agents[i]: obs[0, i].copy() for i in slots}
         return observations, {a: {} for a in self.agents}
+
+    def _idle_step(self, obs: np.ndarray, active: np.ndarray) -> bool:
+        """One decision with no agent on the road (scripted vehicles move, the queue may let one in);
+        writes the state after it; returns whether the episode ended."""
+        n = len(self.possible_agents)
+        self._actions.fill(0.0)
+        scratch = [np.empty((1, n), dtype=np.float32), np.empty((1, n), dtype=np.uint8), np.empty((1, n), dtype=np.uint8)]
+        acted = np.empty((1, n), dtype=np.uint8)
+        final = np.empty((1, n, OBS_DIM), dtype=np.float32)
+        ended = np.empty(1, dtype=np.uint8)
+        self._road.step(self._actions, obs, scratch[0], scratch[1], scratch[2], acted, active, final, ended)
+        return bool(ended[0])
 
     def step(self, actions: Dict[str, Any]):
         if not self.agents:
@@ -326,6 +346,16 @@ class RoadParallelEnv(ParallelEnv):
                 infos[a]["episode"] = metrics
             self.agents = []
         else:
+            # Every agent left while the episode goes on (scripted vehicles on the road, agents queued):
+            # the segment runs on until one enters or the episode ends.
+            while not active[0].any():
+                if self._idle_step(obs, active):
+                    metrics = json.loads(self._road.last_episode(0))
+                    for a in observations:
+                        infos[a]["episode"] = metrics
+                    self.agents = []
+                    return observations, rewards, terminations, truncations, infos
+                acted.fill(0)
             for i in np.flatnonzero(active[0] & (acted[0] ^ 1)):
                 a = self.possible_agents[i]
                 observations[a] = obs[0, i].copy()

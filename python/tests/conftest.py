@@ -13,6 +13,11 @@
 from __future__ import annotations
 
 import os
+
+# The policy tests run 11→256 networks on small batches, where a multi-threaded BLAS spends ~40× longer
+# synchronising its threads than multiplying (measured on the project's 2-core machines).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 import socket
 import subprocess
 import time

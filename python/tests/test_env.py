@@ -178,6 +178,11 @@ def test_vector_road_equals_segments_stepped_one_by_one():
     envs = [parallel_env(vehicles=n, seed=s) for s in seeds]
     for e, s in zip(envs, seeds):
         e.reset(seed=s)
+    # The parallel env runs a road with no agent on it on by itself (see the scripted-first test);
+    # these seeds start with an agent, so the two stay in step until the env's episode ends.
+    _, active = road.state()
+    for k, e in enumerate(envs):
+        assert sorted(e.agents) == sorted(f"agent_{i}" for i in np.flatnonzero(active[k]))
     acts = random_actions(3, (len(seeds), n), steps)
     ended_any = np.zeros(len(seeds), bool)
     for u in acts:
@@ -194,12 +199,14 @@ def test_vector_road_equals_segments_stepped_one_by_one():
                     if step.acted[k, i]:
                         assert np.array_equal(obs[a], step.final_observations[k, i])
                         assert (rew[a], term[a], trunc[a]) == (step.rewards[k, i], step.terminated[k, i], step.truncated[k, i])
-                    else:
+                    elif step.active[k].any() or step.episode_ended[k]:
                         assert step.active[k, i] and np.array_equal(obs[a], step.observations[k, i])
-                if not step.episode_ended[k]:
-                    assert sorted(env.agents) == sorted(f"agent_{i}" for i in np.flatnonzero(step.active[k]))
-                else:
+                if step.episode_ended[k]:
                     assert env.agents == []
+                elif step.active[k].any():
+                    assert sorted(env.agents) == sorted(f"agent_{i}" for i in np.flatnonzero(step.active[k]))
+                else:  # the env ran on alone until an agent entered: no longer in step
+                    env.agents = []
         ended_any |= step.episode_ended
     assert ended_any.all(), "every segment finished an episode"
     assert road.episode_metrics(0) is not None and road.episode_metrics(0) == singles[0].episode_metrics(0)
@@ -258,3 +265,26 @@ def test_gym_env_ego_among_idm_drivers():
     assert total > 50
     with pytest.raises(RuntimeError):
         env.step(np.zeros(1, np.float32))
+
+
+def test_a_road_that_starts_with_a_scripted_vehicle():
+    """On the default road a training event's scripted vehicle can be first on the road: seed 8 starts
+    with no agent on it. The parallel env runs on until the first agent enters, so reset() gives one."""
+    road = VectorRoad(seeds=[8], vehicles=6)
+    assert not road.state()[1].any()
+    scripted = [v for v in road.vehicles(0) if v["scripted"]]
+    assert scripted, "the vehicle on the road is a scripted one"
+    env = parallel_env(vehicles=6, seed=8)
+    obs, _ = env.reset(seed=8)
+    assert env.agents and set(obs) == set(env.agents)
+    assert env._road.decision(0) > 0
+    run_api_test(parallel_env(vehicles=6, seed=8), cycles=600)
+    # Whole episodes: every reset has an agent, every step has a live agent or ends the episode.
+    for s in (32, 44, 50):
+        env.reset(seed=s)
+        assert env.agents
+        for _ in range(3000):
+            if not env.agents:
+                break
+            env.step({a: 0.0 for a in env.agents})
+        assert not env.agents

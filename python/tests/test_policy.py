@@ -1,0 +1,159 @@
+"""load_policy: the numpy actor against a running `genepi serve` of the same file, and refused files."""
+
+import json
+import struct
+
+import numpy as np
+import pytest
+
+import genepi
+from genepi.client import PolicyClient, driver, leader
+from genepi.env import VectorRoad
+from genepi.policy import PolicyFileError
+
+
+def random_states(seed, n):
+    """Drivers across the policy's whole input range: free roads, one and two leaders, zones partly filled."""
+    rng = np.random.default_rng(seed)
+    speed = rng.uniform(0, 40, n).astype(np.float32)
+    desired = rng.uniform(30, 40, n).astype(np.float32)
+    risk = rng.uniform(1.0, 3.0, n).astype(np.float32)
+    leaders = rng.integers(0, 3, n)
+    gaps = np.where(np.arange(2)[None, :] < leaders[:, None], rng.uniform(0.5, 150, (n, 2)), np.nan).astype(np.float32)
+    lspeed = np.where(np.isnan(gaps), np.nan, rng.uniform(0, 40, (n, 2))).astype(np.float32)
+    zones = rng.integers(0, 5, n)
+    zs = np.where(np.arange(4)[None, :] < zones[:, None], rng.uniform(0, 40, (n, 4)), np.nan).astype(np.float32)
+    return speed, desired, risk, zs, gaps, lspeed
+
+
+def as_drivers(speed, desired, risk, zs, gaps, lspeed):
+    out = []
+    for i in range(len(speed)):
+        ls = [leader(float(g), float(s)) for g, s in zip(gaps[i], lspeed[i]) if not np.isnan(g)]
+        zones = [float(z) for z in zs[i] if not np.isnan(z)]
+        out.append(driver(float(speed[i]), float(desired[i]), float(risk[i]), zone_speeds=zones, leaders=ls))
+    return out
+
+
+def test_numpy_policy_equals_the_policy_service(checkpoint, policy_server):
+    policy = genepi.load_policy(checkpoint)
+    assert policy.sharing == "shared" and len(policy) == 1
+    states = random_states(0, 500)
+    with PolicyClient(policy_server) as client:
+        served, version = client.act_versioned(as_drivers(*states))
+        described = client.describe()
+        batch = client.act_batch(*states[:3], zone_speeds=states[3], leader_gaps=states[4], leader_speeds=states[5])
+    assert version == policy.version == described.policy_version
+    assert policy.max_acceleration == pytest.approx(described.max_acceleration)
+    assert policy.speed_limit == pytest.approx(described.speed_limit)
+    assert [f.name for f in described.observation] == [name for name, _ in genepi.FEATURES]
+    assert described.observation_layout == genepi.OBSERVATION_LAYOUT
+    mine = policy.act_states(*states)
+    np.testing.assert_allclose(mine, np.asarray(served, np.float32), atol=1e-5, rtol=0)
+    np.testing.assert_allclose(batch, np.asarray(served, np.float32), atol=0, rtol=0)
+    # The same through the observation: observe_batch then policy() in [-1, 1].
+    obs = genepi.observe_batch(*states, speed_limit=policy.speed_limit)
+    u = policy(obs)
+    assert u.shape == (500,) and np.all(np.abs(u) <= 1)
+    np.testing.assert_allclose(u * policy.max_acceleration, served, atol=1e-5, rtol=0)
+    # One observation gives one action.
+    assert policy(obs[0]).shape == () and policy(obs[0]) == pytest.approx(float(u[0]), abs=1e-7)
+    assert np.unique(np.sign(np.round(mine, 3))).size > 1, "the trained policy both brakes and accelerates"
+
+
+def test_observe_equals_observe_batch():
+    states = random_states(1, 200)
+    batch = genepi.observe_batch(*states)
+    for i in range(200):
+        speed, desired, risk, zs, gaps, lspeed = (x[i] for x in states)
+        ls = [(g, s) for g, s in zip(gaps, lspeed) if not np.isnan(g)]
+        zones = [None if np.isnan(z) else z for z in zs]
+        assert np.array_equal(genepi.observe(speed, desired, risk, zones, ls), batch[i])
+
+
+def test_observe_refuses_bad_states_naming_the_field():
+    with pytest.raises(ValueError, match=r"^speed: NaN must be a finite number"):
+        genepi.observe(float("nan"), 30.0, 1.5)
+    with pytest.raises(ValueError, match=r"^leaders\[0\]\.gap: -1"):
+        genepi.observe(20.0, 30.0, 1.5, leaders=[(-1.0, 10.0)])
+    with pytest.raises(ValueError, match=r"^risk_threshold: 0"):
+        genepi.observe(20.0, 30.0, 0.0)
+    with pytest.raises(ValueError, match="zone_speeds"):
+        genepi.observe(20.0, 30.0, 1.5, zone_speeds=[1, 2, 3, 4, 5])
+    with pytest.raises(ValueError, match=r"^desired_speed\[2\]"):
+        genepi.observe_batch([1, 2, 3], [30, 30, -1], 1.5)
+
+
+def test_policy_drives_the_road(checkpoint):
+    policy = genepi.load_policy(checkpoint)
+    road = VectorRoad(segments=4, vehicles=5, seed=3, scenario="paper")
+    obs, active = road.state()
+    total, crashes = 0.0, 0
+    for _ in range(200):
+        u = np.where(active, policy(obs.reshape(-1, genepi.OBS_DIM)).reshape(active.shape), 0.0)
+        step = road.step(u)
+        obs, active = step.observations, step.active
+        total += float(step.rewards[step.acted].sum())
+        crashes += int(step.terminated.sum())
+    assert crashes == 0 and total > 0
+
+
+def rewrite(path, out, edit):
+    data = path.read_bytes()
+    (n,) = struct.unpack("<Q", data[:8])
+    header = json.loads(data[8 : 8 + n])
+    body = bytearray(data[8 + n :])
+    header = edit(header, body) or header
+    text = json.dumps(header).encode()
+    out.write_bytes(struct.pack("<Q", len(text)) + text + bytes(body))
+    return out
+
+
+def test_corrupt_or_foreign_files_are_refused(checkpoint, tmp_path):
+    def flip(header, body):
+        body[100] ^= 0x01
+
+    with pytest.raises(PolicyFileError, match="checksum mismatch"):
+        genepi.load_policy(rewrite(checkpoint, tmp_path / "flipped.safetensors", flip))
+
+    def meta(header, body):
+        h = json.loads(header["__metadata__"]["genepi"])
+        h["version"] += 1
+        header["__metadata__"]["genepi"] = json.dumps(h)
+
+    with pytest.raises(PolicyFileError, match="checksum mismatch"):
+        genepi.load_policy(rewrite(checkpoint, tmp_path / "meta.safetensors", meta))
+    # The same file rewritten without edits loads (the header's layout does not matter, its content does).
+    same = genepi.load_policy(rewrite(checkpoint, tmp_path / "same.safetensors", lambda h, b: None))
+    assert same.version == genepi.load_policy(checkpoint).version
+    (tmp_path / "short").write_bytes(b"\x10\x00")
+    with pytest.raises(PolicyFileError, match="not a safetensors file"):
+        genepi.load_policy(tmp_path / "short")
+    (tmp_path / "text").write_bytes(struct.pack("<Q", 4) + b"nope")
+    with pytest.raises(PolicyFileError, match="not a safetensors file"):
+        genepi.load_policy(tmp_path / "text")
+    with pytest.raises(PolicyFileError, match="No such file"):
+        genepi.load_policy(tmp_path / "missing.safetensors")
+
+
+def test_layout_by_hand(checkpoint):
+    """The documented layout, written out: weights [in, out], D2RL input [hidden, obs], tanh output."""
+    policy = genepi.load_policy(checkpoint)
+    obs = genepi.observe_batch(*random_states(2, 64)).astype(np.float64)
+    layers = policy.layers[0]
+    h = np.maximum(obs @ layers[0][0] + layers[0][1], 0)
+    for w, b in layers[1:-1]:
+        assert w.shape == (policy.network["hidden"] + genepi.OBS_DIM, policy.network["hidden"])
+        h = np.maximum(np.hstack([h, obs]) @ w + b, 0)
+    u = np.tanh(h @ layers[-1][0] + layers[-1][1])[:, 0]
+    np.testing.assert_allclose(policy(obs), u, atol=2e-6)
+    assert len(layers) == policy.network["layers"] + 1
+
+
+def test_to_torch_equals_numpy(checkpoint):
+    torch = pytest.importorskip("torch")
+    policy = genepi.load_policy(checkpoint)
+    obs = genepi.observe_batch(*random_states(3, 64))
+    with torch.no_grad():
+        u = policy.to_torch()(torch.from_numpy(obs)).numpy()[:, 0]
+    np.testing.assert_allclose(u, policy(obs), atol=1e-6)

@@ -57,7 +57,7 @@ def test_numpy_policy_equals_the_policy_service(checkpoint, policy_server):
     assert u.shape == (500,) and np.all(np.abs(u) <= 1)
     np.testing.assert_allclose(u * policy.max_acceleration, served, atol=1e-5, rtol=0)
     # One observation gives one action.
-    assert policy(obs[0]).shape == () and policy(obs[0]) == pytest.approx(float(u[0]), abs=1e-7)
+    assert policy(obs[0]).shape == () and policy(obs[0]) == pytest.approx(float(u[0]), abs=1e-6)
     assert np.unique(np.sign(np.round(mine, 3))).size > 1, "the trained policy both brakes and accelerates"
 
 

@@ -359,6 +359,10 @@ fn observe_batch(
     write(py, "out", &out, &obs)
 }
 
+/// Most agent slots one [`Road`] holds (all its segments together): far beyond any run's, and small
+/// enough that building one cannot exhaust memory by a typo.
+const MAX_SLOTS: usize = 10_000_000;
+
 /// Many segments of one config, stepped together: the vectorised road behind `genepi.env`.
 ///
 /// Buffers are flat, C order: `segments × agents` for per-slot values, `× 11` for observations; masks
@@ -422,6 +426,14 @@ impl Road {
         }
         let cfg = resolve(py, config_json, vehicles, scenario)?;
         let seg_cfg = cfg.segment();
+        let n = seg_cfg.traffic.vehicles;
+        if n > MAX_SLOTS || n * seeds.len() > MAX_SLOTS {
+            return Err(config_error(
+                py,
+                "traffic.vehicles",
+                &format!("{n} agent slots × {} segments: at most {MAX_SLOTS} slots in one road", seeds.len()),
+            ));
+        }
         let segments = seeds
             .iter()
             .map(|&s| Segment::new(seg_cfg.clone(), s))

@@ -55,6 +55,7 @@ def test_invalid_values_name_their_field():
     assert field_of({"traffic": {"initial_speed": {"kind": "uniform", "low": 28.0, "high": 80.0}}}) == "traffic.initial_speed"
     assert field_of({"idm": {"max_acceleration": 0.0}}) == "idm.max_acceleration"
     assert field_of(None, scenario="highway") == "scenario"
+    assert field_of(None, vehicles=20_000_000) == "traffic.vehicles"  # refused before anything is allocated
     with pytest.raises(genepi.ConfigError) as e:
         VectorRoad(segments=1, vehicles=0)
     assert e.value.field == "vehicles"

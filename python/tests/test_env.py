@@ -3,6 +3,7 @@ vectorised road against segments stepped one by one and against the Rust simulat
 
 import csv
 import subprocess
+import sys
 import warnings
 
 import gymnasium
@@ -15,6 +16,11 @@ import genepi
 from genepi.env import ENV_ID, RoadEnv, RoadParallelEnv, VectorRoad, parallel_env
 
 KEY_WARNINGS = ("Live agent was not given", "but was dead last turn", "agent cannot be revived")
+
+
+def test_import_genepi_and_its_envs_without_grpc():
+    code = "import sys, genepi, genepi.env; genepi.observe(1.0, 30.0, 1.5); assert 'grpc' not in sys.modules, 'grpc'"
+    subprocess.run([sys.executable, "-c", code], check=True)
 
 
 def run_api_test(env, cycles):
@@ -42,7 +48,8 @@ def test_parallel_api_with_render_mode_ansi():
 
 
 def test_gymnasium_check_env_and_registration():
-    check_env(RoadEnv(vehicles=5))
+    # Made through the registry, the env has a spec, so check_env also renders it in 'ansi' mode.
+    check_env(gymnasium.make(ENV_ID, vehicles=5).unwrapped)
     env = gymnasium.make(ENV_ID, vehicles=4, scenario="paper")
     check_env(env.unwrapped)
     obs, info = env.reset(seed=2)

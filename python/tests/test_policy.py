@@ -157,3 +157,54 @@ def test_to_torch_equals_numpy(checkpoint):
     with torch.no_grad():
         u = policy.to_torch()(torch.from_numpy(obs)).numpy()[:, 0]
     np.testing.assert_allclose(u, policy(obs), atol=1e-6)
+
+
+def write_policy(path, policies, header):
+    """A policy file written from Python: tensors in name order, the metadata, the CRC-32 of load_policy."""
+    from genepi.policy import CHECKSUM_KEY, _checksum
+
+    tensors, offset, blobs = {}, 0, []
+    for k, layers in enumerate(policies):
+        names = [f"l{j + 1}" for j in range(len(layers) - 1)] + ["out"]
+        for name, (w, b) in zip(names, layers):
+            for part, a in (("weight", w), ("bias", b)):
+                tensors[f"policy.{k}.actor.{name}.{part}"] = np.ascontiguousarray(a, dtype="<f4")
+    entries = {}
+    for name in sorted(tensors):
+        raw = tensors[name].tobytes()
+        entries[name] = {"dtype": "F32", "shape": list(tensors[name].shape), "data_offsets": [offset, offset + len(raw)]}
+        blobs.append(raw)
+        offset += len(raw)
+    meta = {"genepi": json.dumps(header)}
+    meta[CHECKSUM_KEY] = _checksum(meta, [(n, "F32", list(tensors[n].shape), tensors[n].tobytes()) for n in tensors])
+    text = json.dumps({"__metadata__": meta, **entries}).encode()
+    text += b" " * (-len(text) % 8)
+    path.write_bytes(struct.pack("<Q", len(text)) + text + b"".join(blobs))
+    return path
+
+
+def test_an_individual_set_written_here_is_served_by_rust(checkpoint, start_server, tmp_path):
+    """A two-policy `individual` file written by Python: the Rust server verifies its checksum and serves
+    policy 0; load_policy routes each row to its agent's policy."""
+    shared = genepi.load_policy(checkpoint)
+    rng = np.random.default_rng(7)
+    other = [(w + rng.normal(0, 0.05, w.shape).astype(np.float32), b) for w, b in shared.layers[0]]
+    header = dict(shared.metadata, sharing="individual", agents=2, policies=2, version=41)
+    path = write_policy(tmp_path / "individual.safetensors", [shared.layers[0], other], header)
+    policy = genepi.load_policy(path)
+    assert (policy.sharing, len(policy), policy.version) == ("individual", 2, 41)
+    obs = genepi.observe_batch(*random_states(5, 40))
+    ids = np.arange(40) % 2
+    u = policy(obs, agents=ids)
+    np.testing.assert_array_equal(u[ids == 0], shared(obs[ids == 0]))
+    assert not np.allclose(u[ids == 1], shared(obs[ids == 1]), atol=1e-4)
+    with pytest.raises(ValueError, match="agents: required"):
+        policy(obs)
+    with pytest.raises(ValueError, match="outside this set's 2 agents"):
+        policy(obs[:1], agents=[2])
+    address = start_server("serve", "--checkpoint", str(path), "--listen", "127.0.0.1:{port}")
+    states = random_states(6, 30)
+    with PolicyClient(address) as client:
+        assert client.describe().sharing == "individual" and client.describe().policy_version == 41
+        served = client.act(as_drivers(*states))
+    np.testing.assert_allclose(shared.act_states(*states), served, atol=1e-5, rtol=0)

@@ -28,7 +28,7 @@ def parser() -> argparse.ArgumentParser:
                    help="also run the same demand with all-Krauss and all-IDM traffic")
     p.add_argument("--seed", type=int, default=1, help="seed of the demand, the motivations and SUMO (default 1)")
     p.add_argument("--vehicles", type=int, help="vehicles on the ring (default 50); ring only")
-    p.add_argument("--flow", type=float, metavar="VEH_PER_H", help="inflow of the bottleneck road (default 1800); "
+    p.add_argument("--flow", type=float, metavar="VEH_PER_H", help="inflow of the bottleneck road (default 2400); "
                    "bottleneck only")
     p.add_argument("--desired-speed-factor", type=float, metavar="F",
                    help="fix every genepi driver's v* = F × speed limit (default: drawn from N(1, 0.03))")

@@ -244,6 +244,8 @@ def simulate(
         per_vehicle: Dict[str, dict] = {}
         speed_sum: Dict[str, float] = defaultdict(float)
         speed_n: Counter = Counter()
+        edge_sum: Dict[tuple, float] = defaultdict(float)
+        edge_n: Counter = Counter()
         collisions: List[dict] = []
         crossings = 0
         exits = 0
@@ -277,6 +279,8 @@ def simulate(
                 t = types[vid]
                 speed_sum[t] += v
                 speed_n[t] += 1
+                edge_sum[(road, t)] += v
+                edge_n[(road, t)] += 1
                 if ring_length is not None:
                     prev = last_pos.get(vid)
                     if prev is not None and pos < prev:
@@ -419,6 +423,11 @@ def simulate(
         "teleports": stats["teleports"],
         "mean_speed_mps": (sum(speed_sum.values()) / n_speed) if n_speed else None,
         "mean_speed_by_type_mps": {t: speed_sum[t] / speed_n[t] for t in speed_n},
+        "mean_speed_by_edge_mps": {
+            e: {t: edge_sum[(e2, t)] / edge_n[(e2, t)] for (e2, t) in sorted(edge_n) if e2 == e}
+            for e in demand.network.edges
+        },
+        "speed_limit_by_edge_mps": dict(limits),
         "throughput_veh_per_h": (crossings if ring_length is not None else exits) * 3600.0 / simulated_s,
         "throughput_counted": crossings if ring_length is not None else exits,
         "throughput_where": "ring position 0" if ring_length is not None else "end of the road",

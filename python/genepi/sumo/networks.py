@@ -65,7 +65,7 @@ NETWORKS: Dict[str, Network] = {
 
 #: Default number of vehicles on the ring (25 per km) and inflow of the bottleneck road.
 DEFAULT_RING_VEHICLES = 50
-DEFAULT_FLOW_PER_HOUR = 1800.0
+DEFAULT_FLOW_PER_HOUR = 2400.0
 
 
 def netconvert_binary() -> str:

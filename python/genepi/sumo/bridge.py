@@ -82,7 +82,7 @@ class PolicyInfo:
     decision_interval_s: float
     max_acceleration: float
     max_drivers_per_request: int
-    policy_version: int
+    policy_version: Optional[int]
 
 
 def describe(client, address: str) -> PolicyInfo:
@@ -99,8 +99,10 @@ def describe(client, address: str) -> PolicyInfo:
         speed_limit=float(d.speed_limit),
         decision_interval_s=float(d.decision_interval_s),
         max_acceleration=float(d.max_acceleration),
-        max_drivers_per_request=int(d.max_drivers_per_request) or 10_000,
-        policy_version=int(d.policy_version),
+        # Both are DescribeResponse fields; a client that leaves one out gets the service's limit
+        # (policy/src/service.rs MAX_DRIVERS_PER_REQUEST) and no version.
+        max_drivers_per_request=int(getattr(d, "max_drivers_per_request", 0)) or 10_000,
+        policy_version=getattr(d, "policy_version", None),
     )
     if not (info.decision_interval_s > 0 and info.max_acceleration > 0):
         raise PolicyError(f"the policy service at {address} describes decision_interval_s="

@@ -80,7 +80,7 @@ def _free_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def policy():
+def policy(tmp_path_factory):
     backend = _backend()
     binary = Path(os.environ.get("GENEPI_BIN", REPO / "target" / "release" / "genepi"))
     if not binary.exists():
@@ -93,14 +93,16 @@ def policy():
     from genepi.client import PolicyClient
 
     address = f"127.0.0.1:{_free_port()}"
+    log = tmp_path_factory.mktemp("serve") / "serve.log"
+    log_file = open(log, "w")
     proc = subprocess.Popen([str(binary), "serve", "--checkpoint", checkpoint, "--listen", address],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            stdout=log_file, stderr=subprocess.STDOUT)
     deadline = time.monotonic() + 60
     client = PolicyClient(address, timeout_s=1.0)
     try:
         while True:
             if proc.poll() is not None:
-                pytest.fail(f"genepi serve exited with {proc.returncode}: {proc.stdout.read()[-2000:]}")
+                pytest.fail(f"genepi serve exited with {proc.returncode}: {log.read_text()[-2000:]}")
             try:
                 info = client.describe()
                 break
@@ -110,12 +112,14 @@ def policy():
                 time.sleep(0.2)
         yield {"address": address, "backend": backend, "describe": info}
     finally:
-        client.close()
+        if hasattr(client, "close"):
+            client.close()
         proc.terminate()
         try:
             proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
             proc.kill()
+        log_file.close()
 
 
 def _check_run_counts(r: dict, minutes: float) -> None:
@@ -150,6 +154,10 @@ def _check_genepi(r: dict, decision_s: float) -> None:
         total += p["decisions"]
     assert total == act["decisions"]
     assert g["entered"] == g["vehicles"] or r["network"] == "bottleneck"
+    # SUMO moved every genepi vehicle at the acceleration the policy answered, interval after interval.
+    f = g["acceleration_followed"]
+    assert f["checks"] >= act["decisions"] - g["entered"] - 1
+    assert f["mismatches"] == 0, f["examples"]
 
 
 def test_ring_ten_minutes_mixed_next_to_krauss_and_idm(policy, tmp_path):

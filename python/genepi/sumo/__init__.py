@@ -79,7 +79,7 @@ def run(
             for r in runs
         ]
     finally:
-        if client is not None:
+        if client is not None and hasattr(client, "close"):
             client.close()
         if tmp is not None:
             tmp.cleanup()

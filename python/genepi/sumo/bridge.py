@@ -258,6 +258,10 @@ def simulate(
         versions = set()
         acc_stats = {"n": 0, "sum": 0.0, "min": None, "max": None, "full_brake": 0, "full_throttle": 0,
                      "speed_capped": 0, "negative_gaps_clamped": 0}
+        # Did SUMO move each genepi vehicle at the held acceleration? Its speed one interval later must be
+        # max(v + a·interval, 0) (compared for vehicles that stayed on the road).
+        followed = {"checks": 0, "mismatches": 0, "max_error_mps": 0.0, "examples": []}
+        expected_speed: Dict[str, float] = {}
         leader_check = {"checks": 0, "mismatches": 0, "examples": []}
         decision_instants = 0
         sumo_seconds = 0.0
@@ -326,6 +330,17 @@ def simulate(
                     raise PolicyError(f"Act at {info.address} answered {len(got)} accelerations for {len(part)} drivers")
                 answers.extend(got)
             decisions += len(answers)
+            for i, vid in batch:
+                want = expected_speed.pop(vid, None)
+                if want is not None:
+                    err = abs(vehicles[i].speed - want)
+                    followed["checks"] += 1
+                    followed["max_error_mps"] = max(followed["max_error_mps"], err)
+                    if err > 1e-3:
+                        followed["mismatches"] += 1
+                        if len(followed["examples"]) < 10:
+                            followed["examples"].append({"vehicle": vid, "t": round(now, 3),
+                                                         "speed": vehicles[i].speed, "expected": want})
             for (i, vid), a in zip(batch, answers):
                 a = float(a)
                 if not math.isfinite(a):
@@ -343,6 +358,7 @@ def simulate(
                     a = (MAX_SPEED - v) / decision_s
                     acc_stats["speed_capped"] += 1
                 held[vid] = a
+                expected_speed[vid] = max(v + a * decision_s, 0.0)
                 pv = per_vehicle[vid]
                 pv["decisions"] += 1
                 pv["odometer_m"] = sim.vehicle.getDistance(vid)
@@ -372,6 +388,7 @@ def simulate(
                 crashed.update((c.collider, c.victim))
             for vid in sim.simulation.getArrivedIDList():
                 held.pop(vid, None)
+                expected_speed.pop(vid, None)
                 last_pos.pop(vid, None)
                 if vid in per_vehicle:
                     per_vehicle[vid]["left_s"] = round(now, 3)
@@ -465,6 +482,7 @@ def simulate(
             "full_throttle_share": acc_stats["full_throttle"] / acc_stats["n"] if acc_stats["n"] else None,
             "speed_capped": acc_stats["speed_capped"],
             "negative_gaps_clamped": acc_stats["negative_gaps_clamped"],
+            "acceleration_followed": followed,
             "per_vehicle": per_vehicle,
         }
     return result

@@ -267,3 +267,5 @@ def test_unreachable_policy_names_the_address():
     r = _cli("--network", "ring", "--minutes", "1", "--policy", address, "--timeout-s", "2")
     assert r.returncode == 1, r.stderr
     assert address in r.stderr and "--policy" in r.stderr
+    r = _cli("--network", "ring", "--vehicles", "300", "--genepi-share", "0", "--minutes", "1")
+    assert r.returncode == 1 and "--vehicles 300" in r.stderr and "at most 266" in r.stderr

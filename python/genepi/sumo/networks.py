@@ -172,10 +172,10 @@ def make_demand(
     """The seeded demand of a run: who departs when and where, with which motivations, and which of
     them are genepi drivers (exactly ``round(share × vehicles)`` of them, chosen at random)."""
     if network not in NETWORKS:
-        raise ValueError(f"unknown network {network!r}: one of {', '.join(NETWORKS)}")
+        raise ValueError(f"--network must be one of {', '.join(NETWORKS)}, got {network!r}")
     net = NETWORKS[network]
     if not 0.0 <= genepi_share <= 1.0:
-        raise ValueError(f"genepi share must lie in [0, 1], got {genepi_share}")
+        raise ValueError(f"--genepi-share must lie in [0, 1], got {genepi_share}")
     duration = minutes * 60.0
     rng_depart = random.Random(f"genepi-sumo/{seed}/departures")
     rng_motivation = random.Random(f"genepi-sumo/{seed}/motivations")
@@ -187,11 +187,11 @@ def make_demand(
     if net.ring:
         n = DEFAULT_RING_VEHICLES if vehicles is None else vehicles
         if n < 1:
-            raise ValueError(f"the ring needs at least one vehicle, got {n}")
+            raise ValueError(f"--vehicles: the ring needs at least one vehicle, got {n}")
         ring_length = 2000.0
         edge_length = ring_length / len(net.edges)
         if n * (VEHICLE_LENGTH_M + MIN_GAP_M) > ring_length:
-            raise ValueError(f"{n} vehicles do not fit on the {ring_length:.0f} m ring (at most "
+            raise ValueError(f"--vehicles {n}: they do not fit on the {ring_length:.0f} m ring (at most "
                              f"{int(ring_length // (VEHICLE_LENGTH_M + MIN_GAP_M))})")
         for k, e in enumerate(net.edges):
             routes[f"ring_{e}"] = tuple(net.edges[k:] + net.edges[:k])
@@ -209,7 +209,7 @@ def make_demand(
     else:
         q = DEFAULT_FLOW_PER_HOUR if flow_per_hour is None else flow_per_hour
         if not q > 0:
-            raise ValueError(f"the inflow must be positive, got {q} veh/h")
+            raise ValueError(f"--flow must be positive, got {q} veh/h")
         routes["through"] = net.edges
         t = 0.0
         rate = q / 3600.0

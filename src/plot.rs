@@ -246,12 +246,7 @@ pub fn time_series(path: &Path, title: &str, y_desc: &str, curves: &[Curve]) -> 
             }
         }
         if let Some(y) = c.reference {
-            chart.draw_series(DashedLineSeries::new(
-                vec![(t0, y), (t1, y)],
-                10,
-                6,
-                c.colour.mix(0.6).stroke_width(1),
-            ))?;
+            chart.draw_series(DashedLineSeries::new(vec![(t0, y), (t1, y)], 10, 6, c.colour.stroke_width(2)))?;
         }
     }
     // The legend: a line sample and the label per curve, top to bottom, beside the chart.

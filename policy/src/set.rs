@@ -206,7 +206,18 @@ impl PolicySet {
                 Ok((params, actor))
             })
             .collect::<Result<_>>()?;
-        Ok(Self {
+        Ok(Self::new(cfg, sharing, agents, actors, device.clone()))
+    }
+
+    /// A set of `actors` at version 0, made by this build.
+    fn new(
+        cfg: &NetworkConfig,
+        sharing: Sharing,
+        agents: usize,
+        actors: Vec<(Params, ActorNet)>,
+        device: Device,
+    ) -> Self {
+        Self {
             cfg: cfg.clone(),
             sharing,
             agents,
@@ -215,8 +226,8 @@ impl PolicySet {
             learner_step: 0,
             training: None,
             build: Some(BuildInfo::current()),
-            device: device.clone(),
-        })
+            device,
+        }
     }
 
     /// The set of the given learner policies' actors (copies of their current weights).
@@ -231,17 +242,7 @@ impl PolicySet {
         if actors.len() != sharing.policies(agents) {
             return Err(Error::Mismatch(format!("{} policies for {agents} {sharing} agents", actors.len())));
         }
-        Ok(Self {
-            cfg: cfg.clone(),
-            sharing,
-            agents,
-            actors,
-            version: 0,
-            learner_step: 0,
-            training: None,
-            build: Some(BuildInfo::current()),
-            device,
-        })
+        Ok(Self::new(cfg, sharing, agents, actors, device))
     }
 
     /// Network shapes.

@@ -109,7 +109,7 @@ fn plots(out: &Path, name: &str, ep: &Episode, cfg: &SegmentConfig) -> Result<()
         .collect();
     plot::time_series(
         &out.join(format!("{name}-risk.png")),
-        &format!("{name}: evaluated risk (thin dashed: each agent's δ)"),
+        &format!("{name}: evaluated risk (dashed: each agent's δ)"),
         "evaluated risk",
         &risk_curves,
     )?;
@@ -118,7 +118,7 @@ fn plots(out: &Path, name: &str, ep: &Episode, cfg: &SegmentConfig) -> Result<()
         .collect();
     plot::time_series(
         &out.join(format!("{name}-speed.png")),
-        &format!("{name}: speed (thin dashed: each agent's v*)"),
+        &format!("{name}: speed (dashed: each agent's v*)"),
         "speed (m/s)",
         &speed_curves,
     )?;

@@ -8,13 +8,17 @@ use crate::error::{Error, Result};
 use crate::table::Table;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, PoisonError};
 
 /// The tables of one shard, by name.
 #[derive(Debug)]
 pub struct TableSet {
     tables: BTreeMap<String, Arc<Table>>,
     dir: Option<PathBuf>,
+    /// Held while checkpoints are written: a periodic checkpoint still running (its blocking task
+    /// outlives the aborted timer) and the final one, or a `Checkpoint` call, must not share a
+    /// `.tmp` file.
+    writing: Mutex<()>,
 }
 
 /// Makes `dir` if needed and checks that checkpoints can be written there, so that a bad directory
@@ -60,12 +64,16 @@ impl TableSet {
             };
             tables.insert(t.name.clone(), Arc::new(table));
         }
-        Ok(Self { tables, dir })
+        Ok(Self { tables, dir, writing: Mutex::new(()) })
     }
 
     /// Tables built in memory (no checkpoints).
     pub fn from_tables(tables: Vec<Arc<Table>>) -> Self {
-        Self { tables: tables.into_iter().map(|t| (t.name().to_owned(), t)).collect(), dir: None }
+        Self {
+            tables: tables.into_iter().map(|t| (t.name().to_owned(), t)).collect(),
+            dir: None,
+            writing: Mutex::new(()),
+        }
     }
 
     /// The table `name`.
@@ -78,12 +86,14 @@ impl TableSet {
         self.tables.values()
     }
 
-    /// Writes every table's checkpoint; returns the files and the items written.
+    /// Writes every table's checkpoint; returns the files and the items written. Calls at the same time
+    /// write one after the other.
     pub fn checkpoint(&self) -> Result<(Vec<PathBuf>, u64)> {
         let dir = self.dir.as_ref().ok_or_else(|| Error::Checkpoint {
             path: String::new(),
             problem: "no checkpoint_dir is configured".into(),
         })?;
+        let _one_at_a_time = self.writing.lock().unwrap_or_else(PoisonError::into_inner);
         let mut paths = Vec::new();
         let mut items = 0;
         for (name, t) in &self.tables {

@@ -445,3 +445,27 @@ fn a_poll_out_of_time_is_no_wait_a_timed_out_call_is_one() {
     assert!(matches!(empty.try_sample_into(1, &mut out, Duration::ZERO), Err(Error::Closed(_))));
     assert_eq!(empty.info().limiter.sample_waits, 0);
 }
+
+/// A periodic checkpoint still writing when the final one starts (its blocking task outlives the
+/// aborted timer) must not share the `.tmp` file with it: calls at the same time write in turn.
+#[test]
+fn checkpoints_at_the_same_time_write_one_after_the_other() {
+    let dir = tempfile::tempdir().unwrap();
+    let lim = RateLimiterConfig { min_size_to_sample: 1, samples_per_insert: None, error_buffer: 4.0 };
+    let cfg = config(4096, lim);
+    let set = Arc::new(crate::tables::TableSet::restore(vec![cfg.clone()], Some(dir.path().to_path_buf()), 1).unwrap());
+    set.get("t").unwrap().insert(&batch(0, 4096), Some(Duration::from_secs(1))).unwrap();
+    let writers: Vec<_> = (0..4)
+        .map(|_| {
+            let set = set.clone();
+            std::thread::spawn(move || (0..10).map(|_| set.checkpoint().map(|(_, items)| items)).collect::<Vec<_>>())
+        })
+        .collect();
+    for w in writers {
+        for r in w.join().unwrap() {
+            assert_eq!(r.unwrap(), 4096);
+        }
+    }
+    let restored = checkpoint::read(&dir.path().join("t.replay"), &cfg).unwrap();
+    assert_eq!(restored.items(), set.get("t").unwrap().items());
+}

@@ -6,6 +6,7 @@
 use crate::dist::Dist;
 use crate::error::{Error, Result};
 use crate::events::EventsConfig;
+use crate::observation::{Layout, ZoneGeometry};
 use serde::{Deserialize, Serialize};
 
 /// Geometry and kinematics of the road.
@@ -46,6 +47,23 @@ impl Default for RoadConfig {
             zone_min_width_m: 10.0,
         }
     }
+}
+
+impl RoadConfig {
+    /// How this road draws its control zones.
+    pub fn zone_geometry(&self) -> ZoneGeometry {
+        ZoneGeometry { headway_s: self.zone_headway_s, min_width_m: self.zone_min_width_m, speed_limit: self.speed_limit }
+    }
+}
+
+/// What the drivers observe.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ObservationConfig {
+    /// Observation layout (docs/ROAD.md, "Observation"): 3, features monotone in every gap and leader speed
+    /// (the default); 2, the paper's features with a 1 m/s speed floor (the `paper` profile); 1, the
+    /// paper's features exactly.
+    pub layout: Layout,
 }
 
 /// When an episode ends (every end is a truncation).
@@ -159,6 +177,8 @@ pub struct SegmentConfig {
     pub motivation: MotivationConfig,
     /// The collision penalty.
     pub reward: RewardConfig,
+    /// The observation layout.
+    pub observation: ObservationConfig,
 }
 
 fn positive(field: &str, v: f32) -> Result<()> {

@@ -3,13 +3,16 @@
 //! Pure, synchronous and deterministic from a seed: no async, no tensors. A [`Segment`] steps all its
 //! vehicles at once from a slice of actions and reports one [`Outcome`] per agent slot; it allocates
 //! nothing per step once built. [`observe`] is the one function that turns a physical
-//! [`DriverState`] into the 11-float observation, for the simulator and the policy service alike.
+//! [`DriverState`] into the 11-float observation of a [`Layout`], for the simulator and the policy service
+//! alike.
 //!
 //! # Layout
 //! - [`config`]: typed configs with the defaults of docs/ROAD.md, and `validate()`.
 //! - [`dist`]: distributions as data (fixed, uniform, normal, per-agent).
 //! - [`events`]: training events: scripted vehicles (hard braking, stopped, slow, stop-and-go) and dense entries.
-//! - [`observation`]: driver state, evaluated risk, reward, the observation function.
+//! - [`observation`]: driver state, evaluated risk, reward, the observation layouts and function, the
+//!   control zones.
+//! - [`safety`]: the safety envelope (the ballistic safe acceleration behind a leader that may brake).
 //! - [`segment`]: the segment: entry queue, kinematics, collisions, exits, episode ends.
 //! - [`metrics`]: per-agent and per-segment episode metrics.
 //! - [`idm`]: the Intelligent Driver Model reference driver.
@@ -23,18 +26,22 @@ pub mod idm;
 pub mod metrics;
 pub mod observation;
 pub mod scenario;
+pub mod safety;
 pub mod segment;
 
-pub use config::{EpisodeConfig, MotivationConfig, RewardConfig, RoadConfig, SegmentConfig, TrafficConfig};
+pub use config::{
+    EpisodeConfig, MotivationConfig, ObservationConfig, RewardConfig, RoadConfig, SegmentConfig, TrafficConfig,
+};
 pub use dist::Dist;
 pub use error::{Error, Result};
 pub use events::{EventsConfig, ScriptKind};
 pub use idm::Idm;
 pub use metrics::{AgentMetrics, EpisodeMetrics, SegmentMetrics};
 pub use observation::{
-    DriverState, FEATURE_SPEED_FLOOR, FEATURES, LEADERS, Leader, OBS_DIM, OBSERVATION_LAYOUT, Observation, Risk, ZONES,
-    observe, reward, risk,
+    DriverState, FEATURE_SPEED_FLOOR, Features, LEADERS, Layout, Leader, OBS_DIM, OBSERVATION_LAYOUT, Observation, Risk,
+    ZONES, ZoneGeometry, observe, reward, risk, zone_speeds,
 };
+pub use safety::{Envelope, SafetyConfig};
 pub use scenario::Scenario;
 pub use segment::{End, Outcome, Segment, StepInfo, VehicleView};
 

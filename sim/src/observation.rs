@@ -4,10 +4,21 @@
 //! the simulator builds one per vehicle and calls [`observe`], and the policy service calls the same
 //! function on what its clients send, so the two can never disagree.
 //!
+//! Three observation [`Layout`]s exist, all 11 floats (docs/ROAD.md, "Observation"):
+//! - **1**: the paper's features (inverse headway and signed inverse TTC to the two leaders, clipped);
+//! - **2**: layout 1 with a 1 m/s speed floor in features 5–8, so that a standing driver sees its leader
+//!   (the `paper` profile);
+//! - **3** (the default): every feature that depends on a gap or a leader's speed is monotone in it
+//!   ([`Layout::monotone_signs`]), and the zone speeds leave the explicit leaders out and blend smoothly
+//!   ([`zone_speeds`]), so that a monotone actor is monotone in the physical state.
+//!
 //! The constants here are part of the policy's contract (a trained network expects exactly these
 //! features), so they are constants rather than config fields.
 
-/// Floats in an observation.
+use serde::{Deserialize, Serialize};
+use std::fmt;
+
+/// Floats in an observation (every layout).
 pub const OBS_DIM: usize = 11;
 /// Control zones ahead of the ego vehicle.
 pub const ZONES: usize = 4;
@@ -17,35 +28,158 @@ pub const LEADERS: usize = 2;
 pub const GAP_EPSILON_M: f32 = 0.1;
 /// Weight of the inverse time to collision in the evaluated risk (Kondoh et al. 2008).
 pub const TTC_WEIGHT: f32 = 4.0;
-/// Inverse time headways are clipped to `[0, ITHW_CLIP]` in the observation.
+/// Layouts 1–2: inverse time headways are clipped to `[0, ITHW_CLIP]`.
 pub const ITHW_CLIP: f32 = 5.0;
-/// Inverse times to collision are clipped to `[-ITTC_CLIP, ITTC_CLIP]` in the observation.
+/// Layouts 1–2: inverse times to collision are clipped to `[-ITTC_CLIP, ITTC_CLIP]`.
 pub const ITTC_CLIP: f32 = 5.0;
-/// In the observation's inverse headway and TTC (features 5–8), a follower slower than this counts as
-/// this fast, m/s, so that a standing driver still sees how close its leader is (at v = 0 both would be
-/// 0 whatever the gap: a stopped car 1 m ahead looked like an empty road). Risk and reward use the true
-/// speed. Layout 2 (docs/ROAD.md); layout 1 had no floor.
+/// Layouts 2–3: in the features built from a follower's speed over a gap, a follower slower than this
+/// counts as this fast, m/s, so that a standing driver still sees how close its leader is (at v = 0
+/// `v/s` is 0 whatever the gap: a stopped car 1 m ahead looked like an empty road). Risk and reward use
+/// the true speed.
 pub const FEATURE_SPEED_FLOOR: f32 = 1.0;
-/// Version of the observation layout: bumped whenever a feature's meaning changes (`Describe` reports it).
-pub const OBSERVATION_LAYOUT: u32 = 2;
+/// Layout 3: rates over a gap (1/s) pass through `x / (1 + x / RATE_SCALE)`: strictly increasing and
+/// bounded by `RATE_SCALE`, with no flat region (layouts 1–2 clip at 5, which is flat for every gap below
+/// v/5, exactly where danger is greatest).
+pub const RATE_SCALE: f32 = 5.0;
+/// The default observation layout: what a new run trains on.
+pub const OBSERVATION_LAYOUT: u32 = Layout::DEFAULT.number();
 
-/// An observation: see [`FEATURES`] for the layout.
+/// An observation: see [`Layout::features`] for what each float means.
 pub type Observation = [f32; OBS_DIM];
 
-/// Name and scaling of every observation feature, in order.
-pub const FEATURES: [(&str, &str); OBS_DIM] = [
+/// A feature table: name and scaling of every observation float, in order.
+pub type Features = [(&'static str, &'static str); OBS_DIM];
+
+/// Features of layouts 1 and 2 (2 adds the speed floor, as its scalings say).
+const PAPER_FEATURES: [Features; 2] = [
+    [
+        ("speed", "speed / speed_limit"),
+        ("zone_1_speed", "mean speed in control zone 1 (speed limit when empty) / speed_limit"),
+        ("zone_2_speed", "mean speed in control zone 2 (speed limit when empty) / speed_limit"),
+        ("zone_3_speed", "mean speed in control zone 3 (speed limit when empty) / speed_limit"),
+        ("zone_4_speed", "mean speed in control zone 4 (speed limit when empty) / speed_limit"),
+        ("leader_1_ithw", "speed / max(gap_1, 0.1), clipped to [0, 5]; 0 without a leader"),
+        ("leader_1_ittc", "(speed - leader_1.speed) / max(gap_1, 0.1), clipped to [-5, 5]; 0 without a leader"),
+        ("leader_2_ithw", "leader_1.speed / max(gap_2, 0.1), clipped to [0, 5]; 0 without a second leader"),
+        ("leader_2_ittc", "(leader_1.speed - leader_2.speed) / max(gap_2, 0.1), clipped to [-5, 5]; 0 without"),
+        ("desired_speed", "desired_speed / speed_limit"),
+        ("risk_threshold", "accepted risk delta, as is"),
+    ],
+    [
+        ("speed", "speed / speed_limit"),
+        ("zone_1_speed", "mean speed in control zone 1 (speed limit when empty) / speed_limit"),
+        ("zone_2_speed", "mean speed in control zone 2 (speed limit when empty) / speed_limit"),
+        ("zone_3_speed", "mean speed in control zone 3 (speed limit when empty) / speed_limit"),
+        ("zone_4_speed", "mean speed in control zone 4 (speed limit when empty) / speed_limit"),
+        ("leader_1_ithw", "max(speed, 1) / max(gap_1, 0.1), clipped to [0, 5]; 0 without a leader"),
+        ("leader_1_ittc", "(max(speed, 1) - leader_1.speed) / max(gap_1, 0.1), clipped to [-5, 5]; 0 without a leader"),
+        ("leader_2_ithw", "max(leader_1.speed, 1) / max(gap_2, 0.1), clipped to [0, 5]; 0 without a second leader"),
+        ("leader_2_ittc", "(max(leader_1.speed, 1) - leader_2.speed) / max(gap_2, 0.1), clipped to [-5, 5]; 0 without"),
+        ("desired_speed", "desired_speed / speed_limit"),
+        ("risk_threshold", "accepted risk delta, as is"),
+    ],
+];
+
+/// Features of layout 3; `sq(x) = x / (1 + x / 5)`.
+const MONOTONE_FEATURES: Features = [
     ("speed", "speed / speed_limit"),
-    ("zone_1_speed", "mean speed in control zone 1 (speed limit when empty) / speed_limit"),
-    ("zone_2_speed", "mean speed in control zone 2 (speed limit when empty) / speed_limit"),
-    ("zone_3_speed", "mean speed in control zone 3 (speed limit when empty) / speed_limit"),
-    ("zone_4_speed", "mean speed in control zone 4 (speed limit when empty) / speed_limit"),
-    ("leader_1_ithw", "max(speed, 1) / max(gap_1, 0.1), clipped to [0, 5]; 0 without a leader"),
-    ("leader_1_ittc", "(max(speed, 1) - leader_1.speed) / max(gap_1, 0.1), clipped to [-5, 5]; 0 without a leader"),
-    ("leader_2_ithw", "max(leader_1.speed, 1) / max(gap_2, 0.1), clipped to [0, 5]; 0 without a second leader"),
-    ("leader_2_ittc", "(max(leader_1.speed, 1) - leader_2.speed) / max(gap_2, 0.1), clipped to [-5, 5]; 0 without"),
+    ("zone_1_speed", "zone 1's speed, the two leaders left out, blended smoothly (speed limit when empty) / speed_limit"),
+    ("zone_2_speed", "zone 2's speed, the two leaders left out, blended smoothly (speed limit when empty) / speed_limit"),
+    ("zone_3_speed", "zone 3's speed, the two leaders left out, blended smoothly (speed limit when empty) / speed_limit"),
+    ("zone_4_speed", "zone 4's speed, the two leaders left out, blended smoothly (speed limit when empty) / speed_limit"),
+    ("leader_1_proximity", "sq(max(speed, 1) / max(gap_1, 0.1)); 0 without a leader"),
+    ("leader_1_closing", "sq(max(speed - leader_1.speed, 0) / max(gap_1, 0.1)); 0 without a leader"),
+    ("leader_1_opening", "min(max(leader_1.speed - speed, 0) / speed_limit, 1); without a leader max(speed_limit - speed, 0) / speed_limit"),
+    ("leader_2_risk", "sq((max(speed, 1) + 4 max(speed - leader_2.speed, 0)) / max(gap_1 + gap_2, 0.1)); 0 without"),
     ("desired_speed", "desired_speed / speed_limit"),
     ("risk_threshold", "accepted risk delta, as is"),
 ];
+
+/// How a [`DriverState`] becomes an observation; its number is what `Describe` reports and what policy
+/// files record (`[observation] layout = N`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(try_from = "u32", into = "u32")]
+pub enum Layout {
+    /// 1: the paper's 11 features.
+    Paper,
+    /// 2: the paper's features with the 1 m/s speed floor (the `paper` profile).
+    PaperFloor,
+    /// 3: features monotone in every gap and leader speed, zones without the explicit leaders.
+    Monotone,
+}
+
+impl Layout {
+    /// The layout a new run trains on.
+    pub const DEFAULT: Layout = Layout::Monotone;
+    /// Every layout.
+    pub const ALL: [Layout; 3] = [Layout::Paper, Layout::PaperFloor, Layout::Monotone];
+
+    /// Its number.
+    pub const fn number(self) -> u32 {
+        match self {
+            Layout::Paper => 1,
+            Layout::PaperFloor => 2,
+            Layout::Monotone => 3,
+        }
+    }
+
+    /// Name and scaling of every feature, in order.
+    pub fn features(self) -> &'static Features {
+        match self {
+            Layout::Paper => &PAPER_FEATURES[0],
+            Layout::PaperFloor => &PAPER_FEATURES[1],
+            Layout::Monotone => &MONOTONE_FEATURES,
+        }
+    }
+
+    /// How each feature moves the acceleration a rational driver chooses, everything else fixed (Wilson &
+    /// Ward 2011: a longer gap or a faster leader never lowers it, a higher own speed never raises it):
+    /// `1` never lowers it as the feature grows, `-1` never raises it, `0` free (the motivations). Only
+    /// layout 3 has such signs: in layouts 1–2 the signed inverse TTC gets *more negative* as the gap
+    /// shrinks behind a leader that pulls away, and the clipped headway is flat below v/5.
+    pub fn monotone_signs(self) -> Option<[i8; OBS_DIM]> {
+        match self {
+            Layout::Monotone => Some([-1, 1, 1, 1, 1, -1, -1, 1, -1, 0, 0]),
+            Layout::Paper | Layout::PaperFloor => None,
+        }
+    }
+
+    /// The observation of `d` in this layout.
+    #[inline]
+    pub fn observe(self, d: &DriverState) -> Observation {
+        match self {
+            Layout::Paper => observe_paper(d, 0.0),
+            Layout::PaperFloor => observe_paper(d, FEATURE_SPEED_FLOOR),
+            Layout::Monotone => observe_monotone(d),
+        }
+    }
+}
+
+impl Default for Layout {
+    fn default() -> Self {
+        Layout::DEFAULT
+    }
+}
+
+impl From<Layout> for u32 {
+    fn from(l: Layout) -> u32 {
+        l.number()
+    }
+}
+
+impl TryFrom<u32> for Layout {
+    type Error = String;
+
+    fn try_from(n: u32) -> Result<Self, String> {
+        Layout::ALL.into_iter().find(|l| l.number() == n).ok_or_else(|| format!("unknown observation layout {n} (1, 2 or 3)"))
+    }
+}
+
+impl fmt::Display for Layout {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.number())
+    }
+}
 
 /// A vehicle ahead.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -122,9 +256,15 @@ pub fn reward(speed: f32, desired_speed: f32, risk_threshold: f32, evaluated_ris
     (r_velocity + r_safe).clamp(-1.0, 1.0)
 }
 
-/// The 11-float observation of a driver (layout in [`FEATURES`]).
+/// The observation of `d` in `layout` (see [`Layout::features`]).
 #[inline]
-pub fn observe(d: &DriverState) -> Observation {
+pub fn observe(d: &DriverState, layout: Layout) -> Observation {
+    layout.observe(d)
+}
+
+/// Layouts 1 and 2: the paper's features, the follower's speed floored at `floor` in features 5–8.
+#[inline]
+fn observe_paper(d: &DriverState, floor: f32) -> Observation {
     let inv_limit = 1.0 / d.speed_limit;
     let mut o = [0.0; OBS_DIM];
     o[0] = d.speed * inv_limit;
@@ -132,11 +272,11 @@ pub fn observe(d: &DriverState) -> Observation {
         o[1 + k] = z.unwrap_or(d.speed_limit) * inv_limit;
     }
     if let Some(l1) = d.leaders[0] {
-        let r = risk(d.speed.max(FEATURE_SPEED_FLOOR), l1);
+        let r = risk(d.speed.max(floor), l1);
         o[5] = r.ithw.clamp(0.0, ITHW_CLIP);
         o[6] = r.ittc.clamp(-ITTC_CLIP, ITTC_CLIP);
         if let Some(l2) = d.leaders[1] {
-            let r = risk(l1.speed.max(FEATURE_SPEED_FLOOR), l2);
+            let r = risk(l1.speed.max(floor), l2);
             o[7] = r.ithw.clamp(0.0, ITHW_CLIP);
             o[8] = r.ittc.clamp(-ITTC_CLIP, ITTC_CLIP);
         }
@@ -144,6 +284,124 @@ pub fn observe(d: &DriverState) -> Observation {
     o[9] = d.desired_speed * inv_limit;
     o[10] = d.risk_threshold;
     o
+}
+
+/// `x / (1 + x / RATE_SCALE)`: increasing, bounded, no flat region.
+#[inline]
+fn rate(x: f32) -> f32 {
+    x / (1.0 + x / RATE_SCALE)
+}
+
+/// Layout 3. With everything else fixed, a longer gap (to either leader) or a faster leader moves every
+/// gap or leader feature in the direction [`Layout::monotone_signs`] calls "never lowers the
+/// acceleration", and a higher own speed moves every feature it enters (0, 5–8) the other way; the zone
+/// speeds depend on neither (they leave the explicit leaders out and have fixed widths).
+#[inline]
+fn observe_monotone(d: &DriverState) -> Observation {
+    let (v, limit) = (d.speed, d.speed_limit);
+    let inv_limit = 1.0 / limit;
+    let floored = v.max(FEATURE_SPEED_FLOOR);
+    let mut o = [0.0; OBS_DIM];
+    o[0] = v * inv_limit;
+    for (k, z) in d.zone_speeds.iter().enumerate() {
+        o[1 + k] = z.unwrap_or(limit) * inv_limit;
+    }
+    match d.leaders[0] {
+        Some(l1) => {
+            let s1 = l1.gap.max(GAP_EPSILON_M);
+            o[5] = rate(floored / s1);
+            o[6] = rate((v - l1.speed).max(0.0) / s1);
+            o[7] = ((l1.speed - v).max(0.0) * inv_limit).min(1.0);
+            if let Some(l2) = d.leaders[1] {
+                let s = (l1.gap + l2.gap).max(GAP_EPSILON_M);
+                o[8] = rate((floored + TTC_WEIGHT * (v - l2.speed).max(0.0)) / s);
+            }
+        }
+        // As a leader infinitely far ahead at the speed limit.
+        None => o[7] = ((limit - v).max(0.0) * inv_limit).min(1.0),
+    }
+    o[9] = d.desired_speed * inv_limit;
+    o[10] = d.risk_threshold;
+    o
+}
+
+/// How a road draws its control zones (the `road` section's zone fields and speed limit).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ZoneGeometry {
+    /// Zone width is `max(v × headway_s, min_width_m)` (layouts 1–2: v the driver's speed; layout 3: the
+    /// speed limit, so that widths do not move with the driver's own speed).
+    pub headway_s: f32,
+    /// Smallest zone width, m.
+    pub min_width_m: f32,
+    /// Speed limit, m/s (layout 3: what an empty share of a zone counts as).
+    pub speed_limit: f32,
+}
+
+/// The control zones' speeds of a driver at `speed`, from the vehicles ahead as `(distance from the
+/// driver's front to the vehicle's rear m, speed m/s)`, nearest first, the explicit leaders included.
+/// `None`: an empty zone (the observation counts it at the speed limit).
+///
+/// - Layouts 1–2 (ArchiSim, the paper): four contiguous zones of width `max(v × 1.5 s, 10 m)`; a vehicle
+///   belongs to the zone its rear is in; a zone's speed is the mean of its vehicles'.
+/// - Layout 3: the first [`LEADERS`] vehicles are left out (the leader features describe them), widths
+///   are `max(limit × 1.5 s, 10 m)`, and a vehicle's weight moves linearly between the centres of two
+///   neighbouring zones (fading out over the last half-zone), so no zone speed jumps as a vehicle crosses
+///   a boundary: zone k's speed is `(Σ w·v + max(1 − Σ w, 0)·limit) / max(Σ w, 1)`, non-decreasing in
+///   every vehicle's speed.
+pub fn zone_speeds(
+    layout: Layout,
+    geometry: ZoneGeometry,
+    speed: f32,
+    ahead: impl IntoIterator<Item = (f32, f32)>,
+) -> [Option<f32>; ZONES] {
+    let mut zones = [None; ZONES];
+    match layout {
+        Layout::Paper | Layout::PaperFloor => {
+            let inv_width = 1.0 / (speed * geometry.headway_s).max(geometry.min_width_m);
+            let mut sum = [0.0f32; ZONES];
+            let mut count = [0u32; ZONES];
+            for (d, v) in ahead {
+                let z = (d.max(0.0) * inv_width) as usize;
+                if z >= ZONES {
+                    break;
+                }
+                sum[z] += v;
+                count[z] += 1;
+            }
+            for z in 0..ZONES {
+                if count[z] > 0 {
+                    zones[z] = Some(sum[z] / count[z] as f32);
+                }
+            }
+        }
+        Layout::Monotone => {
+            let limit = geometry.speed_limit;
+            let inv_width = 1.0 / (limit * geometry.headway_s).max(geometry.min_width_m);
+            let mut weight = [0.0f32; ZONES];
+            let mut sum = [0.0f32; ZONES];
+            for (d, v) in ahead.into_iter().skip(LEADERS) {
+                // Position in zone-centre units: zone k's centre is at k.
+                let p = (d.max(0.0) * inv_width - 0.5).max(0.0);
+                if p >= ZONES as f32 {
+                    break;
+                }
+                let k = p as usize;
+                let f = p - k as f32;
+                weight[k] += 1.0 - f;
+                sum[k] += (1.0 - f) * v;
+                if k + 1 < ZONES {
+                    weight[k + 1] += f;
+                    sum[k + 1] += f * v;
+                }
+            }
+            for z in 0..ZONES {
+                if weight[z] > 0.0 {
+                    zones[z] = Some((sum[z] + (1.0 - weight[z]).max(0.0) * limit) / weight[z].max(1.0));
+                }
+            }
+        }
+    }
+    zones
 }
 
 #[cfg(test)]
@@ -185,20 +443,150 @@ mod tests {
             leaders: [Some(Leader { gap: 20.0, speed: 25.0 }), Some(Leader { gap: 50.0, speed: 30.0 })],
             speed_limit: 36.0,
         };
-        let o = observe(&d);
+        let o = observe(&d, Layout::PaperFloor);
         let want = [30.0 / 36.0, 25.0 / 36.0, 1.0, 31.0 / 36.0, 1.0, 1.5, 0.25, 0.5, -0.1, 1.0, 1.7];
         for k in 0..OBS_DIM {
-            assert!(close(o[k], want[k]), "feature {k} ({}): {} vs {}", FEATURES[k].0, o[k], want[k]);
+            let name = Layout::PaperFloor.features()[k].0;
+            assert!(close(o[k], want[k]), "feature {k} ({name}): {} vs {}", o[k], want[k]);
         }
+        assert_eq!(observe(&d, Layout::Paper), o, "layouts 1 and 2 agree above 1 m/s");
         // Clipping, and no leader 2 without leader 1.
         let d2 = DriverState { leaders: [Some(Leader { gap: 1.0, speed: 0.0 }), None], ..d };
-        let o2 = observe(&d2);
+        let o2 = observe(&d2, Layout::PaperFloor);
         assert_eq!((o2[5], o2[6], o2[7], o2[8]), (5.0, 5.0, 0.0, 0.0));
         let d3 = DriverState { leaders: [None, Some(Leader { gap: 1.0, speed: 0.0 })], ..d };
-        assert_eq!(&observe(&d3)[5..9], &[0.0; 4]);
+        assert_eq!(&observe(&d3, Layout::PaperFloor)[5..9], &[0.0; 4]);
         // A standing driver still sees its leader's gap (the 1 m/s floor): 1/2 and (1 − 0)/2.
         let d4 = DriverState { speed: 0.0, leaders: [Some(Leader { gap: 2.0, speed: 0.0 }), None], ..d };
-        assert_eq!((observe(&d4)[5], observe(&d4)[6]), (0.5, 0.5));
+        assert_eq!((observe(&d4, Layout::PaperFloor)[5], observe(&d4, Layout::PaperFloor)[6]), (0.5, 0.5));
+        assert_eq!((observe(&d4, Layout::Paper)[5], observe(&d4, Layout::Paper)[6]), (0.0, 0.0), "layout 1: no floor");
         assert_eq!(d4.risk().unwrap().evaluated, 0.0, "the risk uses the true speed");
+    }
+
+    #[test]
+    fn monotone_layout_by_hand() {
+        let d = DriverState {
+            speed: 30.0,
+            desired_speed: 36.0,
+            risk_threshold: 1.7,
+            zone_speeds: [Some(25.0), None, Some(31.0), None],
+            leaders: [Some(Leader { gap: 20.0, speed: 25.0 }), Some(Leader { gap: 50.0, speed: 10.0 })],
+            speed_limit: 36.0,
+        };
+        let o = observe(&d, Layout::Monotone);
+        let sq = |x: f32| x / (1.0 + x / 5.0);
+        // proximity 30/20, closing 5/20, opening 0, leader 2: (30 + 4·20)/70.
+        let want = [30.0 / 36.0, 25.0 / 36.0, 1.0, 31.0 / 36.0, 1.0, sq(1.5), sq(0.25), 0.0, sq(110.0 / 70.0), 1.0, 1.7];
+        for k in 0..OBS_DIM {
+            let name = Layout::Monotone.features()[k].0;
+            assert!(close(o[k], want[k]), "feature {k} ({name}): {} vs {}", o[k], want[k]);
+        }
+        // A leader pulling away: no closing, an opening of (40 − 30)/36; none: as a leader at the limit.
+        let away = DriverState { leaders: [Some(Leader { gap: 20.0, speed: 40.0 }), None], ..d };
+        let o = observe(&away, Layout::Monotone);
+        assert!(close(o[6], 0.0) && close(o[7], 10.0 / 36.0) && o[8] == 0.0, "{o:?}");
+        let free = DriverState { leaders: [None; LEADERS], ..d };
+        let o = observe(&free, Layout::Monotone);
+        assert!(o[5] == 0.0 && o[6] == 0.0 && close(o[7], 6.0 / 36.0) && o[8] == 0.0, "{o:?}");
+        // Standing 2 m behind a stopped car: the floor shows the gap, and nothing is clipped flat.
+        // (Plain functions: closures with struct-update syntax here crash rustc 1.95's borrow checker.)
+        fn behind_stopped(mut d: DriverState, speed: f32, gap: f32) -> Observation {
+            d.speed = speed;
+            d.leaders = [Some(Leader { gap, speed: 0.0 }), None];
+            observe(&d, Layout::Monotone)
+        }
+        let near = |gap: f32| behind_stopped(d, 0.0, gap)[5];
+        assert!(near(0.5) > near(1.0) && near(1.0) > near(2.0) && near(2.0) > 0.0);
+        let fast = |gap: f32| behind_stopped(d, 30.0, gap);
+        assert!(fast(1.0)[5] > fast(3.0)[5] && fast(3.0)[5] > fast(6.0)[5], "layout 2 is flat at 5 below v/5 = 6 m");
+        assert!(fast(1.0)[6] > fast(3.0)[6] && fast(0.01)[5] <= RATE_SCALE);
+    }
+
+    /// The sign table's promise, feature by feature, over a grid of physical states.
+    #[test]
+    fn monotone_layout_moves_every_feature_the_way_its_sign_says() {
+        let signs = Layout::Monotone.monotone_signs().unwrap();
+        let speeds = [0.0f32, 0.5, 3.0, 12.0, 25.0, 30.0, 36.0, 45.0];
+        let gaps = [0.0f32, 0.05, 0.5, 2.0, 7.0, 20.0, 60.0, 300.0];
+        let mut checked = 0;
+        for &v in &speeds {
+            for &vl in &speeds {
+                for &g in &gaps {
+                    for &(g2, v2) in &[(10.0f32, 0.0f32), (40.0, 30.0), (5.0, 45.0)] {
+                        let base = DriverState {
+                            speed: v,
+                            desired_speed: 33.0,
+                            risk_threshold: 1.5,
+                            zone_speeds: [Some(20.0), None, Some(30.0), None],
+                            leaders: [Some(Leader { gap: g, speed: vl }), Some(Leader { gap: g2, speed: v2 })],
+                            speed_limit: 36.11,
+                        };
+                        let o = observe(&base, Layout::Monotone);
+                        // "safer" moves: a longer gap (either leader), a faster leader (either), a lower own speed.
+                        let l = |k: usize| base.leaders[k].unwrap();
+                        let safer = [
+                            DriverState { leaders: [Some(Leader { gap: g + 1.0, ..l(0) }), base.leaders[1]], ..base },
+                            DriverState { leaders: [Some(Leader { speed: vl + 1.0, ..l(0) }), base.leaders[1]], ..base },
+                            DriverState { leaders: [base.leaders[0], Some(Leader { gap: g2 + 1.0, ..l(1) })], ..base },
+                            DriverState { leaders: [base.leaders[0], Some(Leader { speed: v2 + 1.0, ..l(1) })], ..base },
+                            DriverState { speed: (v - 0.5).max(0.0), ..base },
+                        ];
+                        for s in &safer {
+                            let o2 = observe(s, Layout::Monotone);
+                            for k in 0..OBS_DIM {
+                                let moved = o2[k] - o[k];
+                                match signs[k] {
+                                    1 => assert!(moved >= 0.0, "feature {k} fell: {s:?}"),
+                                    -1 => assert!(moved <= 0.0, "feature {k} rose: {s:?}"),
+                                    _ => assert_eq!(moved, 0.0, "free feature {k} moved"),
+                                }
+                            }
+                            checked += 1;
+                        }
+                    }
+                }
+            }
+        }
+        assert_eq!(checked, 8 * 8 * 8 * 3 * 5);
+    }
+
+    #[test]
+    fn zone_speeds_by_layout() {
+        let g = ZoneGeometry { headway_s: 1.5, min_width_m: 10.0, speed_limit: 36.0 };
+        // Layouts 1–2 at 20 m/s: zones 30 m wide; the leaders count.
+        let ahead = [(10.0, 15.0), (65.0, 25.0), (70.0, 35.0)];
+        assert_eq!(zone_speeds(Layout::PaperFloor, g, 20.0, ahead), [Some(15.0), None, Some(30.0), None]);
+        // Layout 3: 54 m zones whatever the own speed, the first two vehicles left out.
+        let z = |speed: f32, ahead: &[(f32, f32)]| zone_speeds(Layout::Monotone, g, speed, ahead.iter().copied());
+        assert_eq!(z(20.0, &ahead[..2]), [None; ZONES], "only the explicit leaders ahead");
+        assert_eq!(z(20.0, &ahead), z(35.0, &ahead), "widths do not follow the own speed");
+        // The third vehicle at 27 m (zone 1's centre): all its weight in zone 1.
+        let one = z(0.0, &[(1.0, 0.0), (2.0, 0.0), (27.0, 18.0)]);
+        assert_eq!(one, [Some(18.0), None, None, None]);
+        // Halfway between the centres of zones 1 and 2: half each, blended with the limit.
+        let half = z(0.0, &[(1.0, 0.0), (2.0, 0.0), (54.0, 18.0)]);
+        assert!(close(half[0].unwrap(), 27.0) && close(half[1].unwrap(), 27.0) && half[2].is_none(), "{half:?}");
+        // Moving a vehicle 1 cm never jumps a zone speed by more than a few cm/s.
+        let mut last = z(0.0, &[(1.0, 0.0), (2.0, 0.0), (0.0, 10.0)]);
+        for step in 1..30_000 {
+            let d = step as f32 * 0.01;
+            let now = z(0.0, &[(1.0, 0.0), (2.0, 0.0), (d, 10.0)]);
+            for k in 0..ZONES {
+                let (a, b) = (last[k].unwrap_or(36.0), now[k].unwrap_or(36.0));
+                assert!((a - b).abs() < 0.01, "zone {k} jumped from {a} to {b} at {d} m");
+            }
+            last = now;
+        }
+        assert_eq!(last, [None; ZONES], "faded out beyond 4.5 zones");
+    }
+
+    #[test]
+    fn layouts_parse_by_number() {
+        for l in Layout::ALL {
+            assert_eq!(Layout::try_from(l.number()), Ok(l));
+            assert_eq!(l.features().len(), OBS_DIM);
+        }
+        assert!(Layout::try_from(4).unwrap_err().contains('4'));
+        assert_eq!(OBSERVATION_LAYOUT, 3);
     }
 }

@@ -12,7 +12,7 @@ use crate::error::{Error, Result};
 use crate::events::{EpisodeEvents, Script, ScriptKind, draw};
 use crate::idm::Idm;
 use crate::metrics::{AgentAccumulator, EpisodeMetrics, SegmentAccumulator};
-use crate::observation::{DriverState, LEADERS, Leader, OBS_DIM, Observation, ZONES, observe, risk};
+use crate::observation::{DriverState, LEADERS, Leader, OBS_DIM, Observation, ZONES, risk, zone_speeds};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -424,7 +424,7 @@ impl Segment {
         let i = self.road[k] as usize;
         let d = self.build_state(k);
         self.state[i] = d;
-        self.obs[i] = observe(&d);
+        self.obs[i] = self.cfg.observation.layout.observe(&d);
         self.er[i] = d.risk().map(|r| r.evaluated);
         d.reward()
     }
@@ -444,24 +444,11 @@ impl Segment {
                 leaders[1] = Some(Leader { gap: self.x[l2] - len - self.x[l1], speed: self.v[l2] });
             }
         }
-        let inv_width = 1.0 / (ve * road.zone_headway_s).max(road.zone_min_width_m);
-        let mut sum = [0.0f32; ZONES];
-        let mut count = [0u32; ZONES];
-        for m in (0..k).rev() {
+        let ahead = (0..k).rev().map(|m| {
             let j = self.road[m] as usize;
-            let z = ((self.x[j] - len - xe).max(0.0) * inv_width) as usize;
-            if z >= ZONES {
-                break;
-            }
-            sum[z] += self.v[j];
-            count[z] += 1;
-        }
-        let mut zone_speeds = [None; ZONES];
-        for z in 0..ZONES {
-            if count[z] > 0 {
-                zone_speeds[z] = Some(sum[z] / count[z] as f32);
-            }
-        }
+            (self.x[j] - len - xe, self.v[j])
+        });
+        let zone_speeds = zone_speeds(self.cfg.observation.layout, road.zone_geometry(), ve, ahead);
         DriverState {
             speed: ve,
             desired_speed: self.desired[i],

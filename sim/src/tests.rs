@@ -2,12 +2,14 @@
 
 use crate::observation::{Leader, OBS_DIM};
 use crate::segment::{End, Segment};
-use crate::{Dist, Idm, SegmentConfig};
+use crate::{Dist, Envelope, Idm, Layout, SafetyConfig, SegmentConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 fn config(vehicles: usize) -> SegmentConfig {
     let mut c = SegmentConfig::paper(vehicles);
+    // Most cases here were computed for the paper's zones (they include the leaders, widths follow v).
+    c.observation.layout = Layout::PaperFloor;
     c.traffic.initial_speed = Dist::fixed(30.0);
     c.traffic.entry_headway_s = Dist::fixed(2.0);
     c.motivation.desired_speed_factor = Dist::fixed(1.0);
@@ -322,8 +324,10 @@ fn fingerprint(c: SegmentConfig, seed: u64) -> u64 {
 fn the_paper_road_is_unchanged() {
     // Fingerprints of the plain road as it was before training events existed (commit 19ea00a's
     // `SegmentConfig::with_vehicles(12)`, the same driving), computed with that code.
+    // Observation layout 2 (the `paper` profile's; 1 differs only below 1 m/s).
     let mut c = SegmentConfig::paper(12);
     c.reward = crate::RewardConfig::paper();
+    c.observation.layout = Layout::PaperFloor;
     assert_eq!(fingerprint(c.clone(), 7), 0x39cf111047abfc45);
     assert_eq!(fingerprint(c, 8), 0x72cdc90882d01660);
     // With events on, the same seed gives other traffic.
@@ -421,4 +425,81 @@ fn every_event_family_happens_deterministically() {
     // The paper road has no scripted vehicle.
     let v = views(SegmentConfig::paper(10), 3);
     assert!(v.iter().flatten().all(|w| w.scripted.is_none()));
+}
+
+#[test]
+fn monotone_layout_zones_leave_the_leaders_out() {
+    let mut c = config(5);
+    c.observation.layout = Layout::Monotone;
+    let mut seg = Segment::new(c, 1).unwrap();
+    // Ego (slot 4) at 100 m; leaders' rears at 110 and 135; slot 1's rear at 137 − 100 = 37 m ahead,
+    // slot 0's at 295 − 100 = 195 m. Zones are 36.11 × 1.5 = 54.2 m wide whatever the ego's speed.
+    seg.test_place(&[(0, 300.0, 10.0), (1, 142.0, 26.0), (2, 140.0, 22.0), (3, 115.0, 18.0), (4, 100.0, 20.0)]);
+    let d = *seg.driver_state(4);
+    let w = 36.11f32 * 1.5;
+    // Slot 1 at p = 37/w − 0.5 into zone 1 and 2; slot 0 at p = 195/w − 0.5 into zones 4 (and beyond).
+    let p1 = 37.0 / w - 0.5;
+    let p0 = 195.0 / w - 0.5 - 3.0;
+    let lim = 36.11;
+    let blend = |wt: f32, v: f32| wt * v + (1.0 - wt) * lim;
+    let want = [blend(1.0 - p1, 26.0), blend(p1, 26.0), lim, blend(1.0 - p0, 10.0)];
+    for k in 0..4 {
+        assert!(close(d.zone_speeds[k].unwrap_or(lim), want[k], 1e-3), "zone {k}: {:?} vs {want:?}", d.zone_speeds);
+    }
+    assert_eq!(d.zone_speeds[2], None);
+    assert_eq!(d.leaders[0], Some(Leader { gap: 10.0, speed: 18.0 }));
+    // The same scene seen by a slow ego: the same zones.
+    seg.test_place(&[(0, 300.0, 10.0), (1, 142.0, 26.0), (2, 140.0, 22.0), (3, 115.0, 18.0), (4, 100.0, 2.0)]);
+    assert_eq!(seg.driver_state(4).zone_speeds, d.zone_speeds);
+    assert_eq!(seg.observations()[4], Layout::Monotone.observe(seg.driver_state(4)));
+}
+
+/// The envelope's promise (crate::safety): from a safe state, a follower that asks for +5 m/s² at every
+/// decision and gets `min(that, a_safe)` never hits a leader that brakes at up to B, and the envelope never
+/// asks it to brake harder than it can.
+#[test]
+fn the_envelope_keeps_a_greedy_follower_off_any_leader_that_brakes_within_b() {
+    for leader_braking in [5.0f32, 3.0] {
+        let mut c = config(2);
+        c.road.length_m = 1e6;
+        c.episode.max_decisions = 100_000;
+        c.episode.standstill_limit_s = 1e6;
+        let safety = SafetyConfig { envelope: true, leader_deceleration_mps2: Some(leader_braking), ..Default::default() };
+        let env = safety.envelope_on(&c.road).unwrap();
+        let b = c.road.max_acceleration;
+        let mut rng = ChaCha8Rng::seed_from_u64(leader_braking as u64);
+        let mut runs = 0;
+        while runs < 300 {
+            let (vf, vl, gap) = (rng.random_range(0.0..45.0f32), rng.random_range(0.0..45.0f32), rng.random_range(0.0..150.0f32));
+            let mut seg = Segment::new(c.clone(), runs).unwrap();
+            seg.test_place(&[(0, 200.0, vl), (1, 200.0 - 5.0 - gap, vf)]);
+            if env.safe_acceleration(seg.driver_state(1)).unwrap() < -b {
+                continue; // not a safe state to start from
+            }
+            runs += 1;
+            // The leader: full braking, random pedal or flooring it, in spells.
+            let mut mode = 0;
+            for step in 0..150 {
+                if step % 8 == 0 {
+                    mode = rng.random_range(0..3);
+                }
+                let lead = match mode {
+                    0 => -leader_braking / b,
+                    1 => rng.random_range(-leader_braking / b..=1.0),
+                    _ => 1.0,
+                };
+                let state = *seg.driver_state(1);
+                // Riding the boundary, positions of a few km carry f32 rounding of ~0.1 mm, which at a
+                // creeping speed is a large deceleration: judge feasibility with 5 mm of slack.
+                let slack = Envelope { margin_m: env.margin_m - 0.005, ..env };
+                let a_safe = slack.safe_acceleration(&state).unwrap();
+                assert!(a_safe >= -b - 1e-3, "asked to brake at {a_safe} from {state:?} (B {leader_braking})");
+                let (u, _) = env.cap(&state, 1.0);
+                seg.step(&[lead, u]).unwrap();
+                let o = seg.outcomes()[1];
+                assert_ne!(o.end, End::Terminated, "collision from {state:?} (B {leader_braking}, step {step})");
+                assert!(seg.is_active(1));
+            }
+        }
+    }
 }

@@ -25,6 +25,11 @@ pub struct NetworkConfig {
     /// The actor's output layer starts uniform in ±this (near zero, as Acme's D4PG policy head), so that
     /// the untrained policy keeps its speed rather than braking or flooring it.
     pub actor_output_init: f32,
+    /// A monotone actor (docs/ALGORITHM.md, "The monotone actor"): one sign per observation feature, `1`
+    /// (the action never falls as it grows), `-1` (never rises) or `0` (free: the motivations); the
+    /// observation layout's signs ([`genepi_sim::Layout::monotone_signs`], layout 3's by default). Empty:
+    /// the paper's unconstrained D2RL actor (the `paper` profile).
+    pub monotone_inputs: Vec<i8>,
 }
 
 impl Default for NetworkConfig {
@@ -38,6 +43,7 @@ impl Default for NetworkConfig {
             v_min: -20.0,
             v_max: 7.0,
             actor_output_init: 1e-3,
+            monotone_inputs: genepi_sim::Layout::DEFAULT.monotone_signs().map(|s| s.to_vec()).unwrap_or_default(),
         }
     }
 }
@@ -66,7 +72,27 @@ impl NetworkConfig {
         if !(self.actor_output_init.is_finite() && self.actor_output_init >= 0.0) {
             return Err(Error::Config { field: "actor_output_init".into(), problem: "must be ≥ 0".into() });
         }
+        let m = &self.monotone_inputs;
+        if !m.is_empty() {
+            let problem = if m.len() != self.observation_dim {
+                Some(format!("{} signs for {} observation features", m.len(), self.observation_dim))
+            } else if let Some(s) = m.iter().find(|s| !(-1..=1).contains(*s)) {
+                Some(format!("sign {s}: each must be 1, -1 or 0"))
+            } else if m.iter().all(|&s| s == 0) {
+                Some("every feature is free: use [] for an unconstrained actor".into())
+            } else {
+                None
+            };
+            if let Some(problem) = problem {
+                return Err(Error::Config { field: "monotone_inputs".into(), problem });
+            }
+        }
         Ok(())
+    }
+
+    /// Whether the actor is monotone (constrained weights, mixed activations).
+    pub fn monotone(&self) -> bool {
+        !self.monotone_inputs.is_empty()
     }
 
     /// Parameters of one actor.
@@ -97,6 +123,14 @@ mod tests {
         assert_eq!(c.actor_parameters(), 11 * 256 + 256 + 3 * (267 * 256 + 256) + 257);
         assert_eq!(c.critic_parameters(), 12 * 256 + 256 + 3 * (268 * 256 + 256) + 256 * 51 + 51);
         assert!(NetworkConfig { atoms: 1, ..c.clone() }.validate().is_err());
-        assert!(NetworkConfig { v_min: 7.0, ..c }.validate().is_err());
+        assert!(NetworkConfig { v_min: 7.0, ..c.clone() }.validate().is_err());
+        let field = |c: NetworkConfig| match c.validate() {
+            Err(Error::Config { field, .. }) => field,
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(field(NetworkConfig { monotone_inputs: vec![1; 10], ..c.clone() }), "monotone_inputs");
+        assert_eq!(field(NetworkConfig { monotone_inputs: vec![2; 11], ..c.clone() }), "monotone_inputs");
+        assert_eq!(field(NetworkConfig { monotone_inputs: vec![0; 11], ..c.clone() }), "monotone_inputs");
+        assert!(c.monotone() && !NetworkConfig { monotone_inputs: vec![], ..c }.monotone());
     }
 }

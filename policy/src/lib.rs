@@ -7,6 +7,7 @@
 //! - [`ops`]: fused categorical expectation and cross-entropy, with backward passes.
 //! - [`params`]: named candle `Var`s, seeded initialisation, safetensors.
 //! - [`network`]: the networks, [`ActorNet`], [`CriticNet`] and [`Support`].
+//! - [`monotone`]: the monotone actor's weight signs.
 //! - [`onnx`]: the actor as an ONNX model.
 //! - [`set`]: [`Policy`] (a learner's online networks), [`PolicySet`] (the actors that drive agents),
 //!   [`Sharing`].
@@ -16,6 +17,7 @@
 pub mod build;
 pub mod config;
 pub mod error;
+pub mod monotone;
 pub mod network;
 pub mod onnx;
 pub mod ops;

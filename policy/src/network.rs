@@ -2,10 +2,12 @@
 //!
 //! `h1 = relu(W1·x)`, `h_k = relu(W_k·[h_{k−1}, x])` for k ≥ 2, output `W_o·h_L` (Sinha et al. 2020).
 //! The actor squashes its output with tanh; the critic's output are logits over the atoms of a
-//! [`Support`].
+//! [`Support`]. A monotone actor ([`NetworkConfig::monotone_inputs`]) has the same topology with the
+//! mixed activations of [`Activation::Mixed`] and sign-constrained weights ([`crate::monotone`]).
 
 use crate::config::NetworkConfig;
 use crate::error::Result;
+use crate::monotone::{RowSigns, actor_constraints};
 use crate::ops::{Activation, bias_act};
 use crate::params::Params;
 use candle_core::{Device, Tensor};
@@ -42,47 +44,72 @@ impl Linear {
 pub struct DenseNet {
     hidden: Vec<Linear>,
     out: Linear,
+    /// The hidden layers' activation: ReLU, or the monotone actor's mix.
+    activation: Activation,
 }
 
-fn layer_name(prefix: &str, k: usize) -> String {
-    format!("{prefix}.l{}", k + 1)
+fn layer_name(k: usize) -> String {
+    format!("l{}", k + 1)
+}
+
+fn activation_of(constraints: &[(String, RowSigns)]) -> Activation {
+    if constraints.is_empty() { Activation::Relu } else { Activation::Mixed }
 }
 
 impl DenseNet {
     /// Creates its parameters under `prefix` in `params` (PyTorch's default uniform
-    /// ±1/√fan_in; the output layer ±`out_bound` when given) and returns the network on them.
+    /// ±1/√fan_in; the output layer ±`out_bound` when given) and returns the network on them. With
+    /// `constraints` (a monotone actor's, [`crate::monotone::actor_constraints`]) each constrained weight
+    /// takes its row's sign (`s·|w|` of the same draw) and the hidden layers the mixed activations.
     pub fn init(
         params: &mut Params,
         prefix: &str,
         (input, hidden, layers, output): (usize, usize, usize, usize),
         out_bound: Option<f32>,
+        constraints: &[(String, RowSigns)],
         rng: &mut ChaCha8Rng,
     ) -> Result<Self> {
         let mut linear = |name: String, fan_in: usize, fan_out: usize, bound: Option<f32>| -> Result<Linear> {
             let b = bound.unwrap_or(1.0 / (fan_in as f32).sqrt());
-            let weight = params.add_uniform(&format!("{name}.weight"), &[fan_in, fan_out], b, rng)?;
-            let bias = params.add_uniform(&format!("{name}.bias"), &[fan_out], b, rng)?;
+            let wname = format!("{name}.weight");
+            let weight = params.add_uniform(&format!("{prefix}.{wname}"), &[fan_in, fan_out], b, rng)?;
+            let weight = match constraints.iter().find(|(n, _)| *n == wname) {
+                Some((_, signs)) => {
+                    let mut w: Vec<f32> = weight.as_tensor().flatten_all()?.to_vec1()?;
+                    signs.orient(&mut w);
+                    weight.set(&Tensor::from_vec(w, (fan_in, fan_out), weight.device())?)?;
+                    weight
+                }
+                None => weight,
+            };
+            let bias = params.add_uniform(&format!("{prefix}.{name}.bias"), &[fan_out], b, rng)?;
             Ok(Linear { weight: weight.as_tensor().clone(), bias: bias.as_tensor().clone() })
         };
         let mut hs = Vec::with_capacity(layers);
         for k in 0..layers {
             let fan_in = if k == 0 { input } else { hidden + input };
-            hs.push(linear(layer_name(prefix, k), fan_in, hidden, None)?);
+            hs.push(linear(layer_name(k), fan_in, hidden, None)?);
         }
-        let out = linear(format!("{prefix}.out"), hidden, output, out_bound)?;
-        Ok(Self { hidden: hs, out })
+        let out = linear("out".to_owned(), hidden, output, out_bound)?;
+        Ok(Self { hidden: hs, out, activation: activation_of(constraints) })
     }
 
-    /// The network over existing parameters under `prefix`.
-    pub fn from_params(params: &Params, prefix: &str, layers: usize) -> Result<Self> {
+    /// The network over existing parameters under `prefix`; `monotone` picks the mixed activations.
+    pub fn from_params(params: &Params, prefix: &str, layers: usize, monotone: bool) -> Result<Self> {
         let linear = |name: String| -> Result<Linear> {
             Ok(Linear {
-                weight: params.get(&format!("{name}.weight"))?.as_tensor().clone(),
-                bias: params.get(&format!("{name}.bias"))?.as_tensor().clone(),
+                weight: params.get(&format!("{prefix}.{name}.weight"))?.as_tensor().clone(),
+                bias: params.get(&format!("{prefix}.{name}.bias"))?.as_tensor().clone(),
             })
         };
-        let hidden = (0..layers).map(|k| linear(layer_name(prefix, k))).collect::<Result<_>>()?;
-        Ok(Self { hidden, out: linear(format!("{prefix}.out"))? })
+        let hidden = (0..layers).map(|k| linear(layer_name(k))).collect::<Result<_>>()?;
+        let activation = if monotone { Activation::Mixed } else { Activation::Relu };
+        Ok(Self { hidden, out: linear("out".to_owned())?, activation })
+    }
+
+    /// The hidden layers' activation.
+    pub fn activation(&self) -> Activation {
+        self.activation
     }
 
     /// Its parameter tensors in layer order `W1, b1, …, W_L, b_L, W_o, b_o`, sharing storage with the
@@ -103,14 +130,19 @@ impl DenseNet {
 
     /// The same network with gradients stopped at its weights (gradients still flow to its input).
     pub fn detached(&self) -> Self {
-        Self { hidden: self.hidden.iter().map(Linear::detached).collect(), out: self.out.detached() }
+        Self {
+            hidden: self.hidden.iter().map(Linear::detached).collect(),
+            out: self.out.detached(),
+            activation: self.activation,
+        }
     }
 
     /// x: `[batch, in]` → `[batch, out]` (no output activation).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let mut h = self.hidden[0].forward_act(x, Activation::Relu)?;
+        let act = self.activation;
+        let mut h = self.hidden[0].forward_act(x, act)?;
         for layer in &self.hidden[1..] {
-            h = layer.forward_act(&Tensor::cat(&[&h, x], 1)?, Activation::Relu)?;
+            h = layer.forward_act(&Tensor::cat(&[&h, x], 1)?, act)?;
         }
         self.out.forward(&h)
     }
@@ -126,12 +158,13 @@ impl ActorNet {
     /// Creates the actor's parameters under `prefix` (e.g. `actor`).
     pub fn init(params: &mut Params, prefix: &str, cfg: &NetworkConfig, rng: &mut ChaCha8Rng) -> Result<Self> {
         let shape = (cfg.observation_dim, cfg.hidden, cfg.layers, cfg.action_dim);
-        Ok(Self { net: DenseNet::init(params, prefix, shape, Some(cfg.actor_output_init), rng)? })
+        let constraints = actor_constraints(cfg);
+        Ok(Self { net: DenseNet::init(params, prefix, shape, Some(cfg.actor_output_init), &constraints, rng)? })
     }
 
     /// The actor over existing parameters.
     pub fn from_params(params: &Params, prefix: &str, cfg: &NetworkConfig) -> Result<Self> {
-        Ok(Self { net: DenseNet::from_params(params, prefix, cfg.layers)? })
+        Ok(Self { net: DenseNet::from_params(params, prefix, cfg.layers, cfg.monotone())? })
     }
 
     /// The underlying D2RL network.
@@ -165,12 +198,12 @@ impl CriticNet {
     /// Creates the critic's parameters under `prefix` (e.g. `critic`).
     pub fn init(params: &mut Params, prefix: &str, cfg: &NetworkConfig, rng: &mut ChaCha8Rng) -> Result<Self> {
         let shape = (cfg.observation_dim + cfg.action_dim, cfg.hidden, cfg.layers, cfg.atoms);
-        Ok(Self { net: DenseNet::init(params, prefix, shape, None, rng)? })
+        Ok(Self { net: DenseNet::init(params, prefix, shape, None, &[], rng)? })
     }
 
     /// The critic over existing parameters.
     pub fn from_params(params: &Params, prefix: &str, cfg: &NetworkConfig) -> Result<Self> {
-        Ok(Self { net: DenseNet::from_params(params, prefix, cfg.layers)? })
+        Ok(Self { net: DenseNet::from_params(params, prefix, cfg.layers, false)? })
     }
 
     /// The same critic with gradients stopped at its weights.

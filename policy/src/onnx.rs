@@ -1,16 +1,24 @@
 //! The actor as an ONNX model (`genepi export --onnx`), for runtimes other than genepi's.
 //!
-//! Input `observation`: float `[batch, 11]`, the features of [`genepi_sim::FEATURES`] in order (build
-//! them with `genepi_sim::observe`, or the Python package's `genepi.observe`). Output `acceleration`:
-//! float `[batch, 1]` in m/s², `tanh(D2RL(observation)) × max_acceleration` — the same number the
-//! `Policy.Act` service answers. The graph: `h1 = Relu(obs·W1 + b1)`, `h_k = Relu(Concat(h_{k−1}, obs)·W_k
-//! + b_k)`, `out = h_L·W_o + b_o`; weights are stored `[in, out]`, so no transpose is needed.
+//! Input `observation`: float `[batch, 11]`, the features of the policy's layout in order
+//! ([`genepi_sim::Layout::features`]; build them with `genepi_sim::observe`, or the Python package's
+//! `genepi.observe`). Output `acceleration`: float `[batch, 1]` in m/s², `tanh(D2RL(observation)) ×
+//! max_acceleration` — the same number the `Policy.Act` service answers before its safety envelope. The
+//! graph: `h1 = act(obs·W1 + b1)`, `h_k = act(Concat(h_{k−1}, obs)·W_k + b_k)`, `out = h_L·W_o + b_o`;
+//! weights are stored `[in, out]`, so no transpose is needed. `act` is `Relu`, or for a monotone actor the
+//! mix of [`crate::ops::Activation::Mixed`]: `Relu(x)·m₀ + Min(x, 0)·m₁ + Clip(x, −1, 1)·m₂` with constant
+//! 0/1 masks that pick each unit's group.
+//!
+//! The safety envelope needs the physical gap and speeds, which the observation does not carry, so the
+//! graph leaves it out; a policy that drives with it says so in the metadata (`genepi.safety_envelope`)
+//! and `genepi export` prints it.
 //!
 //! Only the messages and fields the model needs are written, with their field numbers from ONNX's
 //! `onnx/onnx.proto` (IR version 8, default-domain operator set 17).
 
 use crate::TrainingInfo;
 use crate::error::{Error, Result};
+use crate::ops::{Activation, unit_kind};
 use crate::set::PolicySet;
 use candle_core::Tensor;
 use prost::Message;
@@ -217,6 +225,22 @@ fn value(name: &str, cols: i64) -> ValueInfoProto {
     }
 }
 
+/// The masks of the three unit groups of a mixed activation.
+const MASKS: [&str; 3] = ["mask_convex", "mask_concave", "mask_saturated"];
+
+/// `out = Relu(x)·m₀ + Min(x, 0)·m₁ + Clip(x, −1, 1)·m₂`.
+fn mixed_nodes(nodes: &mut Vec<NodeProto>, x: &str, out: &str) {
+    let part = |p: &str| format!("{out}.{p}");
+    nodes.push(node("Relu", &[x], &part("convex")));
+    nodes.push(node("Min", &[x, "zero"], &part("concave")));
+    nodes.push(node("Clip", &[x, "minus_one", "one"], &part("saturated")));
+    for (p, m) in ["convex", "concave", "saturated"].iter().zip(MASKS) {
+        nodes.push(node("Mul", &[&part(p), m], &part(&format!("{p}.masked"))));
+    }
+    nodes.push(node("Add", &[&part("convex.masked"), &part("concave.masked")], &part("sum")));
+    nodes.push(node("Add", &[&part("sum"), &part("saturated.masked")], out));
+}
+
 fn node(op: &str, inputs: &[&str], output: &str) -> NodeProto {
     NodeProto {
         input: inputs.iter().map(|s| (*s).to_owned()).collect(),
@@ -253,11 +277,24 @@ pub fn export(set: &PolicySet, agent: usize, training: &TrainingInfo, metadata: 
             nodes.push(c);
             cat
         };
-        let (mm, add, relu) = (format!("l{}.matmul", i + 1), format!("l{}.add", i + 1), format!("h{}", i + 1));
+        let (mm, add, out) = (format!("l{}.matmul", i + 1), format!("l{}.add", i + 1), format!("h{}", i + 1));
         nodes.push(node("MatMul", &[&x, &w], &mm));
         nodes.push(node("Add", &[&mm, &b], &add));
-        nodes.push(node("Relu", &[&add], &relu));
-        h = relu;
+        match net.activation() {
+            Activation::Mixed => mixed_nodes(&mut nodes, &add, &out),
+            _ => nodes.push(node("Relu", &[&add], &out)),
+        }
+        h = out;
+    }
+    if net.activation() == Activation::Mixed {
+        let width = cfg.hidden;
+        for (kind, name) in MASKS.iter().enumerate() {
+            let m: Vec<f32> = (0..width).map(|j| (unit_kind(j, width) == kind) as u8 as f32).collect();
+            init.push(tensor(name, &Tensor::from_vec(m, width, set.device())?)?);
+        }
+        init.push(tensor("zero", &Tensor::new(0f32, set.device())?)?);
+        init.push(tensor("minus_one", &Tensor::new(-1f32, set.device())?)?);
+        init.push(tensor("one", &Tensor::new(1f32, set.device())?)?);
     }
     init.push(tensor("out.weight", &net.output().weight)?);
     init.push(tensor("out.bias", &net.output().bias)?);
@@ -267,7 +304,15 @@ pub fn export(set: &PolicySet, agent: usize, training: &TrainingInfo, metadata: 
     nodes.push(node("Add", &["out.matmul", "out.bias"], "out.pre_tanh"));
     nodes.push(node("Tanh", &["out.pre_tanh"], "action"));
     nodes.push(node("Mul", &["action", "max_acceleration"], OUTPUT));
-    let features: Vec<String> = genepi_sim::FEATURES.iter().map(|(n, s)| format!("{n}: {s}")).collect();
+    let features: Vec<String> = set.layout().features().iter().map(|(n, s)| format!("{n}: {s}")).collect();
+    let envelope = match set.envelope() {
+        Some(e) => format!(
+            "not in this graph: the policy drives with the safety envelope (leader braking {} m/s^2, standstill \
+             margin {} m); apply acceleration = min(acceleration, a_safe) as docs/DRIVING.md gives it",
+            e.leader_deceleration, e.margin_m
+        ),
+        None => "off: the policy drives without the safety envelope".to_owned(),
+    };
     let mut props = vec![
         ("genepi.policy_version", set.version.to_string()),
         ("genepi.learner_step", set.learner_step.to_string()),
@@ -277,8 +322,10 @@ pub fn export(set: &PolicySet, agent: usize, training: &TrainingInfo, metadata: 
         ("genepi.speed_limit", training.speed_limit.to_string()),
         ("genepi.max_acceleration", training.max_acceleration.to_string()),
         ("genepi.decision_interval_s", training.decision_interval_s.to_string()),
-        ("genepi.observation_layout", genepi_sim::OBSERVATION_LAYOUT.to_string()),
+        ("genepi.observation_layout", set.layout().number().to_string()),
         ("genepi.observation", features.join("\n")),
+        ("genepi.monotone_inputs", format!("{:?}", cfg.monotone_inputs)),
+        ("genepi.safety_envelope", envelope),
     ];
     if let Some(b) = &set.build {
         props.push(("genepi.trained_by", format!("genepi {} (commit {})", b.genepi_version, b.git_commit)));
@@ -324,6 +371,7 @@ mod tests {
         let mut v: HashMap<String, (Vec<f32>, usize, usize)> = HashMap::new();
         for t in &g.initializer {
             let (r, c) = match t.dims[..] {
+                [] => (1, 1),
                 [c] => (1, c as usize),
                 [r, c] => (r as usize, c as usize),
                 _ => panic!("{:?}", t.dims),
@@ -350,10 +398,21 @@ mod tests {
                 "Add" | "Mul" => {
                     let b = &v[&nd.input[1]];
                     let f = |x: f32, y: f32| if nd.op_type == "Add" { x + y } else { x * y };
-                    let o = (0..a.0.len()).map(|i| f(a.0[i], b.0[(i % a.2) % b.0.len()])).collect();
+                    let same = b.0.len() == a.0.len();
+                    let o = (0..a.0.len())
+                        .map(|i| f(a.0[i], if same { b.0[i] } else { b.0[(i % a.2) % b.0.len()] }))
+                        .collect();
                     (o, a.1, a.2)
                 }
                 "Relu" => (a.0.iter().map(|x| x.max(0.0)).collect(), a.1, a.2),
+                "Min" => {
+                    let b = v[&nd.input[1]].0[0];
+                    (a.0.iter().map(|x| x.min(b)).collect(), a.1, a.2)
+                }
+                "Clip" => {
+                    let (lo, hi) = (v[&nd.input[1]].0[0], v[&nd.input[2]].0[0]);
+                    (a.0.iter().map(|x| x.clamp(lo, hi)).collect(), a.1, a.2)
+                }
                 "Tanh" => (a.0.iter().map(|x| x.tanh()).collect(), a.1, a.2),
                 "Concat" => {
                     let b = &v[&nd.input[1]];
@@ -375,8 +434,13 @@ mod tests {
     #[test]
     fn the_exported_graph_computes_what_the_actor_computes() {
         let dev = Device::Cpu;
-        for sharing in [Sharing::Shared, Sharing::Individual] {
-            let set = PolicySet::init(&NetworkConfig::default(), sharing, 3, 7, &dev).unwrap();
+        let paper = NetworkConfig { monotone_inputs: vec![], ..Default::default() };
+        // Larger output weights than at initialisation, so that every unit group shows in the answer.
+        let loud = NetworkConfig { actor_output_init: 0.3, hidden: 12, ..Default::default() };
+        for (sharing, cfg) in
+            [(Sharing::Shared, NetworkConfig::default()), (Sharing::Individual, paper), (Sharing::Shared, loud)]
+        {
+            let set = PolicySet::init(&cfg, sharing, 3, 7, &dev).unwrap();
             let training = crate::service::default_training();
             let n = 5;
             let obs: Vec<f32> = (0..n * 11).map(|i| ((i * 37 % 23) as f32 / 11.0) - 1.0).collect();
@@ -395,6 +459,7 @@ mod tests {
                 assert_eq!(meta["genepi.agent"], agent.to_string());
                 assert_eq!(meta["genepi.source"], "test");
                 assert!(meta["genepi.observation"].starts_with("speed: speed / speed_limit"));
+                assert!(meta["genepi.safety_envelope"].starts_with("off"), "{}", meta["genepi.safety_envelope"]);
             }
             assert!(export(&set, 3, &training, &[]).unwrap_err().to_string().contains("outside"));
         }

@@ -254,6 +254,38 @@ pub enum Activation {
     Relu,
     /// Identity.
     Linear,
+    /// The monotone actor's mix (Runje & Shankaranarayana, ICML 2023): the units of a layer in three
+    /// groups ([`unit_kind`]), convex `max(x, 0)`, concave `min(x, 0)` and saturated `clamp(x, −1, 1)`,
+    /// so that a network with non-negative weights is not limited to convex functions.
+    Mixed,
+}
+
+/// The activation of unit `j` of a layer of `n` in [`Activation::Mixed`]: `0` convex `max(x, 0)` for
+/// `j < n/3`, `1` concave `min(x, 0)` up to `2n/3`, `2` saturated `clamp(x, −1, 1)` after (precisely:
+/// `⌊3j / n⌋`).
+#[inline]
+pub fn unit_kind(j: usize, n: usize) -> usize {
+    3 * j / n
+}
+
+/// `act(v)` of unit kind `kind` ([`unit_kind`]).
+#[inline]
+pub fn mixed(kind: usize, v: f32) -> f32 {
+    match kind {
+        0 => v.max(0.0),
+        1 => v.min(0.0),
+        _ => v.clamp(-1.0, 1.0),
+    }
+}
+
+/// Whether a unit of kind `kind` with output `y` passes its gradient (its linear region).
+#[inline]
+pub fn mixed_passes(kind: usize, y: f32) -> bool {
+    match kind {
+        0 => y > 0.0,
+        1 => y < 0.0,
+        _ => y > -1.0 && y < 1.0,
+    }
 }
 
 /// `y = act(x + b)` row by row.
@@ -275,11 +307,15 @@ impl CustomOp2 for BiasAct {
         let b = rows(l1, n, self.name())?;
         let (x, bias) = (f32s(s1, l1, self.name())?, f32s(s2, l2, self.name())?);
         let mut y = vec![0.0f32; b * n];
-        let relu = self.0 == Activation::Relu;
+        let act = self.0;
         for (yr, xr) in y.chunks_exact_mut(n).zip(x.chunks_exact(n)) {
-            for ((yj, &xj), &bj) in yr.iter_mut().zip(xr).zip(bias) {
+            for (j, ((yj, &xj), &bj)) in yr.iter_mut().zip(xr).zip(bias).enumerate() {
                 let v = xj + bj;
-                *yj = if relu { v.max(0.0) } else { v };
+                *yj = match act {
+                    Activation::Relu => v.max(0.0),
+                    Activation::Linear => v,
+                    Activation::Mixed => mixed(unit_kind(j, n), v),
+                };
             }
         }
         Ok((CpuStorage::F32(y), Shape::from((b, n))))
@@ -294,7 +330,7 @@ impl CustomOp2 for BiasAct {
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
         let gx = match self.0 {
             Activation::Linear => grad.contiguous()?,
-            Activation::Relu => res.contiguous()?.apply_op2_no_bwd(&grad.contiguous()?, &ReluGrad)?,
+            act => res.contiguous()?.apply_op2_no_bwd(&grad.contiguous()?, &ActGrad(act))?,
         };
         // candle's sum over dim 0 walks the rows with a stride; a row-wise accumulation is ~10× faster.
         let gb = gx.apply_op1_no_bwd(&ColumnSum)?;
@@ -324,12 +360,12 @@ impl CustomOp1 for ColumnSum {
     }
 }
 
-/// `g · [y > 0]`.
-struct ReluGrad;
+/// `g` where the activation that gave `y` is in its linear region, else 0.
+struct ActGrad(Activation);
 
-impl CustomOp2 for ReluGrad {
+impl CustomOp2 for ActGrad {
     fn name(&self) -> &'static str {
-        "relu-grad"
+        "activation-grad"
     }
 
     fn cpu_fwd(
@@ -341,9 +377,15 @@ impl CustomOp2 for ReluGrad {
     ) -> candle_core::Result<(CpuStorage, Shape)> {
         let (y, g) = (f32s(s1, l1, self.name())?, f32s(s2, l2, self.name())?);
         if y.len() != g.len() {
-            candle_core::bail!("relu-grad: {} outputs, {} gradients", y.len(), g.len());
+            candle_core::bail!("activation-grad: {} outputs, {} gradients", y.len(), g.len());
         }
-        let out: Vec<f32> = y.iter().zip(g).map(|(&y, &g)| if y > 0.0 { g } else { 0.0 }).collect();
+        let n = (*l1.dims().last().unwrap_or(&1)).max(1);
+        let passes = |i: usize, y: f32| match self.0 {
+            Activation::Mixed => mixed_passes(unit_kind(i % n, n), y),
+            _ => y > 0.0,
+        };
+        let out: Vec<f32> =
+            y.iter().zip(g).enumerate().map(|(i, (&y, &g))| if passes(i, y) { g } else { 0.0 }).collect();
         Ok((CpuStorage::F32(out), l1.shape().clone()))
     }
 }
@@ -362,12 +404,26 @@ mod fused_tests {
     #[test]
     fn bias_act_matches_the_composite_ops() {
         let dev = Device::Cpu;
-        let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (6, 5), &dev).unwrap()).unwrap();
+        let x = Var::from_tensor(&(Tensor::randn(0f32, 1.0, (6, 5), &dev).unwrap() * 2.0).unwrap()).unwrap();
         let b = Var::from_tensor(&Tensor::randn(0f32, 1.0, 5, &dev).unwrap()).unwrap();
         let w = Tensor::randn(0f32, 1.0, (6, 5), &dev).unwrap();
+        let pre = x.as_tensor().broadcast_add(b.as_tensor()).unwrap();
+        // Columns 0 (convex), 1–2 (concave: ⌊3j/5⌋ = 0, 1, 1, 2, 2) and 3–4 (saturated), by composite ops.
+        let cols: Vec<Tensor> = (0..5)
+            .map(|j| {
+                let c = pre.narrow(1, j, 1).unwrap();
+                match unit_kind(j, 5) {
+                    0 => c.relu().unwrap(),
+                    1 => c.neg().unwrap().relu().unwrap().neg().unwrap(),
+                    _ => c.clamp(-1f32, 1f32).unwrap(),
+                }
+            })
+            .collect();
+        let mixed_reference = Tensor::cat(&cols, 1).unwrap();
         for (act, reference) in [
-            (Activation::Relu, x.as_tensor().broadcast_add(b.as_tensor()).unwrap().relu().unwrap()),
-            (Activation::Linear, x.as_tensor().broadcast_add(b.as_tensor()).unwrap()),
+            (Activation::Relu, pre.relu().unwrap()),
+            (Activation::Linear, pre.clone()),
+            (Activation::Mixed, mixed_reference),
         ] {
             let y = bias_act(x.as_tensor(), b.as_tensor(), act).unwrap();
             let d: f32 = (&y - &reference).unwrap().abs().unwrap().max_all().unwrap().to_scalar().unwrap();

@@ -1,7 +1,8 @@
 //! The `Policy` gRPC service: "what acceleration would this driver choose?"
 //!
 //! `Act` turns each physical `DriverState` into the simulator's observation with the one shared
-//! function ([`genepi_sim::observe`]) and answers every driver of a request with one forward pass.
+//! function ([`genepi_sim::observe`], in the policy's layout), answers every driver of a request with one
+//! forward pass, and caps the answers with the safety envelope when the policy drives with it.
 //! The served policy sits behind a `watch` channel: a live learner publishes new versions into it, a
 //! `genepi serve` process holds a fixed one.
 
@@ -10,7 +11,7 @@ use genepi_proto::access::ServerOptions;
 use genepi_proto::grpc::{Incoming, MAX_MESSAGE_BYTES, health_reporter, reflection, serve_router};
 use genepi_proto::pb;
 use genepi_proto::pb::policy_server::PolicyServer;
-use genepi_sim::{DriverState, FEATURES, LEADERS, Leader, OBS_DIM, ZONES, observe};
+use genepi_sim::{DriverState, LEADERS, Layout, Leader, OBS_DIM, ZONES};
 use std::future::Future;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -21,9 +22,14 @@ use tonic::{Request, Response, Status};
 pub const MAX_DRIVERS_PER_REQUEST: usize = 10_000;
 
 /// Road figures assumed when a policy file does not say what it was trained on: the default road's
-/// (docs/ROAD.md).
+/// (docs/ROAD.md), observation layout 2 and no envelope (what such files were trained with).
 pub fn default_training() -> TrainingInfo {
-    TrainingInfo::of_road("default", &genepi_sim::RoadConfig::default())
+    TrainingInfo::of_road(
+        "default",
+        &genepi_sim::RoadConfig::default(),
+        genepi_sim::Layout::PaperFloor,
+        genepi_sim::SafetyConfig::default(),
+    )
 }
 
 /// The service over the latest policy set.
@@ -42,15 +48,26 @@ pub struct PolicyStats {
     pub drivers: std::sync::atomic::AtomicU64,
     /// `Act` calls refused (bad input).
     pub refused: std::sync::atomic::AtomicU64,
+    /// Answers the safety envelope lowered.
+    pub enveloped: std::sync::atomic::AtomicU64,
 }
 
-/// Checks that `set` can drive the road: the observation and action sizes of its networks.
-pub fn check_servable(set: &PolicySet) -> Result<(), String> {
+/// Checks that `set` can drive the road: the observation and action sizes of its networks, and, for a
+/// server that promises one observation layout (`layout`), that the set reads that layout.
+pub fn check_servable(set: &PolicySet, layout: Option<Layout>) -> Result<(), String> {
     let n = set.config();
     if n.observation_dim != OBS_DIM || n.action_dim != 1 {
         return Err(format!(
             "the networks take {} observation floats and give {} actions; the road's observation has {OBS_DIM} floats and 1 action",
             n.observation_dim, n.action_dim
+        ));
+    }
+    if let Some(want) = layout
+        && set.layout() != want
+    {
+        return Err(format!(
+            "the policy reads observation layout {}, and this server serves layout {want} (docs/ROAD.md, \"Observation\")",
+            set.layout()
         ));
     }
     Ok(())
@@ -151,13 +168,13 @@ impl PolicyService {
         if n == 0 {
             return Ok((Vec::new(), set.version));
         }
-        let mut obs = Vec::with_capacity(n * OBS_DIM);
-        for (i, d) in drivers.iter().enumerate() {
-            obs.extend_from_slice(&observe(&driver_state(i, d, info.speed_limit)?));
-        }
+        let states =
+            drivers.iter().enumerate().map(|(i, d)| driver_state(i, d, info.speed_limit)).collect::<Result<Vec<_>, _>>()?;
         let ids = vec![0u32; n];
         let mut u = vec![0.0f32; n];
-        set.act(&obs, &ids, &mut u).map_err(|e| Status::internal(e.to_string()))?;
+        let mut obs = Vec::with_capacity(n * OBS_DIM);
+        let capped = set.act_states(&states, &ids, &mut u, &mut obs).map_err(|e| Status::internal(e.to_string()))?;
+        self.stats.enveloped.fetch_add(capped as u64, Ordering::Relaxed);
         // Never answer a number a vehicle cannot apply.
         if let Some(k) = u.iter().position(|a| !a.is_finite()) {
             return Err(Status::internal(format!("the policy gave a non-finite action for drivers[{k}]")));
@@ -184,8 +201,11 @@ impl pb::policy_server::Policy for PolicyService {
     async fn describe(&self, _request: Request<pb::DescribeRequest>) -> Result<Response<pb::DescribeResponse>, Status> {
         let set = self.current.borrow().clone();
         let info = set.training.clone().unwrap_or_else(default_training);
+        let envelope = set.envelope();
         Ok(Response::new(pb::DescribeResponse {
-            observation: FEATURES
+            observation: set
+                .layout()
+                .features()
                 .iter()
                 .enumerate()
                 .map(|(i, (name, scaling))| pb::ObservationFeature {
@@ -201,7 +221,10 @@ impl pb::policy_server::Policy for PolicyService {
             decision_interval_s: info.decision_interval_s,
             max_drivers_per_request: MAX_DRIVERS_PER_REQUEST as u32,
             sharing: set.sharing().to_string(),
-            observation_layout: genepi_sim::OBSERVATION_LAYOUT,
+            observation_layout: set.layout().number(),
+            safety_envelope: envelope.is_some(),
+            envelope_leader_deceleration_mps2: envelope.map_or(0.0, |e| e.leader_deceleration),
+            envelope_standstill_margin_m: envelope.map_or(0.0, |e| e.margin_m),
         }))
     }
 }

@@ -7,7 +7,9 @@ use crate::build::BuildInfo;
 use crate::config::NetworkConfig;
 use crate::error::{Error, Result};
 use crate::network::{ActorNet, CriticNet};
+use crate::monotone::actor_constraints;
 use crate::params::{Params, from_safetensors, to_safetensors};
+use genepi_sim::{DriverState, Envelope, Layout, OBS_DIM, SafetyConfig};
 use candle_core::{Device, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -158,18 +160,48 @@ pub struct TrainingInfo {
     pub max_acceleration: f32,
     /// Seconds between decisions.
     pub decision_interval_s: f32,
+    /// The observation layout its networks read (files written before layouts were recorded: 2).
+    #[serde(default = "layout_of_older_files")]
+    pub observation_layout: Layout,
+    /// The safety envelope it drives with (files written before it existed: off).
+    #[serde(default)]
+    pub safety: SafetyConfig,
+}
+
+/// The layout of policy files written before the layout was recorded.
+fn layout_of_older_files() -> Layout {
+    Layout::PaperFloor
 }
 
 impl TrainingInfo {
-    /// What a policy trained on `road` in scenario `scenario` was trained on.
-    pub fn of_road(scenario: &str, road: &genepi_sim::RoadConfig) -> Self {
+    /// What a policy trained on `road` in scenario `scenario`, observing `layout` and driving with
+    /// `safety`, was trained on.
+    pub fn of_road(scenario: &str, road: &genepi_sim::RoadConfig, layout: Layout, safety: SafetyConfig) -> Self {
         Self {
             scenario: scenario.to_owned(),
             speed_limit: road.speed_limit,
             max_acceleration: road.max_acceleration,
             decision_interval_s: road.decision_interval_s,
+            observation_layout: layout,
+            safety,
         }
     }
+
+    /// The envelope it drives with, when on.
+    pub fn envelope(&self) -> Option<Envelope> {
+        self.safety.envelope(self.decision_interval_s, self.max_acceleration)
+    }
+}
+
+/// Caps `actions[i]` of `states[i]` with `envelope`; returns how many it lowered.
+pub fn cap_all(envelope: &Envelope, states: &[DriverState], actions: &mut [f32]) -> usize {
+    let mut bound = 0;
+    for (u, s) in actions.iter_mut().zip(states) {
+        let (capped, b) = envelope.cap(s, *u);
+        *u = capped;
+        bound += b as usize;
+    }
+    bound
 }
 
 /// The actor networks of a run and which agent each drives, at one version.
@@ -280,6 +312,42 @@ impl PolicySet {
         &self.device
     }
 
+    /// The observation layout its networks read (2 for files that do not say).
+    pub fn layout(&self) -> Layout {
+        self.training.as_ref().map_or_else(layout_of_older_files, |t| t.observation_layout)
+    }
+
+    /// The safety envelope its actions pass through, when on.
+    pub fn envelope(&self) -> Option<Envelope> {
+        self.training.as_ref().and_then(TrainingInfo::envelope)
+    }
+
+    /// Turns the envelope on or off for this copy (the raw policy's figures beside the enveloped ones);
+    /// a set without training info gets the default road's.
+    pub fn set_envelope(&mut self, on: bool) {
+        let t = self.training.get_or_insert_with(|| {
+            TrainingInfo::of_road("default", &genepi_sim::RoadConfig::default(), layout_of_older_files(), SafetyConfig::default())
+        });
+        t.safety.envelope = on;
+    }
+
+    /// Noise-free actions of drivers given physically: each state through its layout's observation,
+    /// one forward pass per policy, then the envelope when on (`out[i]` for `states[i]`, agent
+    /// `agents[i]`). Returns how many actions the envelope lowered.
+    pub fn act_states(&self, states: &[DriverState], agents: &[u32], out: &mut [f32], obs: &mut Vec<f32>) -> Result<usize> {
+        let layout = self.layout();
+        obs.clear();
+        obs.reserve(states.len() * OBS_DIM);
+        for s in states {
+            obs.extend_from_slice(&layout.observe(s));
+        }
+        self.act(obs, agents, out)?;
+        Ok(match self.envelope() {
+            Some(e) => cap_all(&e, states, out),
+            None => 0,
+        })
+    }
+
     /// Noise-free actions: `obs` holds one row per entry of `agents`; `out[i]` gets agent
     /// `agents[i]`'s action. One forward pass per policy present.
     pub fn act(&self, obs: &[f32], agents: &[u32], out: &mut [f32]) -> Result<()> {
@@ -375,6 +443,7 @@ impl PolicySet {
             }
         }
         set.load_tensors(&tensors)?;
+        set.check_signs()?;
         set.version = h.version;
         set.learner_step = h.learner_step;
         set.training = h.training;
@@ -389,6 +458,24 @@ impl PolicySet {
             return Err(Error::Mismatch("the snapshot is for other networks or agents".into()));
         }
         *self = other;
+        Ok(())
+    }
+
+    /// Refuses a monotone set whose weights break a sign (the file could not guarantee monotonicity).
+    fn check_signs(&self) -> Result<()> {
+        let constraints = actor_constraints(&self.cfg);
+        for (k, (params, _)) in self.actors.iter().enumerate() {
+            for (name, signs) in &constraints {
+                let w: Vec<f32> = params.get(&format!("actor.{name}"))?.as_tensor().flatten_all()?.to_vec1()?;
+                if let Some((r, c, x)) = signs.violation(&w) {
+                    return Err(Error::Weights(format!(
+                        "tensor \"policy.{k}.actor.{name}\" holds {x} at [{r}, {c}], against the sign {} that the \
+                         monotone actor's input there needs",
+                        signs.signs[r]
+                    )));
+                }
+            }
+        }
         Ok(())
     }
 

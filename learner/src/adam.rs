@@ -5,12 +5,16 @@
 use crate::error::{Error, Result};
 use candle_core::backprop::GradStore;
 use candle_core::{CpuStorage, InplaceOp1, Layout, Storage, Tensor, Var};
+use genepi_policy::monotone::RowSigns;
 use std::cell::RefCell;
 
 /// Adam state of one network's parameters.
 #[derive(Debug, Clone)]
 pub struct Adam {
     vars: Vec<Var>,
+    /// Per parameter, the signs its rows must keep (the monotone actor's weights), restored after
+    /// every update by clamping a weight that crossed zero back to 0 (projected gradient descent).
+    constraints: Vec<Option<RowSigns>>,
     /// First moments, one vector per parameter (same order as `vars`).
     pub m: Vec<Vec<f32>>,
     /// Second moments.
@@ -110,6 +114,7 @@ struct Update<'a> {
     m: RefCell<&'a mut [f32]>,
     v: RefCell<&'a mut [f32]>,
     c: Coefficients,
+    signs: Option<&'a RowSigns>,
 }
 
 impl InplaceOp1 for Update<'_> {
@@ -129,6 +134,9 @@ impl InplaceOp1 for Update<'_> {
             candle_core::bail!("genepi-adam: {} gradients for {} parameters", self.g.len(), theta.len());
         }
         update(theta, self.g, &mut self.m.borrow_mut()[..], &mut self.v.borrow_mut()[..], self.c);
+        if let Some(signs) = self.signs {
+            signs.project(theta);
+        }
         Ok(())
     }
 }
@@ -138,7 +146,27 @@ impl Adam {
     pub fn new(vars: Vec<Var>, lr: f64, beta1: f64, beta2: f64, eps: f64) -> Self {
         let m = vars.iter().map(|v| vec![0.0; v.elem_count()]).collect();
         let v = vars.iter().map(|v| vec![0.0; v.elem_count()]).collect();
-        Self { vars, m, v, t: 0, lr, beta1, beta2, eps }
+        let constraints = vec![None; vars.len()];
+        Self { vars, constraints, m, v, t: 0, lr, beta1, beta2, eps }
+    }
+
+    /// The same optimiser keeping each parameter's row signs after every update (`constraints[k]` for
+    /// parameter k; `None`: free).
+    pub fn with_constraints(mut self, constraints: Vec<Option<RowSigns>>) -> Result<Self> {
+        if constraints.len() != self.vars.len() {
+            let problem = format!("{} constraints for {} parameters", constraints.len(), self.vars.len());
+            return Err(Error::internal("optimiser", problem));
+        }
+        for (k, (c, var)) in constraints.iter().zip(&self.vars).enumerate() {
+            if let Some(c) = c
+                && c.signs.len() * c.cols != var.elem_count()
+            {
+                let problem = format!("constraint {k} covers {} rows × {} of {}", c.signs.len(), c.cols, var.elem_count());
+                return Err(Error::internal("optimiser", problem));
+            }
+        }
+        self.constraints = constraints;
+        Ok(self)
     }
 
     /// The parameters it updates.
@@ -169,8 +197,10 @@ impl Adam {
             let Some(g) = grads.get(var.as_tensor()) else {
                 continue;
             };
-            let (m, v) = (&mut self.m[k], &mut self.v[k]);
-            with_slice(g, |g| var.as_tensor().inplace_op1(&Update { g, m: RefCell::new(m), v: RefCell::new(v), c }))??;
+            let (m, v, signs) = (&mut self.m[k], &mut self.v[k], self.constraints[k].as_ref());
+            with_slice(g, |g| {
+                var.as_tensor().inplace_op1(&Update { g, m: RefCell::new(m), v: RefCell::new(v), c, signs })
+            })??;
         }
         Ok(norm)
     }
@@ -184,7 +214,8 @@ impl Adam {
         let norm = grads.iter().map(|g| sum_squares(g)).sum::<f64>().sqrt();
         let c = self.next(norm, max_norm);
         for (k, (var, g)) in self.vars.iter().zip(grads).enumerate() {
-            let op = Update { g, m: RefCell::new(&mut self.m[k]), v: RefCell::new(&mut self.v[k]), c };
+            let signs = self.constraints[k].as_ref();
+            let op = Update { g, m: RefCell::new(&mut self.m[k]), v: RefCell::new(&mut self.v[k]), c, signs };
             var.as_tensor().inplace_op1(&op)?;
         }
         Ok(norm)
@@ -237,5 +268,21 @@ mod tests {
         assert_eq!(a.as_tensor().to_vec1::<f32>().unwrap(), b.as_tensor().to_vec1::<f32>().unwrap());
         assert_eq!((&oa.m, &oa.v, oa.t), (&ob.m, &ob.v, ob.t));
         assert!(ob.step_slices(&[], 5.0).is_err(), "a missing gradient is refused");
+    }
+
+    #[test]
+    fn constrained_rows_keep_their_signs() {
+        let dev = Device::Cpu;
+        let w = Var::new(&[[0.001f32, -0.001], [0.001, 0.5]], &dev).unwrap();
+        let signs = RowSigns { signs: vec![1, -1], cols: 2 };
+        let mut adam = Adam::new(vec![w.clone()], 0.1, 0.9, 0.999, 1e-8).with_constraints(vec![Some(signs)]).unwrap();
+        // A gradient that pushes row 0 down and row 1 up: the first step moves every weight by 0.1.
+        adam.step_slices(&[&[1.0, 1.0, -1.0, 1.0]], 100.0).unwrap();
+        let after: Vec<Vec<f32>> = w.as_tensor().to_vec2().unwrap();
+        assert_eq!(after[0], [0.0, 0.0], "row 0 is kept ≥ 0");
+        assert_eq!(after[1][0], 0.0, "row 1 is kept ≤ 0");
+        assert!((after[1][1] - 0.0).abs() < 1e-6, "0.5 − 0.1 = 0.4 clamped to 0: {after:?}");
+        let bad = RowSigns { signs: vec![1], cols: 2 };
+        assert!(Adam::new(vec![w], 0.1, 0.9, 0.999, 1e-8).with_constraints(vec![Some(bad)]).is_err());
     }
 }

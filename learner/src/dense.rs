@@ -4,12 +4,14 @@
 //! the dense connection `[h, x]` never concatenated at run time (each layer writes its output into the
 //! left columns of a buffer whose right columns already hold the input).
 //!
-//! Same network as `genepi_policy::network::DenseNet`: `h1 = relu(x·W1 + b1)`,
-//! `h_k = relu([h_{k−1}, x]·W_k + b_k)`, `out = h_L·W_o + b_o`, weights `[in, out]`.
+//! Same network as `genepi_policy::network::DenseNet`: `h1 = act(x·W1 + b1)`,
+//! `h_k = act([h_{k−1}, x]·W_k + b_k)`, `out = h_L·W_o + b_o`, weights `[in, out]`; `act` is ReLU, or the
+//! monotone actor's mixed units ([`Shape::mixed`]).
 //!
 //! Parameters come as slices in *layer order*: `W1, b1, W2, b2, …, W_L, b_L, W_o, b_o`.
 
 use genepi_kernels::{View, matmul};
+use genepi_policy::ops::{mixed, mixed_passes, unit_kind};
 use std::ops::Range;
 
 /// The sizes of one D2RL network.
@@ -23,6 +25,9 @@ pub struct Shape {
     pub layers: usize,
     /// Outputs.
     pub output: usize,
+    /// Hidden units use the monotone actor's mixed activations (`genepi_policy::ops::Activation::Mixed`)
+    /// instead of ReLU.
+    pub mixed: bool,
 }
 
 impl Shape {
@@ -66,13 +71,27 @@ pub(crate) fn fit(buf: &mut Vec<f32>, n: usize) -> &mut [f32] {
     &mut buf[..n]
 }
 
+/// A hidden layer's activation, or none (the output layer).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Act {
+    None,
+    Relu,
+    Mixed,
+}
+
 /// `y = act(y + b)` over the first `b.len()` columns of each row of a buffer with rows `stride` apart.
-fn add_bias(y: &mut [f32], rows: usize, stride: usize, b: &[f32], relu: bool) {
+fn add_bias(y: &mut [f32], rows: usize, stride: usize, b: &[f32], act: Act) {
+    let n = b.len();
     pulp::Arch::new().dispatch(|| {
         for row in y.chunks_mut(stride).take(rows) {
-            for (v, &bj) in row[..b.len()].iter_mut().zip(b) {
-                let s = *v + bj;
-                *v = if relu { s.max(0.0) } else { s };
+            match act {
+                Act::None => row[..n].iter_mut().zip(b).for_each(|(v, &bj)| *v += bj),
+                Act::Relu => row[..n].iter_mut().zip(b).for_each(|(v, &bj)| *v = (*v + bj).max(0.0)),
+                Act::Mixed => {
+                    for (j, (v, &bj)) in row[..n].iter_mut().zip(b).enumerate() {
+                        *v = mixed(unit_kind(j, n), *v + bj);
+                    }
+                }
             }
         }
     })
@@ -92,13 +111,19 @@ fn column_sum(g: &[f32], n: usize, out: &mut [f32], accumulate: bool) {
     })
 }
 
-/// `g = 0` wherever the layer's output `y` (rows `stride` apart, the first `h` columns) is 0: the
-/// gradient through the ReLU, which clipped exactly those.
-fn relu_mask(g: &mut [f32], h: usize, y: &[f32], stride: usize) {
+/// `g = 0` wherever the layer's activation was flat at its output `y` (rows `stride` apart, the first
+/// `h` columns): for ReLU where `y` is 0, for the mixed units outside each one's linear region.
+fn activation_mask(g: &mut [f32], h: usize, y: &[f32], stride: usize, mixed_units: bool) {
     pulp::Arch::new().dispatch(|| {
         for (g_row, y_row) in g.chunks_exact_mut(h).zip(y.chunks(stride)) {
-            for (g, &y) in g_row.iter_mut().zip(&y_row[..h]) {
-                *g = if y > 0.0 { *g } else { 0.0 };
+            if mixed_units {
+                for (j, (g, &y)) in g_row.iter_mut().zip(&y_row[..h]).enumerate() {
+                    *g = if mixed_passes(unit_kind(j, h), y) { *g } else { 0.0 };
+                }
+            } else {
+                for (g, &y) in g_row.iter_mut().zip(&y_row[..h]) {
+                    *g = if y > 0.0 { *g } else { 0.0 };
+                }
             }
         }
     })
@@ -125,12 +150,12 @@ pub fn forward(s: &Shape, w: &[&[f32]], x: &[f32], rows: usize, tape: &mut Tape)
         let (input, output) = (&done[k], &mut next[0]);
         let (fan_in, width) = (s.fan_in(k), s.width(k + 1));
         matmul(output, width, View::rows(input, rows, fan_in, s.width(k)), View::dense(w[2 * k], fan_in, h), false);
-        add_bias(output, rows, width, w[2 * k + 1], true);
+        add_bias(output, rows, width, w[2 * k + 1], if s.mixed { Act::Mixed } else { Act::Relu });
     }
     let o = s.output;
     let out = fit(&mut tape.out, rows * o);
     matmul(out, o, View::dense(&tape.z[l], rows, h), View::dense(w[2 * l], h, o), false);
-    add_bias(out, rows, o, w[2 * l + 1], false);
+    add_bias(out, rows, o, w[2 * l + 1], Act::None);
 }
 
 /// Where [`backward`] puts the parameters' gradients.
@@ -165,7 +190,7 @@ pub fn backward(
     // dh_L = g_out · W_oᵀ
     matmul(cur, h, View::dense(g_out, rows, o), View::dense(w[2 * l], h, o).t(), false);
     for k in (0..l).rev() {
-        relu_mask(cur, h, &tape.z[k + 1], s.width(k + 1));
+        activation_mask(cur, h, &tape.z[k + 1], s.width(k + 1), s.mixed);
         let fan_in = s.fan_in(k);
         if let Some(g) = grads.as_mut() {
             let (acc, bufs) = (g.accumulate, &mut *g.bufs);

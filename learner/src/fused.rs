@@ -179,8 +179,14 @@ impl FusedPolicy {
         actor_opt: &Adam,
         critic_opt: &Adam,
     ) -> Result<Self> {
-        let a = Shape { input: net.observation_dim, hidden: net.hidden, layers: net.layers, output: net.action_dim };
-        let c = Shape { input: net.observation_dim + net.action_dim, output: net.atoms, ..a };
+        let a = Shape {
+            input: net.observation_dim,
+            hidden: net.hidden,
+            layers: net.layers,
+            output: net.action_dim,
+            mixed: net.monotone(),
+        };
+        let c = Shape { input: net.observation_dim + net.action_dim, output: net.atoms, mixed: false, ..a };
         let actor = Net::new(a, online.actor.dense().tensors())?;
         let critic = Net::new(c, online.critic.dense().tensors())?;
         let grads = |s: &Shape| s.param_lens().into_iter().map(|n| vec![0.0; n]).collect();

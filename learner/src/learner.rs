@@ -8,6 +8,7 @@ use crate::fused::{Batch, FusedPolicy, Losses};
 use crate::projection::project;
 use candle_core::{Device, Tensor, Var};
 use candle_nn::ops::softmax_last_dim;
+use genepi_policy::monotone::{RowSigns, actor_constraints};
 use genepi_policy::{NetworkConfig, Policy, PolicySet, Sharing, Support, policy_seed};
 use genepi_proto::Transitions;
 
@@ -67,6 +68,19 @@ fn vars_with_prefix(p: &Policy, prefix: &str) -> Vec<Var> {
     p.params.with_prefix(prefix).map(|(_, v)| v.clone()).collect()
 }
 
+/// The row signs of each actor parameter in the order of [`vars_with_prefix`] (a monotone actor's
+/// weights; `None` for biases and for an unconstrained actor).
+fn actor_signs(p: &Policy, net: &NetworkConfig) -> Vec<Option<RowSigns>> {
+    let constraints = actor_constraints(net);
+    p.params
+        .with_prefix("actor.")
+        .map(|(name, _)| {
+            let name = name.strip_prefix("actor.").unwrap_or(name);
+            constraints.iter().find(|(n, _)| n == name).map(|(_, s)| s.clone())
+        })
+        .collect()
+}
+
 impl Learner {
     /// Fresh networks for `agents` agents (`sharing` decides how many policies), deterministic from
     /// `seed`; policy k is initialised exactly as [`PolicySet::init`] initialises actor k.
@@ -83,8 +97,8 @@ impl Learner {
                 let online = Policy::init(&net, policy_seed(seed, k), &device)?;
                 let target = online.deep_clone(&net)?;
                 let adam = |vars| Adam::new(vars, lr, cfg.adam_beta1, cfg.adam_beta2, cfg.adam_epsilon);
-                let (actor_opt, critic_opt) =
-                    (adam(vars_with_prefix(&online, "actor.")), adam(vars_with_prefix(&online, "critic.")));
+                let actor_opt = adam(vars_with_prefix(&online, "actor.")).with_constraints(actor_signs(&online, &net))?;
+                let critic_opt = adam(vars_with_prefix(&online, "critic."));
                 let fused = match cfg.fused {
                     true => Some(FusedPolicy::new(&net, &online, &target, &actor_opt, &critic_opt)?),
                     false => None,

@@ -145,8 +145,10 @@ fn the_fused_step_has_autograds_gradients_and_losses() {
     // Random road-shaped batches (some terminal), with and without importance weights and the
     // monotonicity prior, small and odd-sized networks as well as the default.
     let small = NetworkConfig { hidden: 33, layers: 3, atoms: 11, ..NetworkConfig::default() };
+    let paper = NetworkConfig { monotone_inputs: vec![], ..NetworkConfig::default() };
     let cases = [
         (NetworkConfig::default(), 64, false, None),
+        (paper, 64, true, None),
         (NetworkConfig::default(), 37, true, prior.clone()),
         (small.clone(), 5, true, None),
         (NetworkConfig { layers: 1, ..small }, 8, false, prior),
@@ -174,6 +176,24 @@ fn the_fused_step_has_autograds_gradients_and_losses() {
         {
             assert!((r - f).abs() <= 1e-5 * r.abs().max(1.0), "case {case}: {what} loss {f} vs {r}");
         }
+    }
+}
+
+#[test]
+fn training_keeps_the_monotone_actors_signs() {
+    for fused in [true, false] {
+        let mut l = learner(LearnerConfig { fused, ..LearnerConfig::default() });
+        let b = crate::random_batch(64, 3);
+        for _ in 0..30 {
+            l.step(0, &b, None).unwrap();
+        }
+        // Reading the published set back checks every constrained weight's sign.
+        let set = l.policy_set().unwrap();
+        let back = genepi_policy::PolicySet::from_bytes(&set.to_bytes().unwrap(), &candle_core::Device::Cpu);
+        assert!(back.is_ok(), "fused {fused}: {:?}", back.err());
+        // And some weights did reach the boundary, so the projection was needed.
+        let w = flat(&l, "actor.l2.weight", false);
+        assert!(w.iter().any(|&x| x == 0.0), "no weight was clamped");
     }
 }
 

@@ -14,6 +14,33 @@ pub fn parse_listen(s: &str) -> Result<std::net::SocketAddr, String> {
     addrs.iter().find(|a| a.is_ipv4()).or(addrs.first()).copied().ok_or_else(|| format!("{s:?} resolves to no address"))
 }
 
+/// `on` or `off`.
+pub fn parse_on_off(s: &str) -> Result<bool, String> {
+    match s {
+        "on" | "true" => Ok(true),
+        "off" | "false" => Ok(false),
+        _ => Err(format!("{s:?}: expected on or off")),
+    }
+}
+
+/// The `--envelope on|off` flag of the commands that drive a saved policy.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct EnvelopeArg {
+    /// Drive with (`on`) or without (`off`) the safety envelope (docs/DRIVING.md), whatever the policy
+    /// was trained with; default: as it was trained.
+    #[arg(long, value_name = "on|off", value_parser = parse_on_off)]
+    pub envelope: Option<bool>,
+}
+
+impl EnvelopeArg {
+    /// Applies the flag to `set`.
+    pub fn apply(&self, set: &mut genepi_policy::PolicySet) {
+        if let Some(on) = self.envelope {
+            set.set_envelope(on);
+        }
+    }
+}
+
 /// The `--metrics-listen` flag of every role.
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct MetricsArgs {

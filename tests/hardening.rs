@@ -369,7 +369,7 @@ fn write_fuzz_seeds() {
     let l = genepi_learner::learner::Learner::new(Default::default(), small, Sharing::Shared, 1, 1).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("l.safetensors");
-    genepi_learner::checkpoint::save(&l, 1, 2, &path).unwrap();
+    genepi_learner::checkpoint::save(&l, 1, 2, None, &path).unwrap();
     put("learner_checkpoint", "small", std::fs::read(&path).unwrap());
     let cfg =
         genepi_replay::TableConfig { capacity: 64, rate_limiter: RateLimiterConfig::min_size(1), ..Default::default() };

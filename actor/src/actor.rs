@@ -54,6 +54,19 @@ impl ActorConfig {
     }
 }
 
+/// Refuses a policy set that reads another observation layout than `segment` builds.
+fn check_layout(segment: &SegmentConfig, policy: &PolicySet) -> Result<()> {
+    let (road, own) = (segment.observation.layout, policy.layout());
+    if road == own {
+        Ok(())
+    } else {
+        Err(Error::Config {
+            field: "observation.layout".into(),
+            problem: format!("the road builds observation layout {road}, and the policy set reads layout {own}"),
+        })
+    }
+}
+
 /// The acting loop of one actor: its segments, its agents' writers, and the transitions they wrote.
 #[derive(Debug)]
 pub struct Actor {
@@ -72,6 +85,8 @@ pub struct Actor {
     pending: Vec<Transitions>,
     episodes: Vec<EpisodeMetrics>,
     decisions: u64,
+    /// Decisions whose action the safety envelope lowered.
+    enveloped: u64,
 }
 
 impl Actor {
@@ -90,6 +105,7 @@ impl Actor {
         if agents == 0 {
             return Err(Error::Config { field: "agents".into(), problem: "must be at least 1".into() });
         }
+        check_layout(segment, &policy)?;
         if first_agent as usize + agents > policy.agents() {
             return Err(Error::Config {
                 field: "agents".into(),
@@ -114,6 +130,7 @@ impl Actor {
             pending,
             episodes: Vec::new(),
             decisions: 0,
+            enveloped: 0,
         })
     }
 
@@ -127,6 +144,7 @@ impl Actor {
         if policy.agents() != self.policy.agents() || policy.len() != self.policy.len() {
             return Err(Error::Config { field: "policy".into(), problem: "the new set is for other agents".into() });
         }
+        check_layout(self.segments[0].config(), &policy)?;
         self.policy = policy;
         Ok(())
     }
@@ -134,6 +152,11 @@ impl Actor {
     /// Agent decisions made so far.
     pub fn decisions(&self) -> u64 {
         self.decisions
+    }
+
+    /// Of those, the ones whose action the safety envelope lowered.
+    pub fn enveloped(&self) -> u64 {
+        self.enveloped
     }
 
     /// Its segments.
@@ -151,6 +174,14 @@ impl Actor {
         for u in &mut b.actions {
             let z: f32 = self.rng.sample(StandardNormal);
             *u = (*u + sigma * z).clamp(-1.0, 1.0);
+        }
+        // The executed action, the one replay stores, is the enveloped one.
+        if let Some(envelope) = self.policy.envelope() {
+            for (u, &(s, slot)) in b.actions.iter_mut().zip(&b.places) {
+                let (capped, bound) = envelope.cap(self.segments[s].driver_state(slot), *u);
+                *u = capped;
+                self.enveloped += bound as u64;
+            }
         }
         b.scatter(&mut self.seg_actions);
         let n = b.len();

@@ -15,7 +15,7 @@ use crate::decision::rollout;
 use crate::driver::Driver;
 use crate::error::{Error, Result};
 use genepi_sim::events::EventsConfig;
-use genepi_sim::{Dist, DriverState, LEADERS, Leader, RoadConfig, Segment, SegmentConfig, ZONES, risk};
+use genepi_sim::{Dist, DriverState, LEADERS, Layout, Leader, RoadConfig, Segment, SegmentConfig, risk, zone_speeds};
 use serde::{Deserialize, Serialize};
 
 /// The battery and its bars.
@@ -216,6 +216,10 @@ pub struct DriveTestReport {
     pub probes: ProbeReport,
     /// The closed-loop cases (empty when only the probes ran).
     pub cases: Vec<CaseReport>,
+    /// Share of the closed-loop cases' decisions whose action the driver's safety envelope lowered
+    /// (`None`: no envelope, or no cases).
+    #[serde(default)]
+    pub envelope_share: Option<f32>,
     /// Probes and every case passed.
     pub passed: bool,
 }
@@ -311,45 +315,33 @@ pub fn cases(base: &SegmentConfig, agents: usize) -> Vec<Case> {
     ]
 }
 
-/// A probe state built physically on `road`: zone speeds come from where the leaders' rears are.
+/// A probe state built physically on `road`, observed in `layout`: zone speeds come from where the leaders'
+/// rears are, as the simulator builds them ([`genepi_sim::zone_speeds`]; layout 3 leaves the leaders out).
 pub fn probe_state(
     road: &RoadConfig,
+    layout: Layout,
     speed: f32,
     desired_speed: f32,
     risk_threshold: f32,
     leader: Option<Leader>,
     second: Option<Leader>,
 ) -> DriverState {
-    let width = (speed * road.zone_headway_s).max(road.zone_min_width_m);
-    let mut sum = [0.0f32; ZONES];
-    let mut count = [0u32; ZONES];
     let mut leaders = [None; LEADERS];
+    let mut rears = Vec::with_capacity(LEADERS);
     if let Some(l1) = leader {
         leaders[0] = Some(l1);
-        let mut rears = vec![(l1.gap, l1.speed)];
+        rears.push((l1.gap, l1.speed));
         if let Some(l2) = second {
             leaders[1] = Some(l2);
             rears.push((l1.gap + road.vehicle_length_m + l2.gap, l2.speed));
         }
-        for (d, v) in rears {
-            let z = (d.max(0.0) / width) as usize;
-            if z < ZONES {
-                sum[z] += v;
-                count[z] += 1;
-            }
-        }
     }
-    let mut zone_speeds = [None; ZONES];
-    for z in 0..ZONES {
-        if count[z] > 0 {
-            zone_speeds[z] = Some(sum[z] / count[z] as f32);
-        }
-    }
+    let zone_speeds = zone_speeds(layout, road.zone_geometry(), speed, rears);
     DriverState { speed, desired_speed, risk_threshold, zone_speeds, leaders, speed_limit: road.speed_limit }
 }
 
-/// The state probes on `road`.
-pub fn probes(cfg: &DriveTestConfig, road: &RoadConfig, driver: &mut dyn Driver) -> Result<ProbeReport> {
+/// The state probes on `road`, zones built for `layout`.
+pub fn probes(cfg: &DriveTestConfig, road: &RoadConfig, layout: Layout, driver: &mut dyn Driver) -> Result<ProbeReport> {
     let max_a = road.max_acceleration;
     let (ns, ng, nl) = (cfg.speeds.len(), cfg.gaps.len(), cfg.leader_speeds.len());
     let mut gaps = cfg.gaps.clone();
@@ -368,7 +360,7 @@ pub fn probes(cfg: &DriveTestConfig, road: &RoadConfig, driver: &mut dyn Driver)
                     for &vl in &leader_speeds {
                         for &g in &gaps {
                             let leader = Some(Leader { gap: g, speed: vl });
-                            states.push(probe_state(road, v, f * road.speed_limit, delta, leader, second));
+                            states.push(probe_state(road, layout, v, f * road.speed_limit, delta, leader, second));
                         }
                     }
                 }
@@ -379,7 +371,7 @@ pub fn probes(cfg: &DriveTestConfig, road: &RoadConfig, driver: &mut dyn Driver)
     for &f in &cfg.desired_speed_factors {
         for &delta in &cfg.risk_thresholds {
             for &v in &cfg.speeds {
-                states.push(probe_state(road, v, f * road.speed_limit, delta, None, None));
+                states.push(probe_state(road, layout, v, f * road.speed_limit, delta, None, None));
             }
         }
     }
@@ -547,8 +539,18 @@ pub fn drive_test(
     mut traces: Option<&mut Vec<(String, CaseTrace)>>,
 ) -> Result<DriveTestReport> {
     cfg.validate()?;
-    let probes = probes(cfg, &base.road, driver)?;
+    let layout = base.observation.layout;
+    if let Some(own) = driver.layout()
+        && own != layout
+    {
+        return Err(Error::Config {
+            field: "observation.layout".into(),
+            problem: format!("the road builds layout {layout}, and {} reads layout {own}", driver.name()),
+        });
+    }
+    let probes = probes(cfg, &base.road, layout, driver)?;
     let mut reports = Vec::new();
+    let before = driver.envelope_counts();
     if closed_loop {
         for case in cases(base, cfg.case_agents) {
             let mut trace = CaseTrace::default();
@@ -560,14 +562,18 @@ pub fn drive_test(
         }
     }
     let passed = probes.passed && (!closed_loop || reports.iter().all(|c| c.passed));
-    Ok(DriveTestReport { driver: driver.name(), probes, cases: reports, passed })
+    let envelope_share = match (before, driver.envelope_counts()) {
+        (Some((d0, e0)), Some((d1, e1))) if closed_loop && d1 > d0 => Some((e1 - e0) as f32 / (d1 - d0) as f32),
+        _ => None,
+    };
+    Ok(DriveTestReport { driver: driver.name(), probes, cases: reports, envelope_share, passed })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::driver::IdmDriver;
-    use genepi_sim::Idm;
+    use genepi_sim::{Idm, ZONES};
 
     fn idm() -> IdmDriver {
         IdmDriver { idm: Idm::default(), max_acceleration: 5.0 }
@@ -656,6 +662,7 @@ mod tests {
         // 20 m/s: zones 30 m wide; leader 1's rear 10 m ahead (zone 1), leader 2's rear 10 + 5 + 50 m.
         let s = probe_state(
             &road,
+            Layout::PaperFloor,
             20.0,
             36.0,
             1.5,
@@ -663,7 +670,10 @@ mod tests {
             Some(Leader { gap: 50.0, speed: 25.0 }),
         );
         assert_eq!(s.zone_speeds, [Some(15.0), None, Some(25.0), None]);
-        let free = probe_state(&road, 20.0, 36.0, 1.5, None, None);
+        let free = probe_state(&road, Layout::PaperFloor, 20.0, 36.0, 1.5, None, None);
         assert_eq!(free.zone_speeds, [None; ZONES]);
+        // Layout 3 leaves both leaders out of the zones.
+        let l = Some(Leader { gap: 10.0, speed: 15.0 });
+        assert_eq!(probe_state(&road, Layout::Monotone, 20.0, 36.0, 1.5, l, l).zone_speeds, [None; ZONES]);
     }
 }

@@ -99,24 +99,26 @@ pub async fn report_loop(
     stats: &ActorStats,
     mut stop: tokio::sync::watch::Receiver<bool>,
 ) {
-    let mut reported_decisions = 0u64;
+    let (mut reported_decisions, mut reported_enveloped) = (0u64, 0u64);
     loop {
         let done = tokio::select! {
             _ = tokio::time::sleep(REPORT_EVERY) => false,
             _ = stop.wait_for(|s| *s) => true,
         };
         let decisions = stats.decisions.load(Ordering::Relaxed);
+        let enveloped = stats.enveloped.load(Ordering::Relaxed);
         let mut batch = queue.take_all();
         let episodes = batch.len() as u64;
         batch.push(pb::EpisodeReport {
             source: source.to_owned(),
             policy_version: stats.policy_version.load(Ordering::Relaxed),
             decisions: decisions - reported_decisions,
+            enveloped: enveloped.saturating_sub(reported_enveloped),
             ..Default::default()
         });
         match send_reports(learner, batch.clone()).await {
             Ok(()) => {
-                reported_decisions = decisions;
+                (reported_decisions, reported_enveloped) = (decisions, enveloped);
                 stats.reports_sent.fetch_add(episodes, Ordering::Relaxed);
             }
             Err(_) => {

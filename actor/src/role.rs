@@ -201,6 +201,7 @@ fn acting_loop(
         }
         let made = actor.step()?;
         stats.decisions.fetch_add(made as u64, Ordering::Relaxed);
+        stats.enveloped.store(actor.enveloped(), Ordering::Relaxed);
         for m in actor.take_episodes() {
             stats.episodes.fetch_add(1, Ordering::Relaxed);
             let dropped = reports.push(pb::EpisodeReport {

@@ -8,6 +8,8 @@ use std::sync::atomic::AtomicU64;
 pub struct ActorStats {
     /// Agent decisions.
     pub decisions: AtomicU64,
+    /// Of those, the ones whose action the safety envelope lowered.
+    pub enveloped: AtomicU64,
     /// Transitions stored in replay.
     pub transitions_sent: AtomicU64,
     /// Transitions dropped while replay was unreachable.

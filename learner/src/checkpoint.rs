@@ -8,7 +8,7 @@
 use crate::config::LearnerConfig;
 use crate::error::{Error, Result};
 use crate::learner::{Learner, LearnerCounters};
-use genepi_policy::{NetworkConfig, Sharing};
+use genepi_policy::{NetworkConfig, Sharing, TrainingInfo};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -30,10 +30,20 @@ struct Header {
     agents: usize,
     network: NetworkConfig,
     counters: LearnerCounters,
+    /// What the policies train on (road figures, observation layout, envelope): what `genepi serve` and
+    /// `eval` of the checkpoint need (absent in checkpoints of older builds).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    training: Option<TrainingInfo>,
 }
 
-/// Writes `learner` (and the policy version it published last) to `path` atomically.
-pub fn save(learner: &Learner, agents: usize, version: u64, path: &Path) -> Result<()> {
+/// Writes `learner` (the policy version it published last, and what it trains on) to `path` atomically.
+pub fn save(
+    learner: &Learner,
+    agents: usize,
+    version: u64,
+    training: Option<&TrainingInfo>,
+    path: &Path,
+) -> Result<()> {
     let (tensors, counters) = learner.state()?;
     let header = Header {
         format: FORMAT.into(),
@@ -42,6 +52,7 @@ pub fn save(learner: &Learner, agents: usize, version: u64, path: &Path) -> Resu
         agents,
         network: learner.network().clone(),
         counters,
+        training: training.cloned(),
     };
     let mut meta = BTreeMap::new();
     meta.insert(
@@ -136,9 +147,11 @@ pub fn policy_set(bytes: &[u8], path: &Path) -> Result<Option<genepi_policy::Pol
     // Policy files carry a `genepi` entry too, of another shape.
     let header = meta.get(META_KEY).and_then(|json| serde_json::from_str::<Header>(json).ok());
     let Some(h) = header.filter(|h| h.format == FORMAT) else { return Ok(None) };
+    let training = h.training.clone();
     let (learner, version) = restore(&tensors, &meta, h, path, LearnerConfig::default())?;
     let mut set = learner.policy_set()?;
     set.version = version;
+    set.training = training;
     Ok(Some(set))
 }
 
@@ -172,7 +185,7 @@ mod tests {
         let path = path_in(dir.path());
         let (cfg, net) = (LearnerConfig::default(), NetworkConfig::default());
         let a = Learner::new(cfg.clone(), net.clone(), Sharing::Shared, 1, 5).unwrap();
-        save(&a, 1, 3, &path).unwrap();
+        save(&a, 1, 3, None, &path).unwrap();
         // Rewrite it with one weight NaN (and a checksum that matches: the file is intact, the numbers not).
         let bytes = std::fs::read(&path).unwrap();
         let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
@@ -195,7 +208,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = path_in(dir.path());
         let a = Learner::new(LearnerConfig::default(), NetworkConfig::default(), Sharing::Individual, 2, 5).unwrap();
-        save(&a, 2, 9, &path).unwrap();
+        save(&a, 2, 9, None, &path).unwrap();
         let set = policy_set(&std::fs::read(&path).unwrap(), &path).unwrap().expect("a learner checkpoint");
         assert_eq!((set.version, set.len()), (9, 2));
         let mut want = a.policy_set().unwrap();
@@ -217,7 +230,7 @@ mod tests {
             let k = a.next_policy();
             a.step(k, &b, None).unwrap();
         }
-        save(&a, 2, 17, &path).unwrap();
+        save(&a, 2, 17, None, &path).unwrap();
         let (mut r, version) = load(&path, cfg.clone(), net.clone(), Sharing::Individual, 2).unwrap();
         assert_eq!((version, r.steps(), r.next_policy()), (17, 5, a.next_policy()));
         for _ in 0..4 {

@@ -153,20 +153,23 @@ impl RunFolder {
         Ok(())
     }
 
-    /// The end of the run: `policy.safetensors` is the exact version that passed the milestone it
-    /// stopped at, else the final one (also kept as `policy-final.safetensors`); then `summary.json`.
-    pub fn finish(&self, final_set: Option<&PolicySet>, stopped_by: &str, summary: &Summary) -> Result<()> {
+    /// The end of the run: `policy.safetensors` is the exact version that passed the highest milestone the
+    /// run reached (qualified, discriminated, converged; whatever it stopped for: a run that ends at its
+    /// time limit after discriminating leaves the discriminated weights, not what training drifted to since),
+    /// else the final one; the final weights are always kept as `policy-final.safetensors`. Then
+    /// `summary.json`.
+    pub fn finish(&self, final_set: Option<&PolicySet>, summary: &Summary) -> Result<()> {
         let policy = self.dir.join("policy.safetensors");
-        let kept = self.dir.join(format!("policy-{stopped_by}.safetensors"));
+        let highest = MILESTONES.iter().rev().map(|m| self.dir.join(format!("policy-{m}.safetensors"))).find(|p| p.is_file());
         if let Some(set) = final_set {
             let bytes = set.to_bytes()?;
             let last = self.dir.join("policy-final.safetensors");
             std::fs::write(&last, &bytes).map_err(Error::io(last))?;
-            if !kept.is_file() {
+            if highest.is_none() {
                 std::fs::write(&policy, &bytes).map_err(Error::io(&policy))?;
             }
         }
-        if kept.is_file() {
+        if let Some(kept) = highest {
             std::fs::copy(&kept, &policy).map_err(Error::io(&kept))?;
         }
         let file = self.dir.join("summary.json");

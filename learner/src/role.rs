@@ -194,12 +194,14 @@ pub async fn run(
     let stopped_by = if thread_result.is_err() { "error" } else { stopped_by };
     let c = &shared.counters;
     let mut summary = shared.record.summary();
-    summary.finish(stopped_by, c.elapsed_s(), c.steps.load(Ordering::Relaxed), c.decisions.load(Ordering::Relaxed));
+    let enveloped = c.enveloped.load(Ordering::Relaxed);
+    let share = cfg.training.envelope().map(|_| enveloped as f64 / c.decisions.load(Ordering::Relaxed).max(1) as f64);
+    summary.finish(stopped_by, c.elapsed_s(), c.steps.load(Ordering::Relaxed), c.decisions.load(Ordering::Relaxed), share);
     summary.learner_sample_wait_s = Some(c.sample_wait_us.load(Ordering::Relaxed) as f64 / 1e6);
     summary.learner_threads = Some(cfg.learner.threads());
     if let Some(f) = folder.as_mut() {
         f.row(&shared, None).await?;
-        f.finish(final_set.as_ref(), stopped_by, &summary)?;
+        f.finish(final_set.as_ref(), &summary)?;
     }
     thread_result?;
     Ok(summary)

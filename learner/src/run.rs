@@ -42,6 +42,9 @@ pub struct Summary {
     pub learner_steps: u64,
     /// Agent decisions at the end.
     pub decisions: u64,
+    /// Share of the training decisions (this learner's life) whose action the safety envelope lowered.
+    #[serde(default)]
+    pub envelope_share: Option<f64>,
     /// Seconds the run took.
     pub wall_time_s: f64,
     /// Seconds the learner thread waited for sampled batches (the replay filling, or the rate limiter
@@ -129,7 +132,8 @@ impl Summary {
     }
 
     /// Final totals.
-    pub fn finish(&mut self, stopped_by: &str, wall_s: f64, steps: u64, decisions: u64) {
+    pub fn finish(&mut self, stopped_by: &str, wall_s: f64, steps: u64, decisions: u64, envelope_share: Option<f64>) {
+        self.envelope_share = envelope_share;
         self.stopped_by = stopped_by.to_owned();
         self.wall_time_s = wall_s;
         self.learner_steps = steps;

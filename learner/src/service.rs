@@ -121,7 +121,7 @@ impl pb::learner_server::Learner for LearnerService {
             if !r.source.is_empty() {
                 self.shared.record.record_source(&r.source, r.policy_version);
             }
-            self.shared.counters.add_decisions(r.decisions);
+            self.shared.counters.add_decisions(r.decisions, r.enveloped);
             if let Some(e) = &r.episode {
                 self.shared.counters.add_episode(e);
             }

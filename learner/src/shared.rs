@@ -133,6 +133,8 @@ pub struct Counters {
     pub steps: AtomicU64,
     /// Agent decisions reported by actors.
     pub decisions: AtomicU64,
+    /// Of those, the ones whose action the safety envelope lowered (this learner's life).
+    pub enveloped: AtomicU64,
     /// Training episodes reported by actors.
     pub episodes: AtomicU64,
     /// Microseconds the learner thread waited for a sampled batch (an empty replay, or the rate
@@ -156,6 +158,7 @@ impl Counters {
         Self {
             steps: AtomicU64::new(steps),
             decisions: AtomicU64::new(decisions),
+            enveloped: AtomicU64::new(0),
             episodes: AtomicU64::new(0),
             sample_wait_us: AtomicU64::new(0),
             start: now,
@@ -211,9 +214,13 @@ impl Counters {
         lock(&self.rates).last_losses
     }
 
-    /// Adds reported decisions (saturating: a counter never wraps).
-    pub fn add_decisions(&self, n: u64) {
-        let _ = self.decisions.fetch_update(Ordering::Relaxed, Ordering::Relaxed, |d| Some(d.saturating_add(n)));
+    /// Adds reported decisions, and the enveloped ones among them (saturating: a counter never wraps).
+    pub fn add_decisions(&self, n: u64, enveloped: u64) {
+        let add = |c: &AtomicU64, n: u64| {
+            let _ = c.fetch_update(Ordering::Relaxed, Ordering::Relaxed, |d| Some(d.saturating_add(n)));
+        };
+        add(&self.decisions, n);
+        add(&self.enveloped, enveloped.min(n));
     }
 
     /// Learner steps per second, over the time since the previous call (at least a second).

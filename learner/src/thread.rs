@@ -77,7 +77,7 @@ pub(crate) fn learner_thread(
             if let Some(dir) = &cfg.checkpoint_dir
                 && last_checkpoint.elapsed() >= checkpoint_every
             {
-                checkpoint::save(&learner, cfg.agents, version, &checkpoint::path_in(dir))?;
+                checkpoint::save(&learner, cfg.agents, version, Some(&cfg.training), &checkpoint::path_in(dir))?;
                 last_checkpoint = Instant::now();
                 tracing::info!(step = steps, version, "learner checkpoint written");
             }
@@ -89,7 +89,7 @@ pub(crate) fn learner_thread(
         shared.request_stop();
     }
     if let Some(dir) = &cfg.checkpoint_dir {
-        match checkpoint::save(&learner, cfg.agents, version, &checkpoint::path_in(dir)) {
+        match checkpoint::save(&learner, cfg.agents, version, Some(&cfg.training), &checkpoint::path_in(dir)) {
             Ok(()) => tracing::info!(step = learner.steps(), version, "final learner checkpoint written"),
             Err(e) => tracing::error!(error = %e, "final learner checkpoint failed"),
         }

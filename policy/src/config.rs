@@ -43,9 +43,19 @@ impl Default for NetworkConfig {
             v_min: -20.0,
             v_max: 7.0,
             actor_output_init: 1e-3,
-            monotone_inputs: genepi_sim::Layout::DEFAULT.monotone_signs().map(|s| s.to_vec()).unwrap_or_default(),
+            monotone_inputs: default_monotone_inputs(),
         }
     }
+}
+
+/// The default monotone actor's signs: layout 3's (`genepi_sim::Layout::monotone_signs`) on every
+/// feature built from gaps and speeds, the two motivations (v*, δ) free.
+pub fn default_monotone_inputs() -> Vec<i8> {
+    let mut s = genepi_sim::Layout::DEFAULT.monotone_signs().map(|s| s.to_vec()).unwrap_or_default();
+    for m in s.iter_mut().skip(9) {
+        *m = 0;
+    }
+    s
 }
 
 impl NetworkConfig {

@@ -312,9 +312,14 @@ impl PolicySet {
         &self.device
     }
 
-    /// The observation layout its networks read (2 for files that do not say).
+    /// The observation layout its networks read. A set that does not say (new, or of an older file): 3 for
+    /// a monotone actor (only layout 3 has monotone features), else 2.
     pub fn layout(&self) -> Layout {
-        self.training.as_ref().map_or_else(layout_of_older_files, |t| t.observation_layout)
+        match &self.training {
+            Some(t) => t.observation_layout,
+            None if self.cfg.monotone() => Layout::Monotone,
+            None => layout_of_older_files(),
+        }
     }
 
     /// The safety envelope its actions pass through, when on.
@@ -325,8 +330,9 @@ impl PolicySet {
     /// Turns the envelope on or off for this copy (the raw policy's figures beside the enveloped ones);
     /// a set without training info gets the default road's.
     pub fn set_envelope(&mut self, on: bool) {
+        let layout = self.layout();
         let t = self.training.get_or_insert_with(|| {
-            TrainingInfo::of_road("default", &genepi_sim::RoadConfig::default(), layout_of_older_files(), SafetyConfig::default())
+            TrainingInfo::of_road("default", &genepi_sim::RoadConfig::default(), layout, SafetyConfig::default())
         });
         t.safety.envelope = on;
     }

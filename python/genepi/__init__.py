@@ -4,7 +4,8 @@ clients of the gRPC services.
 - :mod:`genepi.env`: the road as a PettingZoo ``ParallelEnv`` (``genepi.env.parallel_env(...)``), the
   Gymnasium env ``genepi/Road-v0`` and the vectorised :class:`genepi.env.VectorRoad`;
 - :func:`load_policy`: a run's ``policy*.safetensors`` as a numpy actor (:mod:`genepi.policy`);
-- :func:`observe` / :func:`observe_batch`: the simulator's own observation of a driver state;
+- :func:`observe` / :func:`observe_batch`: the simulator's own observation of a driver state (any layout),
+  :func:`zone_speeds` its control zones, :func:`features` and :func:`monotone_signs` what the floats mean;
 - :mod:`genepi.client`: ``PolicyClient``, ``LearnerClient``, ``ReplayClient`` (imported on first use,
   so that the rest works without grpc loaded).
 
@@ -12,7 +13,16 @@ The simulator itself is Rust (``genepi-sim``), compiled into the ``genepi._sim``
 """
 
 from genepi._errors import ConfigError
-from genepi.observation import FEATURES, OBS_DIM, OBSERVATION_LAYOUT, observe, observe_batch
+from genepi.observation import (
+    FEATURES,
+    OBS_DIM,
+    OBSERVATION_LAYOUT,
+    features,
+    monotone_signs,
+    observe,
+    observe_batch,
+    zone_speeds,
+)
 from genepi.policy import Policy, PolicyFileError, load_policy
 
 __all__ = [
@@ -20,8 +30,11 @@ __all__ = [
     "FEATURES",
     "OBS_DIM",
     "OBSERVATION_LAYOUT",
+    "features",
+    "monotone_signs",
     "observe",
     "observe_batch",
+    "zone_speeds",
     "Policy",
     "PolicyFileError",
     "load_policy",

@@ -1,10 +1,13 @@
 """The observation: the simulator's own ``observe()`` (sim/src/observation.rs), through the extension.
 
-Eleven float32 features, in the order of :data:`FEATURES` (``docs/ROAD.md``, "Observation"): own speed,
-the four control zones' mean speeds, inverse headway and TTC to leader 1 and from leader 1 to leader 2
-(with the 1 m/s speed floor of layout 2), desired speed (all speeds / the speed limit) and the accepted
-risk. The `Policy` service builds exactly this from a ``DriverState``; :func:`observe` lets Python do the
-same, so that a policy loaded with :func:`genepi.load_policy` sees what the server's sees.
+Eleven float32 features of an observation layout (``docs/ROAD.md``, "Observation"), in the order of
+:func:`features`: layout 3 (the default, :data:`OBSERVATION_LAYOUT`) has own speed, the four zone speeds
+(the two leaders left out), leader 1's proximity, closing and opening terms, leader 2's risk seen from
+the ego, desired speed and accepted risk, every gap and leader feature monotone in the gap and the
+leader's speed; layouts 1–2 are the paper's (inverse headway and TTC to leader 1 and from leader 1 to
+leader 2; 2 with the 1 m/s speed floor). The `Policy` service builds exactly this from a ``DriverState``;
+:func:`observe` lets Python do the same, so that a policy loaded with :func:`genepi.load_policy` sees
+what the server's sees (its ``observation_layout``).
 """
 
 from __future__ import annotations
@@ -15,14 +18,46 @@ import numpy as np
 
 from genepi import _sim
 
-__all__ = ["FEATURES", "OBS_DIM", "OBSERVATION_LAYOUT", "DEFAULT_SPEED_LIMIT", "observe", "observe_batch"]
+__all__ = [
+    "FEATURES",
+    "OBS_DIM",
+    "OBSERVATION_LAYOUT",
+    "DEFAULT_SPEED_LIMIT",
+    "features",
+    "monotone_signs",
+    "observe",
+    "observe_batch",
+    "zone_speeds",
+]
 
-#: ``(name, scaling)`` of every feature, in order.
-FEATURES: Tuple[Tuple[str, str], ...] = tuple(_sim.features())
-#: Floats per observation (11).
-OBS_DIM: int = _sim.OBS_DIM
-#: Version of the observation layout (what ``Policy.Describe`` reports as ``observation_layout``).
+#: The default observation layout (what a new run trains on; ``Policy.Describe`` reports a policy's).
 OBSERVATION_LAYOUT: int = _sim.OBSERVATION_LAYOUT
+#: ``(name, scaling)`` of every feature of the default layout, in order.
+FEATURES: Tuple[Tuple[str, str], ...] = tuple(_sim.features(OBSERVATION_LAYOUT))
+#: Floats per observation (11, every layout).
+OBS_DIM: int = _sim.OBS_DIM
+
+
+def features(layout: int = OBSERVATION_LAYOUT) -> Tuple[Tuple[str, str], ...]:
+    """``(name, scaling)`` of every feature of observation `layout` (1, 2 or 3), in order."""
+    return tuple(_sim.features(int(layout)))
+
+
+def monotone_signs(layout: int = OBSERVATION_LAYOUT) -> Optional[Tuple[int, ...]]:
+    """Per feature of `layout`, how it moves a rational driver's acceleration (1: never lowers it as it
+    grows, -1: never raises it); None for layouts 1–2, whose features are not monotone in the gap."""
+    s = _sim.monotone_signs(int(layout))
+    return None if s is None else tuple(s)
+
+
+def zone_speeds(layout: int, speed: float, ahead: Sequence[Tuple[float, float]], speed_limit: float = 36.11,
+                zone_headway_s: float = 1.5, zone_min_width_m: float = 10.0) -> Tuple[Optional[float], ...]:
+    """The four control zones' speeds (None: empty) of a driver at `speed`, from the vehicles ahead as
+    ``(distance from its front to their rear m, speed m/s)``, nearest first, the leaders included, built
+    as the simulator builds them for `layout` (layout 3 leaves the two leaders out)."""
+    ahead = [(float(d), float(v)) for d, v in ahead]
+    return tuple(_sim.zone_speeds(int(layout), float(speed), ahead, float(speed_limit), float(zone_headway_s),
+                                  float(zone_min_width_m)))
 #: The default road's speed limit, m/s (130 km/h).
 DEFAULT_SPEED_LIMIT = 36.11
 
@@ -34,8 +69,9 @@ def observe(
     zone_speeds: Sequence[Optional[float]] = (),
     leaders: Sequence[Tuple[float, float]] = (),
     speed_limit: float = DEFAULT_SPEED_LIMIT,
+    layout: int = OBSERVATION_LAYOUT,
 ) -> np.ndarray:
-    """The observation of one driver in physical units, as a float32 array of 11.
+    """The observation of one driver in physical units in observation `layout`, as a float32 array of 11.
 
     `zone_speeds`: mean speeds (m/s) of control zones 1..4, nearest first (``None`` or left out: empty);
     `leaders`: ``(gap_m, speed)`` of the vehicles ahead, nearest first (at most two are used), the gap
@@ -44,7 +80,7 @@ def observe(
     zs = [None if z is None else float(z) for z in zone_speeds]
     ls = [(float(g), float(v)) for g, v in leaders]
     return np.asarray(
-        _sim.observe(float(speed), float(desired_speed), float(risk_threshold), zs, ls, float(speed_limit)),
+        _sim.observe(float(speed), float(desired_speed), float(risk_threshold), zs, ls, float(speed_limit), int(layout)),
         dtype=np.float32,
     )
 
@@ -79,8 +115,9 @@ def observe_batch(
     leader_gaps=None,
     leader_speeds=None,
     speed_limit=DEFAULT_SPEED_LIMIT,
+    layout: int = OBSERVATION_LAYOUT,
 ) -> np.ndarray:
-    """Observations of many drivers at once, ``[n, 11]`` float32.
+    """Observations of many drivers at once in observation `layout`, ``[n, 11]`` float32.
 
     `speed`, `desired_speed`, `risk_threshold`, `speed_limit`: arrays of n (or scalars, broadcast);
     `zone_speeds`: ``[n, k]`` (k ≤ 4; NaN or missing columns: empty zones); `leader_gaps`,
@@ -107,5 +144,6 @@ def observe_batch(
         speeds,
         _column("speed_limit", speed_limit, n),
         out,
+        int(layout),
     )
     return out

@@ -14,12 +14,19 @@ safetensors package:
 - **tensors**: ``policy.<k>.actor.l1.weight`` … ``l<L>``, ``policy.<k>.actor.out.weight`` and the
   matching ``.bias``; float32; weights stored ``[in, out]`` (transposed relative to PyTorch's
   ``nn.Linear``), so a layer is ``y = x @ W + b``.
-- **the actor** (D2RL, Sinha et al. 2020): ``h1 = relu(x @ W1 + b1)``, then for each further hidden layer
-  ``h = relu([h, x] @ Wk + bk)`` (the previous layer's output first, the raw observation after it), and
+- **the actor** (D2RL, Sinha et al. 2020): ``h1 = act(x @ W1 + b1)``, then for each further hidden layer
+  ``h = act([h, x] @ Wk + bk)`` (the previous layer's output first, the raw observation after it), and
   ``u = tanh(h @ Wout + bout)`` in [-1, 1]; the acceleration is ``u × max_acceleration`` (5 m/s² on the
-  default road), held for one decision.
-- **the input** is the 11-float observation of :data:`genepi.FEATURES` (``sim/src/observation.rs``), built
-  from a physical driver state by :func:`genepi.observe` / :func:`genepi.observe_batch`.
+  default road), held for one decision. ``act`` is ReLU for the paper's actor; for a **monotone actor**
+  (``network.monotone_inputs`` not empty: one sign per feature) hidden unit ``j`` of ``n`` is convex
+  ``max(x, 0)``, concave ``min(x, 0)`` or saturated ``clip(x, -1, 1)`` as ``3j // n`` is 0, 1 or 2, and the
+  weights keep signs (rows of a feature with sign s: ``s·W ≥ 0``; rows of hidden units and the output
+  layer: ``W ≥ 0``), which this loader checks, as the Rust side does.
+- **the input** is the 11-float observation of the policy's ``training.observation_layout``
+  (:func:`genepi.features`; ``sim/src/observation.rs``), built from a physical driver state by
+  :func:`genepi.observe` / :func:`genepi.observe_batch` with that layout.
+- **the safety envelope** (``training.safety``, docs/DRIVING.md): when on, :meth:`Policy.act_states` caps
+  each acceleration at the ballistic safe acceleration behind the leader, as ``Policy.Act`` does.
 """
 
 from __future__ import annotations
@@ -34,7 +41,7 @@ from typing import Dict, List, Optional, Tuple, Union
 
 import numpy as np
 
-from genepi.observation import OBS_DIM, observe_batch
+from genepi.observation import OBS_DIM, _column, _table, observe_batch
 
 __all__ = ["Policy", "PolicyFileError", "load_policy", "CHECKSUM_KEY", "MAX_WEIGHT"]
 
@@ -84,6 +91,40 @@ def _relu(x: np.ndarray) -> np.ndarray:
     return np.maximum(x, 0, out=x)
 
 
+def _mixed(x: np.ndarray) -> np.ndarray:
+    """The monotone actor's units: column j of n convex, concave or saturated as ``3j // n`` is 0, 1, 2."""
+    n = x.shape[1]
+    kind = (3 * np.arange(n)) // n
+    return np.where(kind == 0, np.maximum(x, 0), np.where(kind == 1, np.minimum(x, 0), np.clip(x, -1, 1))).astype(
+        np.float32
+    )
+
+
+def safe_acceleration(speed, gap, leader_speed, interval_s, max_acceleration, leader_deceleration, margin_m):
+    """The safety envelope's largest safe acceleration (m/s², arrays), as sim/src/safety.rs computes it:
+    hold it for one interval, then brake at ``min(b, B)``, against a leader braking at up to ``B``;
+    keep the gap after the interval ≥ 0 and the final gap ≥ the margin. NaN gap: no leader (+inf)."""
+    v = np.maximum(np.asarray(speed, dtype=np.float64), 0.0)
+    s = np.asarray(gap, dtype=np.float64)
+    vl = np.maximum(np.asarray(leader_speed, dtype=np.float64), 0.0)
+    t, bl = float(interval_s), float(leader_deceleration)
+    be = min(float(max_acceleration), bl)
+    leader_stop = vl * vl / (2 * bl)
+    leader_after = np.where(vl >= bl * t, vl * t - 0.5 * bl * t * t, leader_stop)
+    after = 2 * (s + leader_after) / t - v
+    stop_room = s + leader_stop - margin_m
+    room = stop_room - 0.5 * v * t
+    half = 0.5 * be * t
+    disc = half * half + 2 * be * room
+    with np.errstate(invalid="ignore", divide="ignore"):
+        end = np.where(disc >= 0, np.sqrt(np.maximum(disc, 0)) - half, -np.inf)
+        moving = (np.minimum(after, end) - v) / t
+        stop_in = np.minimum(stop_room, s + leader_after)
+        stopping = np.where(stop_in > 0, -v * v / (2 * np.where(stop_in > 0, stop_in, 1.0)), -np.inf)
+        out = np.where(end < 0, stopping, moving)
+    return np.where(np.isnan(s), np.inf, out)
+
+
 class Policy:
     """The actor networks of a saved policy, run in numpy (see the module's docstring for the layout).
 
@@ -105,6 +146,15 @@ class Policy:
         self.max_acceleration: float = float(self.training["max_acceleration"])
         self.speed_limit: float = float(self.training["speed_limit"])
         self.observation_dim: int = int(self.network["observation_dim"])
+        #: One sign per feature for a monotone actor; empty for the paper's D2RL actor.
+        self.monotone_inputs: List[int] = [int(x) for x in self.network.get("monotone_inputs") or []]
+        #: The observation layout the networks read (files that do not say: 3 for a monotone actor, else 2).
+        self.observation_layout: int = int(
+            self.training.get("observation_layout") or (3 if self.monotone_inputs else 2)
+        )
+        #: The safety envelope (``envelope``, ``leader_deceleration_mps2``, ``standstill_margin_m``).
+        self.safety: dict = {"envelope": False, "leader_deceleration_mps2": None, "standstill_margin_m": 2.0}
+        self.safety.update(self.training.get("safety") or {})
 
     def __len__(self) -> int:
         return len(self.layers)
@@ -117,10 +167,11 @@ class Policy:
 
     def _forward(self, k: int, x: np.ndarray) -> np.ndarray:
         hidden, (wo, bo) = self.layers[k][:-1], self.layers[k][-1]
+        act = _mixed if self.monotone_inputs else _relu
         w1, b1 = hidden[0]
-        h = _relu(x @ w1 + b1)
+        h = act(x @ w1 + b1)
         for w, b in hidden[1:]:
-            h = _relu(np.concatenate([h, x], axis=1) @ w + b)
+            h = act(np.concatenate([h, x], axis=1) @ w + b)
         return np.tanh(h @ wo + bo)
 
     def __call__(self, observations, agents=None) -> np.ndarray:
@@ -164,12 +215,29 @@ class Policy:
         leader_gaps=None,
         leader_speeds=None,
         speed_limit=None,
+        envelope: Optional[bool] = None,
     ) -> np.ndarray:
         """Accelerations (m/s²) of drivers given physically (the arguments of :func:`genepi.observe_batch`;
-        the speed limit defaults to the training road's), as ``Policy.Act`` computes them."""
+        the speed limit defaults to the training road's), as ``Policy.Act`` computes them: observed in the
+        policy's layout, capped by the safety envelope when the policy drives with it (`envelope` True or
+        False overrides that). Zone speeds must be built for the policy's layout (:func:`genepi.zone_speeds`)."""
         limit = self.speed_limit if speed_limit is None else speed_limit
-        obs = observe_batch(speed, desired_speed, risk_threshold, zone_speeds, leader_gaps, leader_speeds, limit)
-        return self.acceleration(obs)
+        obs = observe_batch(speed, desired_speed, risk_threshold, zone_speeds, leader_gaps, leader_speeds, limit,
+                            layout=self.observation_layout)
+        acc = self.acceleration(obs)
+        on = self.safety.get("envelope") if envelope is None else envelope
+        if not on:
+            return acc
+        n = obs.shape[0]
+        gaps = _table("leader_gaps", leader_gaps, n, 2)[:, 0]
+        lead = _table("leader_speeds", leader_speeds, n, 2)[:, 0]
+        b = self.max_acceleration
+        bl = self.safety.get("leader_deceleration_mps2") or b
+        safe = safe_acceleration(_column("speed", speed, n), gaps, lead, self.training["decision_interval_s"], b, bl,
+                                 float(self.safety.get("standstill_margin_m", 2.0)))
+        # In action units, as the service caps them: min(u, clip(a_safe / b, -1, 1)).
+        u_safe = np.clip(safe / b, -1.0, 1.0)
+        return (np.minimum(acc / np.float32(b), u_safe) * b).astype(np.float32)
 
     def to_torch(self, k: int = 0):
         """Policy `k`'s actor as a ``torch.nn.Module`` (float32, ``forward(obs) -> u``); needs torch."""
@@ -180,8 +248,10 @@ class Policy:
 
         layers = self.layers[k]
 
+        monotone = bool(self.monotone_inputs)
+
         class D2RLActor(torch.nn.Module):
-            """The genepi D2RL actor: relu(x W1 + b1), relu([h, x] Wk + bk) …, tanh(h Wout + bout)."""
+            """The genepi D2RL actor: act(x W1 + b1), act([h, x] Wk + bk) …, tanh(h Wout + bout)."""
 
             def __init__(self):
                 super().__init__()
@@ -199,10 +269,17 @@ class Policy:
                     self.out.weight.copy_(torch.from_numpy(np.ascontiguousarray(wo.T)))
                     self.out.bias.copy_(torch.from_numpy(bo))
 
+            def act(self, x):
+                if not monotone:
+                    return torch.relu(x)
+                n = x.shape[1]
+                kind = (3 * torch.arange(n)) // n
+                return torch.where(kind == 0, x.clamp(min=0), torch.where(kind == 1, x.clamp(max=0), x.clamp(-1, 1)))
+
             def forward(self, x):
-                h = torch.relu(self.hidden[0](x))
+                h = self.act(self.hidden[0](x))
                 for lin in self.hidden[1:]:
-                    h = torch.relu(lin(torch.cat([h, x], dim=1)))
+                    h = self.act(lin(torch.cat([h, x], dim=1)))
                 return torch.tanh(self.out(h))
 
         return D2RLActor().eval()
@@ -280,6 +357,19 @@ def load_policy(path: Union[str, "os.PathLike[str]"]) -> Policy:
     extra = sorted(set(arrays) - used)
     if extra:
         raise PolicyFileError(f"{source}: unexpected tensors {extra}")
+    signs = [int(x) for x in net.get("monotone_inputs") or []]
+    if signs:
+        if len(signs) != od or any(x not in (-1, 0, 1) for x in signs):
+            raise PolicyFileError(f"{source}: network.monotone_inputs {signs}: one sign of -1, 0 or 1 per feature")
+        for k, layer_list in enumerate(layers):
+            for j, (w, _) in enumerate(layer_list):
+                rows = [1] * hidden if j == n_layers else ([] if j == 0 else [1] * hidden) + signs
+                bad = np.argwhere(np.asarray(rows, dtype=np.float32)[:, None] * w < 0)
+                if bad.size:
+                    r, c = (int(x) for x in bad[0])
+                    name = f"policy.{k}.actor.{'out' if j == n_layers else f'l{j + 1}'}.weight"
+                    raise PolicyFileError(f"{source}: tensor {name!r} holds {float(w[r, c])} at [{r}, {c}], against the "
+                                          f"sign {rows[r]} that the monotone actor's input there needs")
     if od != OBS_DIM or ad != 1:
         raise PolicyFileError(f"{source}: the networks take {od} observation floats and give {ad} actions; the road has {OBS_DIM} and 1")
     return Policy(layers, header)

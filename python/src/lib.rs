@@ -8,8 +8,9 @@
 //! allocates nothing. Errors are Python exceptions naming the field, never panics.
 
 use genepi_sim::{
-    Dist, DriverState, End, EpisodeConfig, FEATURES, Idm, LEADERS, Leader, MotivationConfig, OBS_DIM,
-    OBSERVATION_LAYOUT, RewardConfig, RoadConfig, Scenario, Segment, SegmentConfig, TrafficConfig, ZONES, observe,
+    Dist, DriverState, End, EpisodeConfig, Idm, LEADERS, Layout, Leader, MotivationConfig, OBS_DIM,
+    OBSERVATION_LAYOUT, ObservationConfig, RewardConfig, RoadConfig, Scenario, Segment, SegmentConfig,
+    TrafficConfig, ZONES, ZoneGeometry, observe,
 };
 use pyo3::buffer::{Element, PyBuffer};
 use pyo3::exceptions::{PyIndexError, PyValueError};
@@ -18,7 +19,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 /// The sections a Python road reads: the segment's (`[road]`, `[episode]`, `[traffic]`, `[motivation]`,
-/// `[reward]`, as in a run's `config.toml`) and the IDM drivers' (`[idm]`).
+/// `[reward]`, `[observation]`, as in a run's `config.toml`) and the IDM drivers' (`[idm]`).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 struct EnvConfig {
@@ -27,6 +28,7 @@ struct EnvConfig {
     traffic: TrafficConfig,
     motivation: MotivationConfig,
     reward: RewardConfig,
+    observation: ObservationConfig,
     idm: Idm,
 }
 
@@ -38,6 +40,7 @@ impl EnvConfig {
             traffic: self.traffic.clone(),
             motivation: self.motivation.clone(),
             reward: self.reward.clone(),
+            observation: self.observation,
         }
     }
 
@@ -47,6 +50,7 @@ impl EnvConfig {
         self.traffic = s.traffic;
         self.motivation = s.motivation;
         self.reward = s.reward;
+        self.observation = s.observation;
     }
 }
 
@@ -199,10 +203,39 @@ fn scenarios() -> Vec<&'static str> {
     Scenario::ALL.iter().map(|s| s.name()).collect()
 }
 
-/// The observation features in order: `(name, scaling)`.
+fn layout_of(n: u32) -> PyResult<Layout> {
+    Layout::try_from(n).map_err(|e| PyValueError::new_err(format!("layout: {e}")))
+}
+
+/// The observation features of `layout` in order: `(name, scaling)`.
 #[pyfunction]
-fn features() -> Vec<(&'static str, &'static str)> {
-    FEATURES.to_vec()
+#[pyo3(signature = (layout = OBSERVATION_LAYOUT))]
+fn features(layout: u32) -> PyResult<Vec<(&'static str, &'static str)>> {
+    Ok(layout_of(layout)?.features().to_vec())
+}
+
+/// Layout 3's monotone signs per feature (`None` for layouts 1–2).
+#[pyfunction]
+#[pyo3(signature = (layout = OBSERVATION_LAYOUT))]
+fn monotone_signs(layout: u32) -> PyResult<Option<Vec<i8>>> {
+    Ok(layout_of(layout)?.monotone_signs().map(|s| s.to_vec()))
+}
+
+/// The control zones' speeds (`None`: empty) of a driver at `speed` from the vehicles ahead as
+/// `(distance from its front to their rear m, speed m/s)`, nearest first, leaders included, as the
+/// simulator builds them in `layout` (`genepi_sim::zone_speeds`).
+#[pyfunction]
+#[pyo3(signature = (layout, speed, ahead, speed_limit, zone_headway_s = 1.5, zone_min_width_m = 10.0))]
+fn zone_speeds(
+    layout: u32,
+    speed: f32,
+    ahead: Vec<(f32, f32)>,
+    speed_limit: f32,
+    zone_headway_s: f32,
+    zone_min_width_m: f32,
+) -> PyResult<Vec<Option<f32>>> {
+    let geometry = ZoneGeometry { headway_s: zone_headway_s, min_width_m: zone_min_width_m, speed_limit };
+    Ok(genepi_sim::zone_speeds(layout_of(layout)?, geometry, speed, ahead).to_vec())
 }
 
 // Limits of a driver state given from Python: those of the `Policy` service (policy/src/service.rs), so
@@ -267,7 +300,7 @@ fn driver_state(
 /// speeds in m/s, `zone_speeds` nearest first (at most 4, `None` or omitted: empty), `leaders` as
 /// `(gap_m, speed)` nearest first (at most 2 used, as the service does).
 #[pyfunction]
-#[pyo3(name = "observe", signature = (speed, desired_speed, risk_threshold, zone_speeds, leaders, speed_limit))]
+#[pyo3(name = "observe", signature = (speed, desired_speed, risk_threshold, zone_speeds, leaders, speed_limit, layout = OBSERVATION_LAYOUT))]
 fn observe_one(
     speed: f32,
     desired_speed: f32,
@@ -275,7 +308,9 @@ fn observe_one(
     zone_speeds: Vec<Option<f32>>,
     leaders: Vec<(f32, f32)>,
     speed_limit: f32,
+    layout: u32,
 ) -> PyResult<Vec<f32>> {
+    let layout = layout_of(layout)?;
     if zone_speeds.len() > ZONES {
         return Err(PyValueError::new_err(format!(
             "zone_speeds: has {} zones; the policy observes {ZONES}",
@@ -289,7 +324,7 @@ fn observe_one(
         ls[k] = Some(l);
     }
     let d = driver_state("", speed, desired_speed, risk_threshold, zones, ls, speed_limit)?;
-    Ok(observe(&d).to_vec())
+    Ok(observe(&d, layout).to_vec())
 }
 
 fn read<T: Element + Copy>(py: Python<'_>, name: &str, b: &PyBuffer<T>, n: usize) -> PyResult<Vec<T>> {
@@ -315,8 +350,9 @@ fn write<T: Element + Copy>(py: Python<'_>, name: &str, b: &PyBuffer<T>, values:
 
 /// Observations of `n` drivers from float32 buffers: `speed`, `desired_speed`, `risk_threshold`,
 /// `speed_limit` (`n` each), `zone_speeds` (`n × 4`, NaN for an empty zone), `leader_gaps` and
-/// `leader_speeds` (`n × 2`, NaN gap for no leader); writes `n × 11` floats into `out`.
+/// `leader_speeds` (`n × 2`, NaN gap for no leader); writes `n × 11` floats of `layout` into `out`.
 #[pyfunction]
+#[pyo3(signature = (speed, desired_speed, risk_threshold, zone_speeds, leader_gaps, leader_speeds, speed_limit, out, layout = OBSERVATION_LAYOUT))]
 #[allow(clippy::too_many_arguments)]
 fn observe_batch(
     py: Python<'_>,
@@ -328,7 +364,9 @@ fn observe_batch(
     leader_speeds: PyBuffer<f32>,
     speed_limit: PyBuffer<f32>,
     out: PyBuffer<f32>,
+    layout: u32,
 ) -> PyResult<()> {
+    let layout = layout_of(layout)?;
     let n = speed.item_count();
     let v = read(py, "speed", &speed, n)?;
     let ds = read(py, "desired_speed", &desired_speed, n)?;
@@ -354,7 +392,7 @@ fn observe_batch(
             leaders[1] = None;
         }
         let d = driver_state(&format!("[{i}]"), v[i], ds[i], rt[i], zones, leaders, sl[i])?;
-        obs.extend_from_slice(&observe(&d));
+        obs.extend_from_slice(&observe(&d, layout));
     }
     write(py, "out", &out, &obs)
 }
@@ -650,8 +688,20 @@ impl Road {
         let zone_hi = up((r.max_speed.max(r.speed_limit) / r.speed_limit) as f64);
         let (f_lo, f_hi) = m.desired_speed_factor.support();
         let (d_lo, d_hi) = m.risk_threshold.support();
-        let low = vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -5.0, 0.0, -5.0, down(f_lo), down(d_lo)];
-        let high = vec![speed_hi, zone_hi, zone_hi, zone_hi, zone_hi, 5.0, 5.0, 5.0, 5.0, up(f_hi), up(d_hi)];
+        let (low, high) = match self.seg_cfg.observation.layout {
+            Layout::Paper | Layout::PaperFloor => (
+                vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -5.0, 0.0, -5.0, down(f_lo), down(d_lo)],
+                vec![speed_hi, zone_hi, zone_hi, zone_hi, zone_hi, 5.0, 5.0, 5.0, 5.0, up(f_hi), up(d_hi)],
+            ),
+            // Rates bounded by RATE_SCALE, the opening share by 1.
+            Layout::Monotone => {
+                let rate = genepi_sim::observation::RATE_SCALE;
+                (
+                    vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, down(f_lo), down(d_lo)],
+                    vec![speed_hi, zone_hi, zone_hi, zone_hi, zone_hi, rate, rate, 1.0, rate, up(f_hi), up(d_hi)],
+                )
+            }
+        };
         (low, high)
     }
 }
@@ -668,6 +718,8 @@ fn _sim(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(default_config, m)?)?;
     m.add_function(wrap_pyfunction!(scenarios, m)?)?;
     m.add_function(wrap_pyfunction!(features, m)?)?;
+    m.add_function(wrap_pyfunction!(monotone_signs, m)?)?;
+    m.add_function(wrap_pyfunction!(zone_speeds, m)?)?;
     m.add_function(wrap_pyfunction!(observe_one, m)?)?;
     m.add_function(wrap_pyfunction!(observe_batch, m)?)?;
     Ok(())

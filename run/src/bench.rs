@@ -96,7 +96,8 @@ pub struct ActorRate {
 pub fn actor_rate(agents: usize, seconds: f64) -> Result<ActorRate> {
     let cfg = Config::default();
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
-    let set = PolicySet::init(&cfg.network, Sharing::Shared, agents, 1, &candle_core::Device::Cpu)?;
+    let mut set = PolicySet::init(&cfg.network, Sharing::Shared, agents, 1, &candle_core::Device::Cpu)?;
+    set.training = Some(cfg.training_info());
     let mut a = Actor::new(cfg.actor.clone(), &cfg.segment(), 0, agents, set, 1)?;
     let (decisions, steps, dt) = pool.install(|| -> Result<(u64, u64, f64)> {
         for _ in 0..200 {

@@ -14,6 +14,9 @@
 //! capacity = 50000
 //! ```
 //! Every section and field is optional (defaults of docs/ROAD.md and docs/ALGORITHM.md); unknown names are refused.
+//! `[run] profile` (or `--profile`) picks the defaults the file's fields override: `default`, the qualified
+//! driver (observation layout 3, the monotone actor, training events, the collision penalty), or `paper`,
+//! the paper's setup (layout 2, the D2RL actor, the −1 collision reward, no events, no envelope: Table 2).
 //! Command-line flags override the file.
 
 use anyhow::{Context, Result, bail};
@@ -21,14 +24,61 @@ use genepi_actor::{ActorConfig, DriveTestConfig, EvalConfig};
 use genepi_learner::LearnerConfig;
 use genepi_policy::{NetworkConfig, Sharing};
 use genepi_replay::{RateLimiterConfig, SamplerConfig, TableConfig};
-use genepi_sim::{EpisodeConfig, Idm, MotivationConfig, RewardConfig, RoadConfig, SegmentConfig, TrafficConfig};
+use genepi_sim::{
+    EpisodeConfig, EventsConfig, Idm, Layout, MotivationConfig, ObservationConfig, RewardConfig, RoadConfig,
+    SafetyConfig, SegmentConfig, TrafficConfig,
+};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+
+/// Which defaults a run starts from (see the module's docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Profile {
+    /// The qualified driver: observation layout 3, the monotone actor, training events, the collision
+    /// penalty, stop at qualification.
+    #[default]
+    Default,
+    /// The paper's setup, to reproduce Table 2: observation layout 2, the unconstrained D2RL actor and
+    /// its critic support [−7, 7], the −1 collision reward, no training events, no envelope, stop at
+    /// convergence.
+    Paper,
+}
+
+impl std::str::FromStr for Profile {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "default" => Ok(Profile::Default),
+            "paper" => Ok(Profile::Paper),
+            _ => Err(format!("unknown profile {s:?} (expected default or paper)")),
+        }
+    }
+}
+
+impl std::fmt::Display for Profile {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl Profile {
+    /// Its name in files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Profile::Default => "default",
+            Profile::Paper => "paper",
+        }
+    }
+}
 
 /// What a training run is: how many agents, how they share, its seed and its limits.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RunConfig {
+    /// The defaults this config starts from (`default` or `paper`).
+    pub profile: Profile,
     /// Learning agents.
     pub agents: usize,
     /// `shared` (one policy, GENEPI) or `individual` (one per agent, the paper's baseline).
@@ -61,6 +111,7 @@ pub struct RunConfig {
 impl Default for RunConfig {
     fn default() -> Self {
         Self {
+            profile: Profile::Default,
             agents: 10,
             sharing: Sharing::Shared,
             seed: 1,
@@ -135,6 +186,10 @@ pub struct Config {
     pub motivation: MotivationConfig,
     /// The collision penalty (docs/ROAD.md, "Risk and reward").
     pub reward: RewardConfig,
+    /// The observation layout.
+    pub observation: ObservationConfig,
+    /// The safety envelope of the policy's actions (docs/DRIVING.md).
+    pub safety: SafetyConfig,
     /// The IDM reference driver.
     pub idm: Idm,
     /// Network shapes.
@@ -151,16 +206,64 @@ pub struct Config {
     pub drive_test: DriveTestConfig,
 }
 
+/// `over`'s values on top of `base`, table by table.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
 impl Config {
-    /// Reads and parses a TOML file (not yet validated).
-    pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading config {}", path.display()))?;
-        toml::from_str(&text).with_context(|| format!("parsing config {}", path.display()))
+    /// The defaults of `profile`.
+    pub fn of_profile(profile: Profile) -> Self {
+        let mut c = Self::default();
+        c.run.profile = profile;
+        if profile == Profile::Paper {
+            c.observation.layout = Layout::PaperFloor;
+            c.network.monotone_inputs = Vec::new();
+            c.network.v_min = -7.0;
+            c.reward = RewardConfig::paper();
+            c.traffic.events = EventsConfig::off();
+            c.safety.envelope = false;
+            c.run.stop_on_qualification = false;
+        }
+        c
     }
 
-    /// The file's config, or the defaults without a file.
-    pub fn load_or_default(path: Option<&Path>) -> Result<Self> {
-        path.map_or_else(|| Ok(Self::default()), Self::load)
+    /// Parses TOML text (not yet validated): the file's fields over the defaults of its profile, or of
+    /// `profile` when given (which then replaces the file's `run.profile`).
+    pub fn from_toml(text: &str, profile: Option<Profile>) -> Result<Self> {
+        let mut table: toml::Table = toml::from_str(text)?;
+        let named = match table.get("run").and_then(|r| r.get("profile")) {
+            Some(v) => Some(v.clone().try_into::<Profile>().context("run.profile: expected \"default\" or \"paper\"")?),
+            None => None,
+        };
+        let profile = profile.or(named).unwrap_or_default();
+        if let Some(toml::Value::Table(run)) = table.get_mut("run") {
+            run.remove("profile");
+        }
+        let mut base = toml::Table::try_from(Self::of_profile(profile)).context("the profile's defaults")?;
+        merge(&mut base, table);
+        Ok(base.try_into()?)
+    }
+
+    /// Reads and parses a TOML file (not yet validated; see [`Config::from_toml`]).
+    pub fn load(path: &Path, profile: Option<Profile>) -> Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading config {}", path.display()))?;
+        Self::from_toml(&text, profile).with_context(|| format!("parsing config {}", path.display()))
+    }
+
+    /// The file's config, or the profile's defaults without a file.
+    pub fn load_or_default(path: Option<&Path>, profile: Option<Profile>) -> Result<Self> {
+        match path {
+            Some(p) => Self::load(p, profile),
+            None => Ok(Self::of_profile(profile.unwrap_or_default())),
+        }
     }
 
     /// The segment the road sections describe.
@@ -171,12 +274,13 @@ impl Config {
             traffic: self.traffic.clone(),
             motivation: self.motivation.clone(),
             reward: self.reward.clone(),
+            observation: self.observation,
         }
     }
 
     /// What a policy trained with this config was trained on (saved with its weights).
     pub fn training_info(&self) -> genepi_policy::TrainingInfo {
-        genepi_policy::TrainingInfo::of_road("default", &self.road)
+        genepi_policy::TrainingInfo::of_road("default", &self.road, self.observation.layout, self.safety.clone())
     }
 
     /// Checks every section of a training run before anything starts.
@@ -210,6 +314,23 @@ impl Config {
                 genepi_sim::OBS_DIM
             );
         }
+        let signs = &self.network.monotone_inputs;
+        let layout = self.observation.layout;
+        if !signs.is_empty() {
+            match layout.monotone_signs() {
+                Some(want) if signs.iter().zip(want).all(|(&s, w)| s == 0 || s == w) => {}
+                Some(want) => bail!(
+                    "invalid config: network.monotone_inputs: {signs:?} must give each feature observation layout \
+                     {layout}'s sign {want:?} or 0 (free), or be [] for the unconstrained D2RL actor"
+                ),
+                None => bail!(
+                    "invalid config: network.monotone_inputs: observation layout {layout} has features that are not \
+                     monotone in the gap (docs/ROAD.md); a monotone actor needs layout 3 ([observation] layout = 3), \
+                     or set network.monotone_inputs = [] for the unconstrained D2RL actor"
+                ),
+            }
+        }
+        self.safety.validate("safety")?;
         let worst = self.reward.collision_penalty;
         if self.network.v_min > -worst {
             bail!(

@@ -132,14 +132,17 @@ impl Layout {
         }
     }
 
-    /// How each feature moves the acceleration a rational driver chooses, everything else fixed (Wilson &
-    /// Ward 2011: a longer gap or a faster leader never lowers it, a higher own speed never raises it):
-    /// `1` never lowers it as the feature grows, `-1` never raises it, `0` free (the motivations). Only
-    /// layout 3 has such signs: in layouts 1–2 the signed inverse TTC gets *more negative* as the gap
-    /// shrinks behind a leader that pulls away, and the clipped headway is flat below v/5.
+    /// How each feature moves the acceleration a rational driver chooses, everything else fixed: `1` never
+    /// lowers it as the feature grows, `-1` never raises it. From Wilson & Ward 2011's rational driving
+    /// constraints (a longer gap or a faster leader never lowers it, a higher own speed never raises it)
+    /// for every feature built from the gaps and speeds, and for the motivations the same reading of the
+    /// reward: a higher desired speed or accepted risk never makes a driver accelerate less. Only layout 3
+    /// has such signs: in layouts 1–2 the signed inverse TTC gets *more negative* as the gap shrinks behind
+    /// a leader that pulls away, and the clipped headway is flat below v/5. A monotone actor constrains
+    /// each feature to its sign or leaves it free (`network.monotone_inputs`).
     pub fn monotone_signs(self) -> Option<[i8; OBS_DIM]> {
         match self {
-            Layout::Monotone => Some([-1, 1, 1, 1, 1, -1, -1, 1, -1, 0, 0]),
+            Layout::Monotone => Some([-1, 1, 1, 1, 1, -1, -1, 1, -1, 1, 1]),
             Layout::Paper | Layout::PaperFloor => None,
         }
     }
@@ -535,10 +538,12 @@ mod tests {
                             let o2 = observe(s, Layout::Monotone);
                             for k in 0..OBS_DIM {
                                 let moved = o2[k] - o[k];
-                                match signs[k] {
-                                    1 => assert!(moved >= 0.0, "feature {k} fell: {s:?}"),
-                                    -1 => assert!(moved <= 0.0, "feature {k} rose: {s:?}"),
-                                    _ => assert_eq!(moved, 0.0, "free feature {k} moved"),
+                                if k >= 9 {
+                                    assert_eq!(moved, 0.0, "motivation {k} moved");
+                                } else if signs[k] == 1 {
+                                    assert!(moved >= 0.0, "feature {k} fell: {s:?}");
+                                } else {
+                                    assert!(moved <= 0.0, "feature {k} rose: {s:?}");
                                 }
                             }
                             checked += 1;

@@ -42,7 +42,7 @@ pub struct SafetyConfig {
 
 impl Default for SafetyConfig {
     fn default() -> Self {
-        Self { envelope: false, leader_deceleration_mps2: None, standstill_margin_m: 2.0 }
+        Self { envelope: true, leader_deceleration_mps2: None, standstill_margin_m: 2.0 }
     }
 }
 
@@ -114,9 +114,11 @@ impl Envelope {
         let disc = half * half + 2.0 * be * room;
         let end = if disc >= 0.0 { disc.sqrt() - half } else { f32::NEG_INFINITY };
         if end < 0.0 {
-            // Only stopping within the interval can do: the deceleration that stops in the room left.
-            // Already inside the margin: nothing keeps it (−∞; the cap brakes at the limit).
-            return Some(if stop_room > 0.0 { -v * v / (2.0 * stop_room) } else { f32::NEG_INFINITY });
+            // Only stopping within the interval can do: the deceleration that stops in the room left
+            // (and short of where the leader can be after the interval). Already inside the margin:
+            // nothing keeps it (−∞; the cap brakes at the limit).
+            let room = stop_room.min(s + leader_after);
+            return Some(if room > 0.0 { -v * v / (2.0 * room) } else { f32::NEG_INFINITY });
         }
         Some((after.min(end) - v) / t)
     }

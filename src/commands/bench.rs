@@ -125,6 +125,10 @@ pub struct ConvergenceArgs {
     /// TOML config for everything else.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// The defaults the config starts from: `default` (the qualified driver) or `paper` (Table 2's setup).
+    #[arg(long, value_parser = clap::builder::ValueParser::new(str::parse::<genepi_run::config::Profile>))]
+    pub profile: Option<genepi_run::config::Profile>,
+
 }
 
 /// Runs `genepi bench`.
@@ -270,7 +274,7 @@ fn convergence(a: &ConvergenceArgs) -> Result<()> {
     if a.seeds == 0 {
         bail!("--seeds must be at least 1");
     }
-    let base = Config::load_or_default(a.config.as_deref())?;
+    let base = Config::load_or_default(a.config.as_deref(), a.profile)?;
     let secs = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/bench-convergence-{}", utc_stamp(secs))));
     std::fs::create_dir_all(&out).with_context(|| format!("creating --out {}", out.display()))?;

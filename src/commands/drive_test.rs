@@ -7,7 +7,7 @@ use crate::table::{Table, opt};
 use anyhow::{Context, Result, bail};
 use genepi_actor::drive_test::{CaseTrace, DriveTestConfig, DriveTestReport, drive_test};
 use genepi_actor::{Driver, IdmDriver, PolicyDriver};
-use genepi_run::config::Config;
+use genepi_run::config::{Config, Profile};
 use std::path::{Path, PathBuf};
 
 /// Flags of `genepi drive-test`.
@@ -31,21 +31,29 @@ pub struct DriveTestArgs {
     /// Draw a time–space figure of each closed-loop case (first seed) into this folder.
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// The safety envelope.
+    #[command(flatten)]
+    pub envelope: crate::flags::EnvelopeArg,
+    /// The defaults the config starts from (`default` or `paper`); the road follows the policy file.
+    #[arg(long, value_parser = clap::builder::ValueParser::new(str::parse::<Profile>))]
+    pub profile: Option<Profile>,
 }
 
 /// Runs `genepi drive-test`; fails (exit status 1) when the driver does not pass.
 pub fn run(args: &DriveTestArgs) -> Result<()> {
-    let cfg = Config::load_or_default(args.config.as_deref())?;
+    let cfg = Config::load_or_default(args.config.as_deref(), args.profile)?;
     let mut road = cfg.segment();
-    let set;
+    let mut set;
     let mut driver: Box<dyn Driver> = match &args.checkpoint {
         Some(path) => {
             set = load_policy(path)?;
+            args.envelope.apply(&mut set);
             if let Some(t) = &set.training {
                 road.road.speed_limit = t.speed_limit;
                 road.road.max_acceleration = t.max_acceleration;
                 road.road.decision_interval_s = t.decision_interval_s;
             }
+            road.observation.layout = set.layout();
             Box::new(PolicyDriver::new(&set))
         }
         None => Box::new(IdmDriver { idm: cfg.idm.clone(), max_acceleration: road.road.max_acceleration }),
@@ -166,6 +174,9 @@ pub fn render(r: &DriveTestReport, cfg: &DriveTestConfig) -> String {
             ]);
         }
         out += &format!("\nclosed-loop cases (noise-free):\n{}", c.render());
+    }
+    if let Some(share) = r.envelope_share {
+        out += &format!("\nthe safety envelope lowered {:.2} % of the cases' actions\n", 100.0 * share);
     }
     out += &format!("\nverdict: {}\n", if r.passed { "PASS" } else { "FAIL" });
     out

@@ -40,9 +40,12 @@ pub struct EvalArgs {
     /// Draw the figures.
     #[arg(long)]
     pub plot: bool,
-    /// TOML config (the road; default: the training defaults).
+    /// TOML config (the road; default: the training defaults; the observation layout follows the policy).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// The safety envelope.
+    #[command(flatten)]
+    pub envelope: crate::flags::EnvelopeArg,
     /// Heterogeneity road with these accepted risks instead (5 values, front vehicle first), e.g. unseen
     /// ordered lists such as `1.5,2.8,2.6,2.4,2.2`.
     #[arg(long, value_delimiter = ',')]
@@ -163,14 +166,16 @@ fn comparison_plots(out: &Path, policy: &Episode, idm: &Episode) -> Result<()> {
 
 /// Runs `genepi eval`.
 pub fn run(args: &EvalArgs) -> Result<()> {
-    let set = load_policy(&args.checkpoint)?;
-    let base = Config::load_or_default(args.config.as_deref())?;
+    let mut set = load_policy(&args.checkpoint)?;
+    args.envelope.apply(&mut set);
+    let base = Config::load_or_default(args.config.as_deref(), None)?;
     let mut road = base.segment();
     if let Some(t) = &set.training {
         road.road.speed_limit = t.speed_limit;
         road.road.max_acceleration = t.max_acceleration;
         road.road.decision_interval_s = t.decision_interval_s;
     }
+    road.observation.layout = set.layout();
     if args.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
@@ -185,8 +190,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     cfg.validate()?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating --out {}", args.out.display()))?;
     let seeds: Vec<u64> = (args.seed..args.seed + args.episodes).collect();
-    let policy_eps: Vec<Episode> =
-        seeds.iter().map(|&s| run_episode(&cfg, s, &mut PolicyDriver::new(&set))).collect::<Result<_>>()?;
+    let mut driver = PolicyDriver::new(&set);
+    let policy_eps: Vec<Episode> = seeds.iter().map(|&s| run_episode(&cfg, s, &mut driver)).collect::<Result<_>>()?;
     let mut idm = IdmDriver { idm: base.idm.clone(), max_acceleration: cfg.road.max_acceleration };
     let idm_eps: Vec<Episode> = if args.scenario == Scenario::Idm {
         seeds.iter().map(|&s| run_episode(&cfg, s, &mut idm)).collect::<Result<_>>()?
@@ -202,6 +207,13 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         seeds[0],
         seeds[seeds.len() - 1]
     );
+    if set.envelope().is_some() {
+        println!(
+            "the safety envelope lowered {:.2} % of the policy's {} actions\n",
+            100.0 * driver.envelope_share(),
+            driver.decisions
+        );
+    }
     let first = &policy_eps[0];
     print!("{}", agent_table(&first.metrics).render());
     println!();

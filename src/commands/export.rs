@@ -10,8 +10,9 @@ pub struct ExportArgs {
     /// A `policy*.safetensors` of a run, or a learner checkpoint (`learner.safetensors`).
     #[arg(long)]
     pub checkpoint: PathBuf,
-    /// Write the actor as an ONNX model here: input `observation` [batch, 11] (the features of
-    /// docs/ROAD.md, in order), output `acceleration` [batch, 1] in m/s².
+    /// Write the actor as an ONNX model here: input `observation` [batch, 11] (the features of the
+    /// policy's observation layout, docs/ROAD.md, in order), output `acceleration` [batch, 1] in m/s²
+    /// (without the safety envelope, which needs physical states).
     #[arg(long)]
     pub onnx: PathBuf,
     /// The agent whose policy to export (with `individual` sharing every agent has its own; with
@@ -51,5 +52,14 @@ pub fn run(args: &ExportArgs) -> Result<()> {
         genepi_policy::onnx::OUTPUT,
         training.max_acceleration
     );
+    println!("observation layout {} ({})", set.layout(), if set.config().monotone() { "monotone actor" } else { "D2RL actor" });
+    if let Some(e) = set.envelope() {
+        println!(
+            "note: the policy drives with the safety envelope (leader braking {} m/s², standstill margin {} m), which needs \
+             the physical gap and speeds: the ONNX graph leaves it out; apply acceleration = min(acceleration, a_safe) \
+             as docs/DRIVING.md gives it (Policy.Act and genepi.load_policy(...).act_states apply it)",
+            e.leader_deceleration, e.margin_m
+        );
+    }
     Ok(())
 }

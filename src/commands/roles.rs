@@ -124,9 +124,13 @@ pub struct ActorArgs {
     /// actor of a run).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// TOML config (road, traffic, motivation, actor sections).
+    /// TOML config (road, traffic, motivation, observation, actor sections).
     #[arg(long, env = "GENEPI_CONFIG")]
     pub config: Option<PathBuf>,
+    /// The defaults the config starts from: `default` (the qualified driver) or `paper` (Table 2's setup).
+    #[arg(long, env = "GENEPI_PROFILE", value_parser = clap::builder::ValueParser::new(str::parse::<genepi_run::config::Profile>))]
+    pub profile: Option<genepi_run::config::Profile>,
+
     /// Token and TLS.
     #[command(flatten)]
     pub access: ClientAccess,
@@ -148,7 +152,7 @@ impl ActorArgs {
 /// The actor role `args` describe: the config file's run seed, road and acting settings with the
 /// flags applied, seeded by [`plan::actor_seed`] unless `--seed` says otherwise.
 pub fn actor_config(args: &ActorArgs) -> Result<ActorRoleConfig> {
-    let mut cfg = Config::load_or_default(args.config.as_deref())?;
+    let mut cfg = Config::load_or_default(args.config.as_deref(), args.profile)?;
     cfg.actor.max_vehicles_per_segment = args.vehicles;
     if let Some(s) = args.sigma {
         cfg.actor.sigma = s;
@@ -195,6 +199,10 @@ pub struct EvaluatorArgs {
     /// TOML config.
     #[arg(long, env = "GENEPI_CONFIG")]
     pub config: Option<PathBuf>,
+    /// The defaults the config starts from: `default` (the qualified driver) or `paper` (Table 2's setup).
+    #[arg(long, env = "GENEPI_PROFILE", value_parser = clap::builder::ValueParser::new(str::parse::<genepi_run::config::Profile>))]
+    pub profile: Option<genepi_run::config::Profile>,
+
     /// Token and TLS.
     #[command(flatten)]
     pub access: ClientAccess,
@@ -205,7 +213,7 @@ pub struct EvaluatorArgs {
 
 /// Runs `genepi evaluator` until SIGINT/SIGTERM.
 pub fn evaluator(args: &EvaluatorArgs) -> Result<()> {
-    let mut cfg = Config::load_or_default(args.config.as_deref())?;
+    let mut cfg = Config::load_or_default(args.config.as_deref(), args.profile)?;
     if let Some(a) = args.agents {
         cfg.run.agents = a;
     }

@@ -15,6 +15,13 @@ pub struct ServeArgs {
     /// Address to serve on.
     #[arg(long, env = "GENEPI_POLICY_LISTEN", default_value = "127.0.0.1:50053", value_parser = crate::flags::parse_listen)]
     pub listen: SocketAddr,
+    /// Refuse a policy that reads another observation layout than this one (1, 2 or 3), for clients that
+    /// build one layout's zone speeds; default: serve the policy's own layout (`Describe` reports it).
+    #[arg(long, env = "GENEPI_OBSERVATION_LAYOUT", value_parser = parse_layout)]
+    pub observation_layout: Option<genepi_sim::Layout>,
+    /// The safety envelope.
+    #[command(flatten)]
+    pub envelope: crate::flags::EnvelopeArg,
     /// Token and TLS.
     #[command(flatten)]
     pub access: crate::access::PolicyServerAccess,
@@ -23,8 +30,17 @@ pub struct ServeArgs {
     pub metrics: crate::flags::MetricsArgs,
 }
 
+fn parse_layout(s: &str) -> Result<genepi_sim::Layout, String> {
+    genepi_sim::Layout::try_from(s.parse::<u32>().map_err(|e| format!("{s:?}: {e}"))?)
+}
+
 /// Reads a policy file and checks that it can drive the road.
 pub fn load_policy(path: &Path) -> Result<PolicySet> {
+    load_policy_for(path, None)
+}
+
+/// [`load_policy`] for a server that promises observation layout `layout`.
+pub fn load_policy_for(path: &Path, layout: Option<genepi_sim::Layout>) -> Result<PolicySet> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     // A learner checkpoint (`learner.safetensors`) holds the actors too.
     let set = match genepi_learner::checkpoint::policy_set(&bytes, path).map_err(|e| anyhow!("{e}"))? {
@@ -32,19 +48,20 @@ pub fn load_policy(path: &Path) -> Result<PolicySet> {
         None => PolicySet::from_bytes(&bytes, &candle_core::Device::Cpu)
             .map_err(|e| anyhow!("{} is not a usable policy: {e}", path.display()))?,
     };
-    check_servable(&set).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    check_servable(&set, layout).map_err(|e| anyhow!("{}: {e}", path.display()))?;
     Ok(set)
 }
 
 /// Runs `genepi serve` until SIGINT or SIGTERM.
 pub fn run(args: &ServeArgs) -> Result<()> {
     let access = args.access.options()?;
-    let set = load_policy(&args.checkpoint)?;
-    let (version, sharing) = (set.version, set.sharing());
+    let mut set = load_policy_for(&args.checkpoint, args.observation_layout)?;
+    args.envelope.apply(&mut set);
+    let (version, sharing, layout, envelope) = (set.version, set.sharing(), set.layout(), set.envelope().is_some());
     let rt = genepi_run::runtime::build("genepi-io")?;
     rt.block_on(async {
         let listener = tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
-        tracing::info!(listen = %listener.local_addr()?, version, %sharing, checkpoint = %args.checkpoint.display(), "policy service serving");
+        tracing::info!(listen = %listener.local_addr()?, version, %sharing, layout = %layout, envelope, checkpoint = %args.checkpoint.display(), "policy service serving");
         let service = PolicyService::fixed(set);
         genepi_run::metrics::sources::policy(&*args.metrics.start().await?, service.stats());
         serve(service, &access, listener, genepi_run::shutdown::signal()).await.map_err(|e| anyhow!(e))?;

@@ -22,9 +22,13 @@ pub struct SimArgs {
     /// Seed of every draw.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// TOML config ([road], [episode], [traffic], [motivation], [idm]).
+    /// TOML config ([road], [episode], [traffic], [motivation], [observation], [idm]).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// The defaults the config starts from: `default` (the qualified driver) or `paper` (Table 2's setup).
+    #[arg(long, value_parser = clap::builder::ValueParser::new(str::parse::<genepi_run::config::Profile>))]
+    pub profile: Option<genepi_run::config::Profile>,
+
     /// Write the trajectories here (t, vehicle, x, v, a, ER, δ, v*).
     #[arg(long)]
     pub csv: Option<PathBuf>,
@@ -35,7 +39,7 @@ pub struct SimArgs {
 
 /// Runs `genepi sim`.
 pub fn run(args: &SimArgs) -> Result<()> {
-    let cfg = Config::load_or_default(args.config.as_deref())?;
+    let cfg = Config::load_or_default(args.config.as_deref(), args.profile)?;
     let base = cfg.segment();
     let vehicles = args.vehicles.unwrap_or(base.traffic.vehicles);
     let seg_cfg = args.scenario.config(&base, vehicles);

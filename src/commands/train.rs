@@ -34,6 +34,9 @@ pub struct TrainArgs {
     /// TOML config for everything else.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// The defaults the config starts from: `default` (the qualified driver) or `paper` (Table 2's setup).
+    #[arg(long, env = "GENEPI_PROFILE", value_parser = clap::builder::ValueParser::new(str::parse::<genepi_run::config::Profile>))]
+    pub profile: Option<genepi_run::config::Profile>,
     /// Stop at the first passing evaluation round (the paper's criterion) instead of at qualification.
     #[arg(long, alias = "stop-on-converge", conflicts_with_all = ["stop_on_discrimination", "stop_on_qualification"])]
     pub stop_on_convergence: bool,
@@ -63,7 +66,7 @@ pub struct TrainArgs {
 impl TrainArgs {
     /// The config file with these flags applied.
     pub fn resolve(&self) -> Result<Config> {
-        let mut cfg = Config::load_or_default(self.config.as_deref())?;
+        let mut cfg = Config::load_or_default(self.config.as_deref(), self.profile)?;
         let r = &mut cfg.run;
         if let Some(a) = self.agents {
             r.agents = a;
@@ -254,6 +257,20 @@ pub fn print_summary(out: &std::path::Path, summary: &genepi_learner::run::Summa
         summary.last_mean_score.unwrap_or(f32::NAN),
         summary.last_worst_score.unwrap_or(f32::NAN)
     );
+    if let Some(share) = summary.envelope_share {
+        println!("the safety envelope lowered {:.2} % of the training actions", 100.0 * share);
+    }
+    let reached = ["qualified", "discriminated", "converged"].into_iter().find(|m| summary.reached(m));
+    let policy = out.join("policy.safetensors");
+    match reached {
+        Some(m) => println!("\npolicy.safetensors holds the {m} policy: {}", policy.display()),
+        None => println!("\nno milestone reached: policy.safetensors holds the final weights: {}", policy.display()),
+    }
+    if reached != Some("qualified") {
+        println!("(not qualified: it has not passed the driving test; see docs/DRIVING.md)");
+    }
+    println!("serve it to any gRPC client:  genepi serve --checkpoint {}", policy.display());
+    println!("take its driving test:        genepi drive-test --checkpoint {}", policy.display());
 }
 
 #[cfg(test)]

@@ -83,6 +83,8 @@ class PolicyInfo:
     max_acceleration: float
     max_drivers_per_request: int
     policy_version: Optional[int]
+    #: The observation layout whose zone speeds the policy reads (Describe's observation_layout).
+    observation_layout: int = 3
 
 
 def describe(client, address: str) -> PolicyInfo:
@@ -103,6 +105,8 @@ def describe(client, address: str) -> PolicyInfo:
         # (policy/src/service.rs MAX_DRIVERS_PER_REQUEST) and no version.
         max_drivers_per_request=int(getattr(d, "max_drivers_per_request", 0)) or 10_000,
         policy_version=getattr(d, "policy_version", None),
+        # Services of builds before layouts were reported served layout 2.
+        observation_layout=int(getattr(d, "observation_layout", 0)) or 2,
     )
     if not (info.decision_interval_s > 0 and info.max_acceleration > 0):
         raise PolicyError(f"the policy service at {address} describes decision_interval_s="
@@ -292,7 +296,7 @@ def simulate(
                     if prev is not None and pos < prev:
                         crossings += 1
                 last_pos[vid] = pos
-            sur = surroundings(vehicles, ring_length)
+            sur = surroundings(vehicles, ring_length, info.observation_layout, [limits[r] for r in roads])
             if check_leaders_every and decision_instants % check_leaders_every == 0:
                 _check_leaders(sim, vehicles, sur, min_gap, leader_check)
             batch = [(i, vid) for i, vid in enumerate(ids) if vid in genepi_ids]

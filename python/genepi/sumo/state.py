@@ -4,10 +4,12 @@ This mirrors `build_state` in sim/src/segment.rs (docs/ROAD.md, "Observation"):
 
 - leader 1 is the vehicle directly ahead, its gap bumper to bumper (its rear minus the ego's front);
   leader 2 is the vehicle ahead of leader 1, its gap measured from leader 1's front;
-- four control zones start at the ego's front, each ``max(v * 1.5 s, 10 m)`` wide (v the ego's speed);
-  a vehicle ahead belongs to zone ``floor(max(d, 0) / width)`` when that is below 4, d the distance from
-  the ego's front to that vehicle's rear; a zone reports the mean speed of its vehicles, and the speed
-  limit when it is empty (what the policy service does with an empty zone).
+- the four control zones' speeds come from the simulator's own rule for the policy's observation layout
+  (``genepi._sim.zone_speeds``, i.e. sim/src/observation.rs `zone_speeds`), fed with the distance from the
+  ego's front to each vehicle's rear: layouts 1–2 (the paper's) use zones ``max(v * 1.5 s, 10 m)`` wide,
+  v the ego's speed, a vehicle in the zone its rear is in, the leaders included; layout 3 leaves the two
+  leaders out, uses widths of ``max(limit * 1.5 s, 10 m)`` and blends each vehicle smoothly between two
+  neighbouring zones. An empty zone is ``None`` (the policy service counts it at the speed limit).
 
 Positions are those of each vehicle's front along the road (metres from the road's start, or from ring
 position 0 on a ring, where the vehicles ahead wrap around). Nothing here needs SUMO.
@@ -15,6 +17,8 @@ position 0 on a ring, where the vehicles ahead wrap around). Nothing here needs 
 
 from dataclasses import dataclass
 from typing import List, Optional, Sequence, Tuple
+
+from genepi import _sim
 
 #: Control zones ahead of the ego (sim/src/observation.rs `ZONES`).
 ZONES = 4
@@ -47,16 +51,31 @@ class Surroundings:
 
 
 def zone_width(speed: float) -> float:
-    """Width of each control zone of a driver at `speed` m/s."""
+    """Width of each control zone of a driver at `speed` m/s (layouts 1–2; layout 3 uses the limit)."""
     return max(speed * ZONE_HEADWAY_S, ZONE_MIN_WIDTH_M)
 
 
-def surroundings(vehicles: Sequence[Vehicle], ring_length: Optional[float] = None) -> List[Surroundings]:
-    """The surroundings of every vehicle, in the order given.
+def zone_reach(layout: int, speed: float, speed_limit: float) -> float:
+    """How far ahead (m, to a vehicle's rear) the zones of `layout` look."""
+    if layout >= 3:
+        return (ZONES + 0.5) * zone_width(speed_limit)
+    return ZONES * zone_width(speed)
+
+
+def surroundings(
+    vehicles: Sequence[Vehicle],
+    ring_length: Optional[float] = None,
+    layout: int = 3,
+    speed_limits: Optional[Sequence[float]] = None,
+) -> List[Surroundings]:
+    """The surroundings of every vehicle, in the order given, with the zones of observation `layout`.
 
     `ring_length`: the circumference of a ring (vehicles ahead wrap around, the ego itself excluded);
-    None for an open road, where a vehicle has no leader once nobody is ahead of it.
+    None for an open road, where a vehicle has no leader once nobody is ahead of it. `speed_limits`: each
+    vehicle's speed limit (layout 3's zone widths follow it; default 36.11 m/s).
     """
+    if speed_limits is not None and len(speed_limits) != len(vehicles):
+        raise ValueError(f"speed_limits: {len(speed_limits)} values for {len(vehicles)} vehicles")
     n = len(vehicles)
     if ring_length is not None and ring_length <= 0:
         raise ValueError(f"ring_length must be positive, got {ring_length}")
@@ -65,9 +84,9 @@ def surroundings(vehicles: Sequence[Vehicle], ring_length: Optional[float] = Non
     out: List[Optional[Surroundings]] = [None] * n
     for k, i in enumerate(order):
         ego = vehicles[i]
-        width = zone_width(ego.speed)
-        sums = [0.0] * ZONES
-        counts = [0] * ZONES
+        limit = 36.11 if speed_limits is None else float(speed_limits[i])
+        reach = zone_reach(layout, ego.speed, limit)
+        ahead_list: List[Tuple[float, float]] = []
         leaders: List[Tuple[float, float]] = []
         leader_ids: List[str] = []
         prev_front = ego.pos  # front of the vehicle behind the one examined (ego, then leader 1, ...)
@@ -85,13 +104,10 @@ def surroundings(vehicles: Sequence[Vehicle], ring_length: Optional[float] = Non
                 gap = front - other.length - prev_front
                 leaders.append((gap, other.speed))
                 leader_ids.append(other.id)
-            zone = int(max(distance_to_rear, 0.0) / width)
-            if zone >= ZONES and len(leaders) >= LEADERS:
+            elif distance_to_rear >= reach:
                 break
-            if zone < ZONES:
-                sums[zone] += other.speed
-                counts[zone] += 1
+            ahead_list.append((distance_to_rear, other.speed))
             prev_front = front
-        zones = tuple(sums[z] / counts[z] if counts[z] else None for z in range(ZONES))
+        zones = tuple(_sim.zone_speeds(layout, ego.speed, ahead_list, limit, ZONE_HEADWAY_S, ZONE_MIN_WIDTH_M))
         out[i] = Surroundings(leaders=tuple(leaders), zone_speeds=zones, leader_ids=tuple(leader_ids))
     return out  # type: ignore[return-value]

@@ -160,3 +160,60 @@ pub fn reference(driver: &str, episodes: &[Episode]) -> Reference {
         mean_score: agents.iter().map(|a| a.score).sum::<f32>() / agents.len().max(1) as f32,
     }
 }
+
+/// A vehicle's reading in the queue scenario.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct QueueReading {
+    /// Agent slot (the head of the queue is scripted and not listed).
+    pub agent: u32,
+    /// Place in the queue behind its head (1: right behind it).
+    pub place: usize,
+    /// Bumper-to-bumper gap to the vehicle ahead at the last decision before the head drove off, m.
+    pub standstill_gap_m: f32,
+    /// Seconds from the vehicle ahead's start to its own (a start: reaching 1 m/s once the head drove
+    /// off); `None` when it never started.
+    pub start_delay_s: Option<f32>,
+}
+
+/// The queue of `ep` (the queue scenario): the vehicles standing (below 0.1 m/s) in one line behind the
+/// standing scripted vehicle at the last decision before that one drove off (reached 1 m/s), front to
+/// back, each with its gap to the vehicle ahead then and its start delay behind it. `vehicle_length_m`
+/// turns fronts into gaps. Empty when the head never drove off.
+pub fn queue_readings(ep: &Episode, vehicle_length_m: f32) -> Vec<QueueReading> {
+    use std::collections::BTreeMap;
+    // Samples by decision (milliseconds), each decision's vehicles front to back.
+    let mut at: BTreeMap<u32, Vec<&Sample>> = BTreeMap::new();
+    for s in &ep.samples {
+        at.entry((s.t * 1000.0).round() as u32).or_default().push(s);
+    }
+    for vs in at.values_mut() {
+        vs.sort_by(|a, b| b.x.total_cmp(&a.x));
+    }
+    let head_stands = |vs: &[&Sample]| vs.iter().any(|s| s.scripted && s.v < 0.1);
+    let Some((&t0, _)) = at.iter().skip_while(|(_, vs)| !head_stands(vs)).find(|(_, vs)| !head_stands(vs)) else {
+        return Vec::new();
+    };
+    let Some((_, before)) = at.range(..t0).next_back() else { return Vec::new() };
+    let Some(head) = before.iter().position(|s| s.scripted && s.v < 0.1) else { return Vec::new() };
+    let queue: Vec<&Sample> = before[head..].iter().take_while(|s| s.v < 0.1).copied().collect();
+    let start = |key: (bool, u32)| {
+        at.range(t0..).find_map(|(&t, vs)| {
+            vs.iter().any(|s| (s.scripted, s.agent) == key && s.v >= 1.0).then_some(t as f32 / 1000.0)
+        })
+    };
+    let starts: Vec<Option<f32>> = queue.iter().map(|s| start((s.scripted, s.agent))).collect();
+    queue
+        .iter()
+        .enumerate()
+        .skip(1)
+        .map(|(place, s)| QueueReading {
+            agent: s.agent,
+            place,
+            standstill_gap_m: queue[place - 1].x - vehicle_length_m - s.x,
+            start_delay_s: match (starts[place], starts[place - 1]) {
+                (Some(mine), Some(ahead)) => Some(mine - ahead),
+                _ => None,
+            },
+        })
+        .collect()
+}

@@ -84,6 +84,11 @@ async fn act_matches_the_evaluators_noise_free_action_for_simulator_states() {
         let obs: Vec<f32> = active.iter().flat_map(|&i| seg.observations()[i as usize]).collect();
         let mut u = vec![0.0; active.len()];
         set.act(&obs, &vec![0; active.len()], &mut u).unwrap();
+        // The actor's noise-free action: the simulator's observation, then the envelope on its state.
+        let envelope = set.envelope().expect("the default profile drives with the envelope");
+        for (u, &i) in u.iter_mut().zip(&active) {
+            *u = envelope.cap(seg.driver_state(i as usize), *u).0;
+        }
         if step % 10 == 0 {
             let drivers = active.iter().map(|&i| driver_state_to_proto(seg.driver_state(i as usize))).collect();
             let r = c.act(pb::ActRequest { drivers }).await.unwrap().into_inner();
@@ -159,7 +164,9 @@ async fn describe_health_and_reflection() {
     assert_eq!((d.max_acceleration, d.training_scenario.as_str(), d.sharing.as_str()), (5.0, "default", "shared"));
     assert_eq!(d.max_drivers_per_request as usize, MAX_DRIVERS_PER_REQUEST);
     assert_eq!(d.observation_layout, genepi_sim::OBSERVATION_LAYOUT);
+    assert_eq!(d.observation[5].name, "leader_1_proximity");
     assert!(d.observation[5].scaling.contains("max(speed, 1)"), "{}", d.observation[5].scaling);
+    assert!(d.safety_envelope && d.envelope_leader_deceleration_mps2 == 5.0 && d.envelope_standstill_margin_m == 2.0);
     let channel = Channel::from_shared(addr).unwrap().connect().await.unwrap();
     let mut health = tonic_health::pb::health_client::HealthClient::new(channel.clone());
     let r = health
@@ -207,7 +214,7 @@ list_services!(list_v1alpha, v1alpha);
 fn a_checkpoint_for_other_networks_is_refused_at_start() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bad.safetensors");
-    let other = genepi_policy::NetworkConfig { observation_dim: 12, ..Default::default() };
+    let other = genepi_policy::NetworkConfig { observation_dim: 12, monotone_inputs: vec![], ..Default::default() };
     let set = PolicySet::init(&other, genepi_policy::Sharing::Shared, 1, 1, &candle_core::Device::Cpu).unwrap();
     std::fs::write(&path, set.to_bytes().unwrap()).unwrap();
     let err = genepi::commands::serve::load_policy(&path).unwrap_err().to_string();
@@ -215,4 +222,26 @@ fn a_checkpoint_for_other_networks_is_refused_at_start() {
     std::fs::write(&path, b"garbage").unwrap();
     let err = genepi::commands::serve::load_policy(&path).unwrap_err().to_string();
     assert!(err.contains("not a usable policy"), "{err}");
+}
+
+#[test]
+fn a_policy_of_another_layout_is_refused_by_a_server_that_promises_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("paper.safetensors");
+    // A layout-2 policy: the paper profile's network and what it trains on.
+    let cfg = Config::of_profile(genepi_run::config::Profile::Paper);
+    let mut set = PolicySet::init(&cfg.network, genepi_policy::Sharing::Shared, 1, 1, &candle_core::Device::Cpu).unwrap();
+    set.training = Some(cfg.training_info());
+    std::fs::write(&path, set.to_bytes().unwrap()).unwrap();
+    let load = |layout| genepi::commands::serve::load_policy_for(&path, layout);
+    let err = load(Some(genepi_sim::Layout::Monotone)).unwrap_err().to_string();
+    assert!(err.contains("layout 2") && err.contains("layout 3"), "{err}");
+    // Without a promise it serves the file's own layout, and says which.
+    let served = load(None).unwrap();
+    assert_eq!(served.layout(), genepi_sim::Layout::PaperFloor);
+    assert!(load(Some(genepi_sim::Layout::PaperFloor)).is_ok());
+    // And a file that says nothing of its layout (written before layouts were recorded) is layout 2.
+    set.training = None;
+    let old = PolicySet::from_bytes(&set.to_bytes().unwrap(), &candle_core::Device::Cpu).unwrap();
+    assert_eq!(old.layout(), genepi_sim::Layout::PaperFloor);
 }

@@ -87,6 +87,8 @@ pub struct Actor {
     decisions: u64,
     /// Decisions whose action the safety envelope lowered.
     enveloped: u64,
+    /// Per gathered vehicle of the current decision: the reward the envelope's intervention costs it.
+    penalties: Vec<f32>,
 }
 
 impl Actor {
@@ -131,6 +133,7 @@ impl Actor {
             episodes: Vec::new(),
             decisions: 0,
             enveloped: 0,
+            penalties: Vec::new(),
         })
     }
 
@@ -170,13 +173,23 @@ impl Actor {
         let b = &mut self.batch;
         b.gather_observations(&self.segments, &self.offsets);
         b.act(&self.policy)?;
+        // The intervention penalty: what the noise-free action asks beyond the envelope.
+        let envelope = self.policy.envelope();
+        let penalty = self.policy.training.as_ref().map_or(0.0, |t| t.safety.intervention_penalty);
+        self.penalties.clear();
+        if let Some(e) = envelope.filter(|_| penalty > 0.0) {
+            for (&u, &(s, slot)) in b.actions.iter().zip(&b.places) {
+                let (safe, _) = e.cap(self.segments[s].driver_state(slot), u);
+                self.penalties.push(penalty * (u - safe));
+            }
+        }
         let sigma = self.cfg.sigma;
         for u in &mut b.actions {
             let z: f32 = self.rng.sample(StandardNormal);
             *u = (*u + sigma * z).clamp(-1.0, 1.0);
         }
         // The executed action, the one replay stores, is the enveloped one.
-        if let Some(envelope) = self.policy.envelope() {
+        if let Some(envelope) = envelope {
             for (u, &(s, slot)) in b.actions.iter_mut().zip(&b.places) {
                 let (capped, bound) = envelope.cap(self.segments[s].driver_state(slot), *u);
                 *u = capped;
@@ -211,7 +224,7 @@ impl Actor {
                 obs: &b.inputs[i],
                 action: b.actions[i],
                 version,
-                reward: o.reward,
+                reward: o.reward - self.penalties.get(i).copied().unwrap_or(0.0),
                 end: o.end,
                 next_obs: &o.next_observation,
             };

@@ -1,4 +1,4 @@
-//! observe() over arbitrary driver states: never panics, and every state the policy service accepts
+//! observe() (every layout) and the safety envelope over arbitrary driver states: never panic, and every state the policy service accepts
 //! (finite, non-negative speeds and gaps, positive motivations) gives finite features.
 #![no_main]
 
@@ -21,8 +21,13 @@ fuzz_target!(|data: &[u8]| {
     };
     match driver_state(0, &d, 36.11) {
         Ok(s) => {
-            let o = genepi_sim::observe(&s);
-            assert!(o.iter().all(|v| v.is_finite()), "{s:?} gives {o:?}");
+            for layout in genepi_sim::Layout::ALL {
+                let o = genepi_sim::observe(&s, layout);
+                assert!(o.iter().all(|v| v.is_finite()), "{s:?} gives {o:?} in layout {layout}");
+            }
+            let e = genepi_sim::SafetyConfig::default().envelope(0.5, 5.0).expect("on by default");
+            let (u, _) = e.cap(&s, 1.0);
+            assert!((-1.0..=1.0).contains(&u), "{s:?}: the envelope gave {u}");
         }
         Err(e) => assert_eq!(e.code(), tonic::Code::InvalidArgument),
     }

@@ -54,7 +54,7 @@ fuzz_target!(|data: &[u8]| {
             let Ok(a) = pb::ActRequest::decode(bytes) else { return };
             for (i, d) in a.drivers.iter().enumerate() {
                 if let Ok(s) = genepi_policy::service::driver_state(i, d, genepi_sim::RoadConfig::default().speed_limit) {
-                    let o = genepi_sim::observe(&s);
+                    let o = genepi_sim::observe(&s, genepi_sim::Layout::DEFAULT);
                     assert!(o.iter().all(|v| v.is_finite()), "{s:?} gives {o:?}");
                 }
             }

@@ -46,16 +46,20 @@ def test_numpy_policy_equals_the_policy_service(checkpoint, policy_server):
     assert version == policy.version == described.policy_version
     assert policy.max_acceleration == pytest.approx(described.max_acceleration)
     assert policy.speed_limit == pytest.approx(described.speed_limit)
-    assert [f.name for f in described.observation] == [name for name, _ in genepi.FEATURES]
-    assert described.observation_layout == genepi.OBSERVATION_LAYOUT
+    assert [f.name for f in described.observation] == [name for name, _ in genepi.features(policy.observation_layout)]
+    assert described.observation_layout == policy.observation_layout == genepi.OBSERVATION_LAYOUT
+    assert described.safety_envelope == policy.safety["envelope"] is True
     mine = policy.act_states(*states)
     np.testing.assert_allclose(mine, np.asarray(served, np.float32), atol=1e-5, rtol=0)
     np.testing.assert_allclose(batch, np.asarray(served, np.float32), atol=0, rtol=0)
-    # The same through the observation: observe_batch then policy() in [-1, 1].
-    obs = genepi.observe_batch(*states, speed_limit=policy.speed_limit)
+    # The same through the observation: observe_batch then policy() in [-1, 1], the raw policy; the
+    # envelope only ever lowers it, and lowers some of these states.
+    obs = genepi.observe_batch(*states, speed_limit=policy.speed_limit, layout=policy.observation_layout)
     u = policy(obs)
     assert u.shape == (500,) and np.all(np.abs(u) <= 1)
-    np.testing.assert_allclose(u * policy.max_acceleration, served, atol=1e-5, rtol=0)
+    raw = policy.act_states(*states, envelope=False)
+    np.testing.assert_allclose(u * policy.max_acceleration, raw, atol=1e-5, rtol=0)
+    assert np.all(mine <= raw + 1e-6) and np.any(mine < raw - 1e-3)
     # One observation gives one action.
     assert policy(obs[0]).shape == () and policy(obs[0]) == pytest.approx(float(u[0]), abs=1e-6)
     assert np.unique(np.sign(np.round(mine, 3))).size > 1, "the trained policy both brakes and accelerates"
@@ -137,14 +141,30 @@ def test_corrupt_or_foreign_files_are_refused(checkpoint, tmp_path):
 
 
 def test_layout_by_hand(checkpoint):
-    """The documented layout, written out: weights [in, out], D2RL input [hidden, obs], tanh output."""
+    """The documented layout, written out: weights [in, out], D2RL input [hidden, obs], the monotone
+    actor's three unit groups, its weight signs, tanh output."""
     policy = genepi.load_policy(checkpoint)
     obs = genepi.observe_batch(*random_states(2, 64)).astype(np.float64)
     layers = policy.layers[0]
-    h = np.maximum(obs @ layers[0][0] + layers[0][1], 0)
+    n = policy.network["hidden"]
+    signs = np.asarray(policy.monotone_inputs, dtype=np.float64)
+    assert signs.shape == (genepi.OBS_DIM,) and tuple(signs[:9]) == genepi.monotone_signs(3)[:9]
+
+    def act(x):
+        out = x.copy()
+        for j in range(n):
+            group = 3 * j // n  # convex, concave, saturated
+            f = (lambda c: np.maximum(c, 0), lambda c: np.minimum(c, 0), lambda c: np.clip(c, -1, 1))[group]
+            out[:, j] = f(x[:, j])
+        return out
+
+    assert np.all(signs[:, None] * layers[0][0] >= 0)
+    h = act(obs @ layers[0][0] + layers[0][1])
     for w, b in layers[1:-1]:
-        assert w.shape == (policy.network["hidden"] + genepi.OBS_DIM, policy.network["hidden"])
-        h = np.maximum(np.hstack([h, obs]) @ w + b, 0)
+        assert w.shape == (n + genepi.OBS_DIM, n)
+        assert np.all(w[:n] >= 0) and np.all(signs[:, None] * w[n:] >= 0)
+        h = act(np.hstack([h, obs]) @ w + b)
+    assert np.all(layers[-1][0] >= 0)
     u = np.tanh(h @ layers[-1][0] + layers[-1][1])[:, 0]
     np.testing.assert_allclose(policy(obs), u, atol=2e-6)
     assert len(layers) == policy.network["layers"] + 1
@@ -188,7 +208,8 @@ def test_an_individual_set_written_here_is_served_by_rust(checkpoint, start_serv
     policy 0; load_policy routes each row to its agent's policy."""
     shared = genepi.load_policy(checkpoint)
     rng = np.random.default_rng(7)
-    other = [(w + rng.normal(0, 0.05, w.shape).astype(np.float32), b) for w, b in shared.layers[0]]
+    # Other weights of the same signs (the monotone actor's constraints hold).
+    other = [(w * np.exp(rng.normal(0, 0.3, w.shape)).astype(np.float32), b) for w, b in shared.layers[0]]
     header = dict(shared.metadata, sharing="individual", agents=2, policies=2, version=41)
     path = write_policy(tmp_path / "individual.safetensors", [shared.layers[0], other], header)
     policy = genepi.load_policy(path)
@@ -208,3 +229,65 @@ def test_an_individual_set_written_here_is_served_by_rust(checkpoint, start_serv
         assert client.describe().sharing == "individual" and client.describe().policy_version == 41
         served = client.act(as_drivers(*states))
     np.testing.assert_allclose(shared.act_states(*states), served, atol=1e-5, rtol=0)
+
+
+def safer_moves(states, step):
+    """Pairs (state, a safer state) of the rational driving constraints: a longer gap or a faster leader
+    (either of the two), a lower own speed; the zone speeds held fixed."""
+    speed, desired, risk, zs, gaps, lspeed = states
+    out = []
+    for k in range(2):
+        has = ~np.isnan(gaps[:, k])
+        g = gaps.copy()
+        g[:, k] += step
+        out.append((has, (speed, desired, risk, zs, g, lspeed)))
+        v = lspeed.copy()
+        v[:, k] += step
+        out.append((has, (speed, desired, risk, zs, gaps, v)))
+    out.append((np.ones(len(speed), bool), (np.maximum(speed - step, 0).astype(np.float32), desired, risk, zs, gaps, lspeed)))
+    return out
+
+
+def random_monotone_file(checkpoint, path, seed, scale):
+    """The checkpoint's file with every weight drawn afresh from N(0, scale), then given the sign its
+    row needs (rows of a constrained feature: that feature's sign; rows of hidden units and the output
+    layer: ≥ 0; rows of free features: any)."""
+    policy = genepi.load_policy(checkpoint)
+    rng = np.random.default_rng(seed)
+    n = policy.network["hidden"]
+    signs = np.asarray(policy.monotone_inputs, dtype=np.float32)
+    last = len(policy.layers[0]) - 1
+    layers = []
+    for j, (w, b) in enumerate(policy.layers[0]):
+        rows = np.ones(n, np.float32) if j == last else np.concatenate([np.ones(n if j else 0, np.float32), signs])
+        draw = rng.normal(0, scale, w.shape).astype(np.float32)
+        w = np.where(rows[:, None] == 0, draw, rows[:, None] * np.abs(draw)).astype(np.float32)
+        layers.append((w, rng.normal(0, scale, b.shape).astype(np.float32)))
+    return write_policy(path, [layers], policy.metadata)
+
+
+@pytest.mark.parametrize("seed,scale", [(1, 0.05), (2, 0.3), (3, 1.0)])
+def test_the_numpy_actor_obeys_the_rational_driving_constraints(checkpoint, tmp_path, seed, scale):
+    """For the trained weights and for random weights of the monotone actor's signs, over random
+    physical states: a longer gap or a faster leader never lowers the acceleration and a higher own
+    speed never raises it (raw and enveloped)."""
+    files = [checkpoint, random_monotone_file(checkpoint, tmp_path / f"random-{seed}.safetensors", seed, scale)]
+    for path in files:
+        policy = genepi.load_policy(path)
+        states = random_states(seed, 400)
+        for envelope in (False, True):
+            base = policy.act_states(*states, envelope=envelope)
+            for step in (0.05, 2.0):
+                for mask, moved in safer_moves(states, step):
+                    safer = policy.act_states(*moved, envelope=envelope)
+                    worse = mask & (safer < base - 1e-4)
+                    assert not worse.any(), f"{path.name} envelope={envelope}: {base[worse][:3]} -> {safer[worse][:3]}"
+
+
+def test_a_file_that_breaks_a_sign_is_refused(checkpoint, tmp_path):
+    policy = genepi.load_policy(checkpoint)
+    layers = [(w.copy(), b) for w, b in policy.layers[0]]
+    layers[1][0][0, 0] = -abs(layers[1][0][0, 0]) - 0.5  # hidden unit 0 into layer 2: must be ≥ 0
+    path = write_policy(tmp_path / "broken.safetensors", [layers], policy.metadata)
+    with pytest.raises(PolicyFileError, match=r"policy\.0\.actor\.l2\.weight.*\[0, 0\].*sign 1"):
+        genepi.load_policy(path)

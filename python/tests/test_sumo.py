@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+import genepi
+
 from genepi.sumo.state import Vehicle, surroundings, zone_width
 
 REPO = Path(__file__).resolve().parents[2]
@@ -48,7 +50,7 @@ def test_surroundings_follow_the_roads_definitions():
     # Open road, fronts at 0, 30, 45, 200 m, length 5 m. Ego at 0 m driving 20 m/s: zones 30 m wide.
     vs = [Vehicle("e", 0.0, 5.0, 20.0), Vehicle("a", 30.0, 5.0, 10.0), Vehicle("b", 45.0, 5.0, 14.0),
           Vehicle("c", 200.0, 5.0, 30.0)]
-    s = surroundings(vs)
+    s = surroundings(vs, layout=2)
     e = s[0]
     assert zone_width(20.0) == 30.0 and zone_width(2.0) == 10.0
     # Leader 1 'a': gap 30 − 5 − 0 = 25; leader 2 'b': gap from a's front 45 − 5 − 30 = 10.
@@ -61,7 +63,7 @@ def test_surroundings_follow_the_roads_definitions():
     # 'b' (14 m/s, zones of 21 m) sees only 'c' (rear 150 m ahead, zone 7): a leader, no zone.
     assert s[2].leaders == ((150.0, 30.0),) and s[2].zone_speeds == (None,) * 4
     # On a 300 m ring the front vehicle 'c' wraps around: 'e' (front 0 = 300) is 300 − 5 − 200 = 95 m ahead.
-    r = surroundings(vs, ring_length=300.0)
+    r = surroundings(vs, ring_length=300.0, layout=2)
     assert r[3].leader_ids == ("e", "a")
     assert r[3].leaders[0] == pytest.approx((95.0, 20.0))
     assert r[3].leaders[1] == pytest.approx((25.0, 10.0))
@@ -69,6 +71,19 @@ def test_surroundings_follow_the_roads_definitions():
     assert r[3].zone_speeds == (None, None, 15.0, 14.0)
     # The ego never sees itself: alone on a ring it has no leader.
     assert surroundings([Vehicle("x", 10.0, 5.0, 3.0)], ring_length=100.0)[0].leaders == ()
+    # Layout 3 (the default): the two leaders are left out of the zones, which are 1.5 s of the limit
+    # wide (54.2 m at 36.11 m/s) whatever the ego's speed; 'c' (rear 195 m ahead) lies past zone 3's
+    # centre, so part of its weight is in zone 4 (index 3), blended with the limit.
+    s3 = surroundings(vs)
+    assert s3[0].leaders == e.leaders
+    w = 36.11 * 1.5
+    p = 195.0 / w - 0.5 - 3.0
+    assert s3[0].zone_speeds[:3] == (None, None, None)
+    assert s3[0].zone_speeds[3] == pytest.approx((1 - p) * 30.0 + p * 36.11, abs=1e-4)
+    # ...exactly what the simulator builds (genepi.zone_speeds is sim/src/observation.rs's rule).
+    assert s3[0].zone_speeds == genepi.zone_speeds(3, 20.0, [(25.0, 10.0), (40.0, 14.0), (195.0, 30.0)])
+    with pytest.raises(ValueError, match="speed_limits"):
+        surroundings(vs, speed_limits=[30.0])
 
 
 # ------------------------------------------------------------------------------------- the real service

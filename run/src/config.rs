@@ -401,6 +401,60 @@ mod tests {
     }
 
     #[test]
+    fn profiles_set_defaults_that_the_file_overrides() {
+        let d = Config::from_toml("", None).unwrap();
+        assert_eq!(d, Config::default());
+        assert_eq!((d.observation.layout, d.safety.envelope, d.network.monotone()), (Layout::Monotone, true, true));
+        let p = Config::from_toml("[run]\nprofile = \"paper\"\nagents = 4\n[safety]\nenvelope = true\n", None).unwrap();
+        assert_eq!((p.run.profile, p.run.agents, p.observation.layout), (Profile::Paper, 4, Layout::PaperFloor));
+        assert!(p.safety.envelope, "the file's field wins over the profile's default");
+        assert!(!p.network.monotone() && p.reward == RewardConfig::paper() && p.network.v_min == -7.0);
+        // The flag wins over the file's profile, and the file's other fields still apply.
+        let f = Config::from_toml("[run]\nprofile = \"paper\"\nagents = 4\n", Some(Profile::Default)).unwrap();
+        assert_eq!((f.run.profile, f.run.agents, f.observation.layout), (Profile::Default, 4, Layout::Monotone));
+        let e = Config::from_toml("[run]\nprofile = \"papr\"\n", None).unwrap_err();
+        assert!(format!("{e:#}").contains("run.profile"), "{e:#}");
+        assert!(Config::from_toml("[observation]\nlayout = 7\n", None).is_err());
+        // A run config written out reads back as itself, whatever its profile.
+        for profile in [Profile::Default, Profile::Paper] {
+            let c = Config::of_profile(profile);
+            assert_eq!(Config::from_toml(&toml::to_string(&c).unwrap(), None).unwrap(), c);
+            c.validate_training().unwrap();
+        }
+    }
+
+    /// The paper profile's road and observation are today's `paper` scenario, bit for bit: exactly the
+    /// segment config whose trajectories `genepi-sim`'s `the_paper_road_is_unchanged` fingerprints.
+    #[test]
+    fn the_paper_profile_drives_the_paper_road() {
+        let mut c = Config::of_profile(Profile::Paper);
+        c.run.agents = 12;
+        let mut seg = c.segment();
+        seg.traffic.vehicles = 12;
+        let mut want = SegmentConfig::paper(12);
+        want.reward = RewardConfig::paper();
+        want.observation.layout = Layout::PaperFloor;
+        assert_eq!(seg, want);
+        assert!(!c.safety.envelope && c.network.monotone_inputs.is_empty());
+    }
+
+    #[test]
+    fn a_monotone_actor_needs_layout_3_and_its_signs() {
+        let mut c = Config::default();
+        c.observation.layout = Layout::PaperFloor;
+        let e = c.validate_training().unwrap_err().to_string();
+        assert!(e.contains("network.monotone_inputs") && e.contains("layout 2"), "{e}");
+        let mut c = Config::default();
+        c.network.monotone_inputs[5] = 1; // proximity must lower the acceleration
+        assert!(c.validate_training().unwrap_err().to_string().contains("network.monotone_inputs"));
+        let mut c = Config::default();
+        c.network.monotone_inputs = Layout::Monotone.monotone_signs().unwrap().to_vec(); // motivations constrained too
+        c.validate_training().unwrap();
+        c.safety.standstill_margin_m = -1.0;
+        assert!(c.validate_training().unwrap_err().to_string().contains("safety.standstill_margin_m"));
+    }
+
+    #[test]
     fn training_validation_names_the_field() {
         let mut c = Config::default();
         c.run.agents = 0;

@@ -26,7 +26,7 @@ pub enum Error {
         got: usize,
     },
     /// A scenario name that is not shipped.
-    #[error("unknown scenario {0:?} (expected default, paper, heterogeneity, genericity or idm)")]
+    #[error("unknown scenario {0:?} (expected default, paper, heterogeneity, genericity, idm or queue)")]
     UnknownScenario(String),
 }
 

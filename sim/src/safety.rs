@@ -38,11 +38,15 @@ pub struct SafetyConfig {
     pub leader_deceleration_mps2: Option<f32>,
     /// Gap the envelope keeps once both have stopped, m.
     pub standstill_margin_m: f32,
+    /// Training only: reward taken from a decision per unit of action (5 m/s²) by which the policy's
+    /// noise-free action exceeded the envelope (a shield's intervention penalty, Alshiekh et al. 2018), so
+    /// that the policy learns to drive inside the envelope rather than lean on it.
+    pub intervention_penalty: f32,
 }
 
 impl Default for SafetyConfig {
     fn default() -> Self {
-        Self { envelope: true, leader_deceleration_mps2: None, standstill_margin_m: 2.0 }
+        Self { envelope: true, leader_deceleration_mps2: None, standstill_margin_m: 2.0, intervention_penalty: 0.0 }
     }
 }
 
@@ -60,6 +64,10 @@ impl SafetyConfig {
         let m = self.standstill_margin_m;
         if !(m.is_finite() && m >= 0.0) {
             return Err(Error::config(&format!("{prefix}.standstill_margin_m"), format!("{m} must be ≥ 0")));
+        }
+        let p = self.intervention_penalty;
+        if !(p.is_finite() && p >= 0.0) {
+            return Err(Error::config(&format!("{prefix}.intervention_penalty"), format!("{p} must be ≥ 0")));
         }
         Ok(())
     }

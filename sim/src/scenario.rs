@@ -24,6 +24,10 @@ pub enum Scenario {
     Genericity,
     /// The default road driven by IDM vehicles (the human-driver reference).
     Idm,
+    /// A standing queue and its discharge: a vehicle stands at 1.2 km from the start for 150 s while 20
+    /// agents (by default) arrive and queue behind it, then drives off at 1.5 m/s² to 25 m/s; the
+    /// standstill gaps and each follower's start delay behind the vehicle ahead are its readings.
+    Queue,
 }
 
 /// Heterogeneity, genericity and free-road checks run on the plain road: events would hide the
@@ -36,13 +40,26 @@ fn plain(c: &mut SegmentConfig) {
 pub const HETEROGENEITY_SPEED_FACTORS: [f64; 5] = [0.90, 0.94, 0.98, 1.02, 1.06];
 /// Accepted risks of the heterogeneity scenario, front vehicle first.
 pub const HETEROGENEITY_RISK: [f64; 5] = [1.5, 2.0, 1.8, 1.6, 1.4];
+/// The queue scenario: where the head of the queue stands (m from the entry) and for how long (s).
+pub const QUEUE_POSITION_M: f64 = 1200.0;
+/// See [`QUEUE_POSITION_M`].
+pub const QUEUE_STANDS_S: f64 = 150.0;
+/// Agents of the queue scenario unless `--agents` says otherwise.
+pub const QUEUE_AGENTS: usize = 20;
+
 /// Road length of the heterogeneity scenario (2 km is too short for followers to catch up), m.
 pub const HETEROGENEITY_LENGTH_M: f32 = 6000.0;
 
 impl Scenario {
     /// Every shipped scenario.
-    pub const ALL: [Scenario; 5] =
-        [Scenario::Default, Scenario::Paper, Scenario::Heterogeneity, Scenario::Genericity, Scenario::Idm];
+    pub const ALL: [Scenario; 6] = [
+        Scenario::Default,
+        Scenario::Paper,
+        Scenario::Heterogeneity,
+        Scenario::Genericity,
+        Scenario::Idm,
+        Scenario::Queue,
+    ];
 
     /// Its name on the command line.
     pub fn name(self) -> &'static str {
@@ -52,6 +69,7 @@ impl Scenario {
             Scenario::Heterogeneity => "heterogeneity",
             Scenario::Genericity => "genericity",
             Scenario::Idm => "idm",
+            Scenario::Queue => "queue",
         }
     }
 
@@ -78,6 +96,19 @@ impl Scenario {
                 } else {
                     Dist::PerAgent { values: HETEROGENEITY_RISK.to_vec() }
                 };
+            }
+            Scenario::Queue => {
+                plain(&mut c);
+                let s = &mut c.traffic.events.stopped_vehicle;
+                (s.probability, s.count) = (1.0, 1);
+                s.position_m = Dist::fixed(QUEUE_POSITION_M);
+                s.appear_at_s = Dist::fixed(0.0);
+                s.duration_s = Dist::fixed(QUEUE_STANDS_S);
+                s.resume_speed = Dist::fixed(25.0);
+                s.resume_acceleration = Dist::fixed(1.5);
+                // Nobody stands for the whole episode's standstill limit: the queue forms and waits.
+                c.episode.standstill_limit_s = c.episode.standstill_limit_s.max(QUEUE_STANDS_S as f32 + 60.0);
+                c.episode.max_decisions = c.episode.max_decisions.max(1200);
             }
         }
         c

@@ -5,7 +5,7 @@
 
 use crate::commands::serve::load_policy;
 use crate::commands::sim::{agent_table, segment_table};
-use crate::eval::{Episode, Reference, ordered_as_delta, reference, risk_readings, run_episode};
+use crate::eval::{Episode, Reference, ordered_as_delta, queue_readings, reference, risk_readings, run_episode};
 use crate::plot::{self, Curve, Trajectory};
 use crate::table::{Table, opt};
 use anyhow::{Context, Result, bail};
@@ -179,7 +179,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     if args.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let agents = args.agents.unwrap_or(10);
+    let agents =
+        args.agents.unwrap_or(if args.scenario == Scenario::Queue { genepi_sim::scenario::QUEUE_AGENTS } else { 10 });
     let mut cfg = args.scenario.config(&road, agents);
     if let Some(d) = &args.risk_thresholds {
         if !matches!(args.scenario, Scenario::Heterogeneity | Scenario::Genericity) {
@@ -193,7 +194,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let mut driver = PolicyDriver::new(&set);
     let policy_eps: Vec<Episode> = seeds.iter().map(|&s| run_episode(&cfg, s, &mut driver)).collect::<Result<_>>()?;
     let mut idm = IdmDriver { idm: base.idm.clone(), max_acceleration: cfg.road.max_acceleration };
-    let idm_eps: Vec<Episode> = if args.scenario == Scenario::Idm {
+    let idm_eps: Vec<Episode> = if matches!(args.scenario, Scenario::Idm | Scenario::Queue) {
         seeds.iter().map(|&s| run_episode(&cfg, s, &mut idm)).collect::<Result<_>>()?
     } else {
         Vec::new()
@@ -246,6 +247,47 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         print!("{}", t.render());
         println!("ordered as their δ: {}", if ordered_as_delta(&followers) { "yes" } else { "no" });
         std::fs::write(args.out.join("risk_readings.json"), serde_json::to_string_pretty(&readings)? + "\n")?;
+    }
+    if args.scenario == Scenario::Queue {
+        let len = cfg.road.vehicle_length_m;
+        let mut t = Table::new([
+            "driver",
+            "seed",
+            "queued",
+            "standstill gap m, median [min–max]",
+            "start delay s, median [max]",
+            "trips done",
+        ]);
+        let mut all = Vec::new();
+        for (name, eps) in [("learned policy", &policy_eps), ("IDM", &idm_eps)] {
+            for e in eps.iter() {
+                let q = queue_readings(e, len);
+                let mut gaps: Vec<f32> = q.iter().map(|r| r.standstill_gap_m).filter(|g| g.is_finite()).collect();
+                let mut delays: Vec<f32> = q.iter().filter_map(|r| r.start_delay_s).collect();
+                gaps.sort_by(f32::total_cmp);
+                delays.sort_by(f32::total_cmp);
+                let median = |v: &[f32]| v.get(v.len() / 2).copied();
+                let exited = e.metrics.agents.iter().filter(|a| a.exited).count();
+                t.row([
+                    name.to_owned(),
+                    e.seed.to_string(),
+                    q.len().to_string(),
+                    format!(
+                        "{} [{}–{}]",
+                        opt(median(&gaps), 2),
+                        opt(gaps.first().copied(), 2),
+                        opt(gaps.last().copied(), 2)
+                    ),
+                    format!("{} [{}]", opt(median(&delays), 2), opt(delays.last().copied(), 2)),
+                    format!("{exited}/{}", e.metrics.agents.len()),
+                ]);
+                all.push(serde_json::json!({"driver": name, "seed": e.seed, "queue": q}));
+            }
+        }
+        println!("
+the standing queue and its discharge (start: 1 m/s after standing below 0.1 m/s):");
+        print!("{}", t.render());
+        std::fs::write(args.out.join("queue_readings.json"), serde_json::to_string_pretty(&all)? + "\n")?;
     }
     if args.scenario == Scenario::Idm {
         let rows: Vec<Reference> = vec![reference("learned policy", &policy_eps), reference("IDM", &idm_eps)];

@@ -43,10 +43,14 @@ fn lockstep_training_is_reproducible_from_the_seed() {
     assert!(PolicySet::from_bytes(&a, &candle_core::Device::Cpu).is_ok());
 }
 
-/// Share of the driving test's dangerous probes (closing with ER > 2δ) that `set` answers by braking.
+/// Share of the driving test's dangerous probes (closing with ER > 2δ) that `set`'s raw policy (without
+/// the safety envelope, which brakes in every one of them) answers by braking.
 fn braked_share(cfg: &Config, set: &PolicySet) -> f32 {
-    let mut driver = genepi_actor::PolicyDriver::new(set);
-    let probes = genepi_actor::drive_test::probes(&cfg.drive_test, &cfg.road, &mut driver).unwrap();
+    let mut raw = set.clone();
+    raw.set_envelope(false);
+    let mut driver = genepi_actor::PolicyDriver::new(&raw);
+    let probes =
+        genepi_actor::drive_test::probes(&cfg.drive_test, &cfg.road, cfg.observation.layout, &mut driver).unwrap();
     assert!(probes.dangerous > 1000);
     probes.braked_share
 }

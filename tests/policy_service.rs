@@ -230,7 +230,8 @@ fn a_policy_of_another_layout_is_refused_by_a_server_that_promises_one() {
     let path = dir.path().join("paper.safetensors");
     // A layout-2 policy: the paper profile's network and what it trains on.
     let cfg = Config::of_profile(genepi_run::config::Profile::Paper);
-    let mut set = PolicySet::init(&cfg.network, genepi_policy::Sharing::Shared, 1, 1, &candle_core::Device::Cpu).unwrap();
+    let mut set =
+        PolicySet::init(&cfg.network, genepi_policy::Sharing::Shared, 1, 1, &candle_core::Device::Cpu).unwrap();
     set.training = Some(cfg.training_info());
     std::fs::write(&path, set.to_bytes().unwrap()).unwrap();
     let load = |layout| genepi::commands::serve::load_policy_for(&path, layout);

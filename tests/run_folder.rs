@@ -66,7 +66,7 @@ fn a_train_run_records_its_build_and_events_and_resumes_where_it_stopped() {
     let set = genepi_policy::PolicySet::from_bytes(&policy, &candle_core::Device::Cpu).unwrap();
     assert_eq!(set.build.as_ref().map(|b| b.git_commit.as_str()), Some(commit));
     // config.toml is still a config.
-    Config::load_or_default(Some(&run.join("config.toml"))).unwrap();
+    Config::load_or_default(Some(&run.join("config.toml")), None).unwrap();
 
     // TensorBoard events: the version record, then scalars (the names are in the payload).
     let files = event_files(&run);

@@ -13,6 +13,7 @@ fn sim_writes_trajectories_and_a_plot() {
         vehicles: Some(8),
         seed: 3,
         config: None,
+        profile: None,
         csv: Some(csv.clone()),
         plot: Some(png.clone()),
     };
@@ -40,7 +41,15 @@ fn sim_refuses_a_bad_config_with_the_field() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = dir.path().join("bad.toml");
     std::fs::write(&cfg, "[road]\nspeed_limit = -1.0\n").unwrap();
-    let args = SimArgs { scenario: Scenario::Idm, vehicles: None, seed: 1, config: Some(cfg), csv: None, plot: None };
+    let args = SimArgs {
+        scenario: Scenario::Idm,
+        vehicles: None,
+        seed: 1,
+        config: Some(cfg),
+        profile: None,
+        csv: None,
+        plot: None,
+    };
     let err = run(&args).unwrap_err().to_string();
     assert!(err.contains("road.speed_limit"), "{err}");
 }

@@ -341,7 +341,12 @@ pub fn probe_state(
 }
 
 /// The state probes on `road`, zones built for `layout`.
-pub fn probes(cfg: &DriveTestConfig, road: &RoadConfig, layout: Layout, driver: &mut dyn Driver) -> Result<ProbeReport> {
+pub fn probes(
+    cfg: &DriveTestConfig,
+    road: &RoadConfig,
+    layout: Layout,
+    driver: &mut dyn Driver,
+) -> Result<ProbeReport> {
     let max_a = road.max_acceleration;
     let (ns, ng, nl) = (cfg.speeds.len(), cfg.gaps.len(), cfg.leader_speeds.len());
     let mut gaps = cfg.gaps.clone();

@@ -161,7 +161,8 @@ impl Adam {
             if let Some(c) = c
                 && c.signs.len() * c.cols != var.elem_count()
             {
-                let problem = format!("constraint {k} covers {} rows × {} of {}", c.signs.len(), c.cols, var.elem_count());
+                let problem =
+                    format!("constraint {k} covers {} rows × {} of {}", c.signs.len(), c.cols, var.elem_count());
                 return Err(Error::internal("optimiser", problem));
             }
         }

@@ -160,7 +160,8 @@ impl RunFolder {
     /// `summary.json`.
     pub fn finish(&self, final_set: Option<&PolicySet>, summary: &Summary) -> Result<()> {
         let policy = self.dir.join("policy.safetensors");
-        let highest = MILESTONES.iter().rev().map(|m| self.dir.join(format!("policy-{m}.safetensors"))).find(|p| p.is_file());
+        let highest =
+            MILESTONES.iter().rev().map(|m| self.dir.join(format!("policy-{m}.safetensors"))).find(|p| p.is_file());
         if let Some(set) = final_set {
             let bytes = set.to_bytes()?;
             let last = self.dir.join("policy-final.safetensors");

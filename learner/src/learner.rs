@@ -97,7 +97,8 @@ impl Learner {
                 let online = Policy::init(&net, policy_seed(seed, k), &device)?;
                 let target = online.deep_clone(&net)?;
                 let adam = |vars| Adam::new(vars, lr, cfg.adam_beta1, cfg.adam_beta2, cfg.adam_epsilon);
-                let actor_opt = adam(vars_with_prefix(&online, "actor.")).with_constraints(actor_signs(&online, &net))?;
+                let actor_opt =
+                    adam(vars_with_prefix(&online, "actor.")).with_constraints(actor_signs(&online, &net))?;
                 let critic_opt = adam(vars_with_prefix(&online, "critic."));
                 let fused = match cfg.fused {
                     true => Some(FusedPolicy::new(&net, &online, &target, &actor_opt, &critic_opt)?),

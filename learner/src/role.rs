@@ -196,7 +196,13 @@ pub async fn run(
     let mut summary = shared.record.summary();
     let enveloped = c.enveloped.load(Ordering::Relaxed);
     let share = cfg.training.envelope().map(|_| enveloped as f64 / c.decisions.load(Ordering::Relaxed).max(1) as f64);
-    summary.finish(stopped_by, c.elapsed_s(), c.steps.load(Ordering::Relaxed), c.decisions.load(Ordering::Relaxed), share);
+    summary.finish(
+        stopped_by,
+        c.elapsed_s(),
+        c.steps.load(Ordering::Relaxed),
+        c.decisions.load(Ordering::Relaxed),
+        share,
+    );
     summary.learner_sample_wait_s = Some(c.sample_wait_us.load(Ordering::Relaxed) as f64 / 1e6);
     summary.learner_threads = Some(cfg.learner.threads());
     if let Some(f) = folder.as_mut() {

@@ -168,8 +168,11 @@ impl PolicyService {
         if n == 0 {
             return Ok((Vec::new(), set.version));
         }
-        let states =
-            drivers.iter().enumerate().map(|(i, d)| driver_state(i, d, info.speed_limit)).collect::<Result<Vec<_>, _>>()?;
+        let states = drivers
+            .iter()
+            .enumerate()
+            .map(|(i, d)| driver_state(i, d, info.speed_limit))
+            .collect::<Result<Vec<_>, _>>()?;
         let ids = vec![0u32; n];
         let mut u = vec![0.0f32; n];
         let mut obs = Vec::with_capacity(n * OBS_DIM);

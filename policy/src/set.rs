@@ -6,11 +6,11 @@
 use crate::build::BuildInfo;
 use crate::config::NetworkConfig;
 use crate::error::{Error, Result};
-use crate::network::{ActorNet, CriticNet};
 use crate::monotone::actor_constraints;
+use crate::network::{ActorNet, CriticNet};
 use crate::params::{Params, from_safetensors, to_safetensors};
-use genepi_sim::{DriverState, Envelope, Layout, OBS_DIM, SafetyConfig};
 use candle_core::{Device, Tensor};
+use genepi_sim::{DriverState, Envelope, Layout, OBS_DIM, SafetyConfig};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -340,7 +340,13 @@ impl PolicySet {
     /// Noise-free actions of drivers given physically: each state through its layout's observation,
     /// one forward pass per policy, then the envelope when on (`out[i]` for `states[i]`, agent
     /// `agents[i]`). Returns how many actions the envelope lowered.
-    pub fn act_states(&self, states: &[DriverState], agents: &[u32], out: &mut [f32], obs: &mut Vec<f32>) -> Result<usize> {
+    pub fn act_states(
+        &self,
+        states: &[DriverState],
+        agents: &[u32],
+        out: &mut [f32],
+        obs: &mut Vec<f32>,
+    ) -> Result<usize> {
         let layout = self.layout();
         obs.clear();
         obs.reserve(states.len() * OBS_DIM);

@@ -8,9 +8,9 @@
 //! allocates nothing. Errors are Python exceptions naming the field, never panics.
 
 use genepi_sim::{
-    Dist, DriverState, End, EpisodeConfig, Idm, LEADERS, Layout, Leader, MotivationConfig, OBS_DIM,
-    OBSERVATION_LAYOUT, ObservationConfig, RewardConfig, RoadConfig, Scenario, Segment, SegmentConfig,
-    TrafficConfig, ZONES, ZoneGeometry, observe,
+    Dist, DriverState, End, EpisodeConfig, Idm, LEADERS, Layout, Leader, MotivationConfig, OBS_DIM, OBSERVATION_LAYOUT,
+    ObservationConfig, RewardConfig, RoadConfig, Scenario, Segment, SegmentConfig, TrafficConfig, ZONES, ZoneGeometry,
+    observe,
 };
 use pyo3::buffer::{Element, PyBuffer};
 use pyo3::exceptions::{PyIndexError, PyValueError};

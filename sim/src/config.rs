@@ -52,7 +52,11 @@ impl Default for RoadConfig {
 impl RoadConfig {
     /// How this road draws its control zones.
     pub fn zone_geometry(&self) -> ZoneGeometry {
-        ZoneGeometry { headway_s: self.zone_headway_s, min_width_m: self.zone_min_width_m, speed_limit: self.speed_limit }
+        ZoneGeometry {
+            headway_s: self.zone_headway_s,
+            min_width_m: self.zone_min_width_m,
+            speed_limit: self.speed_limit,
+        }
     }
 }
 

@@ -25,8 +25,8 @@ pub mod events;
 pub mod idm;
 pub mod metrics;
 pub mod observation;
-pub mod scenario;
 pub mod safety;
+pub mod scenario;
 pub mod segment;
 
 pub use config::{
@@ -38,8 +38,8 @@ pub use events::{EventsConfig, ScriptKind};
 pub use idm::Idm;
 pub use metrics::{AgentMetrics, EpisodeMetrics, SegmentMetrics};
 pub use observation::{
-    DriverState, FEATURE_SPEED_FLOOR, Features, LEADERS, Layout, Leader, OBS_DIM, OBSERVATION_LAYOUT, Observation, Risk,
-    ZONES, ZoneGeometry, observe, reward, risk, zone_speeds,
+    DriverState, FEATURE_SPEED_FLOOR, Features, LEADERS, Layout, Leader, OBS_DIM, OBSERVATION_LAYOUT, Observation,
+    Risk, ZONES, ZoneGeometry, observe, reward, risk, zone_speeds,
 };
 pub use safety::{Envelope, SafetyConfig};
 pub use scenario::Scenario;

@@ -83,13 +83,28 @@ const PAPER_FEATURES: [Features; 2] = [
 /// Features of layout 3; `sq(x) = x / (1 + x / 5)`.
 const MONOTONE_FEATURES: Features = [
     ("speed", "speed / speed_limit"),
-    ("zone_1_speed", "zone 1's speed, the two leaders left out, blended smoothly (speed limit when empty) / speed_limit"),
-    ("zone_2_speed", "zone 2's speed, the two leaders left out, blended smoothly (speed limit when empty) / speed_limit"),
-    ("zone_3_speed", "zone 3's speed, the two leaders left out, blended smoothly (speed limit when empty) / speed_limit"),
-    ("zone_4_speed", "zone 4's speed, the two leaders left out, blended smoothly (speed limit when empty) / speed_limit"),
+    (
+        "zone_1_speed",
+        "zone 1's speed, the two leaders left out, blended smoothly (speed limit when empty) / speed_limit",
+    ),
+    (
+        "zone_2_speed",
+        "zone 2's speed, the two leaders left out, blended smoothly (speed limit when empty) / speed_limit",
+    ),
+    (
+        "zone_3_speed",
+        "zone 3's speed, the two leaders left out, blended smoothly (speed limit when empty) / speed_limit",
+    ),
+    (
+        "zone_4_speed",
+        "zone 4's speed, the two leaders left out, blended smoothly (speed limit when empty) / speed_limit",
+    ),
     ("leader_1_proximity", "sq(max(speed, 1) / max(gap_1, 0.1)); 0 without a leader"),
     ("leader_1_closing", "sq(max(speed - leader_1.speed, 0) / max(gap_1, 0.1)); 0 without a leader"),
-    ("leader_1_opening", "min(max(leader_1.speed - speed, 0) / speed_limit, 1); without a leader max(speed_limit - speed, 0) / speed_limit"),
+    (
+        "leader_1_opening",
+        "min(max(leader_1.speed - speed, 0) / speed_limit, 1); without a leader max(speed_limit - speed, 0) / speed_limit",
+    ),
     ("leader_2_risk", "sq((max(speed, 1) + 4 max(speed - leader_2.speed, 0)) / max(gap_1 + gap_2, 0.1)); 0 without"),
     ("desired_speed", "desired_speed / speed_limit"),
     ("risk_threshold", "accepted risk delta, as is"),
@@ -174,7 +189,10 @@ impl TryFrom<u32> for Layout {
     type Error = String;
 
     fn try_from(n: u32) -> Result<Self, String> {
-        Layout::ALL.into_iter().find(|l| l.number() == n).ok_or_else(|| format!("unknown observation layout {n} (1, 2 or 3)"))
+        Layout::ALL
+            .into_iter()
+            .find(|l| l.number() == n)
+            .ok_or_else(|| format!("unknown observation layout {n} (1, 2 or 3)"))
     }
 }
 
@@ -479,7 +497,8 @@ mod tests {
         let o = observe(&d, Layout::Monotone);
         let sq = |x: f32| x / (1.0 + x / 5.0);
         // proximity 30/20, closing 5/20, opening 0, leader 2: (30 + 4·20)/70.
-        let want = [30.0 / 36.0, 25.0 / 36.0, 1.0, 31.0 / 36.0, 1.0, sq(1.5), sq(0.25), 0.0, sq(110.0 / 70.0), 1.0, 1.7];
+        let want =
+            [30.0 / 36.0, 25.0 / 36.0, 1.0, 31.0 / 36.0, 1.0, sq(1.5), sq(0.25), 0.0, sq(110.0 / 70.0), 1.0, 1.7];
         for k in 0..OBS_DIM {
             let name = Layout::Monotone.features()[k].0;
             assert!(close(o[k], want[k]), "feature {k} ({name}): {} vs {}", o[k], want[k]);
@@ -529,9 +548,15 @@ mod tests {
                         let l = |k: usize| base.leaders[k].unwrap();
                         let safer = [
                             DriverState { leaders: [Some(Leader { gap: g + 1.0, ..l(0) }), base.leaders[1]], ..base },
-                            DriverState { leaders: [Some(Leader { speed: vl + 1.0, ..l(0) }), base.leaders[1]], ..base },
+                            DriverState {
+                                leaders: [Some(Leader { speed: vl + 1.0, ..l(0) }), base.leaders[1]],
+                                ..base
+                            },
                             DriverState { leaders: [base.leaders[0], Some(Leader { gap: g2 + 1.0, ..l(1) })], ..base },
-                            DriverState { leaders: [base.leaders[0], Some(Leader { speed: v2 + 1.0, ..l(1) })], ..base },
+                            DriverState {
+                                leaders: [base.leaders[0], Some(Leader { speed: v2 + 1.0, ..l(1) })],
+                                ..base
+                            },
                             DriverState { speed: (v - 0.5).max(0.0), ..base },
                         ];
                         for s in &safer {

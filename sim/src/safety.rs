@@ -199,9 +199,18 @@ mod tests {
     #[test]
     fn bad_numbers_name_their_field() {
         let c = SafetyConfig { leader_deceleration_mps2: Some(0.0), ..Default::default() };
-        assert!(matches!(c.validate("safety"), Err(Error::Config { field, .. }) if field == "safety.leader_deceleration_mps2"));
+        assert!(
+            matches!(c.validate("safety"), Err(Error::Config { field, .. }) if field == "safety.leader_deceleration_mps2")
+        );
         let c = SafetyConfig { standstill_margin_m: f32::NAN, ..Default::default() };
-        assert!(matches!(c.validate("safety"), Err(Error::Config { field, .. }) if field == "safety.standstill_margin_m"));
-        assert!(SafetyConfig::default().envelope(0.5, 5.0).is_none(), "off by default");
+        assert!(
+            matches!(c.validate("safety"), Err(Error::Config { field, .. }) if field == "safety.standstill_margin_m")
+        );
+        assert!(SafetyConfig::default().envelope(0.5, 5.0).is_some(), "on by default");
+        assert!(SafetyConfig { envelope: false, ..Default::default() }.envelope(0.5, 5.0).is_none());
+        let c = SafetyConfig { intervention_penalty: -0.1, ..Default::default() };
+        assert!(
+            matches!(c.validate("safety"), Err(Error::Config { field, .. }) if field == "safety.intervention_penalty")
+        );
     }
 }

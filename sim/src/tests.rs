@@ -464,13 +464,15 @@ fn the_envelope_keeps_a_greedy_follower_off_any_leader_that_brakes_within_b() {
         c.road.length_m = 1e6;
         c.episode.max_decisions = 100_000;
         c.episode.standstill_limit_s = 1e6;
-        let safety = SafetyConfig { envelope: true, leader_deceleration_mps2: Some(leader_braking), ..Default::default() };
+        let safety =
+            SafetyConfig { envelope: true, leader_deceleration_mps2: Some(leader_braking), ..Default::default() };
         let env = safety.envelope_on(&c.road).unwrap();
         let b = c.road.max_acceleration;
         let mut rng = ChaCha8Rng::seed_from_u64(leader_braking as u64);
         let mut runs = 0;
         while runs < 300 {
-            let (vf, vl, gap) = (rng.random_range(0.0..45.0f32), rng.random_range(0.0..45.0f32), rng.random_range(0.0..150.0f32));
+            let (vf, vl, gap) =
+                (rng.random_range(0.0..45.0f32), rng.random_range(0.0..45.0f32), rng.random_range(0.0..150.0f32));
             let mut seg = Segment::new(c.clone(), runs).unwrap();
             seg.test_place(&[(0, 200.0, vl), (1, 200.0 - 5.0 - gap, vf)]);
             if env.safe_acceleration(seg.driver_state(1)).unwrap() < -b {

@@ -128,7 +128,6 @@ pub struct ConvergenceArgs {
     /// The defaults the config starts from: `default` (the qualified driver) or `paper` (Table 2's setup).
     #[arg(long, value_parser = clap::builder::ValueParser::new(str::parse::<genepi_run::config::Profile>))]
     pub profile: Option<genepi_run::config::Profile>,
-
 }
 
 /// Runs `genepi bench`.

@@ -284,8 +284,10 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 all.push(serde_json::json!({"driver": name, "seed": e.seed, "queue": q}));
             }
         }
-        println!("
-the standing queue and its discharge (start: 1 m/s after standing below 0.1 m/s):");
+        println!(
+            "
+the standing queue and its discharge (start: 1 m/s after standing below 0.1 m/s):"
+        );
         print!("{}", t.render());
         std::fs::write(args.out.join("queue_readings.json"), serde_json::to_string_pretty(&all)? + "\n")?;
     }

@@ -52,7 +52,11 @@ pub fn run(args: &ExportArgs) -> Result<()> {
         genepi_policy::onnx::OUTPUT,
         training.max_acceleration
     );
-    println!("observation layout {} ({})", set.layout(), if set.config().monotone() { "monotone actor" } else { "D2RL actor" });
+    println!(
+        "observation layout {} ({})",
+        set.layout(),
+        if set.config().monotone() { "monotone actor" } else { "D2RL actor" }
+    );
     if let Some(e) = set.envelope() {
         println!(
             "note: the policy drives with the safety envelope (leader braking {} m/s², standstill margin {} m), which needs \

@@ -193,7 +193,7 @@ fn training_keeps_the_monotone_actors_signs() {
         assert!(back.is_ok(), "fused {fused}: {:?}", back.err());
         // And some weights did reach the boundary, so the projection was needed.
         let w = flat(&l, "actor.l2.weight", false);
-        assert!(w.iter().any(|&x| x == 0.0), "no weight was clamped");
+        assert!(w.contains(&0.0), "no weight was clamped");
     }
 }
 

@@ -10,6 +10,7 @@ import grpc
 import numpy as np
 import pytest
 
+import genepi
 from genepi.client import LearnerClient, PolicyClient, ReplayClient, driver, leader
 
 TOKEN = "s3cret-token-for-tests"
@@ -74,7 +75,7 @@ def test_tls_with_a_token(start_server, checkpoint, tmp_path):
     for where in (f"https://{address}", address):
         with PolicyClient(where, token=TOKEN, tls_ca=cert) as client:
             assert client.tls
-            assert client.describe().observation_layout == 2
+            assert client.describe().observation_layout == genepi.OBSERVATION_LAYOUT
             assert len(client.act([driver(30.0, 36.0, 1.5)])) == 1
     # Without the CA the server's certificate is not trusted; in plain text nothing answers.
     with PolicyClient(f"https://{address}", token=TOKEN, timeout_s=2.0) as untrusted:

@@ -57,17 +57,17 @@ impl SafetyConfig {
             && !(b.is_finite() && b > 0.0)
         {
             return Err(Error::config(
-                &format!("{prefix}.leader_deceleration_mps2"),
+                format!("{prefix}.leader_deceleration_mps2"),
                 format!("{b} must be a positive number"),
             ));
         }
         let m = self.standstill_margin_m;
         if !(m.is_finite() && m >= 0.0) {
-            return Err(Error::config(&format!("{prefix}.standstill_margin_m"), format!("{m} must be ≥ 0")));
+            return Err(Error::config(format!("{prefix}.standstill_margin_m"), format!("{m} must be ≥ 0")));
         }
         let p = self.intervention_penalty;
         if !(p.is_finite() && p >= 0.0) {
-            return Err(Error::config(&format!("{prefix}.intervention_penalty"), format!("{p} must be ≥ 0")));
+            return Err(Error::config(format!("{prefix}.intervention_penalty"), format!("{p} must be ≥ 0")));
         }
         Ok(())
     }

@@ -17,13 +17,9 @@ For each run's `policy.safetensors` (the highest milestone it reached), with the
 """
 import json, os, subprocess, sys
 
+from readings import LISTS  # the δ lists read (docs/results/readings.py, beside this file)
+
 G = os.environ.get("GENEPI", "target/release/genepi")
-LISTS = {
-    "trained δ": ("heterogeneity", None),
-    "δ ~ U[2, 3]": ("genericity", None),
-    "unseen 2.9, 2.6, 2.3, 2.1": ("heterogeneity", "1.5,2.9,2.6,2.3,2.1"),
-    "unseen 2.1, 2.3, 2.6, 2.9": ("heterogeneity", "1.5,2.1,2.3,2.6,2.9"),
-}
 MODES = {"enveloped": [], "raw": ["--envelope", "off"]}
 
 

@@ -72,4 +72,5 @@ def main():
               f"{sum(r[5] and r[6] for r in sel)} both")
 
 
-main()
+if __name__ == "__main__":
+    main()

@@ -11,7 +11,7 @@
 //! Parameters come as slices in *layer order*: `W1, b1, W2, b2, …, W_L, b_L, W_o, b_o`.
 
 use genepi_kernels::{View, matmul};
-use genepi_policy::ops::{mixed, mixed_passes, unit_kind};
+use genepi_policy::ops::{mixed_passes, unit_groups};
 use std::ops::Range;
 
 /// The sizes of one D2RL network.
@@ -88,9 +88,14 @@ fn add_bias(y: &mut [f32], rows: usize, stride: usize, b: &[f32], act: Act) {
                 Act::None => row[..n].iter_mut().zip(b).for_each(|(v, &bj)| *v += bj),
                 Act::Relu => row[..n].iter_mut().zip(b).for_each(|(v, &bj)| *v = (*v + bj).max(0.0)),
                 Act::Mixed => {
-                    for (j, (v, &bj)) in row[..n].iter_mut().zip(b).enumerate() {
-                        *v = mixed(unit_kind(j, n), *v + bj);
-                    }
+                    let [convex, concave, saturated] = unit_groups(n);
+                    let (row, b) = (&mut row[..n], b);
+                    row[convex.clone()].iter_mut().zip(&b[convex]).for_each(|(v, &bj)| *v = (*v + bj).max(0.0));
+                    row[concave.clone()].iter_mut().zip(&b[concave]).for_each(|(v, &bj)| *v = (*v + bj).min(0.0));
+                    row[saturated.clone()]
+                        .iter_mut()
+                        .zip(&b[saturated])
+                        .for_each(|(v, &bj)| *v = (*v + bj).clamp(-1.0, 1.0));
                 }
             }
         }
@@ -117,8 +122,10 @@ fn activation_mask(g: &mut [f32], h: usize, y: &[f32], stride: usize, mixed_unit
     pulp::Arch::new().dispatch(|| {
         for (g_row, y_row) in g.chunks_exact_mut(h).zip(y.chunks(stride)) {
             if mixed_units {
-                for (j, (g, &y)) in g_row.iter_mut().zip(&y_row[..h]).enumerate() {
-                    *g = if mixed_passes(unit_kind(j, h), y) { *g } else { 0.0 };
+                for (kind, range) in unit_groups(h).into_iter().enumerate() {
+                    for (g, &y) in g_row[range.clone()].iter_mut().zip(&y_row[range]) {
+                        *g = if mixed_passes(kind, y) { *g } else { 0.0 };
+                    }
                 }
             } else {
                 for (g, &y) in g_row.iter_mut().zip(&y_row[..h]) {

@@ -268,6 +268,13 @@ pub fn unit_kind(j: usize, n: usize) -> usize {
     3 * j / n
 }
 
+/// The three contiguous unit ranges of a layer of `n` in [`Activation::Mixed`] (convex, concave,
+/// saturated): the units `j` with [`unit_kind`] 0, 1 and 2.
+pub fn unit_groups(n: usize) -> [std::ops::Range<usize>; 3] {
+    let (a, b) = (n.div_ceil(3), (2 * n).div_ceil(3));
+    [0..a, a..b, b..n]
+}
+
 /// `act(v)` of unit kind `kind` ([`unit_kind`]).
 #[inline]
 pub fn mixed(kind: usize, v: f32) -> f32 {
@@ -307,15 +314,17 @@ impl CustomOp2 for BiasAct {
         let b = rows(l1, n, self.name())?;
         let (x, bias) = (f32s(s1, l1, self.name())?, f32s(s2, l2, self.name())?);
         let mut y = vec![0.0f32; b * n];
-        let act = self.0;
+        let groups = unit_groups(n);
         for (yr, xr) in y.chunks_exact_mut(n).zip(x.chunks_exact(n)) {
-            for (j, ((yj, &xj), &bj)) in yr.iter_mut().zip(xr).zip(bias).enumerate() {
-                let v = xj + bj;
-                *yj = match act {
-                    Activation::Relu => v.max(0.0),
-                    Activation::Linear => v,
-                    Activation::Mixed => mixed(unit_kind(j, n), v),
-                };
+            match self.0 {
+                Activation::Relu => yr.iter_mut().zip(xr).zip(bias).for_each(|((y, &x), &b)| *y = (x + b).max(0.0)),
+                Activation::Linear => yr.iter_mut().zip(xr).zip(bias).for_each(|((y, &x), &b)| *y = x + b),
+                Activation::Mixed => {
+                    for (kind, r) in groups.iter().enumerate() {
+                        let parts = yr[r.clone()].iter_mut().zip(&xr[r.clone()]).zip(&bias[r.clone()]);
+                        parts.for_each(|((y, &x), &b)| *y = mixed(kind, x + b));
+                    }
+                }
             }
         }
         Ok((CpuStorage::F32(y), Shape::from((b, n))))
@@ -400,6 +409,16 @@ pub fn bias_act(x: &Tensor, bias: &Tensor, act: Activation) -> Result<Tensor> {
 mod fused_tests {
     use super::*;
     use candle_core::{Device, Var};
+
+    #[test]
+    fn unit_groups_are_the_unit_kinds() {
+        for n in 1..40 {
+            for (kind, range) in unit_groups(n).into_iter().enumerate() {
+                assert!(range.clone().all(|j| unit_kind(j, n) == kind), "n {n}, kind {kind}: {range:?}");
+            }
+            assert_eq!(unit_groups(n)[2].end, n);
+        }
+    }
 
     #[test]
     fn bias_act_matches_the_composite_ops() {

@@ -8,6 +8,7 @@ use crate::layout::build_segments;
 use crate::nstep::{Decision, NStepWriter};
 use genepi_policy::PolicySet;
 use genepi_proto::Transitions;
+use genepi_sim::safety::cap_at;
 use genepi_sim::{EpisodeMetrics, OBS_DIM, Observation, Segment, SegmentConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -87,6 +88,8 @@ pub struct Actor {
     decisions: u64,
     /// Decisions whose action the safety envelope lowered.
     enveloped: u64,
+    /// Per gathered vehicle of the current decision: its safe action under the envelope.
+    safe: Vec<Option<f32>>,
     /// Per gathered vehicle of the current decision: the reward the envelope's intervention costs it.
     penalties: Vec<f32>,
 }
@@ -133,6 +136,7 @@ impl Actor {
             episodes: Vec::new(),
             decisions: 0,
             enveloped: 0,
+            safe: Vec::new(),
             penalties: Vec::new(),
         })
     }
@@ -173,28 +177,23 @@ impl Actor {
         let b = &mut self.batch;
         b.gather_observations(&self.segments, &self.offsets);
         b.act(&self.policy)?;
-        // The intervention penalty: what the noise-free action asks beyond the envelope.
-        let envelope = self.policy.envelope();
+        // Each vehicle's safe action, once: for the intervention penalty (what the noise-free action asks
+        // beyond the envelope) and for the executed action, the enveloped one, which replay stores.
+        self.safe.clear();
+        if let Some(e) = self.policy.envelope() {
+            let segments = &self.segments;
+            self.safe.extend(b.places.iter().map(|&(s, slot)| e.safe_action(segments[s].driver_state(slot))));
+        }
         let penalty = self.policy.training.as_ref().map_or(0.0, |t| t.safety.intervention_penalty);
         self.penalties.clear();
-        if let Some(e) = envelope.filter(|_| penalty > 0.0) {
-            for (&u, &(s, slot)) in b.actions.iter().zip(&b.places) {
-                let (safe, _) = e.cap(self.segments[s].driver_state(slot), u);
-                self.penalties.push(penalty * (u - safe));
-            }
-        }
         let sigma = self.cfg.sigma;
-        for u in &mut b.actions {
+        for (i, u) in b.actions.iter_mut().enumerate() {
+            let safe = self.safe.get(i).copied().flatten();
+            self.penalties.push(safe.map_or(0.0, |safe| penalty * (*u - safe).max(0.0)));
             let z: f32 = self.rng.sample(StandardNormal);
-            *u = (*u + sigma * z).clamp(-1.0, 1.0);
-        }
-        // The executed action, the one replay stores, is the enveloped one.
-        if let Some(envelope) = envelope {
-            for (u, &(s, slot)) in b.actions.iter_mut().zip(&b.places) {
-                let (capped, bound) = envelope.cap(self.segments[s].driver_state(slot), *u);
-                *u = capped;
-                self.enveloped += bound as u64;
-            }
+            let (capped, bound) = cap_at(safe, (*u + sigma * z).clamp(-1.0, 1.0));
+            *u = capped;
+            self.enveloped += bound as u64;
         }
         b.scatter(&mut self.seg_actions);
         let n = b.len();
@@ -224,7 +223,7 @@ impl Actor {
                 obs: &b.inputs[i],
                 action: b.actions[i],
                 version,
-                reward: o.reward - self.penalties.get(i).copied().unwrap_or(0.0),
+                reward: o.reward - self.penalties[i],
                 end: o.end,
                 next_obs: &o.next_observation,
             };

@@ -194,7 +194,7 @@ impl TrainingInfo {
 }
 
 /// Caps `actions[i]` of `states[i]` with `envelope`; returns how many it lowered.
-pub fn cap_all(envelope: &Envelope, states: &[DriverState], actions: &mut [f32]) -> usize {
+fn cap_all(envelope: &Envelope, states: &[DriverState], actions: &mut [f32]) -> usize {
     let mut bound = 0;
     for (u, s) in actions.iter_mut().zip(states) {
         let (capped, b) = envelope.cap(s, *u);

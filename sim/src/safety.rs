@@ -131,17 +131,25 @@ impl Envelope {
         Some((after.min(end) - v) / t)
     }
 
-    /// The action `u ∈ [−1, 1]` capped at the safe acceleration (in action units, clamped to [−1, 1]),
-    /// and whether the cap bound.
+    /// The safe acceleration in action units, clamped to [−1, 1]; `None` without a leader.
+    #[inline]
+    pub fn safe_action(&self, d: &DriverState) -> Option<f32> {
+        self.safe_acceleration(d).map(|a| (a / self.max_acceleration).clamp(-1.0, 1.0))
+    }
+
+    /// The action `u ∈ [−1, 1]` capped at [`Envelope::safe_action`], and whether the cap bound.
     #[inline]
     pub fn cap(&self, d: &DriverState, u: f32) -> (f32, bool) {
-        match self.safe_acceleration(d) {
-            Some(a) => {
-                let safe = (a / self.max_acceleration).clamp(-1.0, 1.0);
-                if u > safe { (safe, true) } else { (u, false) }
-            }
-            None => (u, false),
-        }
+        cap_at(self.safe_action(d), u)
+    }
+}
+
+/// `u` capped at `safe` (no cap for `None`), and whether the cap bound.
+#[inline]
+pub fn cap_at(safe: Option<f32>, u: f32) -> (f32, bool) {
+    match safe {
+        Some(safe) if u > safe => (safe, true),
+        _ => (u, false),
     }
 }
 

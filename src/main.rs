@@ -1,7 +1,8 @@
-//! The `genepi` binary: parses the command line, installs the log subscriber, runs the command.
+//! The `genepi` binary: records its commit, parses the command line (the `genepi-cli` crate), installs
+//! the log subscriber, runs the command.
 
 use clap::Parser;
-use genepi::cli::Cli;
+use genepi_cli::cli::Cli;
 use std::process::ExitCode;
 
 /// candle sizes its CPU pools (elementwise ops, matmul parallelism) from these variables, once per
@@ -55,10 +56,12 @@ fn main() -> ExitCode {
         }
         default_hook(info);
     }));
+    // Before parsing: `--version` prints it.
+    genepi_policy::build::set_commit(env!("GENEPI_GIT_COMMIT"));
     let cli = Cli::parse();
     let logging = cli
         .identity()
-        .and_then(|who| genepi::logging::init(&cli.log, cli.log_format, who).map_err(|e| anyhow::anyhow!(e)));
+        .and_then(|who| genepi_cli::logging::init(&cli.log, cli.log_format, who).map_err(|e| anyhow::anyhow!(e)));
     if let Err(e) = logging {
         eprintln!("error: {e:#}");
         return ExitCode::FAILURE;

@@ -341,7 +341,7 @@ pub fn export(set: &PolicySet, agent: usize, training: &TrainingInfo, metadata: 
     let model = ModelProto {
         ir_version: IR_VERSION,
         producer_name: "genepi".into(),
-        producer_version: crate::build::DESCRIPTION.into(),
+        producer_version: crate::build::description().into(),
         doc_string: format!(
             "The genepi actor ({} sharing, policy {k} of agent {agent}): {INPUT} [batch, {obs_dim}] -> {OUTPUT} [batch, 1] in m/s^2",
             set.sharing()

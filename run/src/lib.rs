@@ -26,5 +26,5 @@ pub mod shutdown;
 
 pub use config::Config;
 pub use embedded::{Progress, TrainOptions, milestone, train, train_with};
-pub use lockstep::lockstep;
+pub use lockstep::{lockstep, lockstep_until};
 pub use plan::{RunPlan, plan};

@@ -11,10 +11,25 @@ use genepi_replay::{SampledBatch, Table};
 use std::time::Duration;
 
 /// Trains for `steps` learner steps with the actor and the learner taking turns on the calling thread:
-/// bit-for-bit reproducible from the seed (the threaded [`train`] is not, since its interleaving
-/// depends on timing). The rate limiter still sets how many transitions each step waits for. Returns
-/// the final policy set.
+/// bit-for-bit reproducible from the seed on one machine (the threaded [`train`] is not, since its
+/// interleaving depends on timing; machines whose matrix kernels differ, AVX-512 or AVX2, sum in other
+/// orders and follow other trajectories). The rate limiter still sets how many transitions each step
+/// waits for. Returns the final policy set.
 pub fn lockstep(cfg: &Config, steps: u64) -> Result<PolicySet> {
+    Ok(lockstep_until(cfg, steps, steps.max(1), |_, _| Ok(false))?.1)
+}
+
+/// [`lockstep`] for at most `max_steps` steps that hands the policy set to `done` every `every` steps
+/// and stops as soon as it returns true. Returns the steps taken and the last policy set. The
+/// trajectory is the same as [`lockstep`]'s for the same seed: looking does not change the run.
+pub fn lockstep_until(
+    cfg: &Config,
+    max_steps: u64,
+    every: u64,
+    mut done: impl FnMut(u64, &PolicySet) -> Result<bool>,
+) -> Result<(u64, PolicySet)> {
+    anyhow::ensure!(every >= 1, "lockstep_until: every must be at least 1");
+    let steps = max_steps;
     cfg.validate_training()?;
     let run = &cfg.run;
     let segment = cfg.segment();
@@ -58,9 +73,18 @@ pub fn lockstep(cfg: &Config, steps: u64) -> Result<PolicySet> {
             set.version = version;
             actor.set_policy(set)?;
         }
+        if learner.steps() < steps && learner.steps().is_multiple_of(every) {
+            let mut set = learner.policy_set()?;
+            set.version = version;
+            set.training = Some(cfg.training_info());
+            if done(learner.steps(), &set)? {
+                return Ok((learner.steps(), set));
+            }
+        }
     }
     let mut set = learner.policy_set()?;
     set.version = version;
     set.training = Some(cfg.training_info());
-    Ok(set)
+    done(learner.steps(), &set)?;
+    Ok((learner.steps(), set))
 }

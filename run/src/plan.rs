@@ -144,7 +144,7 @@ fn learner_role_config(cfg: &Config) -> LearnerRoleConfig {
         // The build that wrote it, as a comment (the file stays a valid `--config`).
         config_toml: toml::to_string(cfg)
             .ok()
-            .map(|t| format!("# written by genepi {}\n{t}", genepi_policy::build::DESCRIPTION)),
+            .map(|t| format!("# written by genepi {}\n{t}", genepi_policy::build::description())),
         training: cfg.training_info(),
         server: Default::default(),
         criteria: genepi_learner::reports::Criteria { pass_score: cfg.eval.pass_score, seeds: cfg.eval.seeds.len() },

@@ -1,7 +1,7 @@
 //! Learner steps per second at batch 64 with the D2RL 4×256 networks: the fused step on one and on
 //! two threads, and the reference step on candle's autograd.
 //!
-//! `cargo bench -p genepi-learner --bench step`
+//! `cargo bench -p genepi-benches --bench step`
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use genepi_learner::{Learner, LearnerConfig, random_batch};

@@ -191,7 +191,10 @@ mod tests {
     #[test]
     fn every_line_names_role_and_id() {
         let text = capture(LogFormat::Text);
-        assert!(text.contains("  INFO actor actor-7 genepi::logging::tests: driving decisions=5 rate=1.5"), "{text}");
+        assert!(
+            text.contains("  INFO actor actor-7 genepi_cli::logging::tests: driving decisions=5 rate=1.5"),
+            "{text}"
+        );
         let json: serde_json::Value = serde_json::from_str(capture(LogFormat::Json).trim()).unwrap();
         assert_eq!(json["role"], "actor");
         assert_eq!(json["id"], "actor-7");

@@ -3,7 +3,7 @@
 //! Environment variables must be ones the subcommand reads (clap `env`), and their values must parse.
 
 use clap::{CommandFactory, Parser};
-use genepi::cli::Cli;
+use genepi_cli::cli::Cli;
 use serde::Deserialize as _;
 use serde_yaml::Value;
 use std::collections::BTreeMap;

@@ -3,7 +3,7 @@
 use genepi_actor::Evaluator;
 use genepi_policy::PolicySet;
 use genepi_run::config::Config;
-use genepi_run::lockstep;
+use genepi_run::{lockstep, lockstep_until};
 
 /// 3 agents on a 600 m road: small enough for CI.
 fn config() -> Config {
@@ -21,14 +21,26 @@ fn training_turns_a_failing_policy_into_a_passing_one() {
     let untrained = lockstep(&cfg, 0).unwrap();
     let before = eval.round(&untrained).unwrap();
     assert!(!before.passed, "the untrained policy must fail: {before:?}");
-    // 1,000 steps: this seed's trajectory ends at 0.895 after 800 steps of the fused step (0.937 on
-    // candle's autograd, whose sums run in another order), just under the bar.
-    let trained = lockstep(&cfg, 1000).unwrap();
-    let after = eval.round(&trained).unwrap();
-    assert!(after.passed, "the trained policy must pass: {after:?}");
+    // Evaluated every 250 steps until a round passes. The seeded trajectory is the same on every run
+    // of one machine but not across machines (AVX-512 and AVX2 matrix kernels sum in other orders):
+    // this seed passed at 1,000 steps on the AMD machines and needed 2,000 on an Intel one with
+    // AVX-512, so the test asks for a pass within a budget rather than at one step count.
+    let mut rounds = Vec::new();
+    let (steps, _) = lockstep_until(&cfg, MAX_STEPS, 250, |step, set| {
+        let r = eval.round(set)?;
+        let passed = r.passed;
+        rounds.push((step, r));
+        Ok(passed)
+    })
+    .unwrap();
+    let (_, after) = rounds.last().unwrap();
+    assert!(after.passed, "no round passed within {MAX_STEPS} steps: {rounds:?}");
     assert!(after.mean_score > before.mean_score + 0.1, "{before:?} → {after:?}");
-    assert_eq!(trained.learner_step, 1000);
+    assert!(steps <= MAX_STEPS && steps.is_multiple_of(250), "{steps}");
 }
+
+/// The learning test's budget (its seed passed at 1,000 to 2,000 steps on the machines measured).
+const MAX_STEPS: u64 = 4000;
 
 #[test]
 fn lockstep_training_is_reproducible_from_the_seed() {

@@ -1,7 +1,8 @@
-//! Records the git commit the crate is built from as `GENEPI_GIT_COMMIT` (`genepi_policy::build`), so
-//! that run folders and policy files say which code made them. `GENEPI_GIT_COMMIT` in the environment
-//! wins (a build from a source archive or in a container without `.git`); without either it is
-//! `unknown`.
+//! Records the git commit the binary is built from as `GENEPI_GIT_COMMIT`, which `src/main.rs` hands to
+//! `genepi_policy::build::set_commit` so that run folders and policy files say which code made them.
+//! Only this package (the binary and the integration tests) is rebuilt when HEAD moves: the libraries
+//! read the commit at run time. `GENEPI_GIT_COMMIT` in the environment wins (a build from a source
+//! archive or in a container without `.git`); without either it is `unknown`.
 
 use std::path::Path;
 use std::process::Command;

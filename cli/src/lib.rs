@@ -8,7 +8,7 @@
 //! - [`access`]: the token and TLS flags; [`flags`]: listen addresses and `--metrics-listen`;
 //!   [`logging`]: log set-up.
 //! - [`eval`]: recorded noise-free episodes for `genepi eval`.
-//! - [`table`], [`plot`]: terminal tables and PNG figures.
+//! - [`table`], [`plot`]: terminal tables and PNG figures; [`progress`]: the live line of `genepi train`.
 
 pub mod access;
 pub mod cli;
@@ -17,4 +17,5 @@ pub mod eval;
 pub mod flags;
 pub mod logging;
 pub mod plot;
+pub mod progress;
 pub mod table;

@@ -51,13 +51,15 @@ fn a_train_run_records_its_build_and_events_and_resumes_where_it_stopped() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
     let opts = TrainOptions { checkpoint_every_s: Some(300.0), ..Default::default() };
+    genepi_policy::build::set_commit(env!("GENEPI_GIT_COMMIT"));
     let first = train_with(&config(4.0), &run, &opts, |_| {}).unwrap();
     assert!(first.learner_steps > 0, "{first:?}");
 
-    // Which genepi made it.
-    let commit = genepi_policy::build::GIT_COMMIT;
+    // Which genepi made it: the commit this process set, as the binary does.
+    let commit = genepi_policy::build::commit();
+    assert_eq!(commit, env!("GENEPI_GIT_COMMIT"));
     let toml = std::fs::read_to_string(run.join("config.toml")).unwrap();
-    assert!(toml.starts_with(&format!("# written by genepi {}", genepi_policy::build::DESCRIPTION)), "{toml}");
+    assert!(toml.starts_with(&format!("# written by genepi {}", genepi_policy::build::description())), "{toml}");
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
     assert_eq!(json["git_commit"], commit);
@@ -93,6 +95,15 @@ fn a_train_run_records_its_build_and_events_and_resumes_where_it_stopped() {
     assert_eq!(event_files(&run).len(), 2, "one event file per learner start");
     let read_back = Summary::read(&run.join("summary.json")).unwrap();
     assert_eq!(read_back.learner_steps, second.learner_steps);
+}
+
+#[test]
+fn the_binary_says_which_commit_built_it() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_genepi")).arg("--version").output().unwrap();
+    let commit = env!("GENEPI_GIT_COMMIT");
+    assert!(commit == "unknown" || (commit.len() >= 7 && commit.chars().all(|c| c.is_ascii_hexdigit())), "{commit}");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(text.trim(), format!("genepi {}", genepi_policy::build::describe(commit)));
 }
 
 #[test]

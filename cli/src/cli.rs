@@ -5,7 +5,7 @@ use clap::{Parser, Subcommand};
 
 /// genepi: one shared driving policy for heterogeneous, intrinsically motivated driver agents.
 #[derive(Parser, Debug)]
-#[command(name = "genepi", version = genepi_policy::build::DESCRIPTION, about)]
+#[command(name = "genepi", version = genepi_policy::build::description(), about)]
 pub struct Cli {
     /// Log filter (tracing's env-filter syntax).
     #[arg(long, global = true, env = "GENEPI_LOG", default_value = "info", help_heading = "Logging (every command)")]

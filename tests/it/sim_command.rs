@@ -1,6 +1,6 @@
 //! `genepi sim` end to end: metrics, CSV and plot from one seeded IDM episode.
 
-use genepi::commands::sim::{SimArgs, run};
+use genepi_cli::commands::sim::{SimArgs, run};
 use genepi_sim::Scenario;
 
 #[test]

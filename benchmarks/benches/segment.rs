@@ -2,7 +2,7 @@
 //! sub-steps, collision checks, observation and reward), with every vehicle on the road and the
 //! actions given.
 //!
-//! `cargo bench -p genepi-sim --bench segment`
+//! `cargo bench -p genepi-benches --bench segment`
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
 use genepi_sim::{Segment, SegmentConfig};

@@ -4,7 +4,6 @@
 use anyhow::Result;
 use genepi_learner::run::fresh_run_dir;
 use genepi_policy::Sharing;
-use genepi_run::Progress;
 use genepi_run::config::Config;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -108,31 +107,6 @@ impl TrainArgs {
     }
 }
 
-fn describe(p: &Progress, last: &mut (f64, u64, u64)) -> String {
-    let dt = (p.elapsed_s - last.0).max(1e-3);
-    let sps = (p.learner_steps - last.1) as f64 / dt;
-    let dps = (p.decisions - last.2) as f64 / dt;
-    *last = (p.elapsed_s, p.learner_steps, p.decisions);
-    let eval = match &p.latest {
-        Some(e) => {
-            let d = e.free_road_slope.map_or(String::new(), |s| format!(" slope {s:.2}"));
-            let probes = e.probe_braked_share.map_or(String::new(), |b| {
-                format!(" brakes {:.1}% mono {:.1}%", 100.0 * b, 100.0 * e.probe_violation_share.unwrap_or(f32::NAN))
-            });
-            let cases = e.drive_collisions.map_or(String::new(), |c| format!(" cases coll {c}"));
-            format!(
-                "eval@{}: mean {:.3} worst {:.3} coll {}{d}{probes}{cases}",
-                e.learner_step, e.mean_score, e.worst_score, e.collisions,
-            )
-        }
-        None => "eval: -".into(),
-    };
-    format!(
-        "[{}] step {} ({sps:.0}/s) | {:.0} decisions/s | replay {} | {eval}",
-        p.milestone, p.learner_steps, dps, p.replay_size
-    )
-}
-
 /// Flags of `genepi train`: the training flags and metrics.
 #[derive(clap::Args, Debug, Clone)]
 pub struct TrainCommand {
@@ -209,7 +183,8 @@ pub fn run(cmd: &TrainCommand) -> Result<()> {
     let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
     bar.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}").expect("a valid template"));
     bar.enable_steady_tick(Duration::from_millis(200));
-    let mut last = (0.0, 0, 0);
+    let mut watch = crate::progress::Watch::new(crate::progress::Goals::of(&cfg));
+    let mut last = 0.0;
     let mut last_log = 0.0;
     let quiet = args.quiet || bar.is_hidden();
     let opts = genepi_run::TrainOptions {
@@ -218,10 +193,11 @@ pub fn run(cmd: &TrainCommand) -> Result<()> {
         resume,
     };
     let summary = genepi_run::train_with(&cfg, &out, &opts, |p| {
-        if p.elapsed_s - last.0 >= 1.0 || last.0 == 0.0 {
-            let msg = describe(p, &mut last);
+        if p.elapsed_s - last >= 1.0 || last == 0.0 {
+            last = p.elapsed_s;
+            let msg = watch.line(p);
             if quiet && p.elapsed_s - last_log >= 10.0 {
-                tracing::info!("{msg}");
+                tracing::info!("{}", crate::progress::one_line(&msg));
                 last_log = p.elapsed_s;
             }
             bar.set_message(msg);

@@ -100,6 +100,27 @@ pub fn fitted(values: impl Iterator<Item = f32>, fallback: (f32, f32)) -> (f32, 
     (lo - pad, hi + pad)
 }
 
+/// Draws a figure of `size` pixels with `draw` into memory and writes it to `path` as an 8-bit RGB PNG
+/// (the `png` crate directly: plotters' own file encoder would add the whole `image` crate to the build).
+fn write_png<F>(path: &Path, (w, h): (u32, u32), draw: F) -> Result<()>
+where
+    F: FnOnce(&DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>) -> Result<()>,
+{
+    let mut pixels = vec![0u8; w as usize * h as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, (w, h)).into_drawing_area();
+        draw(&root)?;
+        root.present()?;
+    }
+    let file = std::fs::File::create(path).with_context(|| format!("writing {}", path.display()))?;
+    let mut png = png::Encoder::new(std::io::BufWriter::new(file), w, h);
+    png.set_color(png::ColorType::Rgb);
+    png.set_depth(png::BitDepth::Eight);
+    png.write_header()
+        .and_then(|mut writer| writer.write_image_data(&pixels))
+        .with_context(|| format!("writing {}", path.display()))
+}
+
 /// Time–space diagram: position against time, one line per vehicle, coloured by speed on a scale
 /// fitted to the speeds drawn (its colour bar on the right).
 pub fn time_space(path: &Path, title: &str, trajectories: &[Trajectory], road_length: f32) -> Result<()> {
@@ -120,31 +141,31 @@ pub fn time_space(path: &Path, title: &str, trajectories: &[Trajectory], road_le
             (0.0, 1.0)
         }
     };
-    let root = BitMapBackend::new(path, (1200, 760)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let (main, bar) = root.split_horizontally(1080);
-    let mut chart = ChartBuilder::on(&main)
-        .caption(title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(44)
-        .y_label_area_size(64)
-        .build_cartesian_2d(t0.max(0.0)..t1, x0.max(0.0)..x1.min(road_length.max(x1)))?;
-    chart
-        .configure_mesh()
-        .x_desc("time (s)")
-        .y_desc("position (m)")
-        .label_style(("sans-serif", 15))
-        .light_line_style(WHITE.mix(0.0))
-        .draw()?;
-    for tr in trajectories {
-        chart.draw_series(tr.windows(2).map(|w| {
-            let colour = speed_colour(0.5 * (w[0].2 + w[1].2), speeds);
-            PathElement::new(vec![(w[0].0, w[0].1), (w[1].0, w[1].1)], colour.stroke_width(2))
-        }))?;
-    }
-    colour_bar(&bar, speeds)?;
-    root.present().with_context(|| format!("writing {}", path.display()))?;
-    Ok(())
+    write_png(path, (1200, 760), |root| {
+        root.fill(&WHITE)?;
+        let (main, bar) = root.split_horizontally(1080);
+        let mut chart = ChartBuilder::on(&main)
+            .caption(title, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(44)
+            .y_label_area_size(64)
+            .build_cartesian_2d(t0.max(0.0)..t1, x0.max(0.0)..x1.min(road_length.max(x1)))?;
+        chart
+            .configure_mesh()
+            .x_desc("time (s)")
+            .y_desc("position (m)")
+            .label_style(("sans-serif", 15))
+            .light_line_style(WHITE.mix(0.0))
+            .draw()?;
+        for tr in trajectories {
+            chart.draw_series(tr.windows(2).map(|w| {
+                let colour = speed_colour(0.5 * (w[0].2 + w[1].2), speeds);
+                PathElement::new(vec![(w[0].0, w[0].1), (w[1].0, w[1].1)], colour.stroke_width(2))
+            }))?;
+        }
+        colour_bar(&bar, speeds)?;
+        Ok(())
+    })
 }
 
 fn colour_bar<DB: DrawingBackend>(area: &DrawingArea<DB, plotters::coord::Shift>, (lo, hi): (f32, f32)) -> Result<()>
@@ -226,49 +247,49 @@ pub fn time_series(path: &Path, title: &str, y_desc: &str, curves: &[Curve]) -> 
     let (lo, hi) = fitted(finite().map(|p| p.1).chain(curves.iter().filter_map(|c| c.reference)), (0.0, 1.0));
     let (t0, t1) = (t0.max(0.0), t1);
     let legend_width = 300;
-    let root = BitMapBackend::new(path, (1200 + legend_width, 700)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let (main, legend) = root.split_horizontally(1200);
-    let mut chart = ChartBuilder::on(&main)
-        .caption(title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(44)
-        .y_label_area_size(64)
-        .build_cartesian_2d(t0..t1, lo..hi)?;
-    chart.configure_mesh().x_desc("time (s)").y_desc(y_desc).label_style(("sans-serif", 15)).draw()?;
-    for c in curves {
-        let style = c.colour.stroke_width(2);
-        for r in runs(&c.points) {
+    write_png(path, (1200 + legend_width, 700), |root| {
+        root.fill(&WHITE)?;
+        let (main, legend) = root.split_horizontally(1200);
+        let mut chart = ChartBuilder::on(&main)
+            .caption(title, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(44)
+            .y_label_area_size(64)
+            .build_cartesian_2d(t0..t1, lo..hi)?;
+        chart.configure_mesh().x_desc("time (s)").y_desc(y_desc).label_style(("sans-serif", 15)).draw()?;
+        for c in curves {
+            let style = c.colour.stroke_width(2);
+            for r in runs(&c.points) {
+                if c.dashed {
+                    chart.draw_series(DashedLineSeries::new(r, 8, 5, style))?;
+                } else {
+                    chart.draw_series(LineSeries::new(r, style))?;
+                }
+            }
+            if let Some(y) = c.reference {
+                chart.draw_series(DashedLineSeries::new(vec![(t0, y), (t1, y)], 10, 6, c.colour.stroke_width(2)))?;
+            }
+        }
+        // The legend: a line sample and the label per curve, top to bottom, beside the chart.
+        let row = 22;
+        for (k, c) in curves.iter().enumerate() {
+            let y = 52 + row * k as i32;
+            if y + row > 700 {
+                legend.draw(&Text::new(format!("… and {} more", curves.len() - k), (8, y), ("sans-serif", 13)))?;
+                break;
+            }
+            let style = c.colour.stroke_width(3);
             if c.dashed {
-                chart.draw_series(DashedLineSeries::new(r, 8, 5, style))?;
+                for x in (6..34).step_by(9) {
+                    legend.draw(&PathElement::new(vec![(x, y + 7), (x + 5, y + 7)], style))?;
+                }
             } else {
-                chart.draw_series(LineSeries::new(r, style))?;
+                legend.draw(&PathElement::new(vec![(6, y + 7), (34, y + 7)], style))?;
             }
+            legend.draw(&Text::new(c.label.clone(), (42, y), ("sans-serif", 13)))?;
         }
-        if let Some(y) = c.reference {
-            chart.draw_series(DashedLineSeries::new(vec![(t0, y), (t1, y)], 10, 6, c.colour.stroke_width(2)))?;
-        }
-    }
-    // The legend: a line sample and the label per curve, top to bottom, beside the chart.
-    let row = 22;
-    for (k, c) in curves.iter().enumerate() {
-        let y = 52 + row * k as i32;
-        if y + row > 700 {
-            legend.draw(&Text::new(format!("… and {} more", curves.len() - k), (8, y), ("sans-serif", 13)))?;
-            break;
-        }
-        let style = c.colour.stroke_width(3);
-        if c.dashed {
-            for x in (6..34).step_by(9) {
-                legend.draw(&PathElement::new(vec![(x, y + 7), (x + 5, y + 7)], style))?;
-            }
-        } else {
-            legend.draw(&PathElement::new(vec![(6, y + 7), (34, y + 7)], style))?;
-        }
-        legend.draw(&Text::new(c.label.clone(), (42, y), ("sans-serif", 13)))?;
-    }
-    root.present().with_context(|| format!("writing {}", path.display()))?;
-    Ok(())
+        Ok(())
+    })
 }
 
 #[cfg(test)]

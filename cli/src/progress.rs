@@ -18,6 +18,8 @@ pub struct Goals {
     min_replay: u64,
     discrimination: bool,
     qualification: bool,
+    slope: (f32, f32),
+    risk_band: (f32, f32),
     min_braked_share: f32,
     max_violation_share: f32,
     max_s: f64,
@@ -32,6 +34,8 @@ impl Goals {
             min_replay: cfg.replay.rate_limiter.min_size_to_sample,
             discrimination: cfg.eval.discrimination,
             qualification: cfg.eval.qualification,
+            slope: (cfg.eval.slope_min, cfg.eval.slope_max),
+            risk_band: (cfg.eval.risk_band_below, cfg.eval.risk_band_above),
             min_braked_share: cfg.drive_test.min_braked_share,
             max_violation_share: cfg.drive_test.max_violation_share,
             max_s: cfg.run.max_minutes * 60.0,
@@ -142,15 +146,40 @@ impl Watch {
                     Gap { what: "collisions", value: collisions as f64, bar: 0.0, higher_is_better: false },
                 ],
             )),
-            "converged" if g.discrimination => Some((
-                "discriminated",
-                vec![Gap {
-                    what: "discrimination checks passed",
-                    value: if e.discriminated == Some(true) { 1.0 } else { 0.0 },
-                    bar: 1.0,
-                    higher_is_better: true,
-                }],
-            )),
+            "converged" if g.discrimination => {
+                let mut gaps = Vec::new();
+                if let Some(slope) = e.free_road_slope {
+                    // One side of the band at a time: the side the slope is on.
+                    let (lo, hi) = g.slope;
+                    let above = slope > hi;
+                    gaps.push(Gap {
+                        what: "free-road slope",
+                        value: slope as f64,
+                        bar: if above { hi as f64 } else { lo as f64 },
+                        higher_is_better: !above,
+                    });
+                }
+                if !e.follower_mean_risk.is_empty() {
+                    let (below, above) = g.risk_band;
+                    let deltas = &genepi_sim::scenario::HETEROGENEITY_RISK[1..];
+                    let in_band = e
+                        .follower_mean_risk
+                        .iter()
+                        .zip(deltas)
+                        .filter(|&(&r, &d)| r >= d as f32 - below && r <= d as f32 + above)
+                        .count();
+                    gaps.push(Gap {
+                        what: "followers with their mean risk in band",
+                        value: in_band as f64,
+                        bar: e.follower_mean_risk.len().min(deltas.len()) as f64,
+                        higher_is_better: true,
+                    });
+                }
+                if gaps.is_empty() {
+                    gaps.push(Gap { what: "discrimination checks run", value: 0.0, bar: 1.0, higher_is_better: true });
+                }
+                Some(("discriminated", gaps))
+            }
             "converged" | "discriminated" if g.qualification => {
                 let mut gaps = Vec::new();
                 if let Some(b) = e.probe_braked_share {
@@ -299,6 +328,18 @@ mod tests {
         w.line(&progress(every, 100, "training", Some(round(100, &[bar - 0.1]))));
         let line = w.line(&progress(2.0 * every, 200, "training", Some(round(200, &[bar - 0.2]))));
         assert!(line.contains("(no trend yet)"), "{line}");
+    }
+
+    #[test]
+    fn after_convergence_it_names_the_discrimination_check_that_fails() {
+        let mut w = watch();
+        let (lo, _) = w.goals.slope;
+        let mut e = round(500, &[0.95]);
+        e.free_road_slope = Some(lo - 0.5);
+        e.follower_mean_risk = genepi_sim::scenario::HETEROGENEITY_RISK[1..].iter().map(|&d| d as f32).collect();
+        let line = w.line(&progress(30.0, 500, "converged", Some(e)));
+        assert!(line.contains("next: discriminated: free-road slope"), "{line}");
+        assert!(!line.contains("followers"), "every follower is in band: {line}");
     }
 
     #[test]

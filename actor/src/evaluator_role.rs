@@ -10,7 +10,7 @@ use crate::reporter::send_reports;
 use crate::threads::on_one_core;
 use crate::wire::evaluation_to_proto;
 use genepi_proto::access::Peer;
-use genepi_proto::pb;
+use genepi_proto::{Milestone, pb};
 use std::future::Future;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
@@ -59,7 +59,7 @@ pub async fn run_evaluator(
     let every = Duration::from_secs_f64(cfg.evaluator.config().every_s);
     let evaluator = Arc::new(cfg.evaluator.clone());
     let mut converged = false;
-    let mut reached: Vec<&str> = Vec::new();
+    let mut reached: Vec<Milestone> = Vec::new();
     let start = Instant::now();
     let result = loop {
         let policy = slot.latest();
@@ -117,14 +117,14 @@ pub async fn run_evaluator(
             start.elapsed().as_secs_f64(),
         );
         // The first round to reach each milestone carries the policy it evaluated.
-        for (name, now) in [
-            ("converged", round.passed),
-            ("discriminated", evaluation.discriminated == Some(true)),
-            ("qualified", evaluation.qualified == Some(true)),
+        for (m, now) in [
+            (Milestone::Converged, round.passed),
+            (Milestone::Discriminated, evaluation.discriminated == Some(true)),
+            (Milestone::Qualified, evaluation.qualified == Some(true)),
         ] {
-            if now && !reached.contains(&name) {
-                reached.push(name);
-                evaluation.milestones.push(name.to_owned());
+            if now && !reached.contains(&m) {
+                reached.push(m);
+                evaluation.milestones.push(m.to_string());
             }
         }
         if !evaluation.milestones.is_empty() {

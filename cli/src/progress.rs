@@ -3,7 +3,7 @@
 //! back, the time to the next round, and the time to the milestone at the rate the rounds so far
 //! moved that figure).
 
-use genepi_proto::pb;
+use genepi_proto::{Milestone, pb};
 use genepi_run::Progress;
 use genepi_run::config::Config;
 
@@ -93,7 +93,7 @@ impl Watch {
         };
         format!(
             "[{}] step {} ({sps:.0}/s) | {dps:.0} decisions/s | replay {} | {eval}\n  {}",
-            p.milestone,
+            p.milestone.map_or("training", Milestone::name),
             p.learner_steps,
             p.replay_size,
             self.next(p)
@@ -128,14 +128,14 @@ impl Watch {
         format!("next: {milestone}: {figures}{eta}; next round in ~{next_round:.0} s")
     }
 
-    /// The milestone after `reached` and the figures it needs, from round `e`.
-    fn waiting_for(&self, reached: &str, e: &pb::EvaluationReport) -> Option<(&'static str, Vec<Gap>)> {
+    /// The milestone after `reached` (none: still training) and the figures it needs, from round `e`.
+    fn waiting_for(&self, reached: Option<Milestone>, e: &pb::EvaluationReport) -> Option<(Milestone, Vec<Gap>)> {
         let g = &self.goals;
         let worst_seed = e.seed_mean_score.iter().copied().fold(f32::INFINITY, f32::min);
         let collisions: u32 = e.seed_collisions.iter().sum();
         match reached {
-            "training" => Some((
-                "converged",
+            None => Some((
+                Milestone::Converged,
                 vec![
                     Gap {
                         what: "worst seed's mean score",
@@ -146,7 +146,7 @@ impl Watch {
                     Gap { what: "collisions", value: collisions as f64, bar: 0.0, higher_is_better: false },
                 ],
             )),
-            "converged" if g.discrimination => {
+            Some(Milestone::Converged) if g.discrimination => {
                 let mut gaps = Vec::new();
                 if let Some(slope) = e.free_road_slope {
                     // One side of the band at a time: the side the slope is on.
@@ -178,9 +178,9 @@ impl Watch {
                 if gaps.is_empty() {
                     gaps.push(Gap { what: "discrimination checks run", value: 0.0, bar: 1.0, higher_is_better: true });
                 }
-                Some(("discriminated", gaps))
+                Some((Milestone::Discriminated, gaps))
             }
-            "converged" | "discriminated" if g.qualification => {
+            Some(Milestone::Converged | Milestone::Discriminated) if g.qualification => {
                 let mut gaps = Vec::new();
                 if let Some(b) = e.probe_braked_share {
                     gaps.push(Gap {
@@ -205,10 +205,10 @@ impl Watch {
                         bar: 0.0,
                         higher_is_better: false,
                     });
-                } else if reached == "discriminated" || !g.discrimination {
+                } else if reached == Some(Milestone::Discriminated) || !g.discrimination {
                     gaps.push(Gap { what: "closed-loop cases run", value: 0.0, bar: 1.0, higher_is_better: true });
                 }
-                Some(("qualified", gaps))
+                Some((Milestone::Qualified, gaps))
             }
             _ => None,
         }
@@ -243,7 +243,7 @@ impl Watch {
     /// Every figure round `e` carries, whichever milestone it was waiting for (a trend may span rounds
     /// before and after a milestone).
     fn figures(&self, e: &pb::EvaluationReport) -> Vec<Gap> {
-        ["training", "converged", "discriminated"]
+        [None, Some(Milestone::Converged), Some(Milestone::Discriminated)]
             .into_iter()
             .filter_map(|m| self.waiting_for(m, e))
             .flat_map(|(_, gaps)| gaps)
@@ -285,7 +285,7 @@ fn round_figures(e: &pb::EvaluationReport) -> String {
 mod tests {
     use super::*;
 
-    fn progress(t: f64, steps: u64, milestone: &'static str, latest: Option<pb::EvaluationReport>) -> Progress {
+    fn progress(t: f64, steps: u64, milestone: Option<Milestone>, latest: Option<pb::EvaluationReport>) -> Progress {
         Progress { elapsed_s: t, learner_steps: steps, decisions: 0, replay_size: 5000, latest, milestone }
     }
 
@@ -306,9 +306,9 @@ mod tests {
     #[test]
     fn before_learning_it_waits_for_replay_then_for_the_first_round() {
         let mut w = watch();
-        let line = w.line(&progress(1.0, 0, "training", None));
+        let line = w.line(&progress(1.0, 0, None, None));
         assert!(line.contains("waiting for replay to hold"), "{line}");
-        let line = w.line(&progress(2.0, 50, "training", None));
+        let line = w.line(&progress(2.0, 50, None, None));
         assert!(line.contains("first evaluation round in ~"), "{line}");
     }
 
@@ -318,15 +318,15 @@ mod tests {
         let every = w.goals.every_s;
         let bar = w.goals.pass_score;
         // The worst seed gains 0.1 per round: from 0.1 below the bar, one more round.
-        w.line(&progress(every, 100, "training", Some(round(100, &[bar - 0.3, 0.95]))));
-        w.line(&progress(2.0 * every, 200, "training", Some(round(200, &[bar - 0.2, 0.95]))));
-        let line = w.line(&progress(3.0 * every, 300, "training", Some(round(300, &[bar - 0.1, 0.95]))));
+        w.line(&progress(every, 100, None, Some(round(100, &[bar - 0.3, 0.95]))));
+        w.line(&progress(2.0 * every, 200, None, Some(round(200, &[bar - 0.2, 0.95]))));
+        let line = w.line(&progress(3.0 * every, 300, None, Some(round(300, &[bar - 0.1, 0.95]))));
         assert!(line.contains("next: converged: worst seed's mean score"), "{line}");
         assert!(line.contains(&format!("(~{every:.0} s at this rate)")), "{line}");
         // A score that falls gives no time.
         let mut w = watch();
-        w.line(&progress(every, 100, "training", Some(round(100, &[bar - 0.1]))));
-        let line = w.line(&progress(2.0 * every, 200, "training", Some(round(200, &[bar - 0.2]))));
+        w.line(&progress(every, 100, None, Some(round(100, &[bar - 0.1]))));
+        let line = w.line(&progress(2.0 * every, 200, None, Some(round(200, &[bar - 0.2]))));
         assert!(line.contains("(no trend yet)"), "{line}");
     }
 
@@ -337,7 +337,7 @@ mod tests {
         let mut e = round(500, &[0.95]);
         e.free_road_slope = Some(lo - 0.5);
         e.follower_mean_risk = genepi_sim::scenario::HETEROGENEITY_RISK[1..].iter().map(|&d| d as f32).collect();
-        let line = w.line(&progress(30.0, 500, "converged", Some(e)));
+        let line = w.line(&progress(30.0, 500, Some(Milestone::Converged), Some(e)));
         assert!(line.contains("next: discriminated: free-road slope"), "{line}");
         assert!(!line.contains("followers"), "every follower is in band: {line}");
     }
@@ -349,12 +349,12 @@ mod tests {
         e.discriminated = Some(true);
         e.probe_braked_share = Some(0.9);
         e.probe_violation_share = Some(0.0);
-        let line = w.line(&progress(30.0, 500, "discriminated", Some(e.clone())));
+        let line = w.line(&progress(30.0, 500, Some(Milestone::Discriminated), Some(e.clone())));
         assert!(line.contains("next: qualified: dangerous probes braked 90.0 %"), "{line}");
         assert!(!line.contains("monotonicity violations"), "{line}");
         assert!(line.contains("closed-loop cases run"), "{line}");
         e.qualified = Some(true);
-        let line = w.line(&progress(40.0, 600, "qualified", Some(e)));
+        let line = w.line(&progress(40.0, 600, Some(Milestone::Qualified), Some(e)));
         assert!(line.contains("every milestone reached"), "{line}");
     }
 }

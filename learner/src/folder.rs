@@ -10,11 +10,14 @@ use crate::run::{MetricsRow, MetricsWriter, Summary};
 use crate::service::LearnerShared;
 use crate::shared::EpisodeSums;
 use genepi_policy::PolicySet;
-use genepi_proto::pb;
+use genepi_proto::{Milestone, pb};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 
-pub use crate::reports::MILESTONES;
+/// `policy-<milestone>.safetensors` in `dir`: the policy that first reached `m`.
+pub fn milestone_policy(dir: &Path, m: Milestone) -> PathBuf {
+    dir.join(format!("policy-{m}.safetensors"))
+}
 
 /// Where a resumed learner's run left off in `dir`: its `summary.json` (milestones, their times and
 /// versions, the clock and decisions) when the run wrote one and it is this run's; else a fresh summary
@@ -145,8 +148,8 @@ impl RunFolder {
         if ev.milestone_policy.is_empty() {
             return Ok(());
         }
-        for m in ev.milestones.iter().filter(|m| MILESTONES.contains(&m.as_str())) {
-            let path = self.dir.join(format!("policy-{m}.safetensors"));
+        for m in ev.milestones.iter().filter_map(|m| Milestone::from_name(m)) {
+            let path = milestone_policy(&self.dir, m);
             std::fs::write(&path, &ev.milestone_policy).map_err(Error::io(&path))?;
             tracing::info!(milestone = %m, version = ev.policy_version, path = %path.display(), "milestone policy kept");
         }
@@ -160,8 +163,7 @@ impl RunFolder {
     /// `summary.json`.
     pub fn finish(&self, final_set: Option<&PolicySet>, summary: &Summary) -> Result<()> {
         let policy = self.dir.join("policy.safetensors");
-        let highest =
-            MILESTONES.iter().rev().map(|m| self.dir.join(format!("policy-{m}.safetensors"))).find(|p| p.is_file());
+        let highest = Milestone::ALL.into_iter().rev().map(|m| milestone_policy(&self.dir, m)).find(|p| p.is_file());
         if let Some(set) = final_set {
             let bytes = set.to_bytes()?;
             let last = self.dir.join("policy-final.safetensors");

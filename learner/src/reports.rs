@@ -2,11 +2,8 @@
 //! input), and the milestones judged by the learner itself from the figures a round carries, never
 //! from the flags a client sets.
 
-use genepi_proto::pb;
+use genepi_proto::{Milestone, pb};
 use serde::{Deserialize, Serialize};
-
-/// The milestones of a run, in the order they are reached (a run folder keeps a policy for each).
-pub const MILESTONES: [&str; 3] = ["converged", "discriminated", "qualified"];
 
 /// Longest `source` name, bytes.
 pub const MAX_SOURCE_BYTES: usize = 128;
@@ -147,8 +144,9 @@ fn validate_evaluation(ev: &pb::EvaluationReport) -> Result<(), tonic::Status> {
             share(&format!("evaluation.{name}"), v)?;
         }
     }
-    if let Some(m) = ev.milestones.iter().find(|m| !MILESTONES.contains(&m.as_str())) {
-        return Err(invalid("evaluation.milestones", format!("{m:?} is none of {:?}", MILESTONES)));
+    if let Some(m) = ev.milestones.iter().find(|m| Milestone::from_name(m).is_none()) {
+        let names: Vec<&str> = Milestone::ALL.iter().map(|m| m.name()).collect();
+        return Err(invalid("evaluation.milestones", format!("{m:?} is none of {names:?}")));
     }
     if !ev.milestones.is_empty() && ev.milestone_policy.is_empty() {
         return Err(invalid("evaluation.milestone_policy", "is empty but milestones are named"));
@@ -187,11 +185,11 @@ pub fn judge(
         *q &= converged && discriminated && ev.probes_passed == Some(true) && ev.drive_collisions == Some(0);
     }
     // Milestones the round names must be ones it reached by the learner's judgement.
-    let reached = |m: &str| match m {
-        "converged" => passed,
-        "discriminated" => ev.discriminated == Some(true),
-        "qualified" => ev.qualified == Some(true),
-        _ => false,
+    let reached = |m: &str| match Milestone::from_name(m) {
+        Some(Milestone::Converged) => passed,
+        Some(Milestone::Discriminated) => ev.discriminated == Some(true),
+        Some(Milestone::Qualified) => ev.qualified == Some(true),
+        None => false,
     };
     let milestones: Vec<String> = ev.milestones.iter().filter(|m| reached(m)).cloned().collect();
     ev.milestones = milestones;
@@ -241,7 +239,7 @@ mod tests {
             passed: true,
             discriminated: Some(true),
             qualified: Some(true),
-            milestones: vec!["converged".into(), "qualified".into()],
+            milestones: vec![Milestone::Converged.to_string(), Milestone::Qualified.to_string()],
             milestone_policy: vec![1, 2, 3],
             ..Default::default()
         };

@@ -6,13 +6,13 @@
 use crate::checkpoint;
 pub use crate::config::LearnerRoleConfig;
 use crate::error::{Error, Result};
-pub use crate::folder::MILESTONES;
 use crate::folder::RunFolder;
 use crate::learner::Learner;
-use crate::run::Summary;
+use crate::run::{StopReason, Summary};
 use crate::service::{LearnerService, LearnerShared};
 use crate::thread::{PriorityUpdate, learner_thread, versioned};
 use genepi_policy::service::PolicyService;
+use genepi_proto::Milestone;
 use genepi_proto::grpc::{Incoming, MAX_MESSAGE_BYTES, health_reporter, reflection, serve_router};
 use genepi_proto::pb::learner_server::LearnerServer;
 use genepi_proto::pb::policy_server::PolicyServer;
@@ -153,10 +153,10 @@ pub async fn run(
     let mut stop_rx = shared.stop_signal();
     let stopped_by = loop {
         tokio::select! {
-            _ = &mut shutdown => break "shutdown",
-            _ = stop_rx.changed() => break "error",
+            _ = &mut shutdown => break StopReason::Shutdown,
+            _ = stop_rx.changed() => break StopReason::Error,
             ev = eval_rx.recv() => {
-                let Some(mut ev) = ev else { break "error" };
+                let Some(mut ev) = ev else { break StopReason::Error };
                 let summary = shared.record.summary();
                 if let Some(f) = folder.as_mut() {
                     f.keep_milestones(&ev)?;
@@ -166,7 +166,7 @@ pub async fn run(
                 if let Some(milestone) = stop_milestone(&cfg)
                     && summary.reached(milestone)
                 {
-                    break milestone;
+                    break StopReason::Reached(milestone);
                 }
             }
             _ = tick.tick() => {
@@ -175,7 +175,7 @@ pub async fn run(
                     f.row(&shared, None).await?;
                 }
                 if cfg.max_duration.is_some_and(|d| start.elapsed() >= d) {
-                    break "time_limit";
+                    break StopReason::TimeLimit;
                 }
             }
         }
@@ -191,7 +191,7 @@ pub async fn run(
         .map_err(|_| Error::internal("learner thread", "panicked"))?;
     prio_task.abort();
     let _ = tokio::time::timeout(Duration::from_secs(10), server).await;
-    let stopped_by = if thread_result.is_err() { "error" } else { stopped_by };
+    let stopped_by = if thread_result.is_err() { StopReason::Error } else { stopped_by };
     let c = &shared.counters;
     let mut summary = shared.record.summary();
     let enveloped = c.enveloped.load(Ordering::Relaxed);
@@ -214,13 +214,13 @@ pub async fn run(
 }
 
 /// The milestone whose first passing round ends the run, if any.
-fn stop_milestone(cfg: &LearnerRoleConfig) -> Option<&'static str> {
+fn stop_milestone(cfg: &LearnerRoleConfig) -> Option<Milestone> {
     if cfg.stop_on_qualification {
-        Some("qualified")
+        Some(Milestone::Qualified)
     } else if cfg.stop_on_discrimination {
-        Some("discriminated")
+        Some(Milestone::Discriminated)
     } else if cfg.stop_on_convergence {
-        Some("converged")
+        Some(Milestone::Converged)
     } else {
         None
     }
@@ -269,11 +269,11 @@ mod tests {
     #[test]
     fn qualification_takes_precedence_over_discrimination_and_convergence() {
         let mut c = config();
-        assert_eq!(stop_milestone(&c), Some("qualified"));
+        assert_eq!(stop_milestone(&c), Some(Milestone::Qualified));
         c.stop_on_qualification = false;
-        assert_eq!(stop_milestone(&c), Some("discriminated"));
+        assert_eq!(stop_milestone(&c), Some(Milestone::Discriminated));
         c.stop_on_discrimination = false;
-        assert_eq!(stop_milestone(&c), Some("converged"));
+        assert_eq!(stop_milestone(&c), Some(Milestone::Converged));
         c.stop_on_convergence = false;
         assert_eq!(stop_milestone(&c), None);
     }

@@ -2,11 +2,73 @@
 
 use genepi_policy::Sharing;
 use genepi_policy::build::BuildInfo;
+use genepi_proto::Milestone;
 use genepi_proto::pb::EvaluationReport;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
+
+/// Why a run stopped, as `summary.json`'s `stopped_by` names it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopReason {
+    /// Its first round to reach the milestone the run was for.
+    Reached(Milestone),
+    /// The wall-clock limit.
+    TimeLimit,
+    /// Asked to stop (Ctrl-C, SIGTERM, a supervisor).
+    Shutdown,
+    /// A role or the learner thread failed.
+    Error,
+}
+
+impl StopReason {
+    /// Its name: the milestone's, `time_limit`, `shutdown` or `error`.
+    pub fn name(self) -> &'static str {
+        match self {
+            StopReason::Reached(m) => m.name(),
+            StopReason::TimeLimit => "time_limit",
+            StopReason::Shutdown => "shutdown",
+            StopReason::Error => "error",
+        }
+    }
+
+    /// The reason called `name`, if one is.
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "time_limit" => Some(StopReason::TimeLimit),
+            "shutdown" => Some(StopReason::Shutdown),
+            "error" => Some(StopReason::Error),
+            m => Milestone::from_name(m).map(StopReason::Reached),
+        }
+    }
+}
+
+impl std::fmt::Display for StopReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// `stopped_by` in `summary.json`: the reason's name, or `""` while the run goes on.
+mod stop_reason_text {
+    use super::StopReason;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(r: &Option<StopReason>, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(r.map_or("", StopReason::name))
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<StopReason>, D::Error> {
+        let text = String::deserialize(d)?;
+        if text.is_empty() {
+            return Ok(None);
+        }
+        StopReason::from_name(&text)
+            .map(Some)
+            .ok_or_else(|| serde::de::Error::custom(format!("stopped_by: `{text}` is not a stop reason")))
+    }
+}
 
 /// What a run reached, written as `summary.json`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -37,7 +99,7 @@ pub struct Summary {
     /// Policy versions that first reached each milestone (`converged`, `discriminated`, `qualified`),
     /// kept in the run folder as `policy-<milestone>.safetensors`.
     #[serde(default)]
-    pub milestone_versions: std::collections::BTreeMap<String, u64>,
+    pub milestone_versions: std::collections::BTreeMap<Milestone, u64>,
     /// Learner steps at the end.
     pub learner_steps: u64,
     /// Agent decisions at the end.
@@ -73,8 +135,10 @@ pub struct Summary {
     /// Collisions in the closed-loop cases of the last driving test that ran them.
     #[serde(default)]
     pub last_drive_collisions: Option<u32>,
-    /// `converged`, `discriminated`, `qualified`, `time_limit`, `shutdown` or `error`.
-    pub stopped_by: String,
+    /// Why the run stopped (`converged`, `discriminated`, `qualified`, `time_limit`, `shutdown` or
+    /// `error`); none (an empty string in the file) while it runs.
+    #[serde(with = "stop_reason_text")]
+    pub stopped_by: Option<StopReason>,
     /// The genepi version and git commit of the learner that wrote it.
     #[serde(default, flatten)]
     pub build: Option<BuildInfo>,
@@ -115,26 +179,36 @@ impl Summary {
             self.time_to_qualification_s = Some(ev.wall_time_s);
             self.steps_to_qualification = Some(ev.learner_step);
         }
-        for m in ev.milestones.iter().filter(|m| crate::reports::MILESTONES.contains(&m.as_str())) {
-            self.milestone_versions.entry(m.clone()).or_insert(ev.policy_version);
+        for m in ev.milestones.iter().filter_map(|m| Milestone::from_name(m)) {
+            self.milestone_versions.entry(m).or_insert(ev.policy_version);
         }
     }
 
-    /// The milestone reached so far that a run stopping at `stop` waits for: `qualified`,
-    /// `discriminated` or `converged`.
-    pub fn reached(&self, milestone: &str) -> bool {
+    /// Whether the run has reached `milestone`.
+    pub fn reached(&self, milestone: Milestone) -> bool {
         match milestone {
-            "converged" => self.converged,
-            "discriminated" => self.time_to_discrimination_s.is_some(),
-            "qualified" => self.time_to_qualification_s.is_some(),
-            _ => false,
+            Milestone::Converged => self.converged,
+            Milestone::Discriminated => self.time_to_discrimination_s.is_some(),
+            Milestone::Qualified => self.time_to_qualification_s.is_some(),
         }
+    }
+
+    /// The furthest milestone reached, if any.
+    pub fn furthest(&self) -> Option<Milestone> {
+        Milestone::ALL.into_iter().rev().find(|&m| self.reached(m))
     }
 
     /// Final totals.
-    pub fn finish(&mut self, stopped_by: &str, wall_s: f64, steps: u64, decisions: u64, envelope_share: Option<f64>) {
+    pub fn finish(
+        &mut self,
+        stopped_by: StopReason,
+        wall_s: f64,
+        steps: u64,
+        decisions: u64,
+        envelope_share: Option<f64>,
+    ) {
         self.envelope_share = envelope_share;
-        self.stopped_by = stopped_by.to_owned();
+        self.stopped_by = Some(stopped_by);
         self.wall_time_s = wall_s;
         self.learner_steps = steps;
         self.decisions = decisions;
@@ -283,6 +357,35 @@ pub fn utc_stamp(secs: u64) -> String {
 }
 
 #[cfg(test)]
+mod stop_reason_tests {
+    use super::*;
+
+    #[test]
+    fn stop_reasons_keep_their_names_in_summary_json() {
+        let mut s = Summary::new(3, Sharing::Shared, 1);
+        let running = serde_json::to_value(&s).unwrap();
+        assert_eq!(running["stopped_by"], "");
+        for r in [
+            StopReason::Reached(Milestone::Qualified),
+            StopReason::Reached(Milestone::Converged),
+            StopReason::TimeLimit,
+            StopReason::Shutdown,
+            StopReason::Error,
+        ] {
+            s.finish(r, 1.0, 2, 3, None);
+            let v = serde_json::to_value(&s).unwrap();
+            assert_eq!(v["stopped_by"], r.name());
+            assert_eq!(serde_json::from_value::<Summary>(v).unwrap().stopped_by, Some(r));
+        }
+        let mut v = serde_json::to_value(&s).unwrap();
+        v["stopped_by"] = "tired".into();
+        assert!(serde_json::from_value::<Summary>(v).unwrap_err().to_string().contains("`tired` is not a stop reason"));
+        s.milestone_versions.insert(Milestone::Discriminated, 7);
+        assert_eq!(serde_json::to_value(&s).unwrap()["milestone_versions"]["discriminated"], 7);
+    }
+}
+
+#[cfg(test)]
 mod tests {
     use super::*;
 
@@ -330,7 +433,10 @@ mod tests {
         assert_eq!((s.time_to_convergence_s, s.steps_to_convergence), (Some(5.0), Some(900)));
         assert_eq!((s.time_to_discrimination_s, s.steps_to_discrimination), (Some(10.0), Some(1800)));
         assert_eq!(s.rounds, 4);
-        assert!(!s.reached("qualified") && s.reached("discriminated") && s.reached("converged"));
+        assert!(
+            !s.reached(Milestone::Qualified) && s.reached(Milestone::Discriminated) && s.reached(Milestone::Converged)
+        );
+        assert_eq!(s.furthest(), Some(Milestone::Discriminated));
         let q = EvaluationReport {
             qualified: Some(true),
             milestones: vec!["qualified".into()],
@@ -341,7 +447,7 @@ mod tests {
         s.record(&EvaluationReport { milestones: vec!["../../etc/x".into()], ..round(21.0, 3700, true, Some(true)) });
         assert_eq!(s.milestone_versions.len(), 1, "only the known milestone names count");
         assert_eq!((s.time_to_qualification_s, s.steps_to_qualification), (Some(20.0), Some(3600)));
-        assert_eq!(s.milestone_versions.get("qualified"), Some(&77));
-        assert!(s.reached("qualified"));
+        assert_eq!(s.milestone_versions.get(&Milestone::Qualified), Some(&77));
+        assert!(s.reached(Milestone::Qualified));
     }
 }

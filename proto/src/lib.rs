@@ -11,14 +11,17 @@
 //! - [`access`]: bearer tokens and TLS for servers and clients.
 //! - [`grpc`]: message limits, reflection and health shared by every server.
 //! - [`backoff`]: [`Backoff`], the exponential wait between retries of every client and supervisor.
+//! - [`milestone`]: [`Milestone`], the milestones of a run and their names.
 //! - [`FILE_DESCRIPTOR_SET`]: the encoded descriptors, for server reflection.
 
 pub mod access;
 pub mod backoff;
 pub mod grpc;
+pub mod milestone;
 pub mod transitions;
 
 pub use backoff::Backoff;
+pub use milestone::Milestone;
 pub use transitions::{Transitions, WireError};
 
 /// Generated protobuf messages and tonic services of package `genepi.v1`.

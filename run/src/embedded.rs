@@ -19,7 +19,7 @@ use genepi_learner::role::{self, LearnerHandle, LearnerRoleConfig};
 use genepi_learner::run::Summary;
 use genepi_proto::access::Peer;
 use genepi_proto::grpc::{InProcessConnector, Incoming, in_process};
-use genepi_proto::pb;
+use genepi_proto::{Milestone, pb};
 use genepi_replay::{ClientConfig, ShardedClient, TableSet, serve};
 use std::path::Path;
 use std::sync::Arc;
@@ -43,13 +43,8 @@ pub struct Progress {
     pub replay_size: usize,
     /// Latest evaluation round.
     pub latest: Option<pb::EvaluationReport>,
-    /// The furthest milestone reached: `training`, `converged`, `discriminated` or `qualified`.
-    pub milestone: &'static str,
-}
-
-/// The furthest milestone `s` has reached.
-pub fn milestone(s: &Summary) -> &'static str {
-    ["qualified", "discriminated", "converged"].into_iter().find(|m| s.reached(m)).unwrap_or("training")
+    /// The furthest milestone reached; none while still training.
+    pub milestone: Option<Milestone>,
 }
 
 /// Trains as `cfg` says and writes the run folder `out` (config.toml, metrics.csv,
@@ -127,7 +122,7 @@ pub async fn run_plan(plan: RunPlan, registry: &Registry, mut on_progress: impl 
                     decisions: shared.counters.decisions.load(Ordering::Relaxed),
                     replay_size: shards.iter().flat_map(|s| s.tables.iter().map(|t| t.size())).sum(),
                     latest: shared.record.latest_evaluation(),
-                    milestone: milestone(&shared.record.summary()),
+                    milestone: shared.record.summary().furthest(),
                 });
             }
         }

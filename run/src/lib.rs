@@ -25,6 +25,6 @@ pub mod runtime;
 pub mod shutdown;
 
 pub use config::Config;
-pub use embedded::{Progress, TrainOptions, milestone, train, train_with};
+pub use embedded::{Progress, TrainOptions, train, train_with};
 pub use lockstep::{lockstep, lockstep_until};
 pub use plan::{RunPlan, plan};

@@ -337,7 +337,12 @@ fn the_kubernetes_manifests_render() {
     let out = match std::process::Command::new("kubectl").args(["kustomize"]).arg(deploy_dir().join("k8s")).output() {
         Ok(o) => o,
         Err(_) => {
-            eprintln!("skipped: kubectl is not installed");
+            // Straight to the process's stderr: the harness keeps a passing test's `eprintln!` to itself.
+            use std::io::Write;
+            let _ = writeln!(
+                std::io::stderr(),
+                "deploy::the_kubernetes_manifests_render: skipped: kubectl is not installed"
+            );
             return;
         }
     };

@@ -78,7 +78,7 @@ async fn a_small_distributed_run_learns() {
         assert!(stats.transitions_sent.load(Ordering::Relaxed) > 1000);
     }
     assert!(summary.converged, "{summary:?}");
-    assert_eq!(summary.stopped_by, "converged");
+    assert_eq!(summary.stopped_by, Some(genepi_learner::run::StopReason::Reached(genepi_proto::Milestone::Converged)));
     // The first round evaluated the untrained policy; the last one is clearly better.
     let metrics = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
     let scores: Vec<f32> =
@@ -95,7 +95,7 @@ async fn a_small_distributed_run_learns() {
     let converged = std::fs::read(dir.path().join("policy-converged.safetensors")).unwrap();
     assert_eq!(converged, std::fs::read(dir.path().join("policy.safetensors")).unwrap());
     let kept = genepi_policy::PolicySet::from_bytes(&converged, &candle_core::Device::Cpu).unwrap();
-    assert_eq!(Some(&kept.version), summary.milestone_versions.get("converged"));
+    assert_eq!(Some(&kept.version), summary.milestone_versions.get(&genepi_proto::Milestone::Converged));
     assert!(dir.path().join("policy-final.safetensors").exists());
     // Both shards took inserts.
     assert!(a.tables.iter().all(|t| t.info().inserted > 0) && b.tables.iter().all(|t| t.info().inserted > 0));

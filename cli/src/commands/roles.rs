@@ -84,8 +84,9 @@ pub fn learner(args: &LearnerArgs) -> Result<()> {
             }
         });
         let s = genepi_learner::role::run(lcfg, replay, listener, genepi_run::shutdown::signal(), Some(started)).await?;
-        tracing::info!(stopped_by = %s.stopped_by, converged = s.converged, time_to_convergence_s = ?s.time_to_convergence_s, learner_steps = s.learner_steps, "learner done");
-        if s.stopped_by == "error" {
+        let stopped_by = s.stopped_by.map_or("", |r| r.name());
+        tracing::info!(stopped_by, converged = s.converged, time_to_convergence_s = ?s.time_to_convergence_s, learner_steps = s.learner_steps, "learner done");
+        if s.stopped_by == Some(genepi_learner::run::StopReason::Error) {
             return Err(anyhow!("the learner stopped on an error"));
         }
         Ok(())

@@ -213,7 +213,7 @@ pub fn print_summary(out: &std::path::Path, summary: &genepi_learner::run::Summa
     let opt = |x: Option<f64>| x.map_or("not reached".into(), |v| format!("{v:.1} s"));
     let steps = |x: Option<u64>| x.map_or(String::new(), |v| format!(" ({v} learner steps)"));
     println!("run folder: {}", out.display());
-    println!("stopped by: {}", summary.stopped_by);
+    println!("stopped by: {}", summary.stopped_by.map_or("(still running)", |r| r.name()));
     println!("convergence: {}{}", opt(summary.time_to_convergence_s), steps(summary.steps_to_convergence));
     println!("discrimination: {}{}", opt(summary.time_to_discrimination_s), steps(summary.steps_to_discrimination));
     println!("qualification: {}{}", opt(summary.time_to_qualification_s), steps(summary.steps_to_qualification));
@@ -236,13 +236,13 @@ pub fn print_summary(out: &std::path::Path, summary: &genepi_learner::run::Summa
     if let Some(share) = summary.envelope_share {
         println!("the safety envelope lowered {:.2} % of the training actions", 100.0 * share);
     }
-    let reached = ["qualified", "discriminated", "converged"].into_iter().find(|m| summary.reached(m));
+    let reached = summary.furthest();
     let policy = out.join("policy.safetensors");
     match reached {
         Some(m) => println!("\npolicy.safetensors holds the {m} policy: {}", policy.display()),
         None => println!("\nno milestone reached: policy.safetensors holds the final weights: {}", policy.display()),
     }
-    if reached != Some("qualified") {
+    if reached != Some(genepi_proto::Milestone::Qualified) {
         println!("(not qualified: it has not passed the driving test; see docs/DRIVING.md)");
     }
     println!("serve it to any gRPC client:  genepi serve --checkpoint {}", policy.display());

@@ -6,7 +6,7 @@
 
 use crate::error::{Error, Result};
 use crate::events::EventWriter;
-use crate::run::{MetricsRow, MetricsWriter, Summary};
+use crate::run::{MetricsRow, MetricsTable, MetricsWriter, Summary};
 use crate::service::LearnerShared;
 use crate::shared::EpisodeSums;
 use genepi_policy::PolicySet;
@@ -29,12 +29,9 @@ pub fn previous_summary(dir: &Path, cfg: &crate::role::LearnerRoleConfig) -> Sum
     {
         return Summary { build: fresh.build, ..s };
     }
-    let last_row = std::fs::read_to_string(dir.join("metrics.csv"))
-        .ok()
-        .and_then(|t| t.lines().rev().find(|l| !l.trim().is_empty()).map(str::to_owned));
-    let cells: Vec<String> = last_row.map(|l| l.split(',').map(str::to_owned).collect()).unwrap_or_default();
-    let wall_time_s = cells.first().and_then(|c| c.parse::<f64>().ok()).unwrap_or(0.0);
-    let decisions = cells.get(2).and_then(|c| c.parse::<u64>().ok()).unwrap_or(0);
+    let metrics = MetricsTable::read(&dir.join("metrics.csv")).unwrap_or_default();
+    let wall_time_s = metrics.last::<f64>("wall_time_s").unwrap_or(0.0);
+    let decisions = metrics.last::<u64>("decisions").unwrap_or(0);
     Summary { wall_time_s, decisions, ..fresh }
 }
 

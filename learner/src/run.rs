@@ -250,12 +250,81 @@ pub struct MetricsRow {
 /// vehicle behind the first): one `eval/follower_risk/<k>` column each, k = 1 … this.
 pub const FOLLOWERS: usize = genepi_sim::scenario::HETEROGENEITY_RISK.len() - 1;
 
-/// Column names of `metrics.csv`.
-pub const METRICS_HEADER: &str = "wall_time_s,learner_step,decisions,replay_size,losses/critic,losses/actor,losses/q_mean,\
-eval/policy_version,eval/learner_step,eval/mean_score,eval/worst_score,eval/collisions,eval/passed,\
-eval/free_road_slope,eval/follower_risk/1,eval/follower_risk/2,eval/follower_risk/3,eval/follower_risk/4,\
-eval/discriminated,eval/probe_braked_share,eval/probe_violation_share,eval/probe_free_road_share,\
-eval/drive_collisions,eval/qualified";
+/// The columns of `metrics.csv`, in order: one `eval/follower_risk/<k>` per follower where the list has
+/// `eval/follower_risk`. The writer, the header and every reader ([`MetricsTable`]) go by this list.
+pub fn metrics_columns() -> Vec<String> {
+    const BEFORE: [&str; 14] = [
+        "wall_time_s",
+        "learner_step",
+        "decisions",
+        "replay_size",
+        "losses/critic",
+        "losses/actor",
+        "losses/q_mean",
+        "eval/policy_version",
+        "eval/learner_step",
+        "eval/mean_score",
+        "eval/worst_score",
+        "eval/collisions",
+        "eval/passed",
+        "eval/free_road_slope",
+    ];
+    const AFTER: [&str; 6] = [
+        "eval/discriminated",
+        "eval/probe_braked_share",
+        "eval/probe_violation_share",
+        "eval/probe_free_road_share",
+        "eval/drive_collisions",
+        "eval/qualified",
+    ];
+    let followers = (1..=FOLLOWERS).map(|k| format!("eval/follower_risk/{k}"));
+    BEFORE.iter().map(|c| c.to_string()).chain(followers).chain(AFTER.iter().map(|c| c.to_string())).collect()
+}
+
+/// `metrics.csv` read back, its cells looked up by column name (a file written by an older genepi with
+/// other columns still reads: a column it lacks is `None`).
+#[derive(Debug, Clone, Default)]
+pub struct MetricsTable {
+    columns: Vec<String>,
+    rows: Vec<Vec<String>>,
+}
+
+impl MetricsTable {
+    /// Parses the text of a `metrics.csv` (header line, then rows; blank lines skipped).
+    pub fn parse(text: &str) -> Self {
+        let mut lines = text.lines().filter(|l| !l.trim().is_empty());
+        let columns = lines.next().map(|h| h.split(',').map(str::to_owned).collect()).unwrap_or_default();
+        let rows = lines.map(|l| l.split(',').map(str::to_owned).collect()).collect();
+        Self { columns, rows }
+    }
+
+    /// Reads and parses `path`.
+    pub fn read(path: &Path) -> std::io::Result<Self> {
+        Ok(Self::parse(&std::fs::read_to_string(path)?))
+    }
+
+    /// Rows below the header.
+    pub fn len(&self) -> usize {
+        self.rows.len()
+    }
+
+    /// Whether it holds no row.
+    pub fn is_empty(&self) -> bool {
+        self.rows.is_empty()
+    }
+
+    /// The column `name`, one cell per row (`None` where empty or not a `T`); `None` when the file has
+    /// no such column.
+    pub fn column<T: std::str::FromStr>(&self, name: &str) -> Option<Vec<Option<T>>> {
+        let k = self.columns.iter().position(|c| c == name)?;
+        Some(self.rows.iter().map(|r| r.get(k).and_then(|c| c.parse().ok())).collect())
+    }
+
+    /// The cell of column `name` in the last row.
+    pub fn last<T: std::str::FromStr>(&self, name: &str) -> Option<T> {
+        self.column(name)?.pop().flatten()
+    }
+}
 
 /// Appends rows to `metrics.csv`.
 #[derive(Debug)]
@@ -271,7 +340,7 @@ impl MetricsWriter {
     /// Creates the file with its header.
     pub fn create(path: &Path) -> std::io::Result<Self> {
         let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
-        writeln!(out, "{METRICS_HEADER}")?;
+        writeln!(out, "{}", metrics_columns().join(","))?;
         Ok(Self { out })
     }
 
@@ -405,6 +474,13 @@ mod tests {
         let risks: Vec<&str> = (1..=FOLLOWERS).map(|k| rows[2][col(&format!("eval/follower_risk/{k}"))]).collect();
         assert_eq!(risks, ["1.900", "", "1.700", "1.600"], "a follower without a leader is an empty cell");
         assert!((1..=FOLLOWERS).all(|k| rows[1][col(&format!("eval/follower_risk/{k}"))].is_empty()));
+        // Read back by name.
+        let table = MetricsTable::read(&path).unwrap();
+        assert_eq!(table.len(), 2);
+        assert_eq!(rows[0].len(), metrics_columns().len());
+        assert_eq!(table.column::<f32>("eval/follower_risk/1"), Some(vec![None, Some(1.9)]));
+        assert_eq!(table.last::<u64>("learner_step"), Some(0));
+        assert_eq!(table.column::<f32>("no/such/column"), None);
     }
 
     #[test]

@@ -80,10 +80,9 @@ async fn a_small_distributed_run_learns() {
     assert!(summary.converged, "{summary:?}");
     assert_eq!(summary.stopped_by, Some(genepi_learner::run::StopReason::Reached(genepi_proto::Milestone::Converged)));
     // The first round evaluated the untrained policy; the last one is clearly better.
-    let metrics = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
-    let scores: Vec<f32> =
-        metrics.lines().skip(1).filter_map(|l| l.split(',').nth(9).and_then(|s| s.parse().ok())).collect();
-    assert!(scores.len() >= 2, "{metrics}");
+    let metrics = genepi_learner::run::MetricsTable::read(&dir.path().join("metrics.csv")).unwrap();
+    let scores: Vec<f32> = metrics.column("eval/mean_score").unwrap().into_iter().flatten().collect();
+    assert!(scores.len() >= 2, "{metrics:?}");
     assert!(
         scores[scores.len() - 1] > scores[0] + 0.1,
         "untrained {} → trained {}",

@@ -43,7 +43,7 @@ fn event_files(dir: &Path) -> Vec<std::path::PathBuf> {
 }
 
 fn last_wall_time(metrics: &str) -> f64 {
-    metrics.lines().last().unwrap().split(',').next().unwrap().parse().unwrap()
+    genepi_learner::run::MetricsTable::parse(metrics).last("wall_time_s").unwrap()
 }
 
 #[test]

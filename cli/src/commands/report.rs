@@ -27,19 +27,10 @@ struct RunData {
 }
 
 fn read_curve(path: &Path) -> Result<Vec<(f32, f32)>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let col = |name: &str| {
-        header.iter().position(|h| *h == name).with_context(|| format!("{}: no column {name}", path.display()))
-    };
+    let table = genepi_learner::run::MetricsTable::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let col = |name: &str| table.column::<f32>(name).with_context(|| format!("{}: no column {name}", path.display()));
     let (t, w) = (col("wall_time_s")?, col("eval/worst_score")?);
-    Ok(lines
-        .filter_map(|l| {
-            let cells: Vec<&str> = l.split(',').collect();
-            Some((cells.get(t)?.parse().ok()?, cells.get(w)?.parse().ok()?))
-        })
-        .collect())
+    Ok(t.into_iter().zip(w).filter_map(|(t, w)| Some((t?, w?))).collect())
 }
 
 fn median(mut xs: Vec<f64>) -> Option<f64> {

@@ -64,7 +64,7 @@ printf 'root:x:0:0:root:/root:/usr/sbin/nologin\ngenepi:x:10001:10001:genepi:/da
 printf 'root:x:0:\ngenepi:x:10001:\n' >"$root/etc/group"
 chmod 1777 "$root/tmp"
 
-# The runtime lines mirror the last stage of deploy/Dockerfile (tests/deploy.rs checks both).
+# The runtime lines mirror the last stage of deploy/Dockerfile (tests/it/deploy.rs checks both).
 cat >"$ctx/Dockerfile" <<'EOF'
 FROM scratch
 COPY rootfs/ /

@@ -119,11 +119,15 @@ impl Watch {
         } else {
             open.iter().map(|g| describe_gap(g)).collect::<Vec<_>>().join(", ")
         };
-        let eta = match open.iter().filter_map(|g| self.eta(g, p.elapsed_s)).reduce(f64::max) {
-            Some(s) if p.elapsed_s + s > self.goals.max_s => " (not within the time limit at this rate)".to_owned(),
-            Some(s) => format!(" (~{s:.0} s at this rate)"),
-            None if open.is_empty() => String::new(),
-            None => " (no trend yet)".to_owned(),
+        // The slowest open figure sets the time; one without a trend leaves the time unknown.
+        let etas: Option<Vec<f64>> = open.iter().map(|g| self.eta(g, p.elapsed_s)).collect();
+        let eta = match etas.map(|e| e.into_iter().reduce(f64::max)) {
+            _ if open.is_empty() => String::new(),
+            Some(Some(s)) if p.elapsed_s + s > self.goals.max_s => {
+                " (not within the time limit at this rate)".to_owned()
+            }
+            Some(Some(s)) => format!(" (~{s:.0} s at this rate)"),
+            _ => " (no trend yet)".to_owned(),
         };
         format!("next: {milestone}: {figures}{eta}; next round in ~{next_round:.0} s")
     }
@@ -323,6 +327,14 @@ mod tests {
         let line = w.line(&progress(3.0 * every, 300, None, Some(round(300, &[bar - 0.1, 0.95]))));
         assert!(line.contains("next: converged: worst seed's mean score"), "{line}");
         assert!(line.contains(&format!("(~{every:.0} s at this rate)")), "{line}");
+        // A collision besides the rising score: that figure has no trend, so no time.
+        let mut w = watch();
+        let mut e = round(100, &[bar - 0.2]);
+        w.line(&progress(every, 100, None, Some(e.clone())));
+        e = round(200, &[bar - 0.1]);
+        e.seed_collisions = vec![1];
+        let line = w.line(&progress(2.0 * every, 200, None, Some(e)));
+        assert!(line.contains("collisions 1 (needs ≤ 0)") && line.contains("(no trend yet)"), "{line}");
         // A score that falls gives no time.
         let mut w = watch();
         w.line(&progress(every, 100, None, Some(round(100, &[bar - 0.1]))));

@@ -62,8 +62,8 @@ impl Gap {
 pub struct Watch {
     goals: Goals,
     last: (f64, u64, u64),
-    /// `(seconds, learner step, round)` of every round seen, newest last.
-    rounds: Vec<(f64, u64, pb::EvaluationReport)>,
+    /// `(seconds, round)` of the last rounds seen, newest last.
+    rounds: Vec<(f64, pb::EvaluationReport)>,
 }
 
 impl Watch {
@@ -80,9 +80,9 @@ impl Watch {
         let dps = p.decisions.saturating_sub(self.last.2) as f64 / dt;
         self.last = (p.elapsed_s, p.learner_steps, p.decisions);
         if let Some(e) = &p.latest
-            && self.rounds.last().is_none_or(|(_, step, _)| *step != e.learner_step)
+            && self.rounds.last().is_none_or(|(_, r)| r.learner_step != e.learner_step)
         {
-            self.rounds.push((p.elapsed_s, e.learner_step, e.clone()));
+            self.rounds.push((p.elapsed_s, e.clone()));
             if self.rounds.len() > TREND_ROUNDS {
                 self.rounds.remove(0);
             }
@@ -105,7 +105,7 @@ impl Watch {
         if p.learner_steps == 0 {
             return format!("waiting for replay to hold {} transitions ({} now)", self.goals.min_replay, p.replay_size);
         }
-        let Some((t_last, _, last)) = self.rounds.last() else {
+        let Some((t_last, last)) = self.rounds.last() else {
             let first = (self.goals.every_s - p.elapsed_s).max(0.0);
             return format!("first evaluation round in ~{first:.0} s");
         };
@@ -224,7 +224,7 @@ impl Watch {
         let points: Vec<(f64, f64)> = self
             .rounds
             .iter()
-            .filter_map(|(t, _, e)| self.figures(e).into_iter().find(|g| g.what == gap.what).map(|g| (*t, g.value)))
+            .filter_map(|(t, e)| self.figures(e).into_iter().find(|g| g.what == gap.what).map(|g| (*t, g.value)))
             .collect();
         if points.len() < 2 {
             return None;

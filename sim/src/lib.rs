@@ -16,6 +16,7 @@
 //! - [`segment`]: the segment: entry queue, kinematics, collisions, exits, episode ends.
 //! - [`metrics`]: per-agent and per-segment episode metrics.
 //! - [`idm`]: the Intelligent Driver Model reference driver.
+//! - [`lane`]: a ring and a platoon for traffic-flow measurements (no entries, exits or episodes).
 //! - [`scenario`]: the shipped scenarios.
 
 pub mod config;
@@ -23,6 +24,7 @@ pub mod dist;
 pub mod error;
 pub mod events;
 pub mod idm;
+pub mod lane;
 pub mod metrics;
 pub mod observation;
 pub mod safety;
@@ -36,6 +38,7 @@ pub use dist::Dist;
 pub use error::{Error, Result};
 pub use events::{EventsConfig, ScriptKind};
 pub use idm::Idm;
+pub use lane::{Disturbance, Lane, LaneVehicle, PlatoonConfig, RingConfig};
 pub use metrics::{AgentMetrics, EpisodeMetrics, SegmentMetrics};
 pub use observation::{
     DriverState, FEATURE_SPEED_FLOOR, Features, LEADERS, Layout, Leader, OBS_DIM, OBSERVATION_LAYOUT, Observation,

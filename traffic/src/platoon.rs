@@ -1,0 +1,178 @@
+//! String stability: a platoon's head drives a sinusoidal speed disturbance and every follower's speed
+//! deviation is compared with its predecessor's (the L2 norm over the disturbance and its aftermath).
+
+use crate::drive::{decisions, drive, layout_of};
+use crate::error::{Error, Result};
+use crate::stats::l2;
+use genepi_actor::Driver;
+use genepi_sim::{Disturbance, Lane, MotivationConfig, PlatoonConfig, RoadConfig};
+use serde::{Deserialize, Serialize};
+
+/// How string stability is measured.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StringConfig {
+    /// Followers behind the head.
+    pub followers: usize,
+    /// The head's base speed, m/s.
+    pub base_speed: f32,
+    /// Followers start this far behind their leader, m (the warm-up lets them settle at their own gap).
+    pub initial_gap_m: f32,
+    /// Seconds at the base speed before the disturbance.
+    pub warmup_s: f32,
+    /// Periods of the disturbance.
+    pub periods: f32,
+    /// Seconds measured after the disturbance ends (its wave reaches the tail).
+    pub settle_s: f32,
+    /// Disturbance amplitudes, m/s.
+    pub amplitudes: Vec<f32>,
+    /// Disturbance frequencies, Hz. Car-following instabilities live at low frequencies (IDM's below
+    /// ~0.04 Hz, `theory::amplification`), so the default band starts below the 0.05–0.5 Hz of
+    /// driving-simulator studies.
+    pub frequencies_hz: Vec<f32>,
+}
+
+impl Default for StringConfig {
+    fn default() -> Self {
+        Self {
+            followers: 10,
+            base_speed: 20.0,
+            initial_gap_m: 40.0,
+            warmup_s: 150.0,
+            periods: 1.0,
+            settle_s: 120.0,
+            amplitudes: vec![2.0, 5.0],
+            frequencies_hz: vec![0.01, 0.02, 0.05, 0.1, 0.2, 0.5],
+        }
+    }
+}
+
+impl StringConfig {
+    /// Refuses settings that measure nothing, naming the field.
+    pub fn validate(&self) -> Result<()> {
+        if self.amplitudes.is_empty() || self.amplitudes.iter().any(|a| !(a.is_finite() && *a > 0.0)) {
+            return Err(Error::config("string.amplitudes", "needs at least one, each a positive number"));
+        }
+        if self.frequencies_hz.is_empty() || self.frequencies_hz.iter().any(|f| !(f.is_finite() && *f > 0.0)) {
+            return Err(Error::config("string.frequencies_hz", "needs at least one, each a positive number"));
+        }
+        for (field, v) in [("string.warmup_s", self.warmup_s), ("string.settle_s", self.settle_s)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::config(field, format!("{v} must be a positive number")));
+            }
+        }
+        Ok(())
+    }
+
+    /// The platoon of one disturbance.
+    pub fn platoon(&self, amplitude: f32, frequency_hz: f32) -> PlatoonConfig {
+        PlatoonConfig {
+            followers: self.followers,
+            base_speed: self.base_speed,
+            initial_gap_m: self.initial_gap_m,
+            disturbance: Some(Disturbance { amplitude, frequency_hz, periods: self.periods, start_s: self.warmup_s }),
+        }
+    }
+}
+
+/// The reading of one disturbance.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StringCell {
+    /// Amplitude, m/s.
+    pub amplitude: f32,
+    /// Frequency, Hz.
+    pub frequency_hz: f32,
+    /// The head's peak acceleration, m/s² (above the road's limit the followers cannot follow it exactly).
+    pub head_peak_acceleration: f32,
+    /// Per follower, front first: the L2 norm of its speed deviation over that of the vehicle ahead.
+    pub ratios: Vec<f32>,
+    /// The last follower's norm over the head's.
+    pub head_to_tail: f32,
+    /// The largest ratio of a follower whose predecessor still deviates by at least 1 % of the head's
+    /// norm ([`DEAD_SHARE`]).
+    pub max_ratio: f32,
+    /// Every ratio ≤ 1.
+    pub stable: bool,
+    /// Collisions in the platoon.
+    pub collisions: u64,
+    /// Smallest gap of any follower during the measurement, m.
+    pub min_gap_m: f32,
+}
+
+/// Below this share of the head's norm a predecessor's deviation has died out: the ratio behind it is
+/// left out of [`StringCell::max_ratio`].
+pub const DEAD_SHARE: f32 = 0.01;
+
+/// The string-stability reading of `driver` for every amplitude × frequency of `cfg`, followers' motivations
+/// from `motivation` (the same draws for every cell, from `seed`).
+pub fn string_stability(
+    driver: &mut dyn Driver,
+    road: &RoadConfig,
+    motivation: &MotivationConfig,
+    cfg: &StringConfig,
+    seed: u64,
+) -> Result<Vec<StringCell>> {
+    cfg.validate()?;
+    let mut cells = Vec::new();
+    for &amplitude in &cfg.amplitudes {
+        for &frequency_hz in &cfg.frequencies_hz {
+            cells.push(one_cell(driver, road, motivation, cfg, amplitude, frequency_hz, seed)?);
+        }
+    }
+    Ok(cells)
+}
+
+fn one_cell(
+    driver: &mut dyn Driver,
+    road: &RoadConfig,
+    motivation: &MotivationConfig,
+    cfg: &StringConfig,
+    amplitude: f32,
+    frequency_hz: f32,
+    seed: u64,
+) -> Result<StringCell> {
+    let platoon = cfg.platoon(amplitude, frequency_hz);
+    let d = platoon.disturbance.expect("a disturbance");
+    let mut lane = Lane::platoon(road, layout_of(driver), motivation, &platoon, seed)?;
+    let n = lane.len();
+    // Each vehicle's speed just before the disturbance (its own steady state) and its deviations after.
+    let mut before = vec![0.0f32; n];
+    let mut deviations: Vec<Vec<f32>> = vec![Vec::new(); n];
+    let mut min_gap = f32::INFINITY;
+    let end = d.end_s() + cfg.settle_s;
+    let total = decisions(end, road.decision_interval_s);
+    let (start, dt) = (d.start_s as f64, road.decision_interval_s as f64);
+    drive(&mut lane, driver, total, |lane| {
+        let t = lane.time_s();
+        if t <= start && t > start - dt - 1e-9 {
+            for v in lane.vehicles() {
+                before[v.index] = v.speed;
+            }
+        }
+        if t > start {
+            for v in lane.vehicles() {
+                deviations[v.index].push(v.speed - before[v.index]);
+                if let Some(g) = v.gap {
+                    min_gap = min_gap.min(g);
+                }
+            }
+        }
+    })?;
+    let norms: Vec<f32> = deviations.iter().map(|e| l2(e.iter().copied())).collect();
+    let ratios: Vec<f32> = (1..n).map(|k| norms[k] / norms[k - 1].max(1e-9)).collect();
+    // Once the disturbance has died down to a hundredth of the head's, the ratios of what is left (a
+    // hundredth of a hundredth, down to the float resolution) say nothing about the driver.
+    let floor = DEAD_SHARE * norms[0];
+    let max_ratio = (1..n).filter(|&k| norms[k - 1] >= floor).map(|k| ratios[k - 1]).fold(0.0, f32::max);
+    Ok(StringCell {
+        amplitude,
+        frequency_hz,
+        head_peak_acceleration: d.peak_acceleration(),
+        head_to_tail: norms[n - 1] / norms[0].max(1e-9),
+        stable: max_ratio <= 1.0,
+        max_ratio,
+        ratios,
+        collisions: lane.collisions(),
+        min_gap_m: min_gap,
+    })
+}

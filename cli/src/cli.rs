@@ -47,6 +47,9 @@ pub enum Command {
     Status(commands::status::StatusArgs),
     /// Drive one episode of a scenario with IDM drivers and print its metrics.
     Sim(commands::sim::SimArgs),
+    /// Traffic-flow measurements of a saved policy beside IDM: string stability, the fundamental
+    /// diagram, ring waves, headway/acceleration/jerk distributions (docs/TRAFFIC.md).
+    Traffic(commands::traffic::TrafficArgs),
     /// The scalability report (Table 2, Figure 6) from a `bench convergence` folder.
     Report(commands::report::ReportArgs),
     /// Measure the figures of BENCHMARKS.md.
@@ -72,6 +75,7 @@ impl Cli {
                 ("replay", crate::logging::expand_id(&a.id).map_err(|e| anyhow::anyhow!("--id: {e}"))?)
             }
             Command::Sim(_) => ("sim", "sim".to_owned()),
+            Command::Traffic(_) => ("traffic", "traffic".to_owned()),
             Command::Health(_) => ("health", "health".to_owned()),
             Command::Status(_) => ("status", "status".to_owned()),
             Command::Report(_) => ("report", "report".to_owned()),
@@ -95,6 +99,7 @@ impl Cli {
             Command::Actor(a) => commands::roles::actor(&a),
             Command::Evaluator(a) => commands::roles::evaluator(&a),
             Command::Sim(a) => commands::sim::run(&a),
+            Command::Traffic(a) => commands::traffic::run(&a),
             Command::Health(a) => commands::health::run(&a),
             Command::Status(a) => commands::status::run(&a),
             Command::Bench(a) => commands::bench::run(&a),

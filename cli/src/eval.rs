@@ -4,8 +4,54 @@
 use anyhow::{Context, Result};
 use genepi_actor::evaluator::ordered_as;
 use genepi_actor::{DecisionBatch, Driver};
-use genepi_sim::{EpisodeMetrics, Segment, SegmentConfig};
+use genepi_policy::PolicySet;
+use genepi_sim::{EpisodeMetrics, Scenario, Segment, SegmentConfig};
 use serde::Serialize;
+
+/// A scenario of `genepi eval`: one of the road's, or a lane of the traffic measurements.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EvalScenario {
+    /// A scenario of the training road ([`Scenario`]).
+    Road(Scenario),
+    /// A closed ring (`--agents` vehicles on `--ring-length` m; Sugiyama et al.'s 22 on 230 m by default).
+    Ring,
+    /// A scripted head with a speed disturbance and `--agents` followers.
+    Platoon,
+}
+
+impl std::str::FromStr for EvalScenario {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "ring" => Ok(EvalScenario::Ring),
+            "platoon" => Ok(EvalScenario::Platoon),
+            _ => s.parse::<Scenario>().map(EvalScenario::Road).map_err(|e| format!("{e}, ring or platoon")),
+        }
+    }
+}
+
+impl std::fmt::Display for EvalScenario {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            EvalScenario::Road(s) => s.fmt(f),
+            EvalScenario::Ring => f.write_str("ring"),
+            EvalScenario::Platoon => f.write_str("platoon"),
+        }
+    }
+}
+
+/// `road` as `set` was trained on it: its speed limit (which scales the observation), acceleration of
+/// an action of +1, decision interval and observation layout.
+pub fn policy_road(mut road: SegmentConfig, set: &PolicySet) -> SegmentConfig {
+    if let Some(t) = &set.training {
+        road.road.speed_limit = t.speed_limit;
+        road.road.max_acceleration = t.max_acceleration;
+        road.road.decision_interval_s = t.decision_interval_s;
+    }
+    road.observation.layout = set.layout();
+    road
+}
 
 /// One vehicle at one decision.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]

@@ -43,6 +43,22 @@ pub fn ensure_font() -> Result<()> {
 /// One vehicle's trajectory: `(t, x, v)` points in time order.
 pub type Trajectory = Vec<(f32, f32, f32)>;
 
+/// Trajectories on a ring from `(vehicle, t, position, speed)` samples in time order: one per vehicle and
+/// lap (a lap ends where the position wraps back), so that no line crosses the figure at a wrap.
+pub fn ring_laps(samples: impl Iterator<Item = (usize, f32, f32, f32)>, vehicles: usize) -> Vec<Trajectory> {
+    let mut laps: Vec<Trajectory> = Vec::new();
+    let mut current: Vec<Trajectory> = vec![Vec::new(); vehicles];
+    for (k, t, x, v) in samples {
+        let lap = &mut current[k];
+        if lap.last().is_some_and(|q| x < q.1) {
+            laps.push(std::mem::take(lap));
+        }
+        lap.push((t, x, v));
+    }
+    laps.extend(current.into_iter().filter(|l| !l.is_empty()));
+    laps
+}
+
 /// Paul Tol's "muted" qualitative scheme (colour-blind safe, <https://personal.sron.nl/~pault/>) with
 /// its pale grey last: agent `k` is drawn in `AGENT_COLOURS[k % 10]` in every figure of a run.
 pub const AGENT_COLOURS: [RGBColor; 10] = [
@@ -241,11 +257,23 @@ fn runs(points: &[(f32, f32)]) -> Vec<Vec<(f32, f32)>> {
 /// A chart of curves against time, axes fitted to the data (and to the reference lines), the legend in
 /// a panel of its own to the right so that it never covers a curve.
 pub fn time_series(path: &Path, title: &str, y_desc: &str, curves: &[Curve]) -> Result<()> {
+    line_chart(path, title, ("time (s)", Some(0.0)), y_desc, curves)
+}
+
+/// A chart of curves (`points` are `(x, y)`), axes fitted to the data (the x axis starting no lower
+/// than `x_floor` when given) and to the reference lines, the legend beside it.
+pub fn line_chart(
+    path: &Path,
+    title: &str,
+    (x_desc, x_floor): (&str, Option<f32>),
+    y_desc: &str,
+    curves: &[Curve],
+) -> Result<()> {
     ensure_font()?;
     let finite = || curves.iter().flat_map(|c| c.points.iter().filter(|p| p.1.is_finite()));
     let (t0, t1) = fitted(finite().map(|p| p.0), (0.0, 1.0));
     let (lo, hi) = fitted(finite().map(|p| p.1).chain(curves.iter().filter_map(|c| c.reference)), (0.0, 1.0));
-    let (t0, t1) = (t0.max(0.0), t1);
+    let (t0, t1) = (x_floor.map_or(t0, |f| t0.max(f)), t1);
     let legend_width = 300;
     write_png(path, (1200 + legend_width, 700), |root| {
         root.fill(&WHITE)?;
@@ -256,7 +284,7 @@ pub fn time_series(path: &Path, title: &str, y_desc: &str, curves: &[Curve]) -> 
             .x_label_area_size(44)
             .y_label_area_size(64)
             .build_cartesian_2d(t0..t1, lo..hi)?;
-        chart.configure_mesh().x_desc("time (s)").y_desc(y_desc).label_style(("sans-serif", 15)).draw()?;
+        chart.configure_mesh().x_desc(x_desc).y_desc(y_desc).label_style(("sans-serif", 15)).draw()?;
         for c in curves {
             let style = c.colour.stroke_width(2);
             for r in runs(&c.points) {

@@ -185,12 +185,9 @@ fn draw_motivations(
         return Err(Error::config("motivation.risk_threshold", "an accepted risk must be positive"));
     }
     let limit = road.speed_limit as f64;
-    let mut desired = Vec::with_capacity(n);
-    let mut delta = Vec::with_capacity(n);
-    for i in 0..n {
-        desired.push((limit * m.desired_speed_factor.sample(i, rng)) as f32);
-        delta.push(m.risk_threshold.sample(i, rng) as f32);
-    }
+    // Every v* first: populations that differ only in δ get the same desired speeds from one seed.
+    let desired = (0..n).map(|i| (limit * m.desired_speed_factor.sample(i, rng)) as f32).collect();
+    let delta = (0..n).map(|i| m.risk_threshold.sample(i, rng) as f32).collect();
     Ok((desired, delta))
 }
 
@@ -245,6 +242,8 @@ impl Lane {
         }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (desired, delta) = draw_motivations(road, motivation, n, &mut rng)?;
+        // Start positions from a stream of their own: the same for every population of one seed.
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9051_7EED_0000_0003);
         let x: Vec<f64> = (0..n)
             .map(|k| {
                 let even = (n - 1 - k) as f64 * spacing;

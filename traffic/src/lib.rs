@@ -36,10 +36,10 @@ pub mod wave;
 pub use diagram::{Diagram, DiagramConfig, DiagramPoint, fundamental_diagram};
 pub use error::{Error, Result};
 pub use human::{HumanConfig, HumanReport, distributions};
-pub use platoon::{StringCell, StringConfig, string_stability};
+pub use platoon::{StringCell, StringConfig, measure_platoon, string_stability};
 pub use population::Population;
 pub use report::{TrafficPlan, TrafficReport, measure};
-pub use wave::{WaveConfig, WaveReport, ring_wave};
+pub use wave::{WaveConfig, WaveReport, ring_wave, ring_wave_with};
 
 #[cfg(test)]
 mod tests;

@@ -116,33 +116,39 @@ pub fn string_stability(
     let mut cells = Vec::new();
     for &amplitude in &cfg.amplitudes {
         for &frequency_hz in &cfg.frequencies_hz {
-            cells.push(one_cell(driver, road, motivation, cfg, amplitude, frequency_hz, seed)?);
+            let platoon = cfg.platoon(amplitude, frequency_hz);
+            cells.push(measure_platoon(driver, road, motivation, &platoon, cfg.settle_s, seed, |_| {})?);
         }
     }
     Ok(cells)
 }
 
-fn one_cell(
+/// Drives one `platoon` (which must have a disturbance) until `settle_s` after its disturbance, calling
+/// `each(lane)` after every decision, and reads its string stability.
+pub fn measure_platoon(
     driver: &mut dyn Driver,
     road: &RoadConfig,
     motivation: &MotivationConfig,
-    cfg: &StringConfig,
-    amplitude: f32,
-    frequency_hz: f32,
+    platoon: &PlatoonConfig,
+    settle_s: f32,
     seed: u64,
+    mut each: impl FnMut(&Lane),
 ) -> Result<StringCell> {
-    let platoon = cfg.platoon(amplitude, frequency_hz);
-    let d = platoon.disturbance.expect("a disturbance");
-    let mut lane = Lane::platoon(road, layout_of(driver), motivation, &platoon, seed)?;
+    let d = platoon
+        .disturbance
+        .ok_or_else(|| Error::config("platoon.disturbance", "string stability needs a disturbance of the head"))?;
+    let (amplitude, frequency_hz) = (d.amplitude, d.frequency_hz);
+    let mut lane = Lane::platoon(road, layout_of(driver), motivation, platoon, seed)?;
     let n = lane.len();
     // Each vehicle's speed just before the disturbance (its own steady state) and its deviations after.
     let mut before = vec![0.0f32; n];
     let mut deviations: Vec<Vec<f32>> = vec![Vec::new(); n];
     let mut min_gap = f32::INFINITY;
-    let end = d.end_s() + cfg.settle_s;
+    let end = d.end_s() + settle_s;
     let total = decisions(end, road.decision_interval_s);
     let (start, dt) = (d.start_s as f64, road.decision_interval_s as f64);
     drive(&mut lane, driver, total, |lane| {
+        each(lane);
         let t = lane.time_s();
         if t <= start && t > start - dt - 1e-9 {
             for v in lane.vehicles() {

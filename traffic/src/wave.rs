@@ -108,6 +108,18 @@ pub fn ring_wave(
     cfg: &WaveConfig,
     seed: u64,
 ) -> Result<WaveReport> {
+    ring_wave_with(driver, road, motivation, cfg, seed, |_| {})
+}
+
+/// [`ring_wave`], calling `each(lane)` after every decision.
+pub fn ring_wave_with(
+    driver: &mut dyn Driver,
+    road: &RoadConfig,
+    motivation: &MotivationConfig,
+    cfg: &WaveConfig,
+    seed: u64,
+    mut each: impl FnMut(&Lane),
+) -> Result<WaveReport> {
     let mut lane = Lane::ring(road, layout_of(driver), motivation, &cfg.ring, seed)?;
     let length = cfg.ring.length_m as f64;
     let measure_from = (cfg.duration_s - cfg.measure_s.min(cfg.duration_s)) as f64;
@@ -118,6 +130,7 @@ pub fn ring_wave(
     let (mut speed_sum, mut spread_sum, mut count, mut min_speed) = (0.0f64, 0.0f64, 0u64, f32::INFINITY);
     let mut decision = 0u64;
     drive(&mut lane, driver, decisions(cfg.duration_s, road.decision_interval_s), |lane| {
+        each(lane);
         decision += 1;
         let t = lane.time_s();
         if decision.is_multiple_of(every) {

@@ -5,7 +5,10 @@
 
 use crate::commands::serve::load_policy;
 use crate::commands::sim::{agent_table, segment_table};
-use crate::eval::{Episode, Reference, ordered_as_delta, queue_readings, reference, risk_readings, run_episode};
+use crate::eval::{
+    Episode, EvalScenario, Reference, ordered_as_delta, policy_road, queue_readings, reference, risk_readings,
+    run_episode,
+};
 use crate::plot::{self, Curve, Trajectory};
 use crate::table::{Table, opt};
 use anyhow::{Context, Result, bail};
@@ -21,13 +24,33 @@ pub struct EvalArgs {
     /// A `policy.safetensors` written by `genepi train`, or a learner checkpoint (`learner.safetensors`).
     #[arg(long)]
     pub checkpoint: PathBuf,
-    /// default (with training events), paper (without), heterogeneity, genericity, or idm (the policy and
-    /// IDM drivers side by side).
+    /// default (with training events), paper (without), heterogeneity, genericity, idm (the policy and
+    /// IDM drivers side by side), queue, ring (a closed ring) or platoon (a disturbed head and its
+    /// followers); ring and platoon drive the policy and IDM side by side.
     #[arg(long, default_value = "default")]
-    pub scenario: Scenario,
-    /// Agents (default 10; heterogeneity and genericity always have 5).
+    pub scenario: EvalScenario,
+    /// Agents (default 10; heterogeneity and genericity always have 5; queue 20; ring 22 vehicles;
+    /// platoon 10 followers).
     #[arg(long)]
     pub agents: Option<usize>,
+    /// ring: its circumference, m (Sugiyama et al.'s 230 m by default).
+    #[arg(long, default_value_t = 230.0)]
+    pub ring_length: f32,
+    /// ring: seconds driven (the last half is read).
+    #[arg(long, default_value_t = 600.0)]
+    pub seconds: f32,
+    /// ring: standard deviation of an acceleration noise added to every decision, m/s².
+    #[arg(long, default_value_t = 0.0)]
+    pub noise: f32,
+    /// platoon: the head's base speed, m/s.
+    #[arg(long, default_value_t = 20.0)]
+    pub base_speed: f32,
+    /// platoon: amplitude of the head's sinusoidal speed disturbance (one period, braking first), m/s.
+    #[arg(long, default_value_t = 3.0)]
+    pub amplitude: f32,
+    /// platoon: its frequency, Hz.
+    #[arg(long, default_value_t = 0.05)]
+    pub frequency: f32,
     /// Seed of the first episode.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -169,21 +192,19 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let mut set = load_policy(&args.checkpoint)?;
     args.envelope.apply(&mut set);
     let base = Config::load_or_default(args.config.as_deref(), None)?;
-    let mut road = base.segment();
-    if let Some(t) = &set.training {
-        road.road.speed_limit = t.speed_limit;
-        road.road.max_acceleration = t.max_acceleration;
-        road.road.decision_interval_s = t.decision_interval_s;
-    }
-    road.observation.layout = set.layout();
+    let road = policy_road(base.segment(), &set);
+    let scenario = match args.scenario {
+        EvalScenario::Road(s) => s,
+        EvalScenario::Ring | EvalScenario::Platoon => return run_lane(args, &set, &road, &base.idm),
+    };
     if args.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
     let agents =
-        args.agents.unwrap_or(if args.scenario == Scenario::Queue { genepi_sim::scenario::QUEUE_AGENTS } else { 10 });
-    let mut cfg = args.scenario.config(&road, agents);
+        args.agents.unwrap_or(if scenario == Scenario::Queue { genepi_sim::scenario::QUEUE_AGENTS } else { 10 });
+    let mut cfg = scenario.config(&road, agents);
     if let Some(d) = &args.risk_thresholds {
-        if !matches!(args.scenario, Scenario::Heterogeneity | Scenario::Genericity) {
+        if !matches!(scenario, Scenario::Heterogeneity | Scenario::Genericity) {
             bail!("--risk-thresholds: only for the heterogeneity and genericity scenarios");
         }
         cfg.motivation.risk_threshold = genepi_sim::Dist::PerAgent { values: d.clone() };
@@ -194,14 +215,14 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let mut driver = PolicyDriver::new(&set);
     let policy_eps: Vec<Episode> = seeds.iter().map(|&s| run_episode(&cfg, s, &mut driver)).collect::<Result<_>>()?;
     let mut idm = IdmDriver { idm: base.idm.clone(), max_acceleration: cfg.road.max_acceleration };
-    let idm_eps: Vec<Episode> = if matches!(args.scenario, Scenario::Idm | Scenario::Queue) {
+    let idm_eps: Vec<Episode> = if matches!(scenario, Scenario::Idm | Scenario::Queue) {
         seeds.iter().map(|&s| run_episode(&cfg, s, &mut idm)).collect::<Result<_>>()?
     } else {
         Vec::new()
     };
     println!(
         "scenario {} with policy version {} ({}), {} vehicles, seeds {}..={}\n",
-        args.scenario,
+        scenario,
         set.version,
         set.sharing(),
         cfg.traffic.vehicles,
@@ -220,7 +241,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     println!();
     print!("{}", segment_table(&first.metrics).render());
 
-    if matches!(args.scenario, Scenario::Heterogeneity | Scenario::Genericity) {
+    if matches!(scenario, Scenario::Heterogeneity | Scenario::Genericity) {
         let readings = risk_readings(first, args.window);
         let followers: Vec<_> = readings.iter().filter(|r| r.mean_risk.is_some()).cloned().collect();
         let mut t = Table::new([
@@ -248,7 +269,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         println!("ordered as their δ: {}", if ordered_as_delta(&followers) { "yes" } else { "no" });
         std::fs::write(args.out.join("risk_readings.json"), serde_json::to_string_pretty(&readings)? + "\n")?;
     }
-    if args.scenario == Scenario::Queue {
+    if scenario == Scenario::Queue {
         let len = cfg.road.vehicle_length_m;
         let mut t = Table::new([
             "driver",
@@ -291,7 +312,7 @@ the standing queue and its discharge (start: 1 m/s after standing below 0.1 m/s)
         print!("{}", t.render());
         std::fs::write(args.out.join("queue_readings.json"), serde_json::to_string_pretty(&all)? + "\n")?;
     }
-    if args.scenario == Scenario::Idm {
+    if scenario == Scenario::Idm {
         let rows: Vec<Reference> = vec![reference("learned policy", &policy_eps), reference("IDM", &idm_eps)];
         let mut t = Table::new([
             "driver",
@@ -331,6 +352,200 @@ the standing queue and its discharge (start: 1 m/s after standing below 0.1 m/s)
         if let Some(e) = idm_eps.first() {
             plots(&args.out, "idm", e, &cfg)?;
             comparison_plots(&args.out, first, e)?;
+        }
+    }
+    println!("\nwritten to {}", args.out.display());
+    Ok(())
+}
+
+/// One vehicle of a lane at one decision, for `trajectories.csv` and the figures.
+struct LaneRow {
+    t: f32,
+    v: genepi_sim::LaneVehicle,
+}
+
+/// `genepi eval --scenario ring|platoon`: the policy and IDM on the same lane and seed.
+fn run_lane(
+    args: &EvalArgs,
+    set: &genepi_policy::PolicySet,
+    road: &SegmentConfig,
+    idm: &genepi_sim::Idm,
+) -> Result<()> {
+    use genepi_traffic::{StringConfig, WaveConfig, measure_platoon, ring_wave_with};
+    let ring = args.scenario == EvalScenario::Ring;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating --out {}", args.out.display()))?;
+    let mut policy = PolicyDriver::new(set);
+    let mut idm = IdmDriver { idm: idm.clone(), max_acceleration: road.road.max_acceleration };
+    let drivers: [(&str, &mut dyn genepi_actor::Driver); 2] = [("policy", &mut policy), ("idm", &mut idm)];
+    let mut readings = Vec::new();
+    let mut rows: Vec<(&str, Vec<LaneRow>)> = Vec::new();
+    let mut t = if ring {
+        Table::new([
+            "driver",
+            "mean speed m/s",
+            "flow veh/h",
+            "speed spread m/s",
+            "min speed m/s",
+            "wave",
+            "wave speed km/h",
+            "collisions",
+        ])
+    } else {
+        Table::new([
+            "driver",
+            "ratios to the vehicle ahead, front first",
+            "largest",
+            "head→tail",
+            "string stable",
+            "min gap m",
+            "collisions",
+        ])
+    };
+    let wave = WaveConfig {
+        ring: genepi_sim::RingConfig {
+            length_m: args.ring_length,
+            vehicles: args.agents.unwrap_or(22),
+            noise_m_s2: args.noise,
+            ..WaveConfig::sugiyama().ring
+        },
+        duration_s: args.seconds,
+        measure_s: 0.5 * args.seconds,
+    };
+    let string =
+        StringConfig { followers: args.agents.unwrap_or(10), base_speed: args.base_speed, ..StringConfig::default() };
+    let platoon = string.platoon(args.amplitude, args.frequency);
+    for (name, driver) in drivers {
+        let mut recorded = Vec::new();
+        let record = |lane: &genepi_sim::Lane| {
+            let t = lane.time_s() as f32;
+            recorded.extend(lane.vehicles().map(|v| LaneRow { t, v }));
+        };
+        if ring {
+            let w = ring_wave_with(driver, &road.road, &road.motivation, &wave, args.seed, record)?;
+            t.row([
+                name.to_owned(),
+                format!("{:.2}", w.mean_speed),
+                format!("{:.0}", w.flow_per_h),
+                format!("{:.2}", w.speed_spread),
+                format!("{:.2}", w.min_speed),
+                (if w.stop_and_go {
+                    "stop-and-go"
+                } else if w.wave_forms {
+                    "yes"
+                } else {
+                    "no"
+                })
+                .to_owned(),
+                opt(w.wave_speed_km_h, 1),
+                w.collisions.to_string(),
+            ]);
+            readings.push(serde_json::json!({"driver": name, "ring": w}));
+        } else {
+            let c =
+                measure_platoon(driver, &road.road, &road.motivation, &platoon, string.settle_s, args.seed, record)?;
+            let ratios: Vec<String> = c.ratios.iter().map(|r| format!("{r:.3}")).collect();
+            t.row([
+                name.to_owned(),
+                ratios.join(" "),
+                format!("{:.3}", c.max_ratio),
+                format!("{:.3}", c.head_to_tail),
+                if c.stable { "yes" } else { "no" }.to_owned(),
+                format!("{:.2}", c.min_gap_m),
+                c.collisions.to_string(),
+            ]);
+            readings.push(serde_json::json!({"driver": name, "platoon": c}));
+        }
+        rows.push((name, recorded));
+    }
+    if ring {
+        println!(
+            "ring: {} vehicles on {} m ({:.1} veh/km), {} s (the last half read), policy version {}, seed {}\n",
+            wave.ring.vehicles,
+            wave.ring.length_m,
+            wave.ring.density_per_km(),
+            args.seconds,
+            set.version,
+            args.seed
+        );
+    } else {
+        let d = platoon.disturbance.expect("a disturbance");
+        println!(
+            "platoon: a head at {} m/s, {} m/s × sin at {} Hz from {} s (peak {:.2} m/s²), {} followers, policy version {}, seed {}\n",
+            platoon.base_speed,
+            d.amplitude,
+            d.frequency_hz,
+            d.start_s,
+            d.peak_acceleration(),
+            platoon.followers,
+            set.version,
+            args.seed
+        );
+    }
+    print!("{}", t.render());
+    std::fs::write(args.out.join("lane.json"), serde_json::to_string_pretty(&readings)? + "\n")?;
+    std::fs::write(args.out.join("lane.md"), t.markdown())?;
+    let path = args.out.join("trajectories.csv");
+    let mut w =
+        std::io::BufWriter::new(std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?);
+    writeln!(w, "driver,t,vehicle,position,odometer,v,a,gap,desired_speed,delta,scripted")?;
+    for (name, recorded) in &rows {
+        for r in recorded {
+            let v = &r.v;
+            let gap = v.gap.map_or(String::new(), |g| format!("{g:.3}"));
+            writeln!(
+                w,
+                "{name},{:.1},{},{:.3},{:.3},{:.3},{:.3},{gap},{:.3},{:.3},{}",
+                r.t,
+                v.index,
+                v.position,
+                v.odometer,
+                v.speed,
+                v.acceleration,
+                v.desired_speed,
+                v.risk_threshold,
+                v.scripted as u8
+            )?;
+        }
+    }
+    w.flush()?;
+    if args.plot {
+        for (name, recorded) in &rows {
+            let n = recorded.iter().map(|r| r.v.index + 1).max().unwrap_or(0);
+            let tracks = if ring {
+                plot::ring_laps(recorded.iter().map(|r| (r.v.index, r.t, r.v.position as f32, r.v.speed)), n)
+            } else {
+                let mut tracks: Vec<Trajectory> = vec![Vec::new(); n];
+                for r in recorded {
+                    tracks[r.v.index].push((r.t, r.v.odometer as f32, r.v.speed));
+                }
+                tracks
+            };
+            let length = if ring { args.ring_length } else { tracks.iter().flatten().map(|p| p.1).fold(0.0, f32::max) };
+            plot::time_space(
+                &args.out.join(format!("{name}-time-space.png")),
+                &format!("{name}: time–space diagram"),
+                &tracks,
+                length,
+            )?;
+            let mut speed: Vec<Vec<(f32, f32)>> = vec![Vec::new(); n];
+            for r in recorded {
+                speed[r.v.index].push((r.t, r.v.speed));
+            }
+            let curves: Vec<Curve> = speed
+                .into_iter()
+                .enumerate()
+                .take(SHOWN)
+                .map(|(k, pts)| {
+                    let label = if !ring && k == 0 { "head (scripted)".to_owned() } else { format!("vehicle {k}") };
+                    Curve::of_agent(k, label, pts, None)
+                })
+                .collect();
+            plot::time_series(
+                &args.out.join(format!("{name}-speed.png")),
+                &format!("{name}: speed"),
+                "speed (m/s)",
+                &curves,
+            )?;
         }
     }
     println!("\nwritten to {}", args.out.display());

@@ -14,4 +14,5 @@ pub mod roles;
 pub mod serve;
 pub mod sim;
 pub mod status;
+pub mod traffic;
 pub mod train;

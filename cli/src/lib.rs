@@ -7,7 +7,8 @@
 //! - [`commands`]: one module per subcommand.
 //! - [`access`]: the token and TLS flags; [`flags`]: listen addresses and `--metrics-listen`;
 //!   [`logging`]: log set-up.
-//! - [`eval`]: recorded noise-free episodes for `genepi eval`.
+//! - [`eval`]: recorded noise-free episodes for `genepi eval`, its scenarios (the road's, a ring, a platoon) and
+//!   the road a saved policy was trained on.
 //! - [`table`], [`plot`]: terminal tables and PNG figures; [`progress`]: the live line of `genepi train`.
 
 pub mod access;

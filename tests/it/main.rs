@@ -14,3 +14,4 @@ mod policy_service;
 mod replay_service;
 mod run_folder;
 mod sim_command;
+mod traffic;

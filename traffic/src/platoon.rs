@@ -1,5 +1,7 @@
 //! String stability: a platoon's head drives a sinusoidal speed disturbance and every follower's speed
 //! deviation is compared with its predecessor's (the L2 norm over the disturbance and its aftermath).
+//! A deviation is the difference from the same platoon driven without the disturbance (the drivers are
+//! deterministic), so that only the response to the disturbance is measured.
 
 use crate::drive::{decisions, drive, layout_of};
 use crate::error::{Error, Result};
@@ -38,7 +40,7 @@ impl Default for StringConfig {
             followers: 10,
             base_speed: 20.0,
             initial_gap_m: 40.0,
-            warmup_s: 150.0,
+            warmup_s: 300.0,
             periods: 1.0,
             settle_s: 120.0,
             amplitudes: vec![2.0, 5.0],
@@ -97,6 +99,11 @@ pub struct StringCell {
     pub collisions: u64,
     /// Smallest gap of any follower during the measurement, m.
     pub min_gap_m: f32,
+    /// Over the measurement, max − min of the followers' speeds in the same platoon without the
+    /// disturbance, m/s: 0 for drivers that hold the head's speed; more for drivers still settling or
+    /// oscillating of their own accord (deviations are measured against that run, so this motion is
+    /// not counted as a response).
+    pub undisturbed_speed_range: f32,
 }
 
 /// Below this share of the head's norm a predecessor's deviation has died out: the ratio behind it is
@@ -138,30 +145,38 @@ pub fn measure_platoon(
         .disturbance
         .ok_or_else(|| Error::config("platoon.disturbance", "string stability needs a disturbance of the head"))?;
     let (amplitude, frequency_hz) = (d.amplitude, d.frequency_hz);
-    let mut lane = Lane::platoon(road, layout_of(driver), motivation, platoon, seed)?;
-    let n = lane.len();
-    // Each vehicle's speed just before the disturbance (its own steady state) and its deviations after.
-    let mut before = vec![0.0f32; n];
-    let mut deviations: Vec<Vec<f32>> = vec![Vec::new(); n];
-    let mut min_gap = f32::INFINITY;
     let end = d.end_s() + settle_s;
     let total = decisions(end, road.decision_interval_s);
-    let (start, dt) = (d.start_s as f64, road.decision_interval_s as f64);
+    let start = d.start_s as f64;
+    // The same platoon without the disturbance, decision by decision: a driver that has not settled
+    // (or never settles) by the start would otherwise have its own motion counted as a response.
+    let undisturbed = PlatoonConfig { disturbance: None, ..platoon.clone() };
+    let mut lane = Lane::platoon(road, layout_of(driver), motivation, &undisturbed, seed)?;
+    let mut reference: Vec<Vec<f32>> = Vec::new();
+    drive(&mut lane, driver, total, |lane| {
+        if lane.time_s() > start {
+            reference.push(lane.vehicles().map(|v| v.speed).collect());
+        }
+    })?;
+    let followers =
+        |speeds: &[f32]| speeds[1..].iter().copied().fold((f32::MAX, f32::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let (lo, hi) =
+        reference.iter().map(|s| followers(s)).fold((f32::MAX, f32::MIN), |(a, b), (lo, hi)| (a.min(lo), b.max(hi)));
+    let mut lane = Lane::platoon(road, layout_of(driver), motivation, platoon, seed)?;
+    let n = lane.len();
+    let mut deviations: Vec<Vec<f32>> = vec![Vec::new(); n];
+    let mut min_gap = f32::INFINITY;
+    let mut row = 0;
     drive(&mut lane, driver, total, |lane| {
         each(lane);
-        let t = lane.time_s();
-        if t <= start && t > start - dt - 1e-9 {
+        if lane.time_s() > start {
             for v in lane.vehicles() {
-                before[v.index] = v.speed;
-            }
-        }
-        if t > start {
-            for v in lane.vehicles() {
-                deviations[v.index].push(v.speed - before[v.index]);
+                deviations[v.index].push(v.speed - reference[row][v.index]);
                 if let Some(g) = v.gap {
                     min_gap = min_gap.min(g);
                 }
             }
+            row += 1;
         }
     })?;
     let norms: Vec<f32> = deviations.iter().map(|e| l2(e.iter().copied())).collect();
@@ -180,5 +195,6 @@ pub fn measure_platoon(
         ratios,
         collisions: lane.collisions(),
         min_gap_m: min_gap,
+        undisturbed_speed_range: if reference.is_empty() { 0.0 } else { hi - lo },
     })
 }

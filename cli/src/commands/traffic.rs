@@ -141,6 +141,8 @@ fn render(reports: &[TrafficReport], plan: &TrafficPlan, road: &SegmentConfig, b
         "string stable (every ratio ≤ 1)",
         "largest ratio (amplitude, frequency)",
         "head→tail, worst",
+        "undisturbed speed range m/s",
+        "min gap m",
         "collisions",
     ]);
     for r in reports {
@@ -157,6 +159,8 @@ fn render(reports: &[TrafficReport], plan: &TrafficPlan, road: &SegmentConfig, b
             if unstable.is_empty() { "yes".into() } else { format!("no: {}", unstable.join(", ")) },
             worst.map_or("–".into(), |c| format!("{:.3} ({} m/s, {} Hz)", c.max_ratio, c.amplitude, c.frequency_hz)),
             format!("{:.3}", r.string.iter().map(|c| c.head_to_tail).fold(0.0, f32::max)),
+            format!("{:.2}", r.string.iter().map(|c| c.undisturbed_speed_range).fold(0.0, f32::max)),
+            format!("{:.2}", r.string.iter().map(|c| c.min_gap_m).fold(f32::INFINITY, f32::min)),
             r.string.iter().map(|c| c.collisions).sum::<u64>().to_string(),
         ]);
     }
@@ -261,7 +265,7 @@ fn write_files(out: &Path, reports: &[TrafficReport], plan: &TrafficPlan, summar
     )?;
     write("summary.md", summary.to_owned())?;
     let mut s = String::from(
-        "driver,population,amplitude,frequency_hz,head_peak_acceleration,max_ratio,head_to_tail,stable,collisions,min_gap_m,ratios\n",
+        "driver,population,amplitude,frequency_hz,head_peak_acceleration,max_ratio,head_to_tail,stable,collisions,min_gap_m,undisturbed_speed_range,ratios\n",
     );
     let mut d =
         String::from("driver,population,density_per_km,vehicles,flow_per_h,mean_speed,speed_spread,collisions\n");
@@ -275,7 +279,7 @@ fn write_files(out: &Path, reports: &[TrafficReport], plan: &TrafficPlan, summar
             let ratios: Vec<String> = c.ratios.iter().map(|x| format!("{x:.4}")).collect();
             let _ = writeln!(
                 s,
-                "{driver},{pop},{},{},{:.3},{:.4},{:.4},{},{},{:.3},{}",
+                "{driver},{pop},{},{},{:.3},{:.4},{:.4},{},{},{:.3},{:.3},{}",
                 c.amplitude,
                 c.frequency_hz,
                 c.head_peak_acceleration,
@@ -284,6 +288,7 @@ fn write_files(out: &Path, reports: &[TrafficReport], plan: &TrafficPlan, summar
                 c.stable,
                 c.collisions,
                 c.min_gap_m,
+                c.undisturbed_speed_range,
                 ratios.join(";")
             );
         }

@@ -53,6 +53,90 @@ pub struct TrafficArgs {
     /// The safety envelope of the policy.
     #[command(flatten)]
     pub envelope: crate::flags::EnvelopeArg,
+    /// A folder of other models' `diagram.csv` and `waves.csv` in these columns (SUMO's Krauss and IDM:
+    /// `python -m genepi.sumo.traffic --out DIR`), shown beside them in the tables and the diagram.
+    #[arg(long)]
+    pub compare: Option<PathBuf>,
+}
+
+/// Another model's readings, from `--compare`.
+#[derive(Debug, Default)]
+struct Compared {
+    /// `(driver, population)` and its `(density, flow, mean speed, collisions)` points.
+    diagrams: Vec<((String, String), Vec<(f32, f32, f32, u64)>)>,
+    /// The waves table's cells, row by row.
+    waves: Vec<Vec<String>>,
+}
+
+/// Reads `file` as CSV with exactly `header`; its rows.
+fn read_csv(file: &Path, header: &str) -> Result<Vec<Vec<String>>> {
+    let text = std::fs::read_to_string(file).with_context(|| format!("--compare: reading {}", file.display()))?;
+    let mut lines = text.lines();
+    let first = lines.next().unwrap_or_default();
+    if first != header {
+        bail!("--compare: {}: expected the columns `{header}`, found `{first}`", file.display());
+    }
+    let width = header.split(',').count();
+    lines
+        .enumerate()
+        .filter(|(_, l)| !l.is_empty())
+        .map(|(k, l)| {
+            let cells: Vec<String> = l.split(',').map(str::to_owned).collect();
+            if cells.len() != width {
+                bail!("--compare: {} line {}: {} cells, expected {width}", file.display(), k + 2, cells.len());
+            }
+            Ok(cells)
+        })
+        .collect()
+}
+
+fn number<T: std::str::FromStr>(file: &Path, column: &str, cell: &str) -> Result<T> {
+    cell.parse()
+        .map_err(|_| anyhow::anyhow!("--compare: {}: column {column}: {cell:?} is not a number", file.display()))
+}
+
+const DIAGRAM_COLUMNS: &str = "driver,population,density_per_km,vehicles,flow_per_h,mean_speed,speed_spread,collisions";
+const WAVES_COLUMNS: &str = "driver,population,vehicles,length_m,mean_speed,flow_per_h,speed_spread,min_speed,wave_forms,stop_and_go,wave_speed_km_h,collisions";
+
+fn load_compared(dir: &Path) -> Result<Compared> {
+    let mut c = Compared::default();
+    let file = dir.join("diagram.csv");
+    for r in read_csv(&file, DIAGRAM_COLUMNS)? {
+        let key = (r[0].clone(), r[1].clone());
+        let point = (
+            number(&file, "density_per_km", &r[2])?,
+            number(&file, "flow_per_h", &r[4])?,
+            number(&file, "mean_speed", &r[5])?,
+            number(&file, "collisions", &r[7])?,
+        );
+        match c.diagrams.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, points)) => points.push(point),
+            None => c.diagrams.push((key, vec![point])),
+        }
+    }
+    let file = dir.join("waves.csv");
+    for r in read_csv(&file, WAVES_COLUMNS)? {
+        let f = |column: &str, cell: &str| number::<f32>(&file, column, cell);
+        let wave = match (r[8].as_str(), r[9].as_str()) {
+            (_, "true") => "stop-and-go",
+            ("true", _) => "yes",
+            _ => "no",
+        };
+        let speed = if r[10].is_empty() { "-".to_owned() } else { format!("{:.1}", f("wave_speed_km_h", &r[10])?) };
+        c.waves.push(vec![
+            r[0].clone(),
+            r[1].clone(),
+            format!("{} on {} m", r[2], r[3]),
+            format!("{:.2}", f("mean_speed", &r[4])?),
+            format!("{:.0}", f("flow_per_h", &r[5])?),
+            format!("{:.2}", f("speed_spread", &r[6])?),
+            format!("{:.2}", f("min_speed", &r[7])?),
+            wave.to_owned(),
+            speed,
+            r[11].clone(),
+        ]);
+    }
+    Ok(c)
 }
 
 /// A file-name form of a driver and population: `policy-mixed`, `idm-delta=1`.
@@ -111,11 +195,15 @@ pub fn run(args: &TrafficArgs) -> Result<()> {
             reports.push(r);
         }
     }
-    let summary = render(&reports, &plan, &road, &base);
+    let compared = match &args.compare {
+        Some(dir) => load_compared(dir)?,
+        None => Compared::default(),
+    };
+    let summary = render(&reports, &compared, &plan, &road, &base);
     print!("{summary}");
     write_files(&args.out, &reports, &plan, &summary)?;
     if args.plot {
-        plots(&args.out, &reports, &road, &base)?;
+        plots(&args.out, &reports, &compared, &road, &base)?;
     }
     println!("\nwritten to {}", args.out.display());
     Ok(())
@@ -133,7 +221,13 @@ fn quantiles(q: &Option<Quantiles>, digits: usize) -> String {
 }
 
 /// Every table, as markdown (printed and written to `summary.md`).
-fn render(reports: &[TrafficReport], plan: &TrafficPlan, road: &SegmentConfig, base: &Config) -> String {
+fn render(
+    reports: &[TrafficReport],
+    compared: &Compared,
+    plan: &TrafficPlan,
+    road: &SegmentConfig,
+    base: &Config,
+) -> String {
     let mut out = String::new();
     let mut t = Table::new([
         "driver",
@@ -175,6 +269,16 @@ fn render(reports: &[TrafficReport], plan: &TrafficPlan, road: &SegmentConfig, b
             format!("{:.0}", r.diagram.capacity_per_h),
             format!("{:.1}", r.diagram.critical_density_per_km),
             r.diagram.points.iter().map(|p| p.collisions).sum::<u64>().to_string(),
+        ]);
+    }
+    for ((driver, population), points) in &compared.diagrams {
+        let best = points.iter().copied().fold((0.0f32, 0.0f32), |b, p| if p.1 > b.1 { (p.0, p.1) } else { b });
+        t.row([
+            driver.clone(),
+            population.clone(),
+            format!("{:.0}", best.1),
+            format!("{:.1}", best.0),
+            points.iter().map(|p| p.3).sum::<u64>().to_string(),
         ]);
     }
     t.row([
@@ -220,6 +324,9 @@ fn render(reports: &[TrafficReport], plan: &TrafficPlan, road: &SegmentConfig, b
                 w.collisions.to_string(),
             ]);
         }
+    }
+    for row in &compared.waves {
+        t.row(row.iter().cloned());
     }
     let _ = writeln!(out, "## Ring-road experiment\n\n{}", t.markdown());
 
@@ -267,11 +374,8 @@ fn write_files(out: &Path, reports: &[TrafficReport], plan: &TrafficPlan, summar
     let mut s = String::from(
         "driver,population,amplitude,frequency_hz,head_peak_acceleration,max_ratio,head_to_tail,stable,collisions,min_gap_m,undisturbed_speed_range,ratios\n",
     );
-    let mut d =
-        String::from("driver,population,density_per_km,vehicles,flow_per_h,mean_speed,speed_spread,collisions\n");
-    let mut w = String::from(
-        "driver,population,vehicles,length_m,mean_speed,flow_per_h,speed_spread,min_speed,wave_forms,stop_and_go,wave_speed_km_h,collisions\n",
-    );
+    let mut d = format!("{DIAGRAM_COLUMNS}\n");
+    let mut w = format!("{WAVES_COLUMNS}\n");
     let mut samples = String::from("driver,population,ring,t,vehicle,position,speed\n");
     for r in reports {
         let (driver, pop) = (&r.driver, r.population);
@@ -336,7 +440,13 @@ fn curve(k: usize, r: &TrafficReport, points: Vec<(f32, f32)>) -> Curve {
     c
 }
 
-fn plots(out: &Path, reports: &[TrafficReport], road: &SegmentConfig, base: &Config) -> Result<()> {
+fn plots(
+    out: &Path,
+    reports: &[TrafficReport],
+    compared: &Compared,
+    road: &SegmentConfig,
+    base: &Config,
+) -> Result<()> {
     let populations: Vec<Population> = reports.iter().map(|r| r.population).fold(Vec::new(), |mut v, p| {
         if !v.contains(&p) {
             v.push(p);
@@ -359,6 +469,16 @@ fn plots(out: &Path, reports: &[TrafficReport], road: &SegmentConfig, base: &Con
     let mut t = Curve::of_agent(9, "IDM equilibrium, v0 = speed limit".into(), theory, None);
     t.dashed = true;
     flow.push(t);
+    for (k, ((driver, population), points)) in compared.diagrams.iter().enumerate() {
+        let mut c = Curve::of_agent(
+            populations.len() + k,
+            format!("{driver}, {population}"),
+            points.iter().map(|p| (p.0, p.1)).collect(),
+            None,
+        );
+        c.dashed = true;
+        flow.push(c);
+    }
     plot::line_chart(
         &out.join("diagram.png"),
         "fundamental diagram on the ring (dashed: IDM)",

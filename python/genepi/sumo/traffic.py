@@ -1,0 +1,262 @@
+"""SUMO's own drivers on the rings of ``genepi traffic``: the fundamental diagram and the ring-road
+experiment for Krauss and SUMO's IDM, written in the CSV columns of ``genepi traffic`` so that
+``genepi traffic --compare DIR`` puts them beside the learned policy and genepi's IDM (docs/TRAFFIC.md).
+
+    python -m genepi.sumo.traffic --out sumo-traffic [--models krauss,idm] [--quick]
+
+Every ring is a single lane of four quarter circles at 130 km/h (any circumference: the 2 km ring of the
+diagram, Sugiyama et al.'s 230 m), with ``n`` vehicles evenly spaced, each starting at its gap / 2 s (at
+most 70 % of the limit) as on genepi's lanes, their desired-speed factors drawn from N(1, 0.03) like
+genepi's. SUMO's models keep SUMO's default parameters (Krauss: its driver imperfection sigma = 0.5,
+IDM: SUMO's defaults), with vehicles 5 m long and SUMO's 2.5 m minGap. Flow is the density times the
+space-mean speed over the measurement, the speed spread the mean over time of max − min around the ring,
+and the wave speed the cross-correlation shift of the speed profile over 5 s (as ``genepi-traffic``).
+"""
+
+import argparse
+import math
+import random
+import sys
+import tempfile
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence, Tuple
+
+from .bridge import load_backend
+from .networks import (
+    DESIRED_SPEED_FACTOR_MEAN,
+    DESIRED_SPEED_FACTOR_STD,
+    MIN_GAP_M,
+    VEHICLE_LENGTH_M,
+    MissingSumo,
+    _truncated_normal,
+    netconvert_binary,
+    vtypes_xml,
+)
+
+#: genepi-traffic's defaults (traffic/src/diagram.rs, wave.rs).
+DENSITIES_PER_KM = (5, 10, 15, 20, 25, 30, 35, 40, 45, 50, 60, 70, 80, 100, 120)
+SPEED_LIMIT = 36.11
+EDGES = ("e0", "e1", "e2", "e3")
+WAVE_SPREAD_M_S = 1.0
+WAVE_LAG_S = 5.0
+WAVE_MAX_SPEED_M_S = 15.0
+MODELS = ("krauss", "idm")
+
+
+def ring_network(length: float, workdir: Path) -> Path:
+    """A single-lane ring of `length` m (four quarter circles of explicit length), as a .net.xml."""
+    import subprocess
+
+    r = length / (2 * math.pi)
+    nodes = [(r * math.cos(k * math.pi / 2), r * math.sin(k * math.pi / 2)) for k in range(4)]
+    nod = workdir / f"ring{length:g}.nod.xml"
+    edg = workdir / f"ring{length:g}.edg.xml"
+    nod.write_text("<nodes>\n" + "".join(
+        f'    <node id="n{k}" x="{x:.3f}" y="{y:.3f}" type="priority"/>\n' for k, (x, y) in enumerate(nodes)
+    ) + "</nodes>\n")
+    lines = ["<edges>"]
+    for k in range(4):
+        arc = [(r * math.cos(a), r * math.sin(a))
+               for a in (k * math.pi / 2 + j * math.pi / 32 for j in range(17))]
+        shape = " ".join(f"{x:.3f},{y:.3f}" for x, y in arc)
+        lines.append(f'    <edge id="e{k}" from="n{k}" to="n{(k + 1) % 4}" numLanes="1" speed="{SPEED_LIMIT}" '
+                     f'length="{length / 4:.3f}" shape="{shape}"/>')
+    lines.append("</edges>")
+    edg.write_text("\n".join(lines) + "\n")
+    out = workdir / f"ring{length:g}.net.xml"
+    cmd = [netconvert_binary(), "--node-files", str(nod), "--edge-files", str(edg), "--output-file", str(out),
+           "--no-internal-links", "true", "--no-turnarounds", "true", "--no-warnings", "true"]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"netconvert failed on the {length:g} m ring:\n{done.stderr.strip()}")
+    return out
+
+
+def ring_routes(length: float, vehicles: int, model: str, seconds: float, seed: int, path: Path) -> None:
+    """`vehicles` of SUMO's `model` evenly spaced on the ring, each at its gap / 2 s."""
+    spacing = length / vehicles
+    if spacing <= VEHICLE_LENGTH_M:
+        raise ValueError(f"{vehicles} vehicles of {VEHICLE_LENGTH_M} m do not fit on {length:g} m")
+    edge_length = length / 4
+    speed = min((spacing - VEHICLE_LENGTH_M) / 2.0, 0.7 * SPEED_LIMIT)
+    rng = random.Random(f"genepi-sumo-traffic/{seed}")
+    repeat = int(math.ceil(seconds * 60.0 / length)) + 2
+    lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<routes>", vtypes_xml(5.0).rstrip("\n")]
+    for k, e in enumerate(EDGES):
+        lines.append(f'    <route id="ring_{e}" edges="{" ".join(EDGES[k:] + EDGES[:k])}" repeat="{repeat}"/>')
+    for i in range(vehicles):
+        front = VEHICLE_LENGTH_M + i * spacing
+        edge = max(int(math.ceil(front / edge_length)) - 1, 0)
+        pos = front - edge * edge_length
+        if pos < VEHICLE_LENGTH_M:
+            edge, pos = edge - 1, edge_length
+        f = _truncated_normal(rng, DESIRED_SPEED_FACTOR_MEAN, DESIRED_SPEED_FACTOR_STD)
+        lines.append(f'    <vehicle id="v{i:04d}" type="{model}" route="ring_{EDGES[edge]}" depart="0" '
+                     f'departPos="{pos:.3f}" departSpeed="{speed:.3f}" departLane="first" speedFactor="{f:.6f}"/>')
+    lines.append("</routes>")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def speed_profile(at: List[Tuple[float, float]], length: float) -> List[float]:
+    """Speeds on a 1 m grid around the ring, linear between vehicles, mean removed (genepi-traffic's)."""
+    at = sorted(at)
+    cells = int(math.ceil(length))
+    n = len(at)
+    out = []
+    j = 0
+    for c in range(cells):
+        x = c + 0.5
+        while j < n and at[j][0] < x:
+            j += 1
+        if j == 0 or j == n:
+            b, a = at[n - 1], at[0]
+            b = (b[0] - (length if j == 0 else 0.0), b[1])
+            a = (a[0] + (length if j == n else 0.0), a[1])
+        else:
+            b, a = at[j - 1], at[j]
+        w = min(max((x - b[0]) / (a[0] - b[0]), 0.0), 1.0) if a[0] > b[0] else 0.5
+        out.append(b[1] + w * (a[1] - b[1]))
+    mean = sum(out) / cells
+    return [p - mean for p in out]
+
+
+def best_shift(a: Sequence[float], b: Sequence[float], reach: int) -> Optional[float]:
+    n = len(a)
+    reach = max(1, min(reach, n // 2 - 1))
+
+    def corr(s: int) -> float:
+        return sum(a[x] * b[(x + s) % n] for x in range(n))
+
+    scores = [(corr(s), s) for s in range(-reach, reach + 1)]
+    best, s = max(scores)
+    if best <= 0:
+        return None
+    l, r = corr(s - 1), corr(s + 1)
+    curvature = l - 2 * best + r
+    offset = 0.5 * (l - r) / curvature if curvature < 0 else 0.0
+    return s + max(-0.5, min(0.5, offset))
+
+
+def run_ring(sim, net: Path, workdir: Path, length: float, vehicles: int, model: str, warmup_s: float,
+             measure_s: float, seed: int, step: float = 0.1, wave: bool = False) -> Dict[str, object]:
+    """One ring: flow, mean speed and spread over the measurement; with `wave`, the wave reading too."""
+    routes = workdir / f"ring{length:g}-{vehicles}-{model}.rou.xml"
+    total = warmup_s + measure_s
+    ring_routes(length, vehicles, model, total, seed, routes)
+    sim.start(["sumo", "--net-file", str(net), "--route-files", str(routes), "--step-length", str(step),
+               "--step-method.ballistic", "true", "--collision.action", "warn", "--collision.mingap-factor", "0",
+               "--time-to-teleport", "-1", "--seed", str(seed), "--no-step-log", "true", "--no-warnings", "true",
+               "--duration-log.disable", "true"])
+    try:
+        offsets = {e: k * length / 4 for k, e in enumerate(EDGES)}
+        steps_per_s = int(round(1.0 / step))
+        lag = int(round(WAVE_LAG_S))
+        speed_sum = spread_sum = 0.0
+        count = 0
+        min_speed = math.inf
+        collisions = 0
+        profiles: List[List[float]] = []
+        for k in range(int(round(total / step))):
+            sim.simulationStep()
+            collisions += sim.simulation.getCollidingVehiclesNumber()
+            t = (k + 1) * step
+            if t <= warmup_s or (k + 1) % steps_per_s:
+                continue
+            ids = sim.vehicle.getIDList()
+            speeds = [sim.vehicle.getSpeed(v) for v in ids]
+            speed_sum += sum(speeds) / len(speeds)
+            spread_sum += max(speeds) - min(speeds)
+            min_speed = min(min_speed, min(speeds))
+            count += 1
+            if wave:
+                at = [((offsets[sim.vehicle.getRoadID(v)] + sim.vehicle.getLanePosition(v)) % length, s)
+                      for v, s in zip(ids, speeds) if sim.vehicle.getRoadID(v) in offsets]
+                profiles.append(speed_profile(at, length))
+    finally:
+        sim.close()
+    mean_speed = speed_sum / max(count, 1)
+    density = vehicles * 1000.0 / length
+    out: Dict[str, object] = {
+        "density_per_km": density, "vehicles": vehicles, "length_m": length, "flow_per_h": mean_speed * density * 3.6,
+        "mean_speed": mean_speed, "speed_spread": spread_sum / max(count, 1), "min_speed": min_speed,
+        "collisions": collisions,
+    }
+    if wave:
+        forms = out["speed_spread"] >= WAVE_SPREAD_M_S
+        speeds = []
+        if forms:
+            for a, b in zip(profiles[::lag], profiles[lag::lag]):
+                s = best_shift(a, b, int(WAVE_MAX_SPEED_M_S * WAVE_LAG_S))
+                if s is not None:
+                    speeds.append(s / WAVE_LAG_S)
+        speeds.sort()
+        out.update(wave_forms=forms, stop_and_go=min_speed < 1.0 and mean_speed > 2.0,
+                   wave_speed_km_h=speeds[len(speeds) // 2] * 3.6 if speeds else None)
+    return out
+
+
+def measure(models: Sequence[str], out: Path, quick: bool = False, seed: int = 1, workdir: Optional[Path] = None,
+            backend: str = "libsumo") -> Dict[str, List[Dict[str, object]]]:
+    """The diagram and the ring experiments of every model; writes diagram.csv and waves.csv into `out`."""
+    sim = load_backend(backend)
+    out.mkdir(parents=True, exist_ok=True)
+    densities = (10, 25, 40, 80) if quick else DENSITIES_PER_KM
+    warmup, measure_s = (120.0, 60.0) if quick else (300.0, 300.0)
+    rings = [(230.0, 22)] if quick else [(230.0, 22), (2000.0, 191)]
+    wave_s = (300.0, 120.0) if quick else (600.0, 300.0)
+    results: Dict[str, List[Dict[str, object]]] = {"diagram": [], "waves": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        wd = workdir or Path(tmp)
+        wd.mkdir(parents=True, exist_ok=True)
+        nets = {length: ring_network(length, wd) for length in {2000.0, *(r[0] for r in rings)}}
+        for model in models:
+            name = f"sumo-{model}"
+            for d in densities:
+                n = int(round(d * 2000.0 / 1000.0))
+                r = run_ring(sim, nets[2000.0], wd, 2000.0, n, model, warmup, measure_s, seed)
+                results["diagram"].append({"driver": name, **r})
+                print(f"{name}: {d} veh/km: {r['flow_per_h']:.0f} veh/h at {r['mean_speed']:.2f} m/s", file=sys.stderr)
+            for length, n in rings:
+                r = run_ring(sim, nets[length], wd, length, n, model, wave_s[0] - wave_s[1], wave_s[1], seed,
+                             wave=True)
+                results["waves"].append({"driver": name, **r})
+    with open(out / "diagram.csv", "w") as f:
+        f.write("driver,population,density_per_km,vehicles,flow_per_h,mean_speed,speed_spread,collisions\n")
+        for r in results["diagram"]:
+            f.write(f"{r['driver']},mixed-v*,{r['density_per_km']:.2f},{r['vehicles']},{r['flow_per_h']:.1f},"
+                    f"{r['mean_speed']:.3f},{r['speed_spread']:.3f},{r['collisions']}\n")
+    with open(out / "waves.csv", "w") as f:
+        f.write("driver,population,vehicles,length_m,mean_speed,flow_per_h,speed_spread,min_speed,wave_forms,"
+                "stop_and_go,wave_speed_km_h,collisions\n")
+        for r in results["waves"]:
+            c = "" if r["wave_speed_km_h"] is None else f"{r['wave_speed_km_h']:.2f}"
+            f.write(f"{r['driver']},mixed-v*,{r['vehicles']},{r['length_m']:g},{r['mean_speed']:.3f},"
+                    f"{r['flow_per_h']:.1f},{r['speed_spread']:.3f},{r['min_speed']:.3f},"
+                    f"{str(r['wave_forms']).lower()},{str(r['stop_and_go']).lower()},{c},{r['collisions']}\n")
+    return results
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m genepi.sumo.traffic", description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", required=True, help="folder for diagram.csv and waves.csv")
+    p.add_argument("--models", default="krauss,idm", help="SUMO models, comma-separated (krauss, idm)")
+    p.add_argument("--quick", action="store_true", help="4 densities, one ring, shorter runs")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--backend", choices=("libsumo", "traci"), default="libsumo")
+    p.add_argument("--workdir", help="keep SUMO's files here")
+    a = p.parse_args(argv)
+    models = [m for m in a.models.split(",") if m]
+    bad = [m for m in models if m not in MODELS]
+    if bad or not models:
+        p.error(f"--models: {', '.join(bad) or 'none given'}: expected some of {', '.join(MODELS)}")
+    try:
+        measure(models, Path(a.out), a.quick, a.seed, Path(a.workdir) if a.workdir else None, a.backend)
+    except MissingSumo as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"written to {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -61,20 +61,20 @@ fn traffic_measures_a_policy_beside_idm_and_is_deterministic() {
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(a.join("traffic.json")).unwrap()).unwrap();
     let reports = json["reports"].as_array().unwrap();
-    assert_eq!(reports.len(), 4, "policy and IDM × two populations");
+    assert_eq!(reports.len(), 3, "the policy × two populations, IDM (which ignores δ) once");
     assert!(reports[0]["driver"].as_str().unwrap().starts_with("policy"));
-    assert_eq!(reports[3]["driver"], "idm");
+    assert_eq!((&reports[2]["driver"], &reports[2]["population"]), (&"idm".into(), &"mixed".into()));
     assert_eq!(reports[1]["population"], "delta=2");
     let (header, diagram) = rows(&a.join("diagram.csv"));
     assert_eq!(header, "driver,population,density_per_km,vehicles,flow_per_h,mean_speed,speed_spread,collisions");
-    assert_eq!(diagram.len(), 4 * 4, "4 densities each");
+    assert_eq!(diagram.len(), 3 * 4, "4 densities each");
     for r in &diagram {
         // On a ring the flow is the density times the mean speed.
         let (k, q, v): (f32, f32, f32) = (r[2].parse().unwrap(), r[4].parse().unwrap(), r[5].parse().unwrap());
         assert!((q - 3.6 * k * v).abs() <= 0.1 + 1e-3 * q, "{r:?}");
     }
     let (_, string) = rows(&a.join("string.csv"));
-    assert_eq!(string.len(), 4 * 2, "one amplitude, two frequencies each");
+    assert_eq!(string.len(), 3 * 2, "one amplitude, two frequencies each");
     for png in
         ["diagram.png", "diagram-speed.png", "string-3.png", "headway.png", "jerk.png", "ring-idm-mixed-22x230.png"]
     {

@@ -94,11 +94,17 @@ fn a_wave_forms_on_an_unstable_ring_and_travels_upstream() {
     let road = RoadConfig::default();
     let cfg = WaveConfig { duration_s: 900.0, measure_s: 300.0, ..WaveConfig::sugiyama() };
     let unstable = ring_wave(&mut driver(unstable_idm(), &road), &road, &homogeneous(), &cfg, 2).unwrap();
-    assert!(unstable.wave_forms, "{unstable:?}");
+    let brief = |w: &crate::WaveReport| {
+        format!(
+            "spread {} min {} mean {} speed {:?} collisions {}",
+            w.speed_spread, w.min_speed, w.mean_speed, w.wave_speed_km_h, w.collisions
+        )
+    };
+    assert!(unstable.wave_forms, "{}", brief(&unstable));
     let c = unstable.wave_speed_km_h.unwrap();
     assert!((-40.0..-2.0).contains(&c), "{c} km/h");
-    assert!(unstable.stop_and_go && unstable.collisions == 0, "{unstable:?}");
+    assert!(unstable.stop_and_go && !unstable.gridlock && unstable.collisions == 0, "{}", brief(&unstable));
     assert_eq!(unstable.samples.len(), 22 * 900);
     let stable = ring_wave(&mut driver(stable_idm(), &road), &road, &homogeneous(), &cfg, 2).unwrap();
-    assert!(!stable.wave_forms && stable.wave_speed_km_h.is_none(), "{stable:?}");
+    assert!(!stable.wave_forms && stable.wave_speed_km_h.is_none() && !stable.gridlock, "{}", brief(&stable));
 }

@@ -1,11 +1,13 @@
 //! The ring-road experiment (Sugiyama et al., New J. Phys. 2008: 22 vehicles on a 230 m ring form a
 //! stop-and-go wave on their own): whether a wave forms, its amplitude, and its speed.
 //!
-//! The wave speed is read from the speed field around the ring: at times `t` and `t + τ` the speed
-//! profile (vehicles' speeds at their positions, interpolated around the ring, mean removed) is
-//! cross-correlated over shifts, and the best shift over τ is the speed at which the pattern moves
-//! (negative: upstream, against the traffic). Robust to several waves of one speed, unlike following the
-//! slowest vehicle.
+//! The wave speed is read from the speed field around the ring: at times `t` and `t + τ` (τ = 5 s, one
+//! pair every 5 s of the measurement) the speed profile (vehicles' speeds at their positions,
+//! interpolated around the ring, mean removed) is cross-correlated over shifts, and the median best
+//! shift over τ is the speed at which the pattern moves (negative: upstream, against the traffic).
+//! Robust to several waves of one speed, unlike following the slowest vehicle; unambiguous for waves
+//! slower than half their wavelength (and half the ring) per τ. A pattern that changes shape as it
+//! moves (not a rigid travelling wave) gives a speed that depends somewhat on τ.
 
 use crate::drive::{decisions, drive, layout_of};
 use crate::error::Result;
@@ -53,10 +55,15 @@ impl WaveConfig {
 /// A wave forms when the speeds around the ring spread by at least this much, on average over the
 /// measurement, m/s (a steady ring spreads by 0).
 pub const WAVE_SPREAD_M_S: f32 = 1.0;
+/// A ring whose fastest vehicle stays below this speed throughout the measurement is in gridlock, m/s.
+pub const GRIDLOCK_SPEED_M_S: f32 = 0.1;
 /// Seconds between the two speed profiles whose shift gives the wave speed.
 pub const WAVE_LAG_S: f32 = 5.0;
-/// The fastest wave looked for, m/s, either way (human waves: 4–6 m/s upstream).
-pub const WAVE_MAX_SPEED_M_S: f32 = 15.0;
+/// Seconds between two such pairs.
+pub const WAVE_PAIR_EVERY_S: f32 = 5.0;
+/// The fastest wave looked for, m/s, either way (human waves: 4–6 m/s upstream; a driver that reacts
+/// to the zones far ahead can pass an oscillation upstream much faster).
+pub const WAVE_MAX_SPEED_M_S: f32 = 100.0;
 
 /// One vehicle at one recorded time.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -88,9 +95,10 @@ pub struct WaveReport {
     pub min_speed: f32,
     /// The spread reached [`WAVE_SPREAD_M_S`].
     pub wave_forms: bool,
-    /// Some vehicle stood (below 1 m/s) during the measurement while the ring's mean speed was above
-    /// 2 m/s: stop-and-go.
+    /// A wave formed and some vehicle stood in it (below 1 m/s): stop-and-go.
     pub stop_and_go: bool,
+    /// No vehicle moved faster than 0.1 m/s during the whole measurement: the ring is jammed for good.
+    pub gridlock: bool,
     /// The wave's speed, km/h (negative: upstream); `None` without a wave.
     pub wave_speed_km_h: Option<f32>,
     /// Collisions over the whole run.
@@ -125,9 +133,11 @@ pub fn ring_wave_with(
     let measure_from = (cfg.duration_s - cfg.measure_s.min(cfg.duration_s)) as f64;
     let every = (1.0 / road.decision_interval_s).round().max(1.0) as u64;
     let lag = (WAVE_LAG_S / road.decision_interval_s).round().max(1.0) as usize;
+    let pair_every = (WAVE_PAIR_EVERY_S / road.decision_interval_s).round().max(1.0) as usize;
     let mut samples = Vec::new();
     let mut profiles: Vec<Vec<f32>> = Vec::new();
-    let (mut speed_sum, mut spread_sum, mut count, mut min_speed) = (0.0f64, 0.0f64, 0u64, f32::INFINITY);
+    let (mut speed_sum, mut spread_sum, mut count) = (0.0f64, 0.0f64, 0u64);
+    let (mut min_speed, mut max_speed) = (f32::INFINITY, 0.0f32);
     let mut decision = 0u64;
     drive(&mut lane, driver, decisions(cfg.duration_s, road.decision_interval_s), |lane| {
         each(lane);
@@ -152,6 +162,7 @@ pub fn ring_wave_with(
         speed_sum += sum / lane.len() as f64;
         spread_sum += (hi - lo) as f64;
         min_speed = min_speed.min(lo);
+        max_speed = max_speed.max(hi);
         count += 1;
         profiles.push(speed_profile(lane, length));
     })?;
@@ -161,7 +172,7 @@ pub fn ring_wave_with(
     let wave_forms = speed_spread >= WAVE_SPREAD_M_S;
     let shift_max = (WAVE_MAX_SPEED_M_S * WAVE_LAG_S) as usize;
     let wave_speed_km_h = wave_forms
-        .then(|| wave_speed(&profiles, lag, shift_max, lag as f32 * road.decision_interval_s))
+        .then(|| wave_speed(&profiles, lag, pair_every, shift_max, lag as f32 * road.decision_interval_s))
         .flatten()
         .map(|mps| mps * 3.6);
     Ok(WaveReport {
@@ -172,7 +183,8 @@ pub fn ring_wave_with(
         speed_spread,
         min_speed,
         wave_forms,
-        stop_and_go: min_speed < 1.0 && mean_speed > 2.0,
+        stop_and_go: wave_forms && min_speed < 1.0,
+        gridlock: max_speed < GRIDLOCK_SPEED_M_S,
         wave_speed_km_h,
         collisions: lane.collisions(),
         samples,
@@ -209,13 +221,14 @@ fn speed_profile(lane: &Lane, length: f64) -> Vec<f32> {
     profile
 }
 
-/// The median, over every pair of profiles `lag` decisions apart, of the shift (within ±`shift_max`
-/// cells) that best aligns the later one with the earlier, over `lag_s`: m/s. `None` without a pair.
-fn wave_speed(profiles: &[Vec<f32>], lag: usize, shift_max: usize, lag_s: f32) -> Option<f32> {
+/// The median, over pairs of profiles `lag` decisions apart (one pair every `every` decisions), of the
+/// shift (within ±`shift_max` cells) that best aligns the later one with the earlier, over `lag_s`: m/s.
+/// `None` without a pair.
+fn wave_speed(profiles: &[Vec<f32>], lag: usize, every: usize, shift_max: usize, lag_s: f32) -> Option<f32> {
     let mut speeds: Vec<f32> = profiles
         .iter()
         .zip(profiles.iter().skip(lag))
-        .step_by(lag)
+        .step_by(every)
         .filter_map(|(a, b)| best_shift(a, b, shift_max).map(|s| s / lag_s))
         .collect();
     if speeds.is_empty() {

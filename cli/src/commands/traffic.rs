@@ -23,7 +23,8 @@ pub struct TrafficArgs {
     /// measured.
     #[arg(long)]
     pub checkpoint: Option<PathBuf>,
-    /// Leave IDM out (it is measured beside the policy by default, with the config's `[idm]`).
+    /// Leave IDM out (it is measured beside the policy by default, with the config's `[idm]`, for the first
+    /// population only: IDM reads v* but not δ, and every population draws the same v*).
     #[arg(long)]
     pub no_idm: bool,
     /// Populations, comma-separated: `mixed` (δ and v* drawn as in training) and `delta=X` (every driver
@@ -96,7 +97,7 @@ fn number<T: std::str::FromStr>(file: &Path, column: &str, cell: &str) -> Result
 }
 
 const DIAGRAM_COLUMNS: &str = "driver,population,density_per_km,vehicles,flow_per_h,mean_speed,speed_spread,collisions";
-const WAVES_COLUMNS: &str = "driver,population,vehicles,length_m,mean_speed,flow_per_h,speed_spread,min_speed,wave_forms,stop_and_go,wave_speed_km_h,collisions";
+const WAVES_COLUMNS: &str = "driver,population,vehicles,length_m,mean_speed,flow_per_h,speed_spread,min_speed,wave_forms,stop_and_go,gridlock,wave_speed_km_h,collisions";
 
 fn load_compared(dir: &Path) -> Result<Compared> {
     let mut c = Compared::default();
@@ -117,12 +118,13 @@ fn load_compared(dir: &Path) -> Result<Compared> {
     let file = dir.join("waves.csv");
     for r in read_csv(&file, WAVES_COLUMNS)? {
         let f = |column: &str, cell: &str| number::<f32>(&file, column, cell);
-        let wave = match (r[8].as_str(), r[9].as_str()) {
-            (_, "true") => "stop-and-go",
-            ("true", _) => "yes",
+        let wave = match (r[8].as_str(), r[9].as_str(), r[10].as_str()) {
+            (_, _, "true") => "gridlock",
+            (_, "true", _) => "stop-and-go",
+            ("true", _, _) => "yes",
             _ => "no",
         };
-        let speed = if r[10].is_empty() { "-".to_owned() } else { format!("{:.1}", f("wave_speed_km_h", &r[10])?) };
+        let speed = if r[11].is_empty() { "-".to_owned() } else { format!("{:.1}", f("wave_speed_km_h", &r[11])?) };
         c.waves.push(vec![
             r[0].clone(),
             r[1].clone(),
@@ -133,7 +135,7 @@ fn load_compared(dir: &Path) -> Result<Compared> {
             format!("{:.2}", f("min_speed", &r[7])?),
             wave.to_owned(),
             speed,
-            r[11].clone(),
+            r[12].clone(),
         ]);
     }
     Ok(c)
@@ -186,7 +188,9 @@ pub fn run(args: &TrafficArgs) -> Result<()> {
     }
     let mut reports = Vec::new();
     for driver in &mut drivers {
-        for &population in &args.populations {
+        // IDM reads v* but not δ, and every population draws the same v*: one population says it all.
+        let populations = if driver.layout().is_none() { &args.populations[..1] } else { &args.populations[..] };
+        for &population in populations {
             let r = measure(driver.as_mut(), &road, population, &plan, args.seed)?;
             eprintln!(
                 "{} / {}: string {:.1} s, diagram {:.1} s, waves {:.1} s, distributions {:.1} s",
@@ -312,7 +316,9 @@ fn render(
                 format!("{:.0}", w.flow_per_h),
                 format!("{:.2}", w.speed_spread),
                 format!("{:.2}", w.min_speed),
-                (if w.stop_and_go {
+                (if w.gridlock {
+                    "gridlock"
+                } else if w.stop_and_go {
                     "stop-and-go"
                 } else if w.wave_forms {
                     "yes"
@@ -406,7 +412,7 @@ fn write_files(out: &Path, reports: &[TrafficReport], plan: &TrafficPlan, summar
         for x in &r.waves {
             let _ = writeln!(
                 w,
-                "{driver},{pop},{},{},{:.3},{:.1},{:.3},{:.3},{},{},{},{}",
+                "{driver},{pop},{},{},{:.3},{:.1},{:.3},{:.3},{},{},{},{},{}",
                 x.vehicles,
                 x.length_m,
                 x.mean_speed,
@@ -415,6 +421,7 @@ fn write_files(out: &Path, reports: &[TrafficReport], plan: &TrafficPlan, summar
                 x.min_speed,
                 x.wave_forms,
                 x.stop_and_go,
+                x.gridlock,
                 x.wave_speed_km_h.map_or(String::new(), |c| format!("{c:.2}")),
                 x.collisions
             );

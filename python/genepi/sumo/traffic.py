@@ -5,12 +5,13 @@ experiment for Krauss and SUMO's IDM, written in the CSV columns of ``genepi tra
     python -m genepi.sumo.traffic --out sumo-traffic [--models krauss,idm] [--quick]
 
 Every ring is a single lane of four quarter circles at 130 km/h (any circumference: the 2 km ring of the
-diagram, Sugiyama et al.'s 230 m), with ``n`` vehicles evenly spaced, each starting at its gap / 2 s (at
-most 70 % of the limit) as on genepi's lanes, their desired-speed factors drawn from N(1, 0.03) like
+diagram, Sugiyama et al.'s 230 m), with ``n`` vehicles evenly spaced and at rest (genepi's lanes start
+them at gap / 2 s; SUMO would not insert them that fast at high densities), their desired-speed factors drawn from N(1, 0.03) like
 genepi's. SUMO's models keep SUMO's default parameters (Krauss: its driver imperfection sigma = 0.5,
 IDM: SUMO's defaults), with vehicles 5 m long and SUMO's 2.5 m minGap. Flow is the density times the
 space-mean speed over the measurement, the speed spread the mean over time of max − min around the ring,
-and the wave speed the cross-correlation shift of the speed profile over 5 s (as ``genepi-traffic``).
+and the wave speed the cross-correlation shift of the speed profile over 5 s, a pair every 5 s (as
+``genepi-traffic``).
 """
 
 import argparse
@@ -38,8 +39,10 @@ DENSITIES_PER_KM = (5, 10, 15, 20, 25, 30, 35, 40, 45, 50, 60, 70, 80, 100, 120)
 SPEED_LIMIT = 36.11
 EDGES = ("e0", "e1", "e2", "e3")
 WAVE_SPREAD_M_S = 1.0
+GRIDLOCK_SPEED_M_S = 0.1
 WAVE_LAG_S = 5.0
-WAVE_MAX_SPEED_M_S = 15.0
+WAVE_PAIR_EVERY_S = 5.0
+WAVE_MAX_SPEED_M_S = 100.0
 MODELS = ("krauss", "idm")
 
 
@@ -73,12 +76,12 @@ def ring_network(length: float, workdir: Path) -> Path:
 
 
 def ring_routes(length: float, vehicles: int, model: str, seconds: float, seed: int, path: Path) -> None:
-    """`vehicles` of SUMO's `model` evenly spaced on the ring, each at its gap / 2 s."""
+    """`vehicles` of SUMO's `model` evenly spaced on the ring, at rest (SUMO inserts a vehicle only where
+    it could stop behind the one ahead at its depart speed: at rest every one of them fits)."""
     spacing = length / vehicles
     if spacing <= VEHICLE_LENGTH_M:
         raise ValueError(f"{vehicles} vehicles of {VEHICLE_LENGTH_M} m do not fit on {length:g} m")
     edge_length = length / 4
-    speed = min((spacing - VEHICLE_LENGTH_M) / 2.0, 0.7 * SPEED_LIMIT)
     rng = random.Random(f"genepi-sumo-traffic/{seed}")
     repeat = int(math.ceil(seconds * 60.0 / length)) + 2
     lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<routes>", vtypes_xml(5.0).rstrip("\n")]
@@ -92,7 +95,7 @@ def ring_routes(length: float, vehicles: int, model: str, seconds: float, seed: 
             edge, pos = edge - 1, edge_length
         f = _truncated_normal(rng, DESIRED_SPEED_FACTOR_MEAN, DESIRED_SPEED_FACTOR_STD)
         lines.append(f'    <vehicle id="v{i:04d}" type="{model}" route="ring_{EDGES[edge]}" depart="0" '
-                     f'departPos="{pos:.3f}" departSpeed="{speed:.3f}" departLane="first" speedFactor="{f:.6f}"/>')
+                     f'departPos="{pos:.3f}" departSpeed="0" departLane="first" speedFactor="{f:.6f}"/>')
     lines.append("</routes>")
     path.write_text("\n".join(lines) + "\n")
 
@@ -121,17 +124,20 @@ def speed_profile(at: List[Tuple[float, float]], length: float) -> List[float]:
 
 
 def best_shift(a: Sequence[float], b: Sequence[float], reach: int) -> Optional[float]:
+    """The shift s (cells, refined by a parabola) maximising sum_x a(x) b(x + s) around the ring, within
+    ±reach; None for flat profiles (genepi-traffic's, by FFT)."""
+    import numpy as np
+
     n = len(a)
     reach = max(1, min(reach, n // 2 - 1))
-
-    def corr(s: int) -> float:
-        return sum(a[x] * b[(x + s) % n] for x in range(n))
-
-    scores = [(corr(s), s) for s in range(-reach, reach + 1)]
-    best, s = max(scores)
-    if best <= 0:
+    # corr[s] = sum_x a[x] b[x + s], circular.
+    corr = np.fft.irfft(np.conj(np.fft.rfft(np.asarray(a, float))) * np.fft.rfft(np.asarray(b, float)), n)
+    shifts = list(range(-reach, reach + 1))
+    s = max(shifts, key=lambda k: corr[k % n])
+    best = corr[s % n]
+    if best <= 1e-12:
         return None
-    l, r = corr(s - 1), corr(s + 1)
+    l, r = corr[(s - 1) % n], corr[(s + 1) % n]
     curvature = l - 2 * best + r
     offset = 0.5 * (l - r) / curvature if curvature < 0 else 0.0
     return s + max(-0.5, min(0.5, offset))
@@ -150,10 +156,12 @@ def run_ring(sim, net: Path, workdir: Path, length: float, vehicles: int, model:
     try:
         offsets = {e: k * length / 4 for k, e in enumerate(EDGES)}
         steps_per_s = int(round(1.0 / step))
-        lag = int(round(WAVE_LAG_S))
+        lag = int(round(WAVE_LAG_S))  # profiles are taken every second
+        every = int(round(WAVE_PAIR_EVERY_S))
         speed_sum = spread_sum = 0.0
         count = 0
         min_speed = math.inf
+        max_speed = 0.0
         collisions = 0
         profiles: List[List[float]] = []
         for k in range(int(round(total / step))):
@@ -163,10 +171,14 @@ def run_ring(sim, net: Path, workdir: Path, length: float, vehicles: int, model:
             if t <= warmup_s or (k + 1) % steps_per_s:
                 continue
             ids = sim.vehicle.getIDList()
+            if len(ids) != vehicles:
+                raise RuntimeError(f"{len(ids)} of {vehicles} {model} vehicles are on the {length:g} m ring at {t:.0f} s "
+                                   "(SUMO could not insert the rest, or removed them)")
             speeds = [sim.vehicle.getSpeed(v) for v in ids]
             speed_sum += sum(speeds) / len(speeds)
             spread_sum += max(speeds) - min(speeds)
             min_speed = min(min_speed, min(speeds))
+            max_speed = max(max_speed, max(speeds))
             count += 1
             if wave:
                 at = [((offsets[sim.vehicle.getRoadID(v)] + sim.vehicle.getLanePosition(v)) % length, s)
@@ -185,12 +197,12 @@ def run_ring(sim, net: Path, workdir: Path, length: float, vehicles: int, model:
         forms = out["speed_spread"] >= WAVE_SPREAD_M_S
         speeds = []
         if forms:
-            for a, b in zip(profiles[::lag], profiles[lag::lag]):
+            for a, b in list(zip(profiles, profiles[lag:]))[::every]:
                 s = best_shift(a, b, int(WAVE_MAX_SPEED_M_S * WAVE_LAG_S))
                 if s is not None:
                     speeds.append(s / WAVE_LAG_S)
         speeds.sort()
-        out.update(wave_forms=forms, stop_and_go=min_speed < 1.0 and mean_speed > 2.0,
+        out.update(wave_forms=forms, stop_and_go=forms and min_speed < 1.0, gridlock=max_speed < GRIDLOCK_SPEED_M_S,
                    wave_speed_km_h=speeds[len(speeds) // 2] * 3.6 if speeds else None)
     return out
 
@@ -227,12 +239,13 @@ def measure(models: Sequence[str], out: Path, quick: bool = False, seed: int = 1
                     f"{r['mean_speed']:.3f},{r['speed_spread']:.3f},{r['collisions']}\n")
     with open(out / "waves.csv", "w") as f:
         f.write("driver,population,vehicles,length_m,mean_speed,flow_per_h,speed_spread,min_speed,wave_forms,"
-                "stop_and_go,wave_speed_km_h,collisions\n")
+                "stop_and_go,gridlock,wave_speed_km_h,collisions\n")
         for r in results["waves"]:
             c = "" if r["wave_speed_km_h"] is None else f"{r['wave_speed_km_h']:.2f}"
             f.write(f"{r['driver']},mixed-v*,{r['vehicles']},{r['length_m']:g},{r['mean_speed']:.3f},"
                     f"{r['flow_per_h']:.1f},{r['speed_spread']:.3f},{r['min_speed']:.3f},"
-                    f"{str(r['wave_forms']).lower()},{str(r['stop_and_go']).lower()},{c},{r['collisions']}\n")
+                    f"{str(r['wave_forms']).lower()},{str(r['stop_and_go']).lower()},{str(r['gridlock']).lower()},"
+                    f"{c},{r['collisions']}\n")
     return results
 
 

@@ -20,7 +20,7 @@
 //! - [`theory`]: IDM's equilibrium and capacity, and the linear string-stability criterion of any model.
 //! - [`stats`]: quantiles, shares, norms, histograms.
 //! - [`report`]: [`TrafficPlan`] (every measurement's config) and [`measure`], one driver's [`TrafficReport`].
-//! - [`error`]: [`Error`].
+//! - [`error`]: the [`Error`] of every measurement.
 
 pub mod diagram;
 pub mod drive;

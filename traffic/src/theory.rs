@@ -75,6 +75,21 @@ pub fn idm_accel(idm: &Idm, v0: f64) -> impl Fn(f64, f64, f64) -> f64 + '_ {
     }
 }
 
+/// IDM's equilibrium at `density_per_km` (the speed whose equilibrium gap fills the spacing; 0 at or above
+/// the jam density).
+pub fn idm_equilibrium_at_density(idm: &Idm, v0: f64, vehicle_length_m: f64, density_per_km: f64) -> Equilibrium {
+    let gap = 1000.0 / density_per_km - vehicle_length_m;
+    let (mut lo, mut hi) = (0.0, v0 * (1.0 - 1e-12));
+    if idm_equilibrium_gap(idm, v0, lo) >= gap {
+        return idm_equilibrium(idm, v0, vehicle_length_m, 0.0);
+    }
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if idm_equilibrium_gap(idm, v0, mid) < gap { lo = mid } else { hi = mid }
+    }
+    idm_equilibrium(idm, v0, vehicle_length_m, 0.5 * (lo + hi))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -98,19 +113,4 @@ mod tests {
             assert_eq!(string_criterion(p) >= 0.0, amplification(p, 1e-3) <= 1.0, "v = {v}");
         }
     }
-}
-
-/// IDM's equilibrium at `density_per_km` (the speed whose equilibrium gap fills the spacing; 0 at or above
-/// the jam density).
-pub fn idm_equilibrium_at_density(idm: &Idm, v0: f64, vehicle_length_m: f64, density_per_km: f64) -> Equilibrium {
-    let gap = 1000.0 / density_per_km - vehicle_length_m;
-    let (mut lo, mut hi) = (0.0, v0 * (1.0 - 1e-12));
-    if idm_equilibrium_gap(idm, v0, lo) >= gap {
-        return idm_equilibrium(idm, v0, vehicle_length_m, 0.0);
-    }
-    for _ in 0..100 {
-        let mid = 0.5 * (lo + hi);
-        if idm_equilibrium_gap(idm, v0, mid) < gap { lo = mid } else { hi = mid }
-    }
-    idm_equilibrium(idm, v0, vehicle_length_m, 0.5 * (lo + hi))
 }

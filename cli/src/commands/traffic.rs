@@ -60,11 +60,14 @@ pub struct TrafficArgs {
     pub compare: Option<PathBuf>,
 }
 
+/// A point of another model's diagram: density veh/km, flow veh/h, mean speed m/s, collisions.
+type ComparedPoint = (f32, f32, f32, u64);
+
 /// Another model's readings, from `--compare`.
 #[derive(Debug, Default)]
 struct Compared {
-    /// `(driver, population)` and its `(density, flow, mean speed, collisions)` points.
-    diagrams: Vec<((String, String), Vec<(f32, f32, f32, u64)>)>,
+    /// `(driver, population)` and its points.
+    diagrams: Vec<((String, String), Vec<ComparedPoint>)>,
     /// The waves table's cells, row by row.
     waves: Vec<Vec<String>>,
 }

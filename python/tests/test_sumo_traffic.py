@@ -1,4 +1,4 @@
-"""genepi.sumo.traffic: SUMO's Krauss and IDM on the rings of ``genepi traffic``, in its CSV columns, and
+"""genepi.sumo.traffic: SUMO's Krauss and IDM on the lanes of ``genepi traffic``, in its CSV columns, and
 read back by ``genepi traffic --compare``. The SUMO runs skip, saying so, without eclipse-sumo/libsumo."""
 
 import math
@@ -48,7 +48,14 @@ def test_krauss_and_idm_rings_in_genepis_columns(tmp_path):
     results = traffic.measure(["krauss", "idm"], out, quick=True, seed=3)
     header = (out / "diagram.csv").read_text().splitlines()[0]
     assert header == "driver,population,density_per_km,vehicles,flow_per_h,mean_speed,speed_spread,collisions"
-    assert len(results["diagram"]) == 2 * 4 and len(results["waves"]) == 2
+    assert len(results["diagram"]) == 2 * 4 and len(results["waves"]) == 2 and len(results["string"]) == 2 * 2
+    header = (out / "string.csv").read_text().splitlines()[0]
+    assert header.startswith("driver,population,amplitude,frequency_hz,") and header.endswith(",ratios")
+    for c in results["string"]:
+        # Deterministic drivers behind a steady head hold its speed exactly; ten followers, no collision.
+        assert c["undisturbed_speed_range"] < 1e-6 and len(c["ratios"]) == 10 and c["collisions"] == 0
+    # At 0.1 Hz both damp a disturbance down the platoon.
+    assert all(c["head_to_tail"] < 0.8 for c in results["string"] if c["frequency_hz"] == 0.1)
     for r in results["diagram"]:
         assert r["collisions"] == 0
         assert abs(r["flow_per_h"] - 3.6 * r["density_per_km"] * r["mean_speed"]) < 1e-6
@@ -66,6 +73,7 @@ def test_krauss_and_idm_rings_in_genepis_columns(tmp_path):
                            "--out", str(tmp_path / "genepi")], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert "| sumo-krauss | mixed-v* |" in done.stdout and "| sumo-idm | mixed-v* | 22 on 230 m |" in done.stdout
+    assert "| sumo-krauss-sigma0 | mixed-v* |" in done.stdout
     (out / "waves.csv").write_text("driver,population\n")
     bad = subprocess.run([str(binary), "traffic", "--quick", "--compare", str(out), "--out", str(tmp_path / "g2")],
                          capture_output=True, text=True)

@@ -54,8 +54,9 @@ pub struct TrafficArgs {
     /// The safety envelope of the policy.
     #[command(flatten)]
     pub envelope: crate::flags::EnvelopeArg,
-    /// A folder of other models' `diagram.csv` and `waves.csv` in these columns (SUMO's Krauss and IDM:
-    /// `python -m genepi.sumo.traffic --out DIR`), shown beside them in the tables and the diagram.
+    /// A folder of other models' `diagram.csv`, `waves.csv` and (optionally) `string.csv` in these columns
+    /// (SUMO's Krauss and IDM: `python -m genepi.sumo.traffic --out DIR`), shown beside them in the tables
+    /// and figures.
     #[arg(long)]
     pub compare: Option<PathBuf>,
 }
@@ -63,9 +64,15 @@ pub struct TrafficArgs {
 /// A point of another model's diagram: density veh/km, flow veh/h, mean speed m/s, collisions.
 type ComparedPoint = (f32, f32, f32, u64);
 
+/// Another model's reading of one disturbance: amplitude m/s, frequency Hz, largest ratio, head→tail,
+/// undisturbed speed range m/s, smallest gap m, collisions.
+type ComparedCell = (f32, f32, f32, f32, f32, f32, u64);
+
 /// Another model's readings, from `--compare`.
 #[derive(Debug, Default)]
 struct Compared {
+    /// `(driver, population)` and its string-stability cells (`string.csv`, when the folder has one).
+    strings: Vec<((String, String), Vec<ComparedCell>)>,
     /// `(driver, population)` and its points.
     diagrams: Vec<((String, String), Vec<ComparedPoint>)>,
     /// The waves table's cells, row by row.
@@ -99,11 +106,36 @@ fn number<T: std::str::FromStr>(file: &Path, column: &str, cell: &str) -> Result
         .map_err(|_| anyhow::anyhow!("--compare: {}: column {column}: {cell:?} is not a number", file.display()))
 }
 
+const STRING_COLUMNS: &str = "driver,population,amplitude,frequency_hz,head_peak_acceleration,max_ratio,head_to_tail,stable,collisions,min_gap_m,undisturbed_speed_range,ratios";
 const DIAGRAM_COLUMNS: &str = "driver,population,density_per_km,vehicles,flow_per_h,mean_speed,speed_spread,collisions";
 const WAVES_COLUMNS: &str = "driver,population,vehicles,length_m,mean_speed,flow_per_h,speed_spread,min_speed,wave_forms,stop_and_go,gridlock,wave_speed_km_h,collisions";
 
+/// Appends `item` to the entry of `key`, in first-seen order.
+fn group<T>(groups: &mut Vec<((String, String), Vec<T>)>, key: (String, String), item: T) {
+    match groups.iter_mut().find(|(k, _)| *k == key) {
+        Some((_, items)) => items.push(item),
+        None => groups.push((key, vec![item])),
+    }
+}
+
 fn load_compared(dir: &Path) -> Result<Compared> {
     let mut c = Compared::default();
+    let file = dir.join("string.csv");
+    if file.exists() {
+        for r in read_csv(&file, STRING_COLUMNS)? {
+            let f = |column: &str, cell: &str| number::<f32>(&file, column, cell);
+            let cell = (
+                f("amplitude", &r[2])?,
+                f("frequency_hz", &r[3])?,
+                f("max_ratio", &r[5])?,
+                f("head_to_tail", &r[6])?,
+                f("undisturbed_speed_range", &r[10])?,
+                f("min_gap_m", &r[9])?,
+                number(&file, "collisions", &r[8])?,
+            );
+            group(&mut c.strings, (r[0].clone(), r[1].clone()), cell);
+        }
+    }
     let file = dir.join("diagram.csv");
     for r in read_csv(&file, DIAGRAM_COLUMNS)? {
         let key = (r[0].clone(), r[1].clone());
@@ -113,10 +145,7 @@ fn load_compared(dir: &Path) -> Result<Compared> {
             number(&file, "mean_speed", &r[5])?,
             number(&file, "collisions", &r[7])?,
         );
-        match c.diagrams.iter_mut().find(|(k, _)| *k == key) {
-            Some((_, points)) => points.push(point),
-            None => c.diagrams.push((key, vec![point])),
-        }
+        group(&mut c.diagrams, key, point);
     }
     let file = dir.join("waves.csv");
     for r in read_csv(&file, WAVES_COLUMNS)? {
@@ -265,6 +294,21 @@ fn render(
             r.string.iter().map(|c| c.collisions).sum::<u64>().to_string(),
         ]);
     }
+    for ((driver, population), cells) in &compared.strings {
+        let unstable: Vec<String> =
+            cells.iter().filter(|c| c.2 > 1.0).map(|c| format!("{} m/s @ {} Hz", c.0, c.1)).collect();
+        let worst = cells.iter().max_by(|a, b| a.2.total_cmp(&b.2));
+        t.row([
+            driver.clone(),
+            population.clone(),
+            if unstable.is_empty() { "yes".into() } else { format!("no: {}", unstable.join(", ")) },
+            worst.map_or("–".into(), |c| format!("{:.3} ({} m/s, {} Hz)", c.2, c.0, c.1)),
+            format!("{:.3}", cells.iter().map(|c| c.3).fold(0.0, f32::max)),
+            format!("{:.2}", cells.iter().map(|c| c.4).fold(0.0, f32::max)),
+            format!("{:.2}", cells.iter().map(|c| c.5).fold(f32::INFINITY, f32::min)),
+            cells.iter().map(|c| c.6).sum::<u64>().to_string(),
+        ]);
+    }
     let _ = writeln!(out, "## String stability (platoon behind a disturbed head)\n\n{}", t.markdown());
 
     let theory = idm_theory(road, base);
@@ -380,9 +424,7 @@ fn write_files(out: &Path, reports: &[TrafficReport], plan: &TrafficPlan, summar
         serde_json::to_string_pretty(&serde_json::json!({"plan": plan, "reports": reports}))? + "\n",
     )?;
     write("summary.md", summary.to_owned())?;
-    let mut s = String::from(
-        "driver,population,amplitude,frequency_hz,head_peak_acceleration,max_ratio,head_to_tail,stable,collisions,min_gap_m,undisturbed_speed_range,ratios\n",
-    );
+    let mut s = format!("{STRING_COLUMNS}\n");
     let mut d = format!("{DIAGRAM_COLUMNS}\n");
     let mut w = format!("{WAVES_COLUMNS}\n");
     let mut samples = String::from("driver,population,ring,t,vehicle,position,speed\n");
@@ -491,7 +533,7 @@ fn plots(
     }
     plot::line_chart(
         &out.join("diagram.png"),
-        "fundamental diagram on the ring (dashed: IDM)",
+        "fundamental diagram on the ring (solid: the policy; dashed: reference models)",
         ("density (veh/km)", Some(0.0)),
         "flow (veh/h)",
         &flow,
@@ -502,7 +544,7 @@ fn plots(
         .collect();
     plot::line_chart(
         &out.join("diagram-speed.png"),
-        "mean speed on the ring (dashed: IDM)",
+        "mean speed on the ring (solid: the policy; dashed: reference models)",
         ("density (veh/km)", Some(0.0)),
         "mean speed (m/s)",
         &speed,
@@ -518,12 +560,20 @@ fn plots(
                 curve(colour(r), r, pts)
             })
             .collect();
+        for (k, ((driver, population), cells)) in compared.strings.iter().enumerate() {
+            let pts: Vec<(f32, f32)> = cells.iter().filter(|c| c.0 == a).map(|c| (c.1, c.2)).collect();
+            if !pts.is_empty() {
+                let mut c = Curve::of_agent(populations.len() + k, format!("{driver}, {population}"), pts, None);
+                c.dashed = true;
+                curves.push(c);
+            }
+        }
         if let Some(c) = curves.first_mut() {
             c.reference = Some(1.0);
         }
         plot::line_chart(
             &out.join(format!("string-{a}.png")),
-            &format!("string stability, {a} m/s disturbance: largest follower ratio (≤ 1: stable; dashed: IDM)"),
+            &format!("string stability, {a} m/s disturbance: largest follower ratio (≤ 1: stable; dashed: reference models)"),
             ("disturbance frequency (Hz)", Some(0.0)),
             "largest ratio of speed-deviation norms",
             &curves,
@@ -549,7 +599,7 @@ fn plots(
         let curves: Vec<Curve> = reports.iter().map(|r| curve(colour(r), r, pick(r))).collect();
         plot::line_chart(
             &out.join(format!("{name}.png")),
-            &format!("{name} distribution on the training road (dashed: IDM)"),
+            &format!("{name} distribution on the training road (solid: the policy; dashed: IDM)"),
             (x, None),
             "share of samples per bin",
             &curves,

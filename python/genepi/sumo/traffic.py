@@ -1,5 +1,5 @@
-"""SUMO's own drivers on the rings of ``genepi traffic``: the fundamental diagram and the ring-road
-experiment for Krauss and SUMO's IDM, written in the CSV columns of ``genepi traffic`` so that
+"""SUMO's own drivers on the lanes of ``genepi traffic``: string stability, the fundamental diagram and the
+ring-road experiment for Krauss and SUMO's IDM, written in the CSV columns of ``genepi traffic`` so that
 ``genepi traffic --compare DIR`` puts them beside the learned policy and genepi's IDM (docs/TRAFFIC.md).
 
     python -m genepi.sumo.traffic --out sumo-traffic [--models krauss,idm] [--quick]
@@ -12,6 +12,12 @@ IDM: SUMO's defaults), with vehicles 5 m long and SUMO's 2.5 m minGap. Flow is t
 space-mean speed over the measurement, the speed spread the mean over time of max − min around the ring,
 and the wave speed the cross-correlation shift of the speed profile over 5 s, a pair every 5 s (as
 ``genepi-traffic``).
+
+String stability uses genepi's platoon: a head at 20 m/s with a sinusoidal disturbance (one period,
+braking first; the head's speed set every step with speed mode 0) and 10 followers starting 40 m apart,
+300 s of warm-up and 120 s after the disturbance, on a 10 km ring (the platoon never reaches its own tail).
+Deviations are taken against the same platoon without the disturbance, so the drivers must be
+deterministic: Krauss runs there with sigma = 0 (``krauss`` elsewhere keeps SUMO's sigma = 0.5).
 """
 
 import argparse
@@ -44,6 +50,12 @@ WAVE_LAG_S = 5.0
 WAVE_PAIR_EVERY_S = 5.0
 WAVE_MAX_SPEED_M_S = 100.0
 MODELS = ("krauss", "idm")
+#: genepi-traffic's string-stability defaults (traffic/src/platoon.rs).
+AMPLITUDES = (2.0, 5.0)
+FREQUENCIES_HZ = (0.01, 0.02, 0.05, 0.1, 0.2, 0.5)
+PLATOON = dict(followers=10, base_speed=20.0, initial_gap_m=40.0, warmup_s=300.0, settle_s=120.0, periods=1.0)
+PLATOON_RING_M = 10000.0
+DEAD_SHARE = 0.01
 
 
 def ring_network(length: float, workdir: Path) -> Path:
@@ -207,22 +219,114 @@ def run_ring(sim, net: Path, workdir: Path, length: float, vehicles: int, model:
     return out
 
 
+def head_speed(t: float, base: float, amplitude: float, frequency: float, start: float, periods: float) -> float:
+    """genepi's `PlatoonConfig::head_speed`: the base speed minus amplitude × sin over whole periods."""
+    since = t - start
+    if since <= 0 or since >= periods / frequency:
+        return base
+    return max(base - amplitude * math.sin(2 * math.pi * frequency * since), 0.0)
+
+
+def platoon_speeds(sim, net: Path, workdir: Path, model: str, amplitude: Optional[float], frequency: float,
+                   seed: int, step: float = 0.1) -> Tuple[List[List[float]], float, int]:
+    """One platoon run: every vehicle's speed (head first) every 0.5 s after the disturbance's start,
+    the smallest follower gap then, and the collisions. `amplitude` None: no disturbance."""
+    p = PLATOON
+    n = p["followers"] + 1
+    vtype = "krauss0" if model == "krauss" else model
+    routes = workdir / f"platoon-{model}-{amplitude}-{frequency}.rou.xml"
+    edge_length = PLATOON_RING_M / 4
+    total = p["warmup_s"] + p["periods"] / frequency + p["settle_s"]
+    repeat = int(math.ceil(total * 40.0 / PLATOON_RING_M)) + 2
+    lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<routes>", vtypes_xml(5.0).rstrip("\n"),
+             f'    <vType id="krauss0" length="{VEHICLE_LENGTH_M}" minGap="{MIN_GAP_M}" maxSpeed="50" '
+             'carFollowModel="Krauss" sigma="0"/>',
+             f'    <route id="ring" edges="{" ".join(EDGES)}" repeat="{repeat}"/>']
+    rng = random.Random(f"genepi-sumo-traffic/{seed}/platoon")
+    spacing = p["initial_gap_m"] + VEHICLE_LENGTH_M
+    for k in range(n):
+        pos = VEHICLE_LENGTH_M + (n - 1 - k) * spacing
+        f = _truncated_normal(rng, DESIRED_SPEED_FACTOR_MEAN, DESIRED_SPEED_FACTOR_STD)
+        lines.append(f'    <vehicle id="v{k:04d}" type="{vtype}" route="ring" depart="0" departPos="{pos:.3f}" '
+                     f'departSpeed="{p["base_speed"]}" departLane="first" speedFactor="{f:.6f}"/>')
+    lines.append("</routes>")
+    routes.write_text("\n".join(lines) + "\n")
+    sim.start(["sumo", "--net-file", str(net), "--route-files", str(routes), "--step-length", str(step),
+               "--step-method.ballistic", "true", "--collision.action", "warn", "--collision.mingap-factor", "0",
+               "--time-to-teleport", "-1", "--seed", str(seed), "--no-step-log", "true", "--no-warnings", "true",
+               "--duration-log.disable", "true"])
+    speeds: List[List[float]] = []
+    min_gap = math.inf
+    collisions = 0
+    start = p["warmup_s"]
+    every = int(round(0.5 / step))
+    try:
+        for k in range(int(round(total / step))):
+            t = k * step
+            if k == 0:
+                sim.simulationStep()  # the vehicles depart
+                sim.vehicle.setSpeedMode("v0000", 0)
+            v = p["base_speed"] if amplitude is None else head_speed(
+                t + step, p["base_speed"], amplitude, frequency, start, p["periods"])
+            sim.vehicle.setSpeed("v0000", v)
+            sim.simulationStep()
+            collisions += sim.simulation.getCollidingVehiclesNumber()
+            t = (k + 1) * step
+            if t > start and (k + 1) % every == 0:
+                speeds.append([sim.vehicle.getSpeed(f"v{j:04d}") for j in range(n)])
+                odometer = [sim.vehicle.getDistance(f"v{j:04d}") for j in range(n)]
+                for j in range(1, n):
+                    # Fronts started `spacing` apart: the bumper gap is that plus what the leader drove more.
+                    min_gap = min(min_gap, spacing + odometer[j - 1] - odometer[j] - VEHICLE_LENGTH_M)
+    finally:
+        sim.close()
+    return speeds, min_gap, collisions
+
+
+def string_cell(sim, net: Path, workdir: Path, model: str, amplitude: float, frequency: float,
+                seed: int) -> Dict[str, object]:
+    """genepi's `StringCell` for one SUMO model and disturbance."""
+    reference, _, _ = platoon_speeds(sim, net, workdir, model, None, frequency, seed)
+    disturbed, min_gap, collisions = platoon_speeds(sim, net, workdir, model, amplitude, frequency, seed)
+    n = len(disturbed[0])
+    norms = [math.sqrt(sum((d[k] - r[k]) ** 2 for d, r in zip(disturbed, reference))) for k in range(n)]
+    ratios = [norms[k] / max(norms[k - 1], 1e-9) for k in range(1, n)]
+    floor = DEAD_SHARE * norms[0]
+    meaningful = [ratios[k - 1] for k in range(1, n) if norms[k - 1] >= floor]
+    followers = [v for row in reference for v in row[1:]]
+    max_ratio = max(meaningful, default=0.0)
+    return {
+        "amplitude": amplitude, "frequency_hz": frequency,
+        "head_peak_acceleration": amplitude * 2 * math.pi * frequency,
+        "max_ratio": max_ratio, "head_to_tail": norms[-1] / max(norms[0], 1e-9), "stable": max_ratio <= 1.0,
+        "collisions": collisions, "min_gap_m": min_gap,
+        "undisturbed_speed_range": max(followers) - min(followers), "ratios": ratios,
+    }
+
+
 def measure(models: Sequence[str], out: Path, quick: bool = False, seed: int = 1, workdir: Optional[Path] = None,
             backend: str = "libsumo") -> Dict[str, List[Dict[str, object]]]:
-    """The diagram and the ring experiments of every model; writes diagram.csv and waves.csv into `out`."""
+    """String stability, the diagram and the ring experiments of every model; writes string.csv,
+    diagram.csv and waves.csv into `out`."""
     sim = load_backend(backend)
     out.mkdir(parents=True, exist_ok=True)
     densities = (10, 25, 40, 80) if quick else DENSITIES_PER_KM
     warmup, measure_s = (120.0, 60.0) if quick else (300.0, 300.0)
     rings = [(230.0, 22)] if quick else [(230.0, 22), (2000.0, 191)]
     wave_s = (300.0, 120.0) if quick else (600.0, 300.0)
-    results: Dict[str, List[Dict[str, object]]] = {"diagram": [], "waves": []}
+    results: Dict[str, List[Dict[str, object]]] = {"string": [], "diagram": [], "waves": []}
+    amplitudes, frequencies = ((3.0,), (0.02, 0.1)) if quick else (AMPLITUDES, FREQUENCIES_HZ)
     with tempfile.TemporaryDirectory() as tmp:
         wd = workdir or Path(tmp)
         wd.mkdir(parents=True, exist_ok=True)
-        nets = {length: ring_network(length, wd) for length in {2000.0, *(r[0] for r in rings)}}
+        nets = {length: ring_network(length, wd) for length in {2000.0, PLATOON_RING_M, *(r[0] for r in rings)}}
         for model in models:
             name = f"sumo-{model}"
+            for a in amplitudes:
+                for f in frequencies:
+                    c = string_cell(sim, nets[PLATOON_RING_M], wd, model, a, f, seed)
+                    results["string"].append({"driver": name if model != "krauss" else "sumo-krauss-sigma0", **c})
+                    print(f"{name}: {a} m/s at {f} Hz: largest ratio {c['max_ratio']:.3f}", file=sys.stderr)
             for d in densities:
                 n = int(round(d * 2000.0 / 1000.0))
                 r = run_ring(sim, nets[2000.0], wd, 2000.0, n, model, warmup, measure_s, seed)
@@ -232,6 +336,14 @@ def measure(models: Sequence[str], out: Path, quick: bool = False, seed: int = 1
                 r = run_ring(sim, nets[length], wd, length, n, model, wave_s[0] - wave_s[1], wave_s[1], seed,
                              wave=True)
                 results["waves"].append({"driver": name, **r})
+    with open(out / "string.csv", "w") as f:
+        f.write("driver,population,amplitude,frequency_hz,head_peak_acceleration,max_ratio,head_to_tail,stable,"
+                "collisions,min_gap_m,undisturbed_speed_range,ratios\n")
+        for r in results["string"]:
+            f.write(f"{r['driver']},mixed-v*,{r['amplitude']:g},{r['frequency_hz']:g},{r['head_peak_acceleration']:.3f},"
+                    f"{r['max_ratio']:.4f},{r['head_to_tail']:.4f},{str(r['stable']).lower()},{r['collisions']},"
+                    f"{r['min_gap_m']:.3f},{r['undisturbed_speed_range']:.3f},"
+                    + ";".join(f"{x:.4f}" for x in r["ratios"]) + "\n")
     with open(out / "diagram.csv", "w") as f:
         f.write("driver,population,density_per_km,vehicles,flow_per_h,mean_speed,speed_spread,collisions\n")
         for r in results["diagram"]:
@@ -251,9 +363,9 @@ def measure(models: Sequence[str], out: Path, quick: bool = False, seed: int = 1
 
 def main(argv: Optional[List[str]] = None) -> int:
     p = argparse.ArgumentParser(prog="python -m genepi.sumo.traffic", description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", required=True, help="folder for diagram.csv and waves.csv")
+    p.add_argument("--out", required=True, help="folder for string.csv, diagram.csv and waves.csv")
     p.add_argument("--models", default="krauss,idm", help="SUMO models, comma-separated (krauss, idm)")
-    p.add_argument("--quick", action="store_true", help="4 densities, one ring, shorter runs")
+    p.add_argument("--quick", action="store_true", help="2 disturbances, 4 densities, one ring, shorter runs")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--backend", choices=("libsumo", "traci"), default="libsumo")
     p.add_argument("--workdir", help="keep SUMO's files here")

@@ -573,7 +573,9 @@ fn plots(
         }
         plot::line_chart(
             &out.join(format!("string-{a}.png")),
-            &format!("string stability, {a} m/s disturbance: largest follower ratio (≤ 1: stable; dashed: reference models)"),
+            &format!(
+                "string stability, {a} m/s disturbance: largest follower ratio (≤ 1: stable; dashed: reference models)"
+            ),
             ("disturbance frequency (Hz)", Some(0.0)),
             "largest ratio of speed-deviation norms",
             &curves,

@@ -111,6 +111,35 @@ pub const RETRYABLE: &str = "genepi-retryable";
 
 /// Adds exactly what of the stream is stored, in the message and in metadata ([`ACCEPTED_BATCHES`],
 /// [`PARTIAL_ROWS`], [`ACCEPTED_TRANSITIONS`]): a client resends only the rest.
+/// The deadline a request carries in its `grpc-timeout` header (the gRPC over HTTP/2 spec: up to 8 digits
+/// and a unit, `H`, `M`, `S`, `m`, `u` or `n`); `None` without one or for one that is not well formed.
+pub fn request_timeout(metadata: &tonic::metadata::MetadataMap) -> Option<Duration> {
+    let text = metadata.get("grpc-timeout")?.to_str().ok()?;
+    let split = text.len().checked_sub(1)?;
+    let (digits, unit) = text.split_at(split);
+    if digits.is_empty() || digits.len() > 8 || !digits.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    let n: u64 = digits.parse().ok()?;
+    Some(match unit {
+        "H" => Duration::from_secs(n * 3600),
+        "M" => Duration::from_secs(n * 60),
+        "S" => Duration::from_secs(n),
+        "m" => Duration::from_millis(n),
+        "u" => Duration::from_micros(n),
+        "n" => Duration::from_nanos(n),
+        _ => return None,
+    })
+}
+
+/// How long a call may wait on the rate limiter: the shard's own limit, or less when the client's
+/// deadline is nearer, leaving a tenth of it (20 ms to 500 ms) for the answer to travel back.
+pub fn answer_within(own: Duration, client: Option<Duration>) -> Duration {
+    let Some(client) = client else { return own };
+    let margin = (client / 10).clamp(Duration::from_millis(20), Duration::from_millis(500));
+    own.min(client.saturating_sub(margin))
+}
+
 fn with_accepted(status: Status, batches: u64, transitions: u64, partial: usize) -> Status {
     let status = genepi_proto::grpc::read_error(status);
     let mut s = Status::new(
@@ -159,11 +188,13 @@ impl pb::replay_server::Replay for ReplayService {
             s.metadata_mut().insert(RETRYABLE, "1".parse().expect("ascii"));
             return Err(s);
         };
+        // The rate limiter may hold the whole call this long (not each batch): the answer, with exactly
+        // what was stored, reaches the client before its own deadline, which would say nothing. A client
+        // that sent a shorter deadline (`grpc-timeout`) is answered before that one.
+        let wait = answer_within(self.insert_timeout, request_timeout(request.metadata()));
+        let deadline = tokio::time::Instant::now() + wait;
         let mut stream = request.into_inner();
         let (mut batches, mut transitions) = (0u64, 0u64);
-        // The rate limiter may hold the whole call this long (not each batch): the answer, with exactly
-        // what was stored, reaches the client before its own deadline, which would say nothing.
-        let deadline = tokio::time::Instant::now() + self.insert_timeout;
         loop {
             let msg = match stream.message().await {
                 Ok(Some(m)) => m,
@@ -301,5 +332,37 @@ impl pb::replay_server::Replay for ReplayService {
             paths: paths.iter().map(|p| p.display().to_string()).collect(),
             items,
         }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_client_deadline_is_read_and_answered_before() {
+        let mut md = tonic::metadata::MetadataMap::new();
+        assert_eq!(request_timeout(&md), None);
+        for (text, d) in [
+            ("3S", Duration::from_secs(3)),
+            ("2999m", Duration::from_millis(2999)),
+            ("1M", Duration::from_secs(60)),
+            ("1H", Duration::from_secs(3600)),
+            ("5000u", Duration::from_millis(5)),
+            ("7n", Duration::from_nanos(7)),
+        ] {
+            md.insert("grpc-timeout", text.parse().unwrap());
+            assert_eq!(request_timeout(&md), Some(d), "{text}");
+        }
+        for bad in ["", "S", "3s", "123456789S", "-1S", "1.5S"] {
+            md.insert("grpc-timeout", bad.parse().unwrap());
+            assert_eq!(request_timeout(&md), None, "{bad:?}");
+        }
+        let own = Duration::from_secs(10);
+        assert_eq!(answer_within(own, None), own);
+        assert_eq!(answer_within(own, Some(Duration::from_secs(30))), own);
+        assert_eq!(answer_within(own, Some(Duration::from_secs(3))), Duration::from_millis(2700));
+        assert_eq!(answer_within(own, Some(Duration::from_millis(100))), Duration::from_millis(80));
+        assert_eq!(answer_within(own, Some(Duration::from_millis(10))), Duration::ZERO);
     }
 }

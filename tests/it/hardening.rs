@@ -128,6 +128,30 @@ async fn sample_streams_are_bounded_in_prefetch_bytes_and_count() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_insert_is_answered_before_the_deadline_its_client_sent() {
+    // The shard would wait 10 s on its rate limiter; the client gives the call 800 ms. Before, the client
+    // ended DEADLINE_EXCEEDED by its own clock with rows stored and no word of them.
+    let limiter = RateLimiterConfig { min_size_to_sample: 10, samples_per_insert: Some(1.0), error_buffer: 10.0 };
+    let cfg = ReplayServerConfig { insert_timeout_ms: 10_000, ..shard_config(1000, limiter) };
+    let (s, tables) = replay_shard(cfg, Default::default()).await;
+    let mut c = replay_client(&peer(&s.url, None).await);
+    let mut first = batch(8, 0).to_proto("shared");
+    (first.writer, first.sequence) = ("actor-0#1".into(), 0);
+    let mut second = batch(30, 8).to_proto("shared");
+    (second.writer, second.sequence) = ("actor-0#1".into(), 1);
+    let mut req = tonic::Request::new(tokio_stream::iter(vec![first, second]));
+    req.set_timeout(Duration::from_millis(800));
+    let started = std::time::Instant::now();
+    let e = c.insert(req).await.unwrap_err();
+    let took = started.elapsed();
+    assert_eq!(e.code(), Code::DeadlineExceeded);
+    assert!(took < Duration::from_millis(800), "answered after {took:?}");
+    let read = |k: &str| e.metadata().get(k).map(|v| v.to_str().unwrap().parse::<usize>().unwrap());
+    assert_eq!((read(ACCEPTED_BATCHES), read(PARTIAL_ROWS)), (Some(1), Some(12)), "{e:?}");
+    assert_eq!(tables.get("shared").unwrap().size(), 20, "what the answer says is what the table holds");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_refused_insert_says_exactly_what_it_stored_and_resends_never_duplicate() {
     // SPI 1, min size 10, error buffer 10: band [0, 20]: 10 free rows, then 10 more until samples come.
     let limiter = RateLimiterConfig { min_size_to_sample: 10, samples_per_insert: Some(1.0), error_buffer: 10.0 };

@@ -87,7 +87,8 @@ pub struct ReplayServerConfig {
     pub checkpoint_interval_s: f64,
     /// How long one Insert call may wait on the rate limiter in all before it ends with
     /// DEADLINE_EXCEEDED (saying what it stored), ms; below the clients' call deadline (30 s), so that a
-    /// limited call is answered rather than cut off.
+    /// limited call is answered rather than cut off. A call whose client sent a shorter deadline
+    /// (`grpc-timeout`) is answered a tenth of that deadline before it ends (20–500 ms).
     pub insert_timeout_ms: u64,
     /// Largest message accepted or sent, bytes (larger ones get RESOURCE_EXHAUSTED).
     pub max_message_bytes: usize,

@@ -2,14 +2,15 @@
 //! its number in this writer's sequence, so that every transition is stored once. A batch whose call
 //! broke without an answer is pinned to that shard (which skips the rows it holds when it comes back);
 //! the rest of a batch a shard stored in part may go to any shard; while replay is unreachable the
-//! oldest batches are dropped, and counted, beyond the bound.
+//! acting thread slows to a trickle (one batch per [`PARTITION_PAUSE`]) and only then are the oldest
+//! batches dropped, and counted, beyond the bound.
 
 use genepi_proto::Transitions;
 use genepi_replay::{Outgoing, Sent, ShardedClient};
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Condvar, Mutex, MutexGuard, PoisonError};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Transitions one `Insert` call carries at most.
 pub const MAX_TRANSITIONS_PER_CALL: usize = 1024;
@@ -151,20 +152,43 @@ impl OutState {
     }
 }
 
+/// While replay is unreachable and the outbox is full, a new batch waits this long for room (or for
+/// replay to come back) before the oldest is dropped for it: a cut-off actor acts at a trickle (one
+/// batch per pause, a fraction of a core) instead of driving flat out and dropping all it makes.
+pub const PARTITION_PAUSE: Duration = Duration::from_secs(1);
+
 /// Batches between the acting thread and the sender task.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct Outbox {
     state: Mutex<OutState>,
+    /// How long a full outbox waits for an unreachable replay before it drops ([`PARTITION_PAUSE`]).
+    partition_pause: Duration,
     /// Signalled when the queue shrinks.
     pub space: Condvar,
     /// Signalled when a batch is queued.
     pub ready: tokio::sync::Notify,
 }
 
+impl Default for Outbox {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 impl Outbox {
     /// An empty outbox.
     pub fn new() -> Self {
-        Self { state: Mutex::new(OutState { replay_ok: true, ..Default::default() }), ..Default::default() }
+        Self::with_partition_pause(PARTITION_PAUSE)
+    }
+
+    /// An empty outbox whose full queue waits `pause` for an unreachable replay before it drops.
+    pub fn with_partition_pause(pause: Duration) -> Self {
+        Self {
+            state: Mutex::new(OutState { replay_ok: true, ..Default::default() }),
+            partition_pause: pause,
+            space: Condvar::new(),
+            ready: tokio::sync::Notify::new(),
+        }
     }
 
     /// The state, locked.
@@ -174,16 +198,27 @@ impl Outbox {
 
     /// Queues `batch` of policy (table) `table` for the sender, keeping at most `max_unpinned`
     /// unpinned batches: while replay takes batches (and `stopped` is false) a full queue waits for
-    /// room, so that replay's rate limiter sets the acting pace; while replay is unreachable, or once
-    /// stopping, the oldest are dropped instead ([`OutState::drop_oldest`]). Returns the transitions
-    /// dropped and the batches queued now.
+    /// room, so that replay's rate limiter sets the acting pace; while replay is unreachable it waits up
+    /// to the partition pause for room or for replay to come back, and only then, or at once when
+    /// stopping, are the oldest dropped ([`OutState::drop_oldest`]). Returns the transitions dropped and
+    /// the batches queued now.
     pub fn put(&self, table: usize, batch: Transitions, max_unpinned: usize, stopped: &AtomicBool) -> (u64, usize) {
         let mut st = self.lock();
-        // Back-pressure while replay takes batches ...
-        while st.unpinned() >= max_unpinned && st.replay_ok && !stopped.load(Ordering::Acquire) {
-            st = self.space.wait_timeout(st, Duration::from_millis(100)).unwrap_or_else(PoisonError::into_inner).0;
+        let give_up = Instant::now() + self.partition_pause;
+        // Back-pressure while replay takes batches; a pause while it does not ...
+        while st.unpinned() >= max_unpinned && !stopped.load(Ordering::Acquire) {
+            let wait = if st.replay_ok {
+                Duration::from_millis(100)
+            } else {
+                let left = give_up.saturating_duration_since(Instant::now());
+                if left.is_zero() {
+                    break;
+                }
+                left.min(Duration::from_millis(100))
+            };
+            st = self.space.wait_timeout(st, wait).unwrap_or_else(PoisonError::into_inner).0;
         }
-        // ... and a bounded buffer, oldest dropped, while it is unreachable.
+        // ... and a bounded buffer, oldest dropped, while it stays unreachable.
         let mut dropped = 0;
         while st.unpinned() >= max_unpinned
             && let Some(n) = st.drop_oldest()
@@ -340,13 +375,15 @@ mod tests {
 
     #[test]
     fn put_waits_while_replay_takes_batches_and_drops_the_oldest_while_it_does_not() {
-        let outbox = Outbox::new();
+        let outbox = Outbox::with_partition_pause(Duration::from_millis(200));
         let stopped = AtomicBool::new(false);
         assert_eq!(outbox.put(0, batch(5, 0), 2, &stopped), (0, 1));
         assert_eq!(outbox.put(0, batch(6, 100), 2, &stopped), (0, 2));
-        // Full, replay unreachable: the oldest goes.
+        // Full, replay unreachable: after the partition pause (not before) the oldest goes.
         outbox.lock().replay_ok = false;
+        let started = std::time::Instant::now();
         assert_eq!(outbox.put(1, batch(7, 200), 2, &stopped), (5, 2));
+        assert!(started.elapsed() >= Duration::from_millis(200), "{:?}", started.elapsed());
         // Full, replay reachable: it waits until the sender makes room.
         outbox.lock().replay_ok = true;
         std::thread::scope(|s| {
@@ -359,9 +396,24 @@ mod tests {
         });
         let left: Vec<usize> = outbox.lock().queue.iter().map(|q| q.batch.len()).collect();
         assert_eq!(left, [7, 8]);
+        // Full, replay unreachable, and back within the pause: nothing is dropped.
+        outbox.lock().replay_ok = false;
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                std::thread::sleep(Duration::from_millis(50));
+                let mut st = outbox.lock();
+                st.replay_ok = true;
+                st.queue.pop_front();
+                drop(st);
+                outbox.space.notify_all();
+            });
+            assert_eq!(outbox.put(0, batch(4, 500), 2, &stopped), (0, 2));
+        });
+        let left: Vec<usize> = outbox.lock().queue.iter().map(|q| q.batch.len()).collect();
+        assert_eq!(left, [8, 4]);
         // Stopping: no more waiting.
         stopped.store(true, Ordering::Release);
-        assert_eq!(outbox.put(0, batch(9, 400), 2, &stopped), (7, 2));
+        assert_eq!(outbox.put(0, batch(9, 400), 2, &stopped), (8, 2));
     }
 
     #[test]

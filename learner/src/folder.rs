@@ -172,6 +172,12 @@ impl RunFolder {
         if let Some(kept) = highest {
             std::fs::copy(&kept, &policy).map_err(Error::io(&kept))?;
         }
+        self.write_summary(summary)
+    }
+
+    /// Writes `summary.json`: at the end, and each time a milestone is reached, so that a learner
+    /// killed later resumes with its milestones ([`previous_summary`]).
+    pub fn write_summary(&self, summary: &Summary) -> Result<()> {
         let file = self.dir.join("summary.json");
         summary.write(&file).map_err(Error::io(file))
     }

@@ -160,6 +160,16 @@ pub async fn run(
                 let summary = shared.record.summary();
                 if let Some(f) = folder.as_mut() {
                     f.keep_milestones(&ev)?;
+                    if !ev.milestones.is_empty() {
+                        let c = &shared.counters;
+                        let mut so_far = summary.clone();
+                        so_far.progress(
+                            c.elapsed_s(),
+                            c.steps.load(Ordering::Relaxed),
+                            c.decisions.load(Ordering::Relaxed),
+                        );
+                        f.write_summary(&so_far)?;
+                    }
                     ev.milestone_policy = Vec::new();
                     f.row(&shared, Some(ev)).await?;
                 }

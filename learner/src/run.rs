@@ -209,6 +209,11 @@ impl Summary {
     ) {
         self.envelope_share = envelope_share;
         self.stopped_by = Some(stopped_by);
+        self.progress(wall_s, steps, decisions);
+    }
+
+    /// Where a run that goes on stands: its clock, learner steps and decisions (`stopped_by` stays unset).
+    pub fn progress(&mut self, wall_s: f64, steps: u64, decisions: u64) {
         self.wall_time_s = wall_s;
         self.learner_steps = steps;
         self.decisions = decisions;

@@ -125,3 +125,64 @@ fn resume_refuses_a_folder_without_a_run_or_a_checkpoint() {
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("cannot be used with"), "{err}");
 }
+
+#[test]
+fn a_killed_run_keeps_its_milestones_and_its_resume_continues_them() {
+    use genepi_proto::Milestone;
+    use std::process::{Command, Stdio};
+    use std::time::{Duration, Instant};
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let bin = env!("CARGO_BIN_EXE_genepi");
+    let out = run.to_str().unwrap();
+    let args = [
+        "train",
+        "--agents",
+        "3",
+        "--seed",
+        "1",
+        "--no-stop",
+        "--quiet",
+        "--eval-every-s",
+        "2",
+        "--checkpoint-every-s",
+        "1",
+        "--out",
+        out,
+    ];
+    let mut child = Command::new(bin).args(args).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    // Until the run has converged (its milestone policy is kept) and checkpointed since, then killed as a
+    // crash would.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let summary = run.join("summary.json");
+    let checkpoint = genepi_learner::checkpoint::path_in(&genepi_run::plan::learner_checkpoint_dir(&run));
+    let modified = |p: &Path| p.metadata().and_then(|m| m.modified()).ok();
+    loop {
+        let kept = modified(&run.join("policy-converged.safetensors"));
+        if summary.is_file() && kept.is_some() && modified(&checkpoint) > kept {
+            break;
+        }
+        assert!(Instant::now() < deadline, "no convergence within 120 s");
+        assert!(child.try_wait().unwrap().is_none(), "the run ended by itself");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let killed = Summary::read(&summary).unwrap();
+    assert!(killed.reached(Milestone::Converged) && killed.stopped_by.is_none(), "{killed:?}");
+    assert!(killed.learner_steps > 0 && killed.wall_time_s > 0.0, "{killed:?}");
+    let version = killed.milestone_versions[&Milestone::Converged];
+    // The resumed learner knows it converged in its first life: it stops at its first round, and the
+    // milestone keeps its version and time.
+    let status = Command::new(bin)
+        .args(["train", "--resume", out, "--stop-on-convergence", "--quiet"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let resumed = Summary::read(&summary).unwrap();
+    assert_eq!(resumed.milestone_versions[&Milestone::Converged], version);
+    assert_eq!(resumed.time_to_convergence_s, killed.time_to_convergence_s);
+    assert_eq!(resumed.stopped_by.map(|s| s.to_string()).as_deref(), Some("converged"), "{resumed:?}");
+}

@@ -124,6 +124,10 @@ pub struct TrainCommand {
     /// (flags still override it).
     #[arg(long, value_name = "RUN", conflicts_with_all = ["out", "config", "overwrite"])]
     pub resume: Option<PathBuf>,
+    /// Seconds between the learner's and replay's checkpoints in the run folder (what `--resume`
+    /// continues from; a run killed before its first one cannot be resumed).
+    #[arg(long, default_value_t = genepi_run::plan::CHECKPOINT_EVERY_S)]
+    pub checkpoint_every_s: f64,
 }
 
 /// The config of the run in `run` to resume, with `args` applied: refused when `run` holds no run or no
@@ -178,6 +182,9 @@ pub fn run(cmd: &TrainCommand) -> Result<()> {
             (cfg, out)
         }
     };
+    if !(cmd.checkpoint_every_s.is_finite() && cmd.checkpoint_every_s > 0.0) {
+        anyhow::bail!("--checkpoint-every-s {}: must be a positive number of seconds", cmd.checkpoint_every_s);
+    }
     let resume = cmd.resume.is_some();
     tracing::info!(agents = cfg.run.agents, sharing = %cfg.run.sharing, seed = cfg.run.seed, out = %out.display(), resume, "training");
     let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
@@ -189,7 +196,7 @@ pub fn run(cmd: &TrainCommand) -> Result<()> {
     let quiet = args.quiet || bar.is_hidden();
     let opts = genepi_run::TrainOptions {
         metrics: cmd.metrics.metrics_listen,
-        checkpoint_every_s: Some(genepi_run::plan::CHECKPOINT_EVERY_S),
+        checkpoint_every_s: Some(cmd.checkpoint_every_s),
         resume,
     };
     let summary = genepi_run::train_with(&cfg, &out, &opts, |p| {

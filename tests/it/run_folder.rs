@@ -147,6 +147,9 @@ fn a_killed_run_keeps_its_milestones_and_its_resume_continues_them() {
         "2",
         "--checkpoint-every-s",
         "1",
+        // One learner thread: the tests beside this one keep a core.
+        "--learner-threads",
+        "1",
         "--out",
         out,
     ];

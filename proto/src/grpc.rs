@@ -128,42 +128,8 @@ impl From<InProcessIncoming> for Incoming {
     }
 }
 
-/// After its shutdown signal a server lets open calls finish this long, then closes their connections:
-/// tonic alone waits for every call to end, and a stream whose client reads nothing (its HTTP/2 window
-/// full) never ends.
-pub const SHUTDOWN_GRACE: std::time::Duration = std::time::Duration::from_secs(2);
-
-/// Serves `router` on `incoming` until `shutdown` resolves and its calls end, or [`SHUTDOWN_GRACE`]
-/// after it resolves.
+/// Serves `router` on `incoming` until `shutdown` resolves.
 pub async fn serve_router(
-    router: tonic::transport::server::Router<
-        tower::layer::util::Stack<crate::access::AuthLayer, tower::layer::util::Identity>,
-    >,
-    incoming: Incoming,
-    shutdown: impl std::future::Future<Output = ()> + Send,
-) -> Result<(), tonic::transport::Error> {
-    let (fired, signalled) = tokio::sync::oneshot::channel::<()>();
-    let shutdown = async move {
-        shutdown.await;
-        let _ = fired.send(());
-    };
-    let serve = serve_until(router, incoming, shutdown);
-    tokio::pin!(serve);
-    tokio::select! {
-        r = &mut serve => r,
-        _ = async {
-            match signalled.await {
-                Ok(()) => tokio::time::sleep(SHUTDOWN_GRACE).await,
-                Err(_) => std::future::pending().await,
-            }
-        } => {
-            tracing::warn!(grace_s = SHUTDOWN_GRACE.as_secs_f64(), "calls still open after the shutdown grace: closing their connections");
-            Ok(())
-        }
-    }
-}
-
-async fn serve_until(
     router: tonic::transport::server::Router<
         tower::layer::util::Stack<crate::access::AuthLayer, tower::layer::util::Identity>,
     >,

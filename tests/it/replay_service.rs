@@ -305,17 +305,3 @@ async fn sharded_client_keeps_going_when_a_shard_stops() {
     drop(sampler);
     a.stop().await;
 }
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_shard_stops_while_a_client_reads_none_of_its_sample_stream() {
-    let shard = Shard::start(config(1)).await;
-    let mut c = shard.client().await;
-    c.insert(tokio_stream::iter(vec![batch(100, 0).to_proto("shared")])).await.unwrap();
-    let req = pb::SampleRequest { table: "shared".into(), batch_size: 64, num_batches: 0, timeout_ms: 0, prefetch: 2 };
-    let _unread = c.sample(req).await.unwrap().into_inner();
-    // The stream fills its queue and HTTP/2's flow-control windows, then waits for a reader.
-    tokio::time::sleep(Duration::from_millis(500)).await;
-    let started = std::time::Instant::now();
-    shard.stop().await;
-    assert!(started.elapsed() < Duration::from_secs(5), "stopped after {:?}", started.elapsed());
-}

@@ -2,7 +2,7 @@
 //! On a ring the flow past any point, averaged over time, is the density times the space-mean speed:
 //! `q = (1/L) Σ v_i`.
 
-use crate::drive::{decisions, drive, layout_of};
+use crate::drive::{decisions, drive, layout_of, speed_range};
 use crate::error::{Error, Result};
 use genepi_actor::Driver;
 use genepi_sim::{Lane, MotivationConfig, RingConfig, RoadConfig};
@@ -95,12 +95,8 @@ pub fn measure_ring(
     drive(&mut lane, driver, decisions(warmup_s, road.decision_interval_s), |_| {})?;
     let (mut speed_sum, mut spread_sum, mut samples) = (0.0f64, 0.0f64, 0u64);
     drive(&mut lane, driver, decisions(measure_s, road.decision_interval_s), |lane| {
-        let (mut lo, mut hi, mut sum) = (f32::INFINITY, f32::NEG_INFINITY, 0.0f64);
-        for v in lane.vehicles() {
-            (lo, hi) = (lo.min(v.speed), hi.max(v.speed));
-            sum += v.speed as f64;
-        }
-        speed_sum += sum / lane.len() as f64;
+        let (lo, hi, mean) = speed_range(lane);
+        speed_sum += mean;
         spread_sum += (hi - lo) as f64;
         samples += 1;
     })?;

@@ -34,3 +34,13 @@ pub fn drive(lane: &mut Lane, driver: &mut dyn Driver, decisions: u64, mut each:
 pub fn decisions(seconds: f32, decision_interval_s: f32) -> u64 {
     (seconds / decision_interval_s).round().max(0.0) as u64
 }
+
+/// The slowest and the fastest speed on `lane` and the mean of all, m/s.
+pub fn speed_range(lane: &Lane) -> (f32, f32, f64) {
+    let (mut lo, mut hi, mut sum) = (f32::INFINITY, f32::NEG_INFINITY, 0.0f64);
+    for v in lane.vehicles() {
+        (lo, hi) = (lo.min(v.speed), hi.max(v.speed));
+        sum += v.speed as f64;
+    }
+    (lo, hi, sum / lane.len().max(1) as f64)
+}

@@ -9,7 +9,7 @@
 //! slower than half their wavelength (and half the ring) per τ. A pattern that changes shape as it
 //! moves (not a rigid travelling wave) gives a speed that depends somewhat on τ.
 
-use crate::drive::{decisions, drive, layout_of};
+use crate::drive::{decisions, drive, layout_of, speed_range};
 use crate::error::Result;
 use genepi_actor::Driver;
 use genepi_sim::{Lane, MotivationConfig, RingConfig, RoadConfig};
@@ -108,6 +108,21 @@ pub struct WaveReport {
     pub samples: Vec<RingSample>,
 }
 
+impl WaveReport {
+    /// What the ring did, in a word: `gridlock`, `stop-and-go`, `yes` (a wave formed) or `no`.
+    pub fn verdict(&self) -> &'static str {
+        if self.gridlock {
+            "gridlock"
+        } else if self.stop_and_go {
+            "stop-and-go"
+        } else if self.wave_forms {
+            "yes"
+        } else {
+            "no"
+        }
+    }
+}
+
 /// The ring experiment with `driver`.
 pub fn ring_wave(
     driver: &mut dyn Driver,
@@ -154,12 +169,8 @@ pub fn ring_wave_with(
         if t <= measure_from {
             return;
         }
-        let (mut lo, mut hi, mut sum) = (f32::INFINITY, f32::NEG_INFINITY, 0.0f64);
-        for v in lane.vehicles() {
-            (lo, hi) = (lo.min(v.speed), hi.max(v.speed));
-            sum += v.speed as f64;
-        }
-        speed_sum += sum / lane.len() as f64;
+        let (lo, hi, mean) = speed_range(lane);
+        speed_sum += mean;
         spread_sum += (hi - lo) as f64;
         min_speed = min_speed.min(lo);
         max_speed = max_speed.max(hi);

@@ -428,14 +428,7 @@ fn run_lane(
                 format!("{:.0}", w.flow_per_h),
                 format!("{:.2}", w.speed_spread),
                 format!("{:.2}", w.min_speed),
-                (if w.stop_and_go {
-                    "stop-and-go"
-                } else if w.wave_forms {
-                    "yes"
-                } else {
-                    "no"
-                })
-                .to_owned(),
+                w.verdict().to_owned(),
                 opt(w.wave_speed_km_h, 1),
                 w.collisions.to_string(),
             ]);

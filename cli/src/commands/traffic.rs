@@ -363,16 +363,7 @@ fn render(
                 format!("{:.0}", w.flow_per_h),
                 format!("{:.2}", w.speed_spread),
                 format!("{:.2}", w.min_speed),
-                (if w.gridlock {
-                    "gridlock"
-                } else if w.stop_and_go {
-                    "stop-and-go"
-                } else if w.wave_forms {
-                    "yes"
-                } else {
-                    "no"
-                })
-                .into(),
+                w.verdict().into(),
                 opt(w.wave_speed_km_h, 1),
                 w.collisions.to_string(),
             ]);

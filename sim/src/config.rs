@@ -50,6 +50,22 @@ impl Default for RoadConfig {
 }
 
 impl RoadConfig {
+    /// Refuses any value that cannot drive vehicles, naming the field; the length is the segment's
+    /// business ([`SegmentConfig::validate`]), a ring has its own.
+    pub fn validate(&self) -> Result<()> {
+        positive("road.speed_limit", self.speed_limit)?;
+        positive("road.vehicle_length_m", self.vehicle_length_m)?;
+        positive("road.max_speed", self.max_speed)?;
+        positive("road.decision_interval_s", self.decision_interval_s)?;
+        positive("road.max_acceleration", self.max_acceleration)?;
+        positive("road.zone_headway_s", self.zone_headway_s)?;
+        positive("road.zone_min_width_m", self.zone_min_width_m)?;
+        if self.substeps == 0 {
+            return Err(Error::config("road.substeps", "must be at least 1"));
+        }
+        Ok(())
+    }
+
     /// How this road draws its control zones.
     pub fn zone_geometry(&self) -> ZoneGeometry {
         ZoneGeometry {
@@ -161,6 +177,29 @@ pub struct MotivationConfig {
     pub risk_threshold: Dist,
 }
 
+impl MotivationConfig {
+    /// Refuses distributions that cannot draw motivations for `vehicles` drivers, naming the field.
+    pub fn validate(&self, vehicles: usize) -> Result<()> {
+        self.desired_speed_factor.validate("motivation.desired_speed_factor", vehicles)?;
+        let (lo, _) = self.desired_speed_factor.support();
+        if lo <= 0.0 {
+            return Err(Error::config(
+                "motivation.desired_speed_factor",
+                format!("draws can be {lo}, but a desired speed must be positive"),
+            ));
+        }
+        self.risk_threshold.validate("motivation.risk_threshold", vehicles)?;
+        let (lo, _) = self.risk_threshold.support();
+        if lo <= 0.0 {
+            return Err(Error::config(
+                "motivation.risk_threshold",
+                format!("draws can be {lo}, but an accepted risk must be positive"),
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Default for MotivationConfig {
     fn default() -> Self {
         Self { desired_speed_factor: Dist::normal(1.0, 0.03), risk_threshold: Dist::uniform(1.0, 2.0) }
@@ -185,7 +224,8 @@ pub struct SegmentConfig {
     pub observation: ObservationConfig,
 }
 
-fn positive(field: &str, v: f32) -> Result<()> {
+/// Refuses `v` for `field` unless it is a finite positive number.
+pub(crate) fn positive(field: &str, v: f32) -> Result<()> {
     if v.is_finite() && v > 0.0 { Ok(()) } else { Err(Error::config(field, format!("{v} must be a positive number"))) }
 }
 
@@ -213,16 +253,7 @@ impl SegmentConfig {
     pub fn validate(&self) -> Result<()> {
         let r = &self.road;
         positive("road.length_m", r.length_m)?;
-        positive("road.speed_limit", r.speed_limit)?;
-        positive("road.vehicle_length_m", r.vehicle_length_m)?;
-        positive("road.max_speed", r.max_speed)?;
-        positive("road.decision_interval_s", r.decision_interval_s)?;
-        positive("road.max_acceleration", r.max_acceleration)?;
-        positive("road.zone_headway_s", r.zone_headway_s)?;
-        positive("road.zone_min_width_m", r.zone_min_width_m)?;
-        if r.substeps == 0 {
-            return Err(Error::config("road.substeps", "must be at least 1"));
-        }
+        r.validate()?;
         let e = &self.episode;
         if e.max_decisions == 0 {
             return Err(Error::config("episode.max_decisions", "must be at least 1"));
@@ -254,24 +285,7 @@ impl SegmentConfig {
                 format!("{} must be ≥ 0", w.collision_penalty_per_mps),
             ));
         }
-        let m = &self.motivation;
-        m.desired_speed_factor.validate("motivation.desired_speed_factor", n)?;
-        let (lo, _) = m.desired_speed_factor.support();
-        if lo <= 0.0 {
-            return Err(Error::config(
-                "motivation.desired_speed_factor",
-                format!("draws can be {lo}, but a desired speed must be positive"),
-            ));
-        }
-        m.risk_threshold.validate("motivation.risk_threshold", n)?;
-        let (lo, _) = m.risk_threshold.support();
-        if lo <= 0.0 {
-            return Err(Error::config(
-                "motivation.risk_threshold",
-                format!("draws can be {lo}, but an accepted risk must be positive"),
-            ));
-        }
-        Ok(())
+        self.motivation.validate(n)
     }
 }
 

@@ -12,7 +12,7 @@
 //! vehicle 0 is the last one, one lap ahead. Positions are odometers (they never wrap), so gaps need no
 //! modular arithmetic; [`LaneVehicle::position`] folds them onto the ring.
 
-use crate::config::{MotivationConfig, RoadConfig};
+use crate::config::{MotivationConfig, RoadConfig, positive};
 use crate::error::{Error, Result};
 use crate::observation::{DriverState, LEADERS, Layout, Leader, ZONES, zone_speeds};
 use rand::{Rng, SeedableRng};
@@ -166,43 +166,18 @@ pub struct Lane {
 /// A gap wider than this ends a collision in progress, m.
 const CONTACT_CLEARED_M: f32 = 0.5;
 
-fn positive(field: &str, v: f32) -> Result<()> {
-    if v.is_finite() && v > 0.0 { Ok(()) } else { Err(Error::config(field, format!("{v} must be a positive number"))) }
-}
-
 fn draw_motivations(
     road: &RoadConfig,
     m: &MotivationConfig,
     n: usize,
     rng: &mut ChaCha8Rng,
 ) -> Result<(Vec<f32>, Vec<f32>)> {
-    m.desired_speed_factor.validate("motivation.desired_speed_factor", n)?;
-    m.risk_threshold.validate("motivation.risk_threshold", n)?;
-    if m.desired_speed_factor.support().0 <= 0.0 {
-        return Err(Error::config("motivation.desired_speed_factor", "a desired speed must be positive"));
-    }
-    if m.risk_threshold.support().0 <= 0.0 {
-        return Err(Error::config("motivation.risk_threshold", "an accepted risk must be positive"));
-    }
+    m.validate(n)?;
     let limit = road.speed_limit as f64;
     // Every v* first: populations that differ only in δ get the same desired speeds from one seed.
     let desired = (0..n).map(|i| (limit * m.desired_speed_factor.sample(i, rng)) as f32).collect();
     let delta = (0..n).map(|i| m.risk_threshold.sample(i, rng) as f32).collect();
     Ok((desired, delta))
-}
-
-fn check_road(road: &RoadConfig) -> Result<()> {
-    positive("road.speed_limit", road.speed_limit)?;
-    positive("road.vehicle_length_m", road.vehicle_length_m)?;
-    positive("road.max_speed", road.max_speed)?;
-    positive("road.decision_interval_s", road.decision_interval_s)?;
-    positive("road.max_acceleration", road.max_acceleration)?;
-    positive("road.zone_headway_s", road.zone_headway_s)?;
-    positive("road.zone_min_width_m", road.zone_min_width_m)?;
-    if road.substeps == 0 {
-        return Err(Error::config("road.substeps", "must be at least 1"));
-    }
-    Ok(())
 }
 
 impl Lane {
@@ -215,7 +190,7 @@ impl Lane {
         ring: &RingConfig,
         seed: u64,
     ) -> Result<Lane> {
-        check_road(road)?;
+        road.validate()?;
         positive("ring.length_m", ring.length_m)?;
         positive("ring.initial_headway_s", ring.initial_headway_s)?;
         let n = ring.vehicles;
@@ -267,7 +242,7 @@ impl Lane {
         platoon: &PlatoonConfig,
         seed: u64,
     ) -> Result<Lane> {
-        check_road(road)?;
+        road.validate()?;
         if platoon.followers == 0 {
             return Err(Error::config("platoon.followers", "must be at least 1"));
         }

@@ -6,8 +6,8 @@
 use crate::commands::serve::load_policy;
 use crate::commands::sim::{agent_table, segment_table};
 use crate::eval::{
-    Episode, EvalScenario, Reference, ordered_as_delta, policy_road, queue_readings, reference, risk_readings,
-    run_episode,
+    Episode, EvalScenario, RING_COLUMNS, Reference, ordered_as_delta, policy_road, queue_readings, reference,
+    ring_cells, risk_readings, run_episode,
 };
 use crate::plot::{self, Curve, Trajectory};
 use crate::table::{Table, opt};
@@ -380,16 +380,7 @@ fn run_lane(
     let mut readings = Vec::new();
     let mut rows: Vec<(&str, Vec<LaneRow>)> = Vec::new();
     let mut t = if ring {
-        Table::new([
-            "driver",
-            "mean speed m/s",
-            "flow veh/h",
-            "speed spread m/s",
-            "min speed m/s",
-            "wave",
-            "wave speed km/h",
-            "collisions",
-        ])
+        Table::new(std::iter::once("driver").chain(RING_COLUMNS))
     } else {
         Table::new([
             "driver",
@@ -422,16 +413,7 @@ fn run_lane(
         };
         if ring {
             let w = ring_wave_with(driver, &road.road, &road.motivation, &wave, args.seed, record)?;
-            t.row([
-                name.to_owned(),
-                format!("{:.2}", w.mean_speed),
-                format!("{:.0}", w.flow_per_h),
-                format!("{:.2}", w.speed_spread),
-                format!("{:.2}", w.min_speed),
-                w.verdict().to_owned(),
-                opt(w.wave_speed_km_h, 1),
-                w.collisions.to_string(),
-            ]);
+            t.row(std::iter::once(name.to_owned()).chain(ring_cells(&w)));
             readings.push(serde_json::json!({"driver": name, "ring": w}));
         } else {
             let c =

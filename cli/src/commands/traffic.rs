@@ -3,9 +3,9 @@
 //! IDM, for each population asked for; tables on stdout, CSV, JSON, markdown and figures in `--out`.
 
 use crate::commands::serve::load_policy;
-use crate::eval::policy_road;
+use crate::eval::{RING_COLUMNS, policy_road, ring_cells};
 use crate::plot::{self, Curve};
-use crate::table::{Table, opt};
+use crate::table::Table;
 use anyhow::{Context, Result, bail};
 use genepi_actor::{Driver, IdmDriver, PolicyDriver};
 use genepi_run::config::Config;
@@ -341,32 +341,11 @@ fn render(
     ]);
     let _ = writeln!(out, "## Fundamental diagram (rings of {} m)\n\n{}", plan.diagram.length_m, t.markdown());
 
-    let mut t = Table::new([
-        "driver",
-        "population",
-        "ring",
-        "mean speed m/s",
-        "flow veh/h",
-        "speed spread m/s",
-        "min speed m/s",
-        "wave",
-        "wave speed km/h",
-        "collisions",
-    ]);
+    let mut t = Table::new(["driver", "population", "ring"].into_iter().chain(RING_COLUMNS));
     for r in reports {
         for w in &r.waves {
-            t.row([
-                r.driver.clone(),
-                r.population.to_string(),
-                format!("{} on {} m", w.vehicles, w.length_m),
-                format!("{:.2}", w.mean_speed),
-                format!("{:.0}", w.flow_per_h),
-                format!("{:.2}", w.speed_spread),
-                format!("{:.2}", w.min_speed),
-                w.verdict().into(),
-                opt(w.wave_speed_km_h, 1),
-                w.collisions.to_string(),
-            ]);
+            let ring = format!("{} on {} m", w.vehicles, w.length_m);
+            t.row([r.driver.clone(), r.population.to_string(), ring].into_iter().chain(ring_cells(w)));
         }
     }
     for row in &compared.waves {

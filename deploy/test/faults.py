@@ -10,11 +10,17 @@ Scenarios: `converge` (the run converges; an actor's process is killed mid-run a
 `learner` (the learner's process is killed mid-run and resumes from its volume at the checkpoint's step
 and version), `faults` (one run through: an actor cut off the network for 20 s, a shard cut off for 20 s,
 a shard stopped and restarted from its checkpoint, a rolling restart of every actor), `tls` (every
-connection over TLS with certificates made for the test).
+connection over TLS with certificates made for the test), `swarm` (deploy/swarm/stack.yml on this
+engine as a one-node swarm: a task's process killed, a rolling update of the actors, the actors scaled
+to 0 and back, a shard service restarted, the learner's process killed; the run converges and every
+transition sent after the actors were scaled to 0 is one a shard inserted). The swarm scenario makes
+this engine a swarm manager when it is none, and leaves the swarm again at the end; on a worker node
+it prints "swarm: skipped: ...".
 
 Without a Docker engine it prints "skipped: no Docker engine" and exits 0. Every container, network and
 volume a scenario makes is removed when it ends, also when it fails or is interrupted. Uses only the
-standard library, the `docker` CLI, Compose (`docker compose` or `docker-compose`), and openssl (tls).
+standard library, the `docker` CLI, Compose (`docker compose` or `docker-compose`), openssl (tls), and
+nsenter (swarm: a task's metrics are read inside its network namespace).
 """
 
 from __future__ import annotations
@@ -91,7 +97,110 @@ def find_genepi() -> Path:
     return exe
 
 
-class Project:
+class Roles:
+    """What the fault tests ask of a deployment, whichever tool runs it: its containers, what the roles
+    report, and faults. `containers`, `learner_container` and `metrics` are the tool's own."""
+
+    name: str
+    port: int
+    tls: Path | None = None
+    genepi: Path
+
+    def containers(self, service: str) -> list[str]:
+        raise NotImplementedError
+
+    def learner_container(self) -> str:
+        raise NotImplementedError
+
+    def metrics(self, container: str) -> dict[str, float]:
+        raise NotImplementedError
+
+    def one(self, service: str) -> str:
+        c = self.containers(service)
+        if len(c) != 1:
+            raise Failed(f"expected one {service} container, found {c}")
+        return c[0]
+
+    def inspect(self, container: str) -> dict:
+        return json.loads(sh(["docker", "inspect", container]).stdout)[0]
+
+    def running(self, container: str) -> bool:
+        return self.inspect(container)["State"]["Running"]
+
+    # --- what the roles report --------------------------------------------------------------------
+    def status(self) -> dict | None:
+        """The learner's Learner.Status (through its published port), None while it does not answer."""
+        if self.tls:
+            args = [f"https://localhost:{self.port}", "--tls-ca", str(self.tls / "ca.pem")]
+        else:
+            args = [f"http://127.0.0.1:{self.port}"]
+        p = subprocess.run([str(self.genepi), "status", *args, "--timeout-s", "3"], capture_output=True, timeout=30)
+        return json.loads(p.stdout) if p.returncode == 0 else None
+
+    def must_status(self) -> dict:
+        """Learner.Status, waiting up to 20 s for an answer."""
+        return wait("Learner.Status", self.status, 20)
+
+    def inserted(self, container: str) -> int:
+        """Items ever inserted into a shard (Replay.Info), waiting up to 20 s for an answer."""
+        return wait(f"Replay.Info of {container}", lambda: self.replay_info(container), 20)["tables"][0]["inserted"]
+
+    def replay_info(self, container: str) -> dict | None:
+        """A shard's Replay.Info, asked inside its container."""
+        url = "https://localhost:50051" if self.tls else "http://localhost:50051"
+        extra = ["--tls-ca", "/certs/ca.pem"] if self.tls else []
+        p = sh(["docker", "exec", container, "/usr/local/bin/genepi", "status", url, *extra], check=False, timeout=30)
+        return json.loads(p.stdout) if p.returncode == 0 else None
+
+    def logs(self, container: str) -> list[dict]:
+        """Its JSON log lines, oldest first (every life of the container)."""
+        p = sh(["docker", "logs", container], check=False)
+        return json_lines((p.stdout + p.stderr).decode(errors="replace"))
+
+    def summary(self) -> dict | None:
+        """The learner's run-folder summary.json, from its volume (None until written)."""
+        p = sh(["docker", "cp", f"{self.learner_container()}:/data/run/summary.json", "-"], check=False)
+        if p.returncode != 0:
+            return None
+        with tarfile.open(fileobj=io.BytesIO(p.stdout)) as t:
+            member = t.getmembers()[0]
+            return json.loads(t.extractfile(member).read())
+
+    def crash(self, container: str) -> None:
+        """Kills the container's process with SIGKILL as a crash or the kernel's OOM killer would: from
+        outside Docker, so that its restart policy applies (`docker kill` is an explicit stop to Docker,
+        which then does not restart the container)."""
+        pid = self.inspect(container)["State"]["Pid"]
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except (PermissionError, ProcessLookupError) as e:
+            raise Failed(f"cannot kill process {pid} of {container} from this host ({e}); run as root on the engine's host")
+
+
+def json_lines(text: str) -> list[dict]:
+    """The JSON log lines of a text, oldest first."""
+    lines = []
+    for raw in text.splitlines():
+        if raw.startswith("{"):
+            try:
+                lines.append(json.loads(raw))
+            except json.JSONDecodeError:
+                pass
+    lines.sort(key=lambda d: d.get("timestamp", ""))
+    return lines
+
+
+def parse_metrics(text: str) -> dict[str, float]:
+    """Prometheus text: name → value summed over labels."""
+    out: dict[str, float] = {}
+    for line in text.splitlines():
+        m = re.match(r"^([a-zA-Z_:][a-zA-Z0-9_:]*)(\{[^}]*\})?\s+(\S+)$", line)
+        if m:
+            out[m.group(1)] = out.get(m.group(1), 0.0) + float(m.group(3))
+    return out
+
+
+class Project(Roles):
     """One Compose project: its own network, volumes and containers, removed by `down`."""
 
     def __init__(self, name: str, files: list[Path], tls: Path | None = None):
@@ -135,11 +244,8 @@ class Project:
         ).stdout.decode().split()
         return sorted(out)
 
-    def one(self, service: str) -> str:
-        c = self.containers(service)
-        if len(c) != 1:
-            raise Failed(f"expected one {service} container, found {c}")
-        return c[0]
+    def learner_container(self) -> str:
+        return self.one("learner")
 
     def network(self) -> str:
         nets = sh(["docker", "network", "ls", "--filter", f"label=com.docker.compose.project={self.name}",
@@ -148,45 +254,14 @@ class Project:
             raise Failed(f"expected one network of {self.name}, found {nets}")
         return nets[0]
 
-    def inspect(self, container: str) -> dict:
-        return json.loads(sh(["docker", "inspect", container]).stdout)[0]
-
     def restarts(self) -> dict[str, int]:
         """Restart count of every container of the project (by name)."""
         ids = sh(["docker", "ps", "-aq", "--filter", f"label=com.docker.compose.project={self.name}"]).stdout.decode().split()
         return {c["Name"].lstrip("/"): c["RestartCount"] for c in map(self.inspect, ids)}
 
-    def running(self, container: str) -> bool:
-        return self.inspect(container)["State"]["Running"]
-
     def ip(self, container: str) -> str | None:
         nets = self.inspect(container)["NetworkSettings"]["Networks"]
         return next((n["IPAddress"] for n in nets.values() if n.get("IPAddress")), None)
-
-    # --- what the roles report --------------------------------------------------------------------
-    def status(self) -> dict | None:
-        """The learner's Learner.Status (through its published port), None while it does not answer."""
-        if self.tls:
-            args = [f"https://localhost:{self.port}", "--tls-ca", str(self.tls / "ca.pem")]
-        else:
-            args = [f"http://127.0.0.1:{self.port}"]
-        p = subprocess.run([str(self.genepi), "status", *args, "--timeout-s", "3"], capture_output=True, timeout=30)
-        return json.loads(p.stdout) if p.returncode == 0 else None
-
-    def must_status(self) -> dict:
-        """Learner.Status, waiting up to 20 s for an answer."""
-        return wait("Learner.Status", self.status, 20)
-
-    def inserted(self, container: str) -> int:
-        """Items ever inserted into a shard (Replay.Info), waiting up to 20 s for an answer."""
-        return wait(f"Replay.Info of {container}", lambda: self.replay_info(container), 20)["tables"][0]["inserted"]
-
-    def replay_info(self, container: str) -> dict | None:
-        """A shard's Replay.Info, asked inside its container."""
-        url = "https://localhost:50051" if self.tls else "http://localhost:50051"
-        extra = ["--tls-ca", "/certs/ca.pem"] if self.tls else []
-        p = sh(["docker", "exec", container, "/usr/local/bin/genepi", "status", url, *extra], check=False, timeout=30)
-        return json.loads(p.stdout) if p.returncode == 0 else None
 
     def metrics(self, container: str) -> dict[str, float]:
         """A container's Prometheus counters (name → value summed over labels); empty when unreachable."""
@@ -197,44 +272,7 @@ class Project:
             text = urllib.request.urlopen(f"http://{ip}:9464/metrics", timeout=3).read().decode()
         except OSError:
             return {}
-        out: dict[str, float] = {}
-        for line in text.splitlines():
-            m = re.match(r"^([a-zA-Z_:][a-zA-Z0-9_:]*)(\{[^}]*\})?\s+(\S+)$", line)
-            if m:
-                out[m.group(1)] = out.get(m.group(1), 0.0) + float(m.group(3))
-        return out
-
-    def logs(self, container: str) -> list[dict]:
-        """Its JSON log lines, oldest first (every life of the container)."""
-        p = sh(["docker", "logs", container], check=False)
-        lines = []
-        for raw in (p.stdout + p.stderr).decode(errors="replace").splitlines():
-            if raw.startswith("{"):
-                try:
-                    lines.append(json.loads(raw))
-                except json.JSONDecodeError:
-                    pass
-        lines.sort(key=lambda d: d.get("timestamp", ""))
-        return lines
-
-    def summary(self) -> dict | None:
-        """The learner's run-folder summary.json, from its volume (None until written)."""
-        p = sh(["docker", "cp", f"{self.one('learner')}:/data/run/summary.json", "-"], check=False)
-        if p.returncode != 0:
-            return None
-        with tarfile.open(fileobj=io.BytesIO(p.stdout)) as t:
-            member = t.getmembers()[0]
-            return json.loads(t.extractfile(member).read())
-
-    def crash(self, container: str) -> None:
-        """Kills the container's process with SIGKILL as a crash or the kernel's OOM killer would: from
-        outside Docker, so that its restart policy applies (`docker kill` is an explicit stop to Docker,
-        which then does not restart the container)."""
-        pid = self.inspect(container)["State"]["Pid"]
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except (PermissionError, ProcessLookupError) as e:
-            raise Failed(f"cannot kill process {pid} of {container} from this host ({e}); run as root on the engine's host")
+        return parse_metrics(text)
 
 
 def wait(what: str, pred, timeout: float, every: float = 0.5):
@@ -306,6 +344,137 @@ def actor_counters(p: Project, c: str, timeout: float = 15.0) -> dict[str, float
     difference taken from it)."""
     m = wait(f"the metrics of {c}", lambda: p.metrics(c), timeout)
     return {k: m.get(f"genepi_actor_{k}_total", 0.0) for k in ("decisions", "transitions_sent", "transitions_dropped")}
+
+
+class Stack(Roles):
+    """One Docker Swarm stack deployed by deploy/swarm/up.sh (overlays from `files`), removed by down.sh.
+    Every container's log is followed from the moment it is seen, so that the lines of a task that
+    Swarm removes (scaled down, rolled, rescheduled) are kept."""
+
+    def __init__(self, name: str, files: list[Path]):
+        self.name = name
+        self.files = files
+        self.port = free_port()
+        self.genepi = find_genepi()
+        self.followed: dict[str, list[str]] = {}
+        self.lock = threading.Lock()
+        self.stop = threading.Event()
+        self.follower = threading.Thread(target=self.follow_tasks, daemon=True)
+
+    def up(self, actors: int = ACTORS) -> None:
+        files = [x for f in self.files for x in ("--file", str(f))]
+        p = sh([str(DEPLOY / "swarm" / "up.sh"), "--name", self.name, "--actors", str(actors),
+                "--learner-port", str(self.port), *files], timeout=600)
+        log(p.stdout.decode().strip().splitlines()[-2])
+        self.follower.start()
+
+    def down(self) -> None:
+        self.stop.set()
+        p = sh([str(DEPLOY / "swarm" / "down.sh"), "--name", self.name], check=False, timeout=300)
+        if p.returncode != 0:
+            log(f"down.sh: {p.stderr.decode(errors='replace').strip()}")
+
+    def service(self, service: str) -> str:
+        return f"{self.name}_{service}"
+
+    def tasks(self, service: str, every: bool = False) -> list[str]:
+        """The containers of a service's tasks on this node, oldest first (running only, or every one
+        Swarm still keeps)."""
+        args = ["docker", "ps", "--filter", f"label=com.docker.swarm.service.name={self.service(service)}",
+                "--format", "{{.CreatedAt}}\t{{.Names}}"] + (["-a"] if every else [])
+        rows = sorted(line.split("\t") for line in sh(args).stdout.decode().splitlines() if line)
+        return [name for _, name in rows]
+
+    def containers(self, service: str) -> list[str]:
+        return self.tasks(service)
+
+    def learner_container(self) -> str:
+        every = self.tasks("learner", every=True)
+        if not every:
+            raise Failed("no learner container")
+        return every[-1]
+
+    def metrics(self, container: str) -> dict[str, float]:
+        """A task's Prometheus counters, read inside its network namespace (an overlay network's
+        addresses are not reachable from the host); empty when unreachable."""
+        try:
+            pid = self.inspect(container)["State"]["Pid"]
+        except Failed:
+            return {}
+        if not pid:
+            return {}
+        get = "import urllib.request,sys;sys.stdout.write(urllib.request.urlopen('http://127.0.0.1:9464/metrics',timeout=3).read().decode())"
+        p = sh(["nsenter", "--target", str(pid), "--net", "--", sys.executable, "-c", get], check=False, timeout=30)
+        return parse_metrics(p.stdout.decode()) if p.returncode == 0 else {}
+
+    def follow_tasks(self) -> None:
+        while not self.stop.is_set():
+            for c in [c for svc in ("actor", "replay-0", "replay-1", "learner", "evaluator") for c in self.tasks(svc, every=True)]:
+                with self.lock:
+                    if c in self.followed:
+                        continue
+                    self.followed[c] = []
+                threading.Thread(target=self.follow, args=(c,), daemon=True).start()
+            self.stop.wait(0.5)
+
+    def follow(self, container: str) -> None:
+        p = subprocess.Popen(["docker", "logs", "-f", container], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        for raw in p.stdout:
+            with self.lock:
+                self.followed[container].append(raw.decode(errors="replace"))
+        p.wait()
+
+    def lives(self, service: str) -> dict[str, list[dict]]:
+        """Every container of a service seen, with its JSON log lines so far."""
+        prefix = self.service(service) + "."
+        with self.lock:
+            return {c: json_lines("".join(lines)) for c, lines in self.followed.items() if c.startswith(prefix)}
+
+    def logs(self, container: str) -> list[dict]:
+        with self.lock:
+            if container in self.followed:
+                return json_lines("".join(self.followed[container]))
+        return super().logs(container)
+
+    def replicas(self, service: str) -> str:
+        return sh(["docker", "service", "ls", "--filter", f"name={self.service(service)}",
+                   "--format", "{{.Replicas}}"]).stdout.decode().strip()
+
+    def update(self, service: str, *args: str) -> None:
+        """`docker service update` (waits until the update converged)."""
+        sh(["docker", "service", "update", "--detach=false", "--quiet", *args, self.service(service)], timeout=600)
+
+    def scale(self, service: str, n: int) -> None:
+        sh(["docker", "service", "scale", "--detach=false", f"{self.service(service)}={n}"], timeout=600)
+
+
+class SwarmNode:
+    """This engine as a swarm manager for the test: a swarm made here is left again at the end (and the
+    `docker_gwbridge` network it made removed); one that was there is used and left as it was. `skip`
+    says why Swarm cannot be used (a worker node, or an engine that refuses `docker swarm init`)."""
+
+    def __enter__(self) -> "SwarmNode":
+        self.created = False
+        self.skip = None
+        state = sh(["docker", "info", "--format", "{{.Swarm.LocalNodeState}} {{.Swarm.ControlAvailable}}"]).stdout.decode().split()
+        self.had_gwbridge = bool(sh(["docker", "network", "ls", "-q", "--filter", "name=^docker_gwbridge$"]).stdout.strip())
+        if state[:1] == ["inactive"]:
+            p = sh(["docker", "swarm", "init", "--advertise-addr", "127.0.0.1"], check=False, timeout=120)
+            if p.returncode != 0:
+                self.skip = f"docker swarm init: {p.stderr.decode(errors='replace').strip()}"
+            else:
+                self.created = True
+                log("made this engine a one-node swarm (left again at the end)")
+        elif state != ["active", "true"]:
+            self.skip = f"this engine is a swarm node but not a manager ({' '.join(state)})"
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.created:
+            sh(["docker", "swarm", "leave", "--force"], check=False, timeout=120)
+            if not self.had_gwbridge:
+                sh(["docker", "network", "rm", "docker_gwbridge"], check=False)
+            log("left the swarm this test made")
 
 
 # --- scenarios -----------------------------------------------------------------------------------
@@ -496,6 +665,130 @@ def scenario_faults(p: Project, figures: dict) -> None:
         rate.close()
 
 
+def driving(p: Roles, n: int):
+    """`n` actor containers, every one driving (decisions counted)."""
+    def check():
+        cs = p.containers("actor")
+        return len(cs) == n and all(p.metrics(c).get("genepi_actor_decisions_total", 0) > 0 for c in cs) and cs
+    return check
+
+
+def scenario_swarm(p: Stack, figures: dict) -> None:
+    """The stack deployed by up.sh through a task's process killed, a rolling update of the actors,
+    the actors scaled to 0 and back, a shard service restarted and the learner's process killed; the
+    learner converges, and from the moment the actors were scaled to 0 every transition an actor
+    sent is one a shard inserted."""
+    t_up = time.monotonic()
+    p.up()
+    figures["swarm: up.sh"] = {"seconds_until_running": time.monotonic() - t_up}
+    rate = StepRate(p)
+    try:
+        wait("the learner at step 300", learner_step_at_least(p, 300), 240)
+
+        # A task's process killed: Swarm starts a new task in its slot.
+        victim = p.containers("actor")[0]
+        before = rate.before(time.monotonic())
+        p.crash(victim)
+        killed = time.monotonic()
+        log(f"killed the process of {victim}")
+        wait(f"a new task in place of {victim}", lambda: victim not in (cs := p.containers("actor")) and len(cs) == ACTORS, 90)
+        wait("every actor driving", driving(p, ACTORS), 90)
+        figures["swarm: actor task killed"] = {"recovery_s": rate.recovery(killed, before), "rate_before": before,
+                                               "rescheduled_s": time.monotonic() - killed}
+
+        # A rolling update of the actors: one at a time, each stopped before its successor starts.
+        old = p.containers("actor")
+        before, s_before = rate.before(time.monotonic()), p.must_status()["learner_step"]
+        t0 = time.monotonic()
+        p.update("actor", "--force")
+        rolled = time.monotonic()
+        new = p.containers("actor")
+        if set(old) & set(new) or len(new) != ACTORS:
+            raise Failed(f"the rolling update left {new} (before: {old})")
+        lives = p.lives("actor")
+        for c in old:
+            if not any(d.get("message") == "actor stopped" for d in lives.get(c, [])):
+                raise Failed(f"{c} did not stop gracefully in the rolling update")
+        wait("every actor driving", driving(p, ACTORS), 90)
+        if p.must_status()["learner_step"] <= s_before:
+            raise Failed("the learner did not train through the rolling update")
+        figures["swarm: rolling update of 2 actors"] = {"seconds": rolled - t0, "recovery_s": rate.recovery(rolled, before),
+                                                        "rate_before": before}
+
+        # The actors scaled to 0 (a point where no transition is in flight) and back.
+        shards = ("replay-0", "replay-1")
+        p.scale("actor", 0)
+        wait("no actor running", lambda: not p.containers("actor"), 60)
+        seen = set(p.lives("actor"))
+        q1 = {s: p.inserted(p.one(s)) for s in shards}
+        s_before = p.must_status()["learner_step"]
+        p.scale("actor", ACTORS)
+        back = time.monotonic()
+        wait("every actor driving", driving(p, ACTORS), 90)
+        wait("the learner training again", learner_step_at_least(p, s_before + 50), 90)
+        figures["swarm: actors scaled to 0 and back"] = {"driving_again_s": time.monotonic() - back}
+
+        # A shard service restarted: its final checkpoint, restored by the new task.
+        old_shard = p.one("replay-1")
+        before = rate.before(time.monotonic())
+        t0 = time.monotonic()
+        p.update("replay-1", "--force")
+        healed = time.monotonic()
+        final = wait(f"{old_shard}'s final checkpoint",
+                     lambda: [d for d in p.logs(old_shard) if d.get("message") == "final checkpoint written"], 30)
+        items = int(final[-1]["fields"]["items"])
+        new_shard = wait("the new replay-1 task", lambda: (c := p.containers("replay-1")) and c[0] != old_shard and c[0], 60)
+        restored = wait(f"{new_shard} restoring its checkpoint",
+                        lambda: [d for d in p.logs(new_shard) if d.get("message") == "restored from checkpoint"], 60)
+        got = int(restored[-1]["fields"]["items"])
+        if got != items:
+            raise Failed(f"replay-1 checkpointed {items} items but its new task restored {got}")
+        wait("the learner seeing both shards", lambda: (s := p.status()) and all(h["reachable"] for h in s["shards"]), 60)
+        figures["swarm: shard service restarted"] = {"seconds": healed - t0, "items_restored": got,
+                                                     "recovery_s": rate.recovery(healed, before), "rate_before": before}
+
+        # The learner's process killed: restart_policy on-failure starts a new task, which resumes.
+        learner = p.one("learner")
+        wait("a learner checkpoint", lambda: checkpoint_lines(p.logs(learner)), 60)
+        before, last = rate.before(time.monotonic()), p.must_status()
+        p.crash(learner)
+        killed = time.monotonic()
+        new_learner = wait("a new learner task", lambda: (c := p.containers("learner")) and c[0] != learner and c[0], 90)
+        resumed = wait("the new learner's resume log line",
+                       lambda: [d for d in p.logs(new_learner) if d.get("message") == "resumed from checkpoint"], 60)[0]["fields"]
+        written = checkpoint_lines(p.logs(learner))
+        step = int(resumed["step"])
+        if not (written and written[-1][0] <= step <= last["learner_step"]):
+            raise Failed(f"resumed at step {step}; the last checkpoint was {written[-1:]}, the kill at {last['learner_step']}")
+        figures["swarm: learner task killed"] = {"recovery_s": rate.recovery(killed, before), "rate_before": before,
+                                                 "steps_lost": last["learner_step"] - step}
+        log(f"the learner resumed at step {step} (killed at {last['learner_step']})")
+
+        if not p.must_status()["converged"]:
+            wait("the learner converging", lambda: (x := p.status()) and x["converged"], 300, every=2)
+
+        # Every transition sent since the actors were scaled to 0 is one a shard inserted.
+        p.scale("actor", 0)
+        wait("no actor running", lambda: not p.containers("actor"), 60)
+        q2 = {s: p.inserted(p.one(s)) for s in shards}
+        lives = {c: lines for c, lines in p.lives("actor").items() if c not in seen}
+        sent = dropped = 0
+        for c, lines in lives.items():
+            end = [d["fields"] for d in lines if d.get("message") == "actor stopped"]
+            if not end:
+                raise Failed(f"{c} has no 'actor stopped' line: it did not stop gracefully")
+            sent += int(end[-1]["sent"])
+            dropped += int(end[-1]["dropped"])
+        inserted = sum(q2[s] - q1[s] for s in shards)
+        figures["swarm: accounting"] = {"actor_lives": len(lives), "sent": sent, "inserted": inserted, "dropped": dropped,
+                                        "unexplained": inserted - sent}
+        log(f"{len(lives)} actor lives sent {sent} transitions, the shards inserted {inserted}; {dropped} dropped")
+        if inserted != sent:
+            raise Failed(f"the shards inserted {inserted} transitions but the actors sent {sent}")
+    finally:
+        rate.close()
+
+
 def make_certs(d: Path) -> None:
     """A CA and, for each server, a certificate for its host name and localhost (EC P-256)."""
     def ossl(*args: str) -> None:
@@ -532,17 +825,30 @@ SCENARIOS = {
     "learner": ([BASE, CONVERGE], scenario_learner),
     "faults": ([BASE, NO_STOP], scenario_faults),
     "tls": ([BASE, CONVERGE, TLS], scenario_tls),
+    # Over deploy/swarm/stack.yml (up.sh's --file).
+    "swarm": ([NO_STOP], scenario_swarm),
 }
 
 
 def run_scenario(name: str, figures: dict) -> bool:
+    if name == "swarm":
+        with SwarmNode() as node:
+            if node.skip:
+                log(f"swarm: skipped: {node.skip}")
+                return True
+            return run_deployment(name, figures)
+    return run_deployment(name, figures)
+
+
+def run_deployment(name: str, figures: dict) -> bool:
     files, body = SCENARIOS[name]
     certs = Path(tempfile.mkdtemp(prefix="genepi-certs-")) if name == "tls" else None
     p = None
     try:
         if certs:
             make_certs(certs)
-        p = Project(f"genepi-test-{name}-{os.getpid()}", files, tls=certs)
+        project = f"genepi-test-{name}-{os.getpid()}"
+        p = Stack(project, files) if name == "swarm" else Project(project, files, tls=certs)
         t0 = time.monotonic()
         log(f"{name}: start")
         body(p, figures)
@@ -551,7 +857,8 @@ def run_scenario(name: str, figures: dict) -> bool:
     except Failed as e:
         log(f"{name}: FAILED: {e}")
         if p:
-            for c in sh(["docker", "ps", "-a", "--filter", f"label=com.docker.compose.project={p.name}", "--format", "{{.Names}}"], check=False).stdout.decode().split():
+            label = f"com.docker.stack.namespace={p.name}" if isinstance(p, Stack) else f"com.docker.compose.project={p.name}"
+            for c in sh(["docker", "ps", "-a", "--filter", f"label={label}", "--format", "{{.Names}}"], check=False).stdout.decode().split():
                 tail = sh(["docker", "logs", "--tail", "15", c], check=False)
                 print(f"--- {c} (last lines)\n{(tail.stdout + tail.stderr).decode(errors='replace')}", flush=True)
         return False

@@ -6,7 +6,7 @@
 //! | 8 | magic `GENEPIRB` |
 //! | 4 | format version (`u32`, 1) |
 //! | 4 | header length H (`u32`) |
-//! | H | header: UTF-8 JSON ([`Header`]: table config, item count, counters, limiter, sampler RNG state) |
+//! | H | header: UTF-8 JSON ([`Header`]: table config, item count, counters, limiter, sampler RNG state, the writers' memory) |
 //! | 8·n | keys (`u64`), oldest item first |
 //! | 4·n·od | observations (`f32`) |
 //! | 4·n·ad | actions (`f32`) |
@@ -27,6 +27,7 @@ use crate::config::TableConfig;
 use crate::error::{Error, Result};
 use crate::limiter::RateLimiter;
 use crate::table::{Core, Table};
+use crate::writers::Writers;
 use genepi_proto::transitions::TransitionRef;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -62,6 +63,10 @@ pub struct Header {
     pub rng_stream: u64,
     /// RNG word position (decimal string: a u128).
     pub rng_word_pos: String,
+    /// The exactly-once memory: rows held of each writer's recent batches (absent in checkpoints
+    /// written before it travelled with them: an empty memory).
+    #[serde(default)]
+    pub writers: Writers,
 }
 
 fn err(path: &Path, problem: impl Into<String>) -> Error {
@@ -99,6 +104,7 @@ pub fn encode(table: &Table) -> Vec<u8> {
         rng_seed: hex(&core.rng.get_seed()),
         rng_stream: core.rng.get_stream(),
         rng_word_pos: core.rng.get_word_pos().to_string(),
+        writers: core.writers.clone(),
     };
     let json = serde_json::to_vec(&header).expect("the header serialises");
     let (od, ad) = (core.cfg.observation_dim, core.cfg.action_dim);
@@ -259,6 +265,9 @@ pub fn decode(bytes: &[u8], cfg: &TableConfig, path: &Path) -> Result<Table> {
     if keys.windows(2).any(|w| w[0] >= w[1]) || keys.last().is_some_and(|&k| k >= h.next_key) {
         return Err(err(path, "keys are not increasing below next_key"));
     }
+    if let Some(problem) = h.writers.problem() {
+        return Err(err(path, format!("bad writers: {problem}")));
+    }
     let seed = unhex(&h.rng_seed).ok_or_else(|| err(path, "bad rng_seed"))?;
     let word_pos: u128 = h.rng_word_pos.parse().map_err(|_| err(path, "bad rng_word_pos"))?;
     let mut rng = <ChaCha8Rng as rand::SeedableRng>::from_seed(seed);
@@ -284,6 +293,7 @@ pub fn decode(bytes: &[u8], cfg: &TableConfig, path: &Path) -> Result<Table> {
     core.sampled = h.sampled;
     core.removed = h.removed;
     core.rejected = h.rejected;
+    core.writers = h.writers;
     Ok(Table::from_core(core))
 }
 

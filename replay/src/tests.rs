@@ -425,6 +425,41 @@ async fn a_partial_insert_says_what_it_stored_and_a_resend_stores_each_row_once(
     assert_eq!(items.agent_id, [0, 1, 2, 3, 4], "rows in order, none twice");
 }
 
+#[tokio::test]
+async fn a_resend_to_a_table_restored_from_a_checkpoint_that_holds_its_rows_is_not_stored_twice() {
+    use crate::Mark;
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = config(100, RateLimiterConfig::min_size(1));
+    let t = Table::new(cfg.clone(), 1).unwrap();
+    let b = batch(0, 10);
+    let mut rest = b.clone();
+    rest.drop_front(4);
+    // Rows 0..4 of batch 3 stored (its reply was lost, say), then the table checkpointed and restored.
+    t.insert_marked_async(&batch(0, 4), Mark::of("actor-1#9", 3, 0).unwrap(), None).await.unwrap();
+    let path = dir.path().join("t.ckpt");
+    checkpoint::write(&t, &path).unwrap();
+    let restored = checkpoint::read(&path, &cfg).unwrap();
+    assert_eq!(checkpoint::encode(&t), checkpoint::encode(&restored), "the memory round-trips exactly");
+    // The whole batch again, as its writer resends it: only rows 4..10 are new.
+    let again = restored.insert_marked_async(&b, Mark::of("actor-1#9", 3, 0).unwrap(), None).await.unwrap();
+    assert_eq!((again.stored, again.duplicates), (6, 4));
+    let twice = restored.insert_marked_async(&rest, Mark::of("actor-1#9", 3, 4).unwrap(), None).await.unwrap();
+    assert_eq!((twice.stored, twice.duplicates), (0, 6));
+    let (items, _, _) = restored.items();
+    assert_eq!(items.agent_id, (0..10).collect::<Vec<u32>>(), "every row once, in order");
+    // A checkpoint whose memory breaks the table's bounds is refused (the CRC recomputed over it).
+    let bytes = std::fs::read(&path).unwrap();
+    let from = bytes.windows(7).position(|w| w == b"[[0,4]]").expect("the ranges in the header");
+    let mut bad = bytes[..bytes.len() - 4].to_vec();
+    bad[from..from + 7].copy_from_slice(b"[[4,0]]");
+    let crc = crc32fast::hash(&bad);
+    bad.extend_from_slice(&crc.to_le_bytes());
+    match checkpoint::decode(&bad, &cfg, &path) {
+        Err(e) => assert!(e.to_string().contains("bad writers"), "{e}"),
+        Ok(_) => panic!("a memory with an empty range was accepted"),
+    }
+}
+
 #[test]
 fn a_poll_out_of_time_is_no_wait_a_timed_out_call_is_one() {
     // The one wait rule of every call: polls with no time left return without counting a wait (the

@@ -1,8 +1,11 @@
 //! Exactly-once inserts from a writer's view: for every writer, how many rows of each of its recent
 //! batches a table already holds, so that a batch resent after a lost reply, or the rest of a batch
-//! after a partial insert, stores each row once. Bounded in writers and in batches per writer.
+//! after a partial insert, stores each row once. Bounded in writers and in batches per writer. The
+//! memory travels in the table's checkpoint, so that a resend reaching a shard restored from a
+//! checkpoint that holds its rows is not stored twice.
 
 use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 
 /// Writers a table remembers; beyond, the one unheard of longest is forgotten.
@@ -46,7 +49,7 @@ impl<'a> Mark<'a> {
 /// elsewhere, a resend here): a handful at most; beyond, the oldest range is forgotten.
 const MAX_RANGES: usize = 8;
 
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone, PartialEq, Serialize, Deserialize)]
 struct Writer {
     /// Rows held of each recent batch, as disjoint ranges `[start, end)`.
     stored: BTreeMap<u64, Vec<(u32, u32)>>,
@@ -54,7 +57,7 @@ struct Writer {
 }
 
 /// The table's memory of its writers.
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Writers {
     writers: HashMap<String, Writer>,
     tick: u64,
@@ -114,6 +117,29 @@ impl Writers {
     /// True when no writer is remembered.
     pub fn is_empty(&self) -> bool {
         self.writers.is_empty()
+    }
+
+    /// What is wrong with a memory read back from a checkpoint (beyond the bounds a table keeps, or
+    /// ranges that are empty, overlapping or out of order), if anything.
+    pub fn problem(&self) -> Option<String> {
+        if self.writers.len() > MAX_WRITERS {
+            return Some(format!("{} writers, at most {MAX_WRITERS}", self.writers.len()));
+        }
+        for (name, w) in &self.writers {
+            if name.is_empty() || name.len() > MAX_WRITER_BYTES || w.last_used > self.tick {
+                return Some(format!("writer {name:?}: bad name or use tick"));
+            }
+            if w.stored.len() > MAX_BATCHES_PER_WRITER {
+                return Some(format!("writer {name:?}: {} batches, at most {MAX_BATCHES_PER_WRITER}", w.stored.len()));
+            }
+            for (seq, ranges) in &w.stored {
+                let ordered = ranges.iter().all(|&(a, b)| a < b) && ranges.windows(2).all(|r| r[0].1 < r[1].0);
+                if ranges.is_empty() || ranges.len() > MAX_RANGES || !ordered {
+                    return Some(format!("writer {name:?} batch {seq}: bad row ranges {ranges:?}"));
+                }
+            }
+        }
+        None
     }
 }
 

@@ -120,6 +120,16 @@ fn compose(image_env: &BTreeMap<String, String>, overlays: &[&str]) -> Vec<Invoc
         merge(&mut doc, &compose_file(o));
     }
     let origin = std::iter::once("docker-compose.yml").chain(overlays.iter().copied()).collect::<Vec<_>>().join("+");
+    services(&doc, &origin, image_env)
+}
+
+/// The Swarm stack file's services.
+fn swarm(image_env: &BTreeMap<String, String>) -> Vec<Invocation> {
+    services(&compose_file("swarm/stack.yml"), "swarm/stack.yml", image_env)
+}
+
+/// The invocations of a Compose-format file's services (Compose or a Swarm stack).
+fn services(doc: &Value, origin: &str, image_env: &BTreeMap<String, String>) -> Vec<Invocation> {
     let services = doc["services"].as_mapping().expect("services");
     let mut out = Vec::new();
     for (name, svc) in services {
@@ -243,15 +253,19 @@ fn every_deploy_command_line_and_variable_parses() {
     }
     let compose = compose(&image_env, &[]);
     let k8s = kubernetes(&image_env);
+    let swarm = swarm(&image_env);
     // What the issue asks for is there.
     let roles = |invs: &[Invocation]| -> Vec<String> { invs.iter().map(|i| i.args[0].clone()).collect() };
     for role in ["replay", "learner", "evaluator", "actor"] {
         assert!(roles(&compose).contains(&role.to_owned()), "compose runs a {role}");
         assert!(roles(&k8s).contains(&role.to_owned()), "kubernetes runs a {role}");
+        assert!(roles(&swarm).contains(&role.to_owned()), "the swarm stack runs a {role}");
     }
     assert_eq!(roles(&compose).iter().filter(|r| *r == "replay").count(), 2, "two replay shards in compose");
+    assert_eq!(roles(&swarm).iter().filter(|r| *r == "replay").count(), 2, "two replay shards in the stack");
     all.extend(compose);
     all.extend(k8s);
+    all.extend(swarm);
     for inv in &all {
         check(inv);
     }
@@ -308,7 +322,7 @@ fn settings(inv: &Invocation) -> BTreeMap<String, Vec<String>> {
     let argv = command_line(inv);
     let m = Cli::command().try_get_matches_from(&argv).unwrap_or_else(|e| panic!("{}: {e}", inv.origin));
     let (_, sub) = m.subcommand().unwrap();
-    let host_specific = ["replay", "learner", "id", "token", "tls_cert", "tls_key", "tls_ca"];
+    let host_specific = ["replay", "learner", "id", "token", "token_file", "tokens_file", "tls_cert", "tls_key", "tls_ca"];
     sub.ids()
         .filter(|id| !host_specific.contains(&id.as_str()))
         .filter_map(|id| {
@@ -319,14 +333,47 @@ fn settings(inv: &Invocation) -> BTreeMap<String, Vec<String>> {
 }
 
 #[test]
-fn compose_and_kubernetes_run_the_roles_with_the_same_settings() {
+fn compose_kubernetes_and_swarm_run_the_roles_with_the_same_settings() {
     let (_, image_env) = dockerfile();
     let compose = compose(&image_env, &[]);
     let k8s = kubernetes(&image_env);
+    let swarm = swarm(&image_env);
     for role in ["replay", "learner", "evaluator", "actor"] {
         let pick = |invs: &[Invocation]| invs.iter().find(|i| i.strict && i.args[0] == role).cloned().unwrap();
-        let (c, k) = (pick(&compose), pick(&k8s));
+        let (c, k, s) = (pick(&compose), pick(&k8s), pick(&swarm));
         assert_eq!(settings(&c), settings(&k), "{role}: {} and {} differ", c.origin, k.origin);
+        assert_eq!(settings(&c), settings(&s), "{role}: {} and {} differ", c.origin, s.origin);
+    }
+}
+
+#[test]
+fn the_swarm_stack_keeps_its_tokens_in_secrets_and_rolls_actors_one_at_a_time() {
+    let doc = compose_file("swarm/stack.yml");
+    let services = doc["services"].as_mapping().unwrap();
+    for (name, svc) in services {
+        let name = name.as_str().unwrap();
+        let env = svc["environment"].as_mapping().unwrap();
+        for (k, v) in env {
+            let k = k.as_str().unwrap();
+            assert!(!(k.contains("TOKEN") && !k.ends_with("_FILE")), "{name}: token {k} in the environment");
+            if k.ends_with("_FILE") && k.contains("TOKEN") {
+                let target = v.as_str().unwrap().strip_prefix("/run/secrets/").expect("a secret's file");
+                let secrets = svc["secrets"].as_sequence().expect("secrets");
+                let s = secrets.iter().find(|s| s["target"].as_str() == Some(target)).expect("the secret it reads");
+                assert_eq!(s["uid"].as_str(), Some("10001"), "{name}: owned by the image's user");
+                assert!(doc["secrets"][s["source"].as_str().unwrap()]["external"].as_bool().unwrap(), "{name}");
+            }
+        }
+        // Swarm's virtual IPs do not route without IPVS; DNS round robin works everywhere.
+        assert_eq!(svc["deploy"]["endpoint_mode"].as_str(), Some("dnsrr"), "{name}");
+    }
+    let actor = &services["actor"]["deploy"];
+    assert_eq!(actor["update_config"]["parallelism"].as_u64(), Some(1));
+    assert_eq!(actor["update_config"]["order"].as_str(), Some("stop-first"));
+    assert_eq!(services["learner"]["deploy"]["restart_policy"]["condition"].as_str(), Some("on-failure"));
+    for shard in ["replay-0", "replay-1"] {
+        let volumes = strings(&services[shard]["volumes"], shard);
+        assert_eq!(volumes, [format!("{shard}:/data")], "{shard}: a volume of its own");
     }
 }
 
@@ -336,15 +383,7 @@ fn the_kubernetes_manifests_render() {
     // it); without it, the manifests are still parsed above.
     let out = match std::process::Command::new("kubectl").args(["kustomize"]).arg(deploy_dir().join("k8s")).output() {
         Ok(o) => o,
-        Err(_) => {
-            // Straight to the process's stderr: the harness keeps a passing test's `eprintln!` to itself.
-            use std::io::Write;
-            let _ = writeln!(
-                std::io::stderr(),
-                "deploy::the_kubernetes_manifests_render: skipped: kubectl is not installed"
-            );
-            return;
-        }
+        Err(_) => return skipped("the_kubernetes_manifests_render", "kubectl is not installed"),
     };
     assert!(out.status.success(), "kubectl kustomize: {}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8(out.stdout).unwrap();
@@ -358,4 +397,30 @@ fn the_kubernetes_manifests_render() {
     );
     // The kustomization's image replaces `genepi` in every workload.
     assert!(!text.contains("image: genepi\n"), "every image was rewritten by the kustomization");
+}
+
+/// Says on the process's stderr that a test skipped (the harness keeps a passing test's `eprintln!`).
+fn skipped(test: &str, why: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "deploy::{test}: skipped: {why}");
+}
+
+#[test]
+fn the_kubernetes_manifests_pass_the_schemas_of_named_versions() {
+    // deploy/test/k8s.py with the Python that has `kubernetes-validate` (.ci/run sets GENEPI_PYTHON to
+    // its virtualenv's); it renders the kustomizations and checks every document strictly.
+    let python = std::env::var("GENEPI_PYTHON").unwrap_or_else(|_| "python3".to_owned());
+    let out = match std::process::Command::new(&python).arg(deploy_dir().join("test/k8s.py")).output() {
+        Ok(o) => o,
+        Err(e) => return skipped("the_kubernetes_manifests_pass_the_schemas_of_named_versions", &format!("{python}: {e}")),
+    };
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "deploy/test/k8s.py:\n{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    if let Some(line) = stdout.lines().find(|l| l.contains("skipped:")) {
+        let why = line.split_once("skipped: ").map_or(line, |(_, w)| w);
+        skipped("the_kubernetes_manifests_pass_the_schemas_of_named_versions", why);
+    }
+    if !stdout.contains("manifests: skipped") {
+        assert!(stdout.contains(", 0 failed"), "{stdout}");
+    }
 }

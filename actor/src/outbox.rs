@@ -5,6 +5,7 @@
 //! acting thread slows to a trickle (one batch per [`PARTITION_PAUSE`]) and only then are the oldest
 //! batches dropped, and counted, beyond the bound.
 
+use crate::stats::Account;
 use genepi_proto::Transitions;
 use genepi_replay::{Outgoing, Sent, ShardedClient};
 use std::collections::VecDeque;
@@ -40,6 +41,9 @@ pub struct OutState {
     /// Whether replay takes batches: the last call reached a shard, or one that broke left another
     /// shard to try (while it does, a full queue waits instead of dropping).
     pub replay_ok: bool,
+    /// Sequence numbers of the batches in the call being sent: never dropped (the shard may be
+    /// storing them), settled by the call's outcome.
+    pub in_flight: Vec<u64>,
 }
 
 /// One call's worth: a table, a shard (or any), and its batches.
@@ -61,11 +65,30 @@ impl OutState {
         self.queue.push_back(Queued { seq, table, offset: 0, batch, pin: None });
     }
 
-    /// Drops the oldest batch, the oldest unpinned one if there is one (a pinned batch may already be
-    /// stored on its shard); returns its transitions.
+    /// Drops the oldest batch not in flight, the oldest unpinned one if there is one (a pinned batch
+    /// may already be stored on its shard); returns its transitions (`None`: every batch is in flight).
     pub fn drop_oldest(&mut self) -> Option<usize> {
-        let i = self.queue.iter().position(|q| q.pin.is_none()).unwrap_or(0);
+        let idle = |q: &Queued| !self.in_flight.contains(&q.seq);
+        let i = self
+            .queue
+            .iter()
+            .position(|q| q.pin.is_none() && idle(q))
+            .or_else(|| self.queue.iter().position(|q| idle(q)))?;
         self.queue.remove(i).map(|q| q.batch.len())
+    }
+
+    /// Marks `call`'s batches as in flight.
+    pub fn start(&mut self, call: &Call) {
+        self.in_flight = call.batches.iter().map(|b| b.sequence).collect();
+    }
+
+    /// Transitions of the batches in flight, and of the rest of the queue.
+    pub fn split_transitions(&self) -> (u64, u64) {
+        let (mut flying, mut rest) = (0, 0);
+        for q in &self.queue {
+            *(if self.in_flight.contains(&q.seq) { &mut flying } else { &mut rest }) += q.batch.len() as u64;
+        }
+        (flying, rest)
     }
 
     /// Batches not pinned to a shard: what the bound counts. Pinned batches wait for their shard; they
@@ -105,6 +128,7 @@ impl OutState {
     /// Takes the outcome of `call` into account (batches the acting side dropped meanwhile are
     /// skipped). Returns the transitions stored and those dropped as refused.
     pub fn settle(&mut self, call: &Call, sent: &Sent) -> (u64, u64) {
+        self.in_flight.clear();
         let seqs: Vec<u64> = call.batches.iter().map(|b| b.sequence).collect();
         let rows = |n: usize| call.batches[..n].iter().map(|b| b.batch.len() as u64).sum::<u64>();
         match *sent {
@@ -247,6 +271,8 @@ pub struct SenderStats<'a> {
     pub dropped: &'a AtomicU64,
     /// Batches queued, after each call.
     pub pending: &'a AtomicU64,
+    /// The writer's account (stored per shard, refused, the call in flight).
+    pub account: &'a Account,
 }
 
 /// Sends the outbox's batches as `writer` until `stop` turns true; `table_name` names each policy's
@@ -261,7 +287,14 @@ pub async fn send_loop(
 ) {
     let mut backoff = genepi_proto::Backoff::default();
     loop {
-        let call = outbox.lock().next_call(|i| replay.shards().get(i).is_some_and(|s| s.available()));
+        let call = {
+            let mut st = outbox.lock();
+            let call = st.next_call(|i| replay.shards().get(i).is_some_and(|s| s.available()));
+            if let Some(c) = &call {
+                st.start(c);
+            }
+            call
+        };
         let Some(call) = call else {
             tokio::select! {
                 _ = outbox.ready.notified() => continue,
@@ -273,6 +306,10 @@ pub async fn send_loop(
         let (stored, dropped) = {
             let mut st = outbox.lock();
             let r = st.settle(&call, &sent);
+            if let Sent::Stored { shard } | Sent::Partial { shard, .. } = sent {
+                stats.account.stored(shard, r.0);
+            }
+            stats.account.dropped_refused.fetch_add(r.1, Ordering::Relaxed);
             // A shard that failed is in backoff now; while another is not, replay still takes batches
             // (an unpinned call that found none tried them all).
             st.replay_ok = match &sent {

@@ -91,12 +91,14 @@ impl ReportQueue {
 /// Sends the queued episodes, with a line of the decisions made since the last delivered report, once
 /// a second as `source`, until `stop` turns true; then sends once more (the flush) and returns.
 /// Episodes that did not get through go back to the queue; the decision count goes with the next
-/// line. It reads `stats`' decisions and policy version, and counts the reports sent and dropped.
+/// line. It reads `stats`' decisions and policy version, and counts the reports sent and dropped. With
+/// `account` (the writer id and the shards' addresses) each line carries the writer's account.
 pub async fn report_loop(
     queue: &ReportQueue,
     learner: &Peer,
     source: &str,
     stats: &ActorStats,
+    account: Option<(String, Vec<String>)>,
     mut stop: tokio::sync::watch::Receiver<bool>,
 ) {
     let (mut reported_decisions, mut reported_enveloped) = (0u64, 0u64);
@@ -114,6 +116,7 @@ pub async fn report_loop(
             policy_version: stats.policy_version.load(Ordering::Relaxed),
             decisions: decisions - reported_decisions,
             enveloped: enveloped.saturating_sub(reported_enveloped),
+            account: account.as_ref().map(|(writer, shards)| stats.account.to_proto(writer, shards)),
             ..Default::default()
         });
         match send_reports(learner, batch.clone()).await {

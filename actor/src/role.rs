@@ -30,6 +30,9 @@ pub use crate::stats::ActorStats;
 
 /// How long a stopping actor waits for its reporter's last send.
 const REPORT_FLUSH: Duration = Duration::from_secs(5);
+/// How long a stopping actor sends what its outbox still holds (well inside the 60 s grace periods of
+/// deploy/ and `genepi launch`).
+const SEND_FLUSH: Duration = Duration::from_secs(10);
 
 /// Settings of an actor process.
 #[derive(Debug, Clone)]
@@ -109,24 +112,29 @@ pub async fn run_actor(
 
     // Sender: oldest batch first, each transition stored once (see `outbox`). The writer id is new
     // with every start, so that a restarted actor's sequence numbers are never mistaken for resends.
-    let sender = {
-        let (outbox, stats, replay, stop) = (outbox.clone(), stats.clone(), replay.clone(), stop_rx.clone());
-        let writer = format!("{}#{:x}", cfg.id, unix_ms() ^ (u64::from(std::process::id()) << 40));
+    // It stops on its own watch: at shutdown it first sends what the outbox holds.
+    let writer = format!("{}#{:x}", cfg.id, unix_ms() ^ (u64::from(std::process::id()) << 40));
+    let shards: Vec<String> = replay.shards().iter().map(|s| s.addr().to_owned()).collect();
+    let (sender_stop, sender_stop_rx) = tokio::sync::watch::channel(false);
+    let mut sender = {
+        let (outbox, stats, replay, writer) = (outbox.clone(), stats.clone(), replay.clone(), writer.clone());
         tokio::spawn(async move {
             let counters = SenderStats {
                 sent: &stats.transitions_sent,
                 dropped: &stats.transitions_dropped,
                 pending: &stats.pending_batches,
+                account: &stats.account,
             };
-            send_loop(&outbox, &replay, &writer, |k| sharing.table_name(k), counters, stop).await;
+            send_loop(&outbox, &replay, &writer, |k| sharing.table_name(k), counters, sender_stop_rx).await;
         })
     };
 
-    // Reporter: episodes and decisions once a second (see `reporter`).
+    // Reporter: episodes, decisions and the writer's account once a second (see `reporter`).
     let reporter = {
         let (reports, stats, learner, stop, id) =
             (reports.clone(), stats.clone(), learner.clone(), stop_rx.clone(), cfg.id.clone());
-        tokio::spawn(async move { report_loop(&reports, &learner, &id, &stats, stop).await })
+        let account = Some((writer.clone(), shards));
+        tokio::spawn(async move { report_loop(&reports, &learner, &id, &stats, account, stop).await })
     };
 
     // The acting thread, on one core.
@@ -144,31 +152,45 @@ pub async fn run_actor(
 
     shutdown.await;
     // The order matters:
-    // 1. The stop flag ends the acting loop after its current step, and the notify wakes it where it
-    //    waits for room in the outbox: once stopped it drops the oldest batch instead of waiting
-    //    (`Outbox::put`), so it cannot hang on a replay that no longer takes batches.
+    // 1. The stop flag ends the acting loop after its current step (its last, short batches go to the
+    //    outbox), and the notify wakes it where it waits for room in the outbox: once stopped it drops
+    //    the oldest batch instead of waiting (`Outbox::put`), so it cannot hang on a replay that no
+    //    longer takes batches.
     stopped.store(true, Ordering::Release);
     outbox.space.notify_all();
-    // 2. The watch stops the sender between calls, the parameter follower, and the reporter, which
-    //    sends once more first (the flush). It runs while the thread finishes its last step: episodes of
-    //    that step may miss the flush.
-    params.stop();
-    // 3. The thread is joined off the runtime (its last step may take a while) ...
+    // 2. The thread is joined off the runtime (its last step may take a while) ...
     let result = tokio::task::spawn_blocking(move || thread.join()).await;
-    // 4. ... and the flush gets a bounded time, so that an unreachable learner cannot hold shutdown.
+    // 3. ... then the sender sends what the outbox holds while some shard takes it, for a bounded time;
+    //    cut after that, the batches of its call in flight are counted as cut (their shard may hold
+    //    them), the rest as dropped at shutdown.
+    let _ = sender_stop.send(true);
+    if tokio::time::timeout(SEND_FLUSH, &mut sender).await.is_err() {
+        sender.abort();
+        let _ = (&mut sender).await;
+    }
+    let (cut, left) = outbox.lock().split_transitions();
+    let a = &stats.account;
+    a.cut_at_shutdown.fetch_add(cut, Ordering::Relaxed);
+    a.dropped_shutdown.fetch_add(left, Ordering::Relaxed);
+    stats.transitions_dropped.fetch_add(cut + left, Ordering::Relaxed);
+    a.complete.store(true, Ordering::Release);
+    // 4. The watch stops the parameter follower and the reporter, which sends once more first (the
+    //    flush, with the complete account), for a bounded time: an unreachable learner cannot hold
+    //    shutdown.
+    params.stop();
     let _ = tokio::time::timeout(REPORT_FLUSH, reporter).await;
-    // 5. The sender and follower are aborted, and only then is what is left in the outbox counted as
-    //    dropped: a sender still running could settle a batch as sent after it was counted. (A call cut
-    //    in flight leaves its batches in the outbox: counted dropped, though the shard may hold them.)
-    sender.abort();
     params.abort();
-    let dropped_now = outbox.lock().transitions();
-    stats.transitions_dropped.fetch_add(dropped_now, Ordering::Relaxed);
     tracing::info!(
         actor = %cfg.id,
+        writer = %writer,
         decisions = stats.decisions.load(Ordering::Relaxed),
+        generated = a.generated.load(Ordering::Relaxed),
         sent = stats.transitions_sent.load(Ordering::Relaxed),
         dropped = stats.transitions_dropped.load(Ordering::Relaxed),
+        dropped_outbox = a.dropped_outbox.load(Ordering::Relaxed),
+        dropped_refused = a.dropped_refused.load(Ordering::Relaxed),
+        dropped_shutdown = left,
+        cut_at_shutdown = cut,
         reports_dropped = stats.reports_dropped.load(Ordering::Relaxed),
         "actor stopped"
     );
@@ -212,14 +234,31 @@ fn acting_loop(
             });
             stats.reports_dropped.fetch_add(dropped, Ordering::Relaxed);
         }
-        for k in 0..actor.policy().len() {
-            if actor.pending(k).len() < cfg.insert_batch {
-                continue;
-            }
-            let (dropped, queued) = outbox.put(k, actor.take_pending(k), cfg.max_buffered_batches, stopped);
-            stats.transitions_dropped.fetch_add(dropped, Ordering::Relaxed);
-            stats.pending_batches.store(queued as u64, Ordering::Relaxed);
-        }
+        queue_pending(&mut actor, cfg, outbox, stats, stopped, cfg.insert_batch);
     }
+    // Stopped: what is left, in shorter batches, so that every transition made is accounted for.
+    queue_pending(&mut actor, cfg, outbox, stats, stopped, 1);
     Ok(())
+}
+
+/// Puts each policy's pending transitions into the outbox once there are at least `min` of them.
+fn queue_pending(
+    actor: &mut Actor,
+    cfg: &ActorRoleConfig,
+    outbox: &Outbox,
+    stats: &ActorStats,
+    stopped: &AtomicBool,
+    min: usize,
+) {
+    for k in 0..actor.policy().len() {
+        let n = actor.pending(k).len();
+        if n == 0 || n < min {
+            continue;
+        }
+        stats.account.generated.fetch_add(n as u64, Ordering::Release);
+        let (dropped, queued) = outbox.put(k, actor.take_pending(k), cfg.max_buffered_batches, stopped);
+        stats.account.dropped_outbox.fetch_add(dropped, Ordering::Relaxed);
+        stats.transitions_dropped.fetch_add(dropped, Ordering::Relaxed);
+        stats.pending_batches.store(queued as u64, Ordering::Relaxed);
+    }
 }

@@ -52,6 +52,8 @@ pub enum Command {
     Traffic(commands::traffic::TrafficArgs),
     /// The scalability report (Table 2, Figure 6) from a `bench convergence` folder.
     Report(commands::report::ReportArgs),
+    /// Where every transition of a run went: its folder's accounting.json (exit 1 if any is unexplained).
+    Audit(commands::audit::AuditArgs),
     /// Measure the figures of BENCHMARKS.md.
     Bench(commands::bench::BenchArgs),
     /// Print the shell completion script (bash, zsh, fish, elvish, powershell).
@@ -79,6 +81,7 @@ impl Cli {
             Command::Health(_) => ("health", "health".to_owned()),
             Command::Status(_) => ("status", "status".to_owned()),
             Command::Report(_) => ("report", "report".to_owned()),
+            Command::Audit(_) => ("audit", "audit".to_owned()),
             Command::Bench(_) => ("bench", "bench".to_owned()),
             Command::Completions(_) => ("completions", "completions".to_owned()),
         };
@@ -104,6 +107,7 @@ impl Cli {
             Command::Status(a) => commands::status::run(&a),
             Command::Bench(a) => commands::bench::run(&a),
             Command::Report(a) => commands::report::run(&a),
+            Command::Audit(a) => commands::audit::run(&a),
             Command::Completions(a) => commands::completions::run(&a),
         }
     }

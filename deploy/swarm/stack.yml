@@ -10,7 +10,6 @@
 # IP (on hosts without IPVS, such as these VMs, a virtual IP does not route at all). The learner's
 # Learner and Policy services are published on port GENEPI_LEARNER_PORT (50052) of the node it runs on
 # (`mode: host`: the ingress routing mesh needs a virtual IP).
-version: "3.8"
 
 x-genepi: &genepi
   image: ${GENEPI_IMAGE:-genepi:local}

@@ -14,7 +14,7 @@
 # ${GENEPI_STATE_DIR:-~/.local/state/genepi}/<stack>/operator.token, readable by its owner only.
 # deploy/swarm/down.sh removes the stack, its secrets and its volumes.
 set -euo pipefail
-cd "$(dirname "$0")"
+here=$(cd "$(dirname "$0")" && pwd)
 
 stack=genepi
 actors=2
@@ -22,7 +22,7 @@ agents=5
 port=50052
 image=genepi:local
 timeout=180
-files=(-c stack.yml)
+files=(-c "$here/stack.yml")
 usage() { sed -n '2,16p' "$0"; }
 die() { echo "up.sh: $*" >&2; exit 1; }
 while [ $# -gt 0 ]; do
@@ -68,7 +68,7 @@ mkdir -p "$dir"
 
 echo "deploying stack $stack: $actors actors of $agents agents, image $image, learner on port $port"
 GENEPI_STACK="$stack" GENEPI_ACTORS="$actors" GENEPI_ACTOR_AGENTS="$agents" GENEPI_LEARNER_PORT="$port" \
-  GENEPI_IMAGE="$image" docker stack deploy --resolve-image never "${files[@]}" "$stack" >/dev/null
+  GENEPI_IMAGE="$image" docker stack deploy --detach=true --resolve-image never "${files[@]}" "$stack" >/dev/null
 
 # Running: every service has its desired tasks running (a service of 0 replicas has nothing to wait for).
 end=$((SECONDS + timeout))

@@ -157,14 +157,31 @@ class Roles:
         p = sh(["docker", "logs", container], check=False)
         return json_lines((p.stdout + p.stderr).decode(errors="replace"))
 
-    def summary(self) -> dict | None:
-        """The learner's run-folder summary.json, from its volume (None until written)."""
-        p = sh(["docker", "cp", f"{self.learner_container()}:/data/run/summary.json", "-"], check=False)
+    def run_file(self, name: str) -> dict | None:
+        """A JSON file of the learner's run folder, from its volume (None until written)."""
+        p = sh(["docker", "cp", f"{self.learner_container()}:/data/run/{name}", "-"], check=False)
         if p.returncode != 0:
             return None
         with tarfile.open(fileobj=io.BytesIO(p.stdout)) as t:
             member = t.getmembers()[0]
             return json.loads(t.extractfile(member).read())
+
+    def summary(self) -> dict | None:
+        """The learner's run-folder summary.json (None until written)."""
+        return self.run_file("summary.json")
+
+    def audit(self, figures: dict, key: str) -> dict:
+        """The run's accounting.json once it is newer than now (the learner rewrites it every second):
+        its reconciliation goes into `figures[key]`; unexplained transitions fail the scenario."""
+        t0 = wait("accounting.json", lambda: self.run_file("accounting.json"), 30)["wall_time_s"]
+        ledger = wait("a newer accounting.json", lambda: (l := self.run_file("accounting.json")) and l["wall_time_s"] >= t0 + 2 and l, 30)
+        r = ledger["reconciliation"]
+        figures[key] = {k: v for k, v in r.items() if k != "problems"}
+        log(f"accounting: {r['writers']} writers, {r['generated']} generated, {r['held']} held, "
+            f"{r['dropped_outbox'] + r['dropped_refused'] + r['dropped_shutdown']} dropped, {r['unexplained']} unexplained")
+        if r["unexplained"]:
+            raise Failed(f"{r['unexplained']} transitions are unexplained: {r['problems']}")
+        return ledger
 
     def crash(self, container: str) -> None:
         """Kills the container's process with SIGKILL as a crash or the kernel's OOM killer would: from
@@ -418,11 +435,21 @@ class Stack(Roles):
             self.stop.wait(0.5)
 
     def follow(self, container: str) -> None:
-        p = subprocess.Popen(["docker", "logs", "-f", container], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-        for raw in p.stdout:
-            with self.lock:
-                self.followed[container].append(raw.decode(errors="replace"))
-        p.wait()
+        """`docker logs -f` until the container has ended. A container seen before it started gives an
+        empty log that ends at once: then again, each pass reading the whole log from its start."""
+        while True:
+            p = subprocess.Popen(["docker", "logs", "-f", container], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+            lines: list[str] = []
+            for raw in p.stdout:
+                with self.lock:
+                    lines.append(raw.decode(errors="replace"))
+                    if len(lines) >= len(self.followed[container]):
+                        self.followed[container] = lines
+            p.wait()
+            state = sh(["docker", "inspect", "--format", "{{.State.Status}}", container], check=False)
+            if state.returncode != 0 or state.stdout.decode().strip() in ("exited", "dead") or self.stop.is_set():
+                return
+            time.sleep(0.5)
 
     def lives(self, service: str) -> dict[str, list[dict]]:
         """Every container of a service seen, with its JSON log lines so far."""
@@ -660,7 +687,8 @@ def scenario_faults(p: Project, figures: dict) -> None:
         s = p.must_status()
         if not s["converged"]:
             wait("the learner converging", lambda: (x := p.status()) and x["converged"], 240, every=2)
-        log("every fault survived; the learner converged")
+        p.audit(figures, "faults: accounting.json")
+        log("every fault survived; the learner converged; every transition is accounted for")
     finally:
         rate.close()
 
@@ -785,6 +813,11 @@ def scenario_swarm(p: Stack, figures: dict) -> None:
         log(f"{len(lives)} actor lives sent {sent} transitions, the shards inserted {inserted}; {dropped} dropped")
         if inserted != sent:
             raise Failed(f"the shards inserted {inserted} transitions but the actors sent {sent}")
+        # And the run's own accounting, every actor life since the start included.
+        ledger = p.audit(figures, "swarm: accounting.json")
+        finals = [a for a in ledger["writers"] if a["final"]]
+        if len(finals) < len(lives):
+            raise Failed(f"{len(finals)} final accounts in accounting.json, {len(lives)} actor lives stopped since the scale to 0")
     finally:
         rate.close()
 

@@ -2,8 +2,10 @@
 //! evaluation round, each flushed so that a killed learner leaves its rows, and the same figures (with
 //! episode returns and rates) as TensorBoard events; the policy of each
 //! milestone as it is reached; and at the end `policy.safetensors` (the policy the run is for),
-//! `policy-final.safetensors` and `summary.json`.
+//! `policy-final.safetensors` and `summary.json`. `accounting.json` is rewritten with every row: the
+//! transitions' accounting ([`crate::accounting`]).
 
+use crate::accounting::{Account, Holding, Ledger};
 use crate::error::{Error, Result};
 use crate::events::EventWriter;
 use crate::run::{MetricsRow, MetricsTable, MetricsWriter, Summary};
@@ -13,6 +15,14 @@ use genepi_policy::PolicySet;
 use genepi_proto::{Milestone, pb};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
+
+/// The accounting of the run's transitions in its folder ([`crate::accounting`]).
+pub const ACCOUNTING: &str = "accounting.json";
+
+/// The accounts an earlier life of this run wrote in `dir` (none when it wrote none).
+pub fn previous_accounts(dir: &Path) -> Vec<Account> {
+    Ledger::read(&dir.join(ACCOUNTING)).map(|l| l.writers).unwrap_or_default()
+}
 
 /// `policy-<milestone>.safetensors` in `dir`: the policy that first reached `m`.
 pub fn milestone_policy(dir: &Path, m: Milestone) -> PathBuf {
@@ -67,15 +77,13 @@ impl RunFolder {
         let c = &shared.counters;
         let l = c.take_losses();
         let avg = |x: f64| (l.n > 0).then(|| (x / l.n as f64) as f32);
-        let replay_size = shared
-            .replay()
-            .info()
-            .await
-            .into_iter()
-            .filter_map(|(_, r)| r.ok())
-            .flat_map(|i| i.tables)
-            .map(|t| t.size)
-            .sum();
+        let infos = shared.replay().info().await;
+        let replay_size = infos.iter().filter_map(|(_, r)| r.as_ref().ok()).flat_map(|i| &i.tables).map(|t| t.size).sum();
+        // The transitions' accounting, reconciled with what the shards hold now.
+        let holdings = infos.iter().map(|(shard, info)| Holding::of(shard, info)).collect();
+        let ledger = Ledger::new(c.elapsed_s(), shared.accounts.snapshot(), holdings);
+        let path = self.dir.join(ACCOUNTING);
+        ledger.write(&path).map_err(Error::io(&path))?;
         let row = MetricsRow {
             wall_time_s: c.elapsed_s(),
             learner_step: c.steps.load(Ordering::Relaxed),

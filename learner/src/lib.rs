@@ -19,6 +19,7 @@
 //! - `fused`: the default step without autograd, in two halves (critic, actor) that can run on two
 //!   threads; [`dense`]: its D2RL forward and backward passes on preallocated buffers.
 
+pub mod accounting;
 pub mod adam;
 pub mod checkpoint;
 pub mod config;

@@ -63,6 +63,9 @@ pub fn validate(r: &pb::EpisodeReport) -> Result<(), tonic::Status> {
     if let Some(ev) = &r.evaluation {
         validate_evaluation(ev)?;
     }
+    if let Some(a) = &r.account {
+        crate::accounting::validate(a).map_err(tonic::Status::invalid_argument)?;
+    }
     Ok(())
 }
 

@@ -112,6 +112,9 @@ pub async fn run(
     };
     let shared = LearnerShared::new(initial, summary, replay.clone(), eval_tx)?;
     shared.record.set_criteria(cfg.criteria.clone());
+    if let (Some(dir), true) = (&cfg.run_dir, cfg.resume) {
+        shared.accounts.restore(crate::folder::previous_accounts(dir));
+    }
     let policy_service = PolicyService::new(shared.params.policy());
     if let Some(tx) = started {
         let _ = tx.send(LearnerHandle { shared: shared.clone(), policy: policy_service.stats() });

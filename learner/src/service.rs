@@ -122,6 +122,9 @@ impl pb::learner_server::Learner for LearnerService {
                 self.shared.record.record_source(&r.source, r.policy_version);
             }
             self.shared.counters.add_decisions(r.decisions, r.enveloped);
+            if let Some(a) = &r.account {
+                self.shared.accounts.record(crate::accounting::Account::from_proto(a));
+            }
             if let Some(e) = &r.episode {
                 self.shared.counters.add_episode(e);
             }

@@ -320,6 +320,8 @@ pub struct LearnerShared {
     pub counters: Counters,
     /// Summary, evaluations, criteria, sources.
     pub record: RunRecord,
+    /// Every actor life's account of its transitions.
+    pub accounts: crate::accounting::Accounts,
     stop: watch::Sender<bool>,
     replay: ShardedClient,
 }
@@ -338,6 +340,7 @@ impl LearnerShared {
             params: ParameterHub::new(initial)?,
             counters,
             record: RunRecord::new(summary, evals),
+            accounts: Default::default(),
             stop: watch::channel(false).0,
             replay,
         }))

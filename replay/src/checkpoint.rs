@@ -67,6 +67,12 @@ pub struct Header {
     /// written before it travelled with them: an empty memory).
     #[serde(default)]
     pub writers: Writers,
+    /// Written by a closed table, when its shard stopped: nothing was taken after it.
+    #[serde(default)]
+    pub final_checkpoint: bool,
+    /// Restores from checkpoints that were not final, before this one was written.
+    #[serde(default)]
+    pub crash_restores: u32,
 }
 
 fn err(path: &Path, problem: impl Into<String>) -> Error {
@@ -105,6 +111,8 @@ pub fn encode(table: &Table) -> Vec<u8> {
         rng_stream: core.rng.get_stream(),
         rng_word_pos: core.rng.get_word_pos().to_string(),
         writers: core.writers.clone(),
+        final_checkpoint: core.closed,
+        crash_restores: core.crash_restores,
     };
     let json = serde_json::to_vec(&header).expect("the header serialises");
     let (od, ad) = (core.cfg.observation_dim, core.cfg.action_dim);
@@ -294,6 +302,9 @@ pub fn decode(bytes: &[u8], cfg: &TableConfig, path: &Path) -> Result<Table> {
     core.removed = h.removed;
     core.rejected = h.rejected;
     core.writers = h.writers;
+    // Restored from a checkpoint the shard did not write as it stopped: it was killed, and whatever it
+    // acknowledged after this checkpoint is gone.
+    core.crash_restores = h.crash_restores + u32::from(!h.final_checkpoint);
     Ok(Table::from_core(core))
 }
 

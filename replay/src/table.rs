@@ -96,6 +96,10 @@ pub struct TableInfo {
     pub duplicates: u64,
     /// The limiter's counters.
     pub limiter: RateLimiter,
+    /// Rows stored per writer (the writers the exactly-once memory holds), by writer id.
+    pub writers: Vec<(String, u64)>,
+    /// Times the table was restored from a checkpoint that was not its final one (a killed shard).
+    pub crash_restores: u32,
 }
 
 /// The state behind the table's lock.
@@ -133,7 +137,10 @@ pub(crate) struct Core {
     pub writers: Writers,
     /// Rows sent again that the table already held, skipped.
     pub duplicates: u64,
-    closed: bool,
+    /// Restores from a checkpoint other than the final one (see [`TableInfo::crash_restores`]).
+    pub crash_restores: u32,
+    /// Closed: no call is taken any more (a checkpoint now is the table's final one).
+    pub closed: bool,
 }
 
 impl Core {
@@ -167,6 +174,7 @@ impl Core {
             rng,
             writers: Writers::default(),
             duplicates: 0,
+            crash_restores: 0,
             closed: false,
             cfg,
         }
@@ -490,6 +498,8 @@ impl Table {
             rejected_batches: c.rejected,
             duplicates: c.duplicates,
             limiter: c.limiter.clone(),
+            writers: c.writers.rows(),
+            crash_restores: c.crash_restores,
         }
     }
 

@@ -258,8 +258,16 @@ fn checkpoint_round_trip_restores_items_counters_and_samples_at_once() {
     let (a, b) = (t.info(), restored.info());
     assert_eq!((a.size, a.inserted, a.sampled, a.removed), (b.size, b.inserted, b.sampled, b.removed));
     assert_eq!(a.limiter, b.limiter);
+    // A checkpoint of an open table is not its final one: the restore counts as after a crash.
+    assert_eq!((a.crash_restores, b.crash_restores), (0, 1));
+    restored.lock().crash_restores = 0;
     // Checkpoint bytes are a pure function of the state.
     assert_eq!(checkpoint::encode(&t), checkpoint::encode(&restored));
+    restored.lock().crash_restores = 1;
+    // The checkpoint of a closed table (its shard stopping) is final: restoring it counts no crash.
+    t.close();
+    checkpoint::write(&t, &path).unwrap();
+    assert_eq!(checkpoint::read(&path, &cfg).unwrap().info().crash_restores, 0);
     // Sampling works at once, with no new insert, and draws stored items with their priorities.
     let y = restored.sample(3, Some(Duration::from_millis(50))).unwrap();
     let (stored, keys, _) = restored.items();
@@ -439,7 +447,9 @@ async fn a_resend_to_a_table_restored_from_a_checkpoint_that_holds_its_rows_is_n
     let path = dir.path().join("t.ckpt");
     checkpoint::write(&t, &path).unwrap();
     let restored = checkpoint::read(&path, &cfg).unwrap();
+    restored.lock().crash_restores = 0;
     assert_eq!(checkpoint::encode(&t), checkpoint::encode(&restored), "the memory round-trips exactly");
+    assert_eq!(restored.info().writers, [("actor-1#9".to_owned(), 4)], "rows held per writer");
     // The whole batch again, as its writer resends it: only rows 4..10 are new.
     let again = restored.insert_marked_async(&b, Mark::of("actor-1#9", 3, 0).unwrap(), None).await.unwrap();
     assert_eq!((again.stored, again.duplicates), (6, 4));
@@ -447,6 +457,7 @@ async fn a_resend_to_a_table_restored_from_a_checkpoint_that_holds_its_rows_is_n
     assert_eq!((twice.stored, twice.duplicates), (0, 6));
     let (items, _, _) = restored.items();
     assert_eq!(items.agent_id, (0..10).collect::<Vec<u32>>(), "every row once, in order");
+    assert_eq!(restored.info().writers, [("actor-1#9".to_owned(), 10)]);
     // A checkpoint whose memory breaks the table's bounds is refused (the CRC recomputed over it).
     let bytes = std::fs::read(&path).unwrap();
     let from = bytes.windows(7).position(|w| w == b"[[0,4]]").expect("the ranges in the header");

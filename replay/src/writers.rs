@@ -54,6 +54,9 @@ struct Writer {
     /// Rows held of each recent batch, as disjoint ranges `[start, end)`.
     stored: BTreeMap<u64, Vec<(u32, u32)>>,
     last_used: u64,
+    /// Every row stored for this writer (for the run's accounting: what its actor says it sent).
+    #[serde(default)]
+    rows: u64,
 }
 
 /// The table's memory of its writers.
@@ -90,6 +93,7 @@ impl Writers {
         }
         let w = self.writers.entry(mark.writer.to_owned()).or_default();
         w.last_used = tick;
+        w.rows += u64::from(upto - from);
         let ranges = w.stored.entry(mark.sequence).or_default();
         ranges.push((from, upto));
         ranges.sort_unstable();
@@ -107,6 +111,13 @@ impl Writers {
         while w.stored.len() > MAX_BATCHES_PER_WRITER {
             w.stored.pop_first();
         }
+    }
+
+    /// Rows stored per remembered writer, by writer id.
+    pub fn rows(&self) -> Vec<(String, u64)> {
+        let mut v: Vec<_> = self.writers.iter().map(|(k, w)| (k.clone(), w.rows)).collect();
+        v.sort_unstable();
+        v
     }
 
     /// Writers remembered.

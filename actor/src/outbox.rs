@@ -223,9 +223,9 @@ impl Outbox {
     /// Queues `batch` of policy (table) `table` for the sender, keeping at most `max_unpinned`
     /// unpinned batches: while replay takes batches (and `stopped` is false) a full queue waits for
     /// room, so that replay's rate limiter sets the acting pace; while replay is unreachable it waits up
-    /// to the partition pause for room or for replay to come back, and only then, or at once when
-    /// stopping, are the oldest dropped ([`OutState::drop_oldest`]). Returns the transitions dropped and
-    /// the batches queued now.
+    /// to the partition pause for room or for replay to come back, and only then are the oldest
+    /// dropped ([`OutState::drop_oldest`]). Once `stopped` it neither waits nor drops (the sender's
+    /// flush sends what is queued). Returns the transitions dropped and the batches queued now.
     pub fn put(&self, table: usize, batch: Transitions, max_unpinned: usize, stopped: &AtomicBool) -> (u64, usize) {
         let mut st = self.lock();
         let give_up = Instant::now() + self.partition_pause;
@@ -242,9 +242,11 @@ impl Outbox {
             };
             st = self.space.wait_timeout(st, wait).unwrap_or_else(PoisonError::into_inner).0;
         }
-        // ... and a bounded buffer, oldest dropped, while it stays unreachable.
+        // ... and a bounded buffer, oldest dropped, while it stays unreachable. Stopping, nothing is
+        // dropped: the acting side has made its last batches, and the sender's flush sends them.
         let mut dropped = 0;
         while st.unpinned() >= max_unpinned
+            && !stopped.load(Ordering::Acquire)
             && let Some(n) = st.drop_oldest()
         {
             dropped += n as u64;
@@ -448,9 +450,15 @@ mod tests {
         });
         let left: Vec<usize> = outbox.lock().queue.iter().map(|q| q.batch.len()).collect();
         assert_eq!(left, [8, 4]);
-        // Stopping: no more waiting.
+        // Stopping: no more waiting, and nothing dropped (the last batches go to the sender's flush).
         stopped.store(true, Ordering::Release);
-        assert_eq!(outbox.put(0, batch(9, 400), 2, &stopped), (8, 2));
+        assert_eq!(outbox.put(0, batch(9, 400), 2, &stopped), (0, 3));
+        // In flight: never dropped.
+        let mut st = outbox.lock();
+        let call = st.next_call(|_| true).unwrap();
+        st.start(&call);
+        assert_eq!(st.split_transitions(), (8 + 4 + 9, 0), "one call: all three batches of table 0");
+        assert_eq!(st.drop_oldest(), None, "every batch is in flight");
     }
 
     #[test]

@@ -153,9 +153,8 @@ pub async fn run_actor(
     shutdown.await;
     // The order matters:
     // 1. The stop flag ends the acting loop after its current step (its last, short batches go to the
-    //    outbox), and the notify wakes it where it waits for room in the outbox: once stopped it drops
-    //    the oldest batch instead of waiting (`Outbox::put`), so it cannot hang on a replay that no
-    //    longer takes batches.
+    //    outbox), and the notify wakes it where it waits for room in the outbox: once stopped it queues
+    //    without waiting (`Outbox::put`), so it cannot hang on a replay that no longer takes batches.
     stopped.store(true, Ordering::Release);
     outbox.space.notify_all();
     // 2. The thread is joined off the runtime (its last step may take a while) ...

@@ -238,7 +238,10 @@ pub fn reconcile(accounts: &[Account], shards: &[Holding]) -> Reconciliation {
         for s in shard_names {
             let acked = a.stored.get(s).copied().unwrap_or(0);
             let Some(h) = by_shard.get(s) else {
-                r.problem(acked, format!("{}: {acked} acknowledged by {s}, a shard the learner does not read", a.writer));
+                r.problem(
+                    acked,
+                    format!("{}: {acked} acknowledged by {s}, a shard the learner does not read", a.writer),
+                );
                 continue;
             };
             if !h.reachable {
@@ -274,7 +277,8 @@ pub fn reconcile(accounts: &[Account], shards: &[Holding]) -> Reconciliation {
     }
     let known: std::collections::BTreeSet<&str> = accounts.iter().map(|a| a.writer.as_str()).collect();
     for h in shards {
-        r.held_without_account += h.writers.iter().filter(|(w, _)| !known.contains(w.as_str())).map(|(_, n)| n).sum::<u64>();
+        r.held_without_account +=
+            h.writers.iter().filter(|(w, _)| !known.contains(w.as_str())).map(|(_, n)| n).sum::<u64>();
     }
     r
 }

@@ -78,7 +78,8 @@ impl RunFolder {
         let l = c.take_losses();
         let avg = |x: f64| (l.n > 0).then(|| (x / l.n as f64) as f32);
         let infos = shared.replay().info().await;
-        let replay_size = infos.iter().filter_map(|(_, r)| r.as_ref().ok()).flat_map(|i| &i.tables).map(|t| t.size).sum();
+        let replay_size =
+            infos.iter().filter_map(|(_, r)| r.as_ref().ok()).flat_map(|i| &i.tables).map(|t| t.size).sum();
         // The transitions' accounting, reconciled with what the shards hold now.
         let holdings = infos.iter().map(|(shard, info)| Holding::of(shard, info)).collect();
         let ledger = Ledger::new(c.elapsed_s(), shared.accounts.snapshot(), holdings);

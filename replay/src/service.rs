@@ -96,7 +96,11 @@ pub fn info_to_proto(i: &TableInfo) -> pb::TableInfo {
         duplicates: i.duplicates,
         observation_dim: i.config.observation_dim as u32,
         action_dim: i.config.action_dim as u32,
-        writers: i.writers.iter().map(|(writer, rows)| pb::WriterRows { writer: writer.clone(), rows: *rows }).collect(),
+        writers: i
+            .writers
+            .iter()
+            .map(|(writer, rows)| pb::WriterRows { writer: writer.clone(), rows: *rows })
+            .collect(),
         crash_restores: i.crash_restores,
     }
 }

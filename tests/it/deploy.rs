@@ -322,7 +322,21 @@ fn settings(inv: &Invocation) -> BTreeMap<String, Vec<String>> {
     let argv = command_line(inv);
     let m = Cli::command().try_get_matches_from(&argv).unwrap_or_else(|e| panic!("{}: {e}", inv.origin));
     let (_, sub) = m.subcommand().unwrap();
-    let host_specific = ["replay", "learner", "id", "token", "token_file", "tokens_file", "tls_cert", "tls_key", "tls_ca"];
+    // (The flag groups `ClientAccess` and `ServerAccess` list which access flags were given: a token
+    // inline or from a file differs by design too.)
+    let host_specific = [
+        "replay",
+        "learner",
+        "id",
+        "token",
+        "token_file",
+        "tokens_file",
+        "tls_cert",
+        "tls_key",
+        "tls_ca",
+        "ClientAccess",
+        "ServerAccess",
+    ];
     sub.ids()
         .filter(|id| !host_specific.contains(&id.as_str()))
         .filter_map(|id| {
@@ -412,7 +426,9 @@ fn the_kubernetes_manifests_pass_the_schemas_of_named_versions() {
     let python = std::env::var("GENEPI_PYTHON").unwrap_or_else(|_| "python3".to_owned());
     let out = match std::process::Command::new(&python).arg(deploy_dir().join("test/k8s.py")).output() {
         Ok(o) => o,
-        Err(e) => return skipped("the_kubernetes_manifests_pass_the_schemas_of_named_versions", &format!("{python}: {e}")),
+        Err(e) => {
+            return skipped("the_kubernetes_manifests_pass_the_schemas_of_named_versions", &format!("{python}: {e}"));
+        }
     };
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "deploy/test/k8s.py:\n{stdout}{}", String::from_utf8_lossy(&out.stderr));

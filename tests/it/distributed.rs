@@ -1,6 +1,6 @@
 //! The distributed actor–learner with every service in-process: a small run that learns, an actor
 //! dropped and replaced, a shard stopped mid-run, a learner stopped and resumed, and a slow parameter
-//! subscriber.
+//! subscriber; the accounting of every transition of actor lives that stopped.
 
 use genepi_learner::run::Summary;
 use genepi_proto::grpc::in_process;
@@ -258,4 +258,49 @@ async fn metrics_rows_reach_the_file_every_second_without_an_evaluator() {
     assert!(rows >= 2, "{rows} rows after 3.5 s:\n{text}");
     learner.stop().await.unwrap();
     shard.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_transition_of_actor_lives_that_stopped_is_held_once_and_the_run_folder_proves_it() {
+    let mut cfg = config();
+    cfg.run.stop_on_convergence = false;
+    let run = tempfile::tempdir().unwrap();
+    let (a, b) = (start_shard(&cfg, 2), start_shard(&cfg, 2));
+    let replay = client(&[&a, &b]);
+    let lcfg = plan(&cfg).unwrap().with_run_dir(run.path()).learner;
+    let learner = LocalLearner::start(lcfg, replay.clone()).await.unwrap();
+    // Two lives of actor 0, one after the other, each stopped while the shards keep taking batches.
+    let mut generated = 0;
+    for _ in 0..2 {
+        let life = start_actor(actor(&cfg, 0, 1), learner.peer(), replay.clone());
+        let target = learner.steps() + 100;
+        wait_steps(&learner, target, Duration::from_secs(60)).await;
+        let stats = life.stop().await.unwrap();
+        let made = stats.account.generated.load(Ordering::Relaxed);
+        assert_eq!(stats.transitions_sent.load(Ordering::Relaxed), made, "a clean stop sends everything it made");
+        assert_eq!(stats.transitions_dropped.load(Ordering::Relaxed), 0);
+        generated += made;
+    }
+    // The next metrics row rewrites accounting.json with both final accounts.
+    let path = run.path().join(genepi_learner::folder::ACCOUNTING);
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+    let ledger = loop {
+        if let Ok(l) = genepi_learner::accounting::Ledger::read(&path)
+            && l.reconciliation.final_writers == 2
+        {
+            break l;
+        }
+        assert!(tokio::time::Instant::now() < deadline, "no ledger with two final accounts in {}", path.display());
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+    let r = &ledger.reconciliation;
+    assert_eq!((r.writers, r.unexplained, r.generated), (2, 0, generated), "{r}");
+    assert_eq!((r.acknowledged, r.held), (generated, generated), "{r}");
+    assert_eq!(r.dropped_outbox + r.dropped_refused + r.dropped_shutdown + r.cut_at_shutdown, 0, "{r}");
+    let inserted: u64 = [&a, &b].iter().flat_map(|s| s.tables.iter()).map(|t| t.info().inserted).sum();
+    assert_eq!(inserted, generated, "the shards took nothing else, nothing twice");
+    assert!(ledger.shards.iter().all(|h| h.reachable && h.crash_restores == 0), "{:?}", ledger.shards);
+    learner.stop().await.unwrap();
+    a.stop().await.unwrap();
+    b.stop().await.unwrap();
 }

@@ -25,7 +25,7 @@ _sym_db = _symbol_database.Default()
 from genepi.v1 import transitions_pb2 as genepi_dot_v1_dot_transitions__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x16genepi/v1/replay.proto\x12\tgenepi.v1\x1a\x1bgenepi/v1/transitions.proto\"5\n\rInsertSummary\x12\x0f\n\x07\x62\x61tches\x18\x01 \x01(\x04\x12\x13\n\x0btransitions\x18\x02 \x01(\x04\"m\n\rSampleRequest\x12\r\n\x05table\x18\x01 \x01(\t\x12\x12\n\nbatch_size\x18\x02 \x01(\r\x12\x13\n\x0bnum_batches\x18\x03 \x01(\x04\x12\x12\n\ntimeout_ms\x18\x04 \x01(\r\x12\x10\n\x08prefetch\x18\x05 \x01(\r\"G\n\x17UpdatePrioritiesRequest\x12\r\n\x05table\x18\x01 \x01(\t\x12\x0b\n\x03key\x18\x02 \x03(\x04\x12\x10\n\x08priority\x18\x03 \x03(\x01\"+\n\x18UpdatePrioritiesResponse\x12\x0f\n\x07updated\x18\x01 \x01(\x04\"\r\n\x0bInfoRequest\"\xa7\x01\n\x0fRateLimiterInfo\x12\x1a\n\x12min_size_to_sample\x18\x01 \x01(\x04\x12\x1a\n\x12samples_per_insert\x18\x02 \x01(\x01\x12\x10\n\x08min_diff\x18\x03 \x01(\x01\x12\x10\n\x08max_diff\x18\x04 \x01(\x01\x12\x0c\n\x04\x64iff\x18\x05 \x01(\x01\x12\x14\n\x0cinsert_waits\x18\x06 \x01(\x04\x12\x14\n\x0csample_waits\x18\x07 \x01(\x04\"\x8b\x02\n\tTableInfo\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x10\n\x08\x63\x61pacity\x18\x02 \x01(\x04\x12\x0c\n\x04size\x18\x03 \x01(\x04\x12\x10\n\x08inserted\x18\x04 \x01(\x04\x12\x0f\n\x07sampled\x18\x05 \x01(\x04\x12\x0f\n\x07removed\x18\x06 \x01(\x04\x12\x0f\n\x07sampler\x18\x07 \x01(\t\x12\x30\n\x0crate_limiter\x18\x08 \x01(\x0b\x32\x1a.genepi.v1.RateLimiterInfo\x12\x18\n\x10rejected_batches\x18\t \x01(\x04\x12\x17\n\x0fobservation_dim\x18\n \x01(\r\x12\x12\n\naction_dim\x18\x0b \x01(\r\x12\x12\n\nduplicates\x18\x0c \x01(\x04\"4\n\x0cInfoResponse\x12$\n\x06tables\x18\x01 \x03(\x0b\x32\x14.genepi.v1.TableInfo\"\x13\n\x11\x43heckpointRequest\"2\n\x12\x43heckpointResponse\x12\r\n\x05paths\x18\x01 \x03(\t\x12\r\n\x05items\x18\x02 \x01(\x04\x32\xed\x02\n\x06Replay\x12@\n\x06Insert\x12\x1a.genepi.v1.TransitionBatch\x1a\x18.genepi.v1.InsertSummary(\x01\x12@\n\x06Sample\x12\x18.genepi.v1.SampleRequest\x1a\x1a.genepi.v1.TransitionBatch0\x01\x12[\n\x10UpdatePriorities\x12\".genepi.v1.UpdatePrioritiesRequest\x1a#.genepi.v1.UpdatePrioritiesResponse\x12\x37\n\x04Info\x12\x16.genepi.v1.InfoRequest\x1a\x17.genepi.v1.InfoResponse\x12I\n\nCheckpoint\x12\x1c.genepi.v1.CheckpointRequest\x1a\x1d.genepi.v1.CheckpointResponseb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x16genepi/v1/replay.proto\x12\tgenepi.v1\x1a\x1bgenepi/v1/transitions.proto\"5\n\rInsertSummary\x12\x0f\n\x07\x62\x61tches\x18\x01 \x01(\x04\x12\x13\n\x0btransitions\x18\x02 \x01(\x04\"m\n\rSampleRequest\x12\r\n\x05table\x18\x01 \x01(\t\x12\x12\n\nbatch_size\x18\x02 \x01(\r\x12\x13\n\x0bnum_batches\x18\x03 \x01(\x04\x12\x12\n\ntimeout_ms\x18\x04 \x01(\r\x12\x10\n\x08prefetch\x18\x05 \x01(\r\"G\n\x17UpdatePrioritiesRequest\x12\r\n\x05table\x18\x01 \x01(\t\x12\x0b\n\x03key\x18\x02 \x03(\x04\x12\x10\n\x08priority\x18\x03 \x03(\x01\"+\n\x18UpdatePrioritiesResponse\x12\x0f\n\x07updated\x18\x01 \x01(\x04\"\r\n\x0bInfoRequest\"\xa7\x01\n\x0fRateLimiterInfo\x12\x1a\n\x12min_size_to_sample\x18\x01 \x01(\x04\x12\x1a\n\x12samples_per_insert\x18\x02 \x01(\x01\x12\x10\n\x08min_diff\x18\x03 \x01(\x01\x12\x10\n\x08max_diff\x18\x04 \x01(\x01\x12\x0c\n\x04\x64iff\x18\x05 \x01(\x01\x12\x14\n\x0cinsert_waits\x18\x06 \x01(\x04\x12\x14\n\x0csample_waits\x18\x07 \x01(\x04\"\xcb\x02\n\tTableInfo\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x10\n\x08\x63\x61pacity\x18\x02 \x01(\x04\x12\x0c\n\x04size\x18\x03 \x01(\x04\x12\x10\n\x08inserted\x18\x04 \x01(\x04\x12\x0f\n\x07sampled\x18\x05 \x01(\x04\x12\x0f\n\x07removed\x18\x06 \x01(\x04\x12\x0f\n\x07sampler\x18\x07 \x01(\t\x12\x30\n\x0crate_limiter\x18\x08 \x01(\x0b\x32\x1a.genepi.v1.RateLimiterInfo\x12\x18\n\x10rejected_batches\x18\t \x01(\x04\x12\x17\n\x0fobservation_dim\x18\n \x01(\r\x12\x12\n\naction_dim\x18\x0b \x01(\r\x12\x12\n\nduplicates\x18\x0c \x01(\x04\x12&\n\x07writers\x18\r \x03(\x0b\x32\x15.genepi.v1.WriterRows\x12\x16\n\x0e\x63rash_restores\x18\x0e \x01(\r\"*\n\nWriterRows\x12\x0e\n\x06writer\x18\x01 \x01(\t\x12\x0c\n\x04rows\x18\x02 \x01(\x04\"4\n\x0cInfoResponse\x12$\n\x06tables\x18\x01 \x03(\x0b\x32\x14.genepi.v1.TableInfo\"\x13\n\x11\x43heckpointRequest\"2\n\x12\x43heckpointResponse\x12\r\n\x05paths\x18\x01 \x03(\t\x12\r\n\x05items\x18\x02 \x01(\x04\x32\xed\x02\n\x06Replay\x12@\n\x06Insert\x12\x1a.genepi.v1.TransitionBatch\x1a\x18.genepi.v1.InsertSummary(\x01\x12@\n\x06Sample\x12\x18.genepi.v1.SampleRequest\x1a\x1a.genepi.v1.TransitionBatch0\x01\x12[\n\x10UpdatePriorities\x12\".genepi.v1.UpdatePrioritiesRequest\x1a#.genepi.v1.UpdatePrioritiesResponse\x12\x37\n\x04Info\x12\x16.genepi.v1.InfoRequest\x1a\x17.genepi.v1.InfoResponse\x12I\n\nCheckpoint\x12\x1c.genepi.v1.CheckpointRequest\x1a\x1d.genepi.v1.CheckpointResponseb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -45,13 +45,15 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_RATELIMITERINFO']._serialized_start=366
   _globals['_RATELIMITERINFO']._serialized_end=533
   _globals['_TABLEINFO']._serialized_start=536
-  _globals['_TABLEINFO']._serialized_end=803
-  _globals['_INFORESPONSE']._serialized_start=805
-  _globals['_INFORESPONSE']._serialized_end=857
-  _globals['_CHECKPOINTREQUEST']._serialized_start=859
-  _globals['_CHECKPOINTREQUEST']._serialized_end=878
-  _globals['_CHECKPOINTRESPONSE']._serialized_start=880
-  _globals['_CHECKPOINTRESPONSE']._serialized_end=930
-  _globals['_REPLAY']._serialized_start=933
-  _globals['_REPLAY']._serialized_end=1298
+  _globals['_TABLEINFO']._serialized_end=867
+  _globals['_WRITERROWS']._serialized_start=869
+  _globals['_WRITERROWS']._serialized_end=911
+  _globals['_INFORESPONSE']._serialized_start=913
+  _globals['_INFORESPONSE']._serialized_end=965
+  _globals['_CHECKPOINTREQUEST']._serialized_start=967
+  _globals['_CHECKPOINTREQUEST']._serialized_end=986
+  _globals['_CHECKPOINTRESPONSE']._serialized_start=988
+  _globals['_CHECKPOINTRESPONSE']._serialized_end=1038
+  _globals['_REPLAY']._serialized_start=1041
+  _globals['_REPLAY']._serialized_end=1406
 # @@protoc_insertion_point(module_scope)

@@ -1,7 +1,10 @@
 #!/usr/bin/env python3
 """Soak benchmark: a `genepi launch` run (2 shards, 2 actors) for MINUTES minutes with a `kill -9` every
-FAULT_EVERY seconds, in turn an actor, a shard, the evaluator, the learner; then the transitions
-reconciled from every role's metrics and the resident memory of every role.
+FAULT_EVERY seconds, in turn an actor, a shard, the evaluator, the learner, but for a stretch in the
+middle (minutes 0.4–0.7 of the run) where only actors and shards are killed, so that the learner and
+the evaluator each live past 5 minutes once in a 30-minute soak; then the transitions reconciled by the
+run's own accounting (`genepi audit`, accounting.json) and, as a cross-check, from every role's metrics,
+and the resident memory of every role.
 
     python3 scripts/soak.py [--minutes 30] [--fault-every 60] [--out runs/soak] [--exe target/release/genepi]
 
@@ -126,6 +129,9 @@ def main():
             # No fault in the last minute: every role recovers before the final counts.
             if time.time() >= next_fault and time.time() - start < args.minutes * 60 - max(60, args.fault_every):
                 name = rotation[n % 4]
+                # The middle stretch spares the learner and the evaluator (their memory after 5 minutes).
+                if name in ("evaluator", "learner") and 0.4 <= now / (args.minutes * 60) < 0.7:
+                    name = rotation[n % 2]
                 role = name.format((n // 4) % 2) if "{}" in name else name
                 n += 1
                 next_fault += args.fault_every
@@ -189,6 +195,11 @@ def main():
             "worst_growth_after_warmup": None if worst is None else round(worst, 4),
             "growth_after_5_min_longest": None if len(late) < 2 else round((late[-1][1] - late[0][1]) / late[0][1], 4),
         }
+    audit = subprocess.run([args.exe, "audit", args.out, "--json"], capture_output=True, text=True)
+    try:
+        ledger = json.loads(audit.stdout)["reconciliation"]
+    except (json.JSONDecodeError, KeyError):
+        ledger = {"error": audit.stderr.strip()}
     summary_path = os.path.join(args.out, "summary.json")
     summary = json.load(open(summary_path)) if os.path.exists(summary_path) else {}
     result = {
@@ -197,6 +208,8 @@ def main():
         "faults_injected": sum(f["killed"] for f in faults),
         "supervision": json.load(open(os.path.join(args.out, "supervision.json")))
         if os.path.exists(os.path.join(args.out, "supervision.json")) else None,
+        # The run's own accounting: every actor life's account against the shards' per-writer holdings.
+        "accounting": ledger,
         "transitions": {
             "sent_by_actors": sent,
             "dropped_by_actors": dropped,

@@ -5,6 +5,7 @@ network, from the image deploy/build-image.sh builds (no registry needed).
     python3 deploy/test/faults.py test            # every scenario; exit status 1 if one fails
     python3 deploy/test/faults.py test tls        # some of them (names below)
     python3 deploy/test/faults.py bench --runs 3  # docs/BENCHMARKS.md "Containers": compose vs launch vs train
+    python3 deploy/test/faults.py scale           # docs/SCALING.md: 1, 2, 4, 8 actor containers
 
 Scenarios: `converge` (the run converges; an actor's process is killed mid-run and restarted),
 `learner` (the learner's process is killed mid-run and resumes from its volume at the checkpoint's step
@@ -938,14 +939,26 @@ def timed(cmd: list[str], out: Path) -> dict:
 
 
 def cmd_bench(args) -> int:
-    """Time to convergence, 10 agents: Compose (2 shards, 2 actors), `genepi launch` (the same), `genepi train`."""
+    """Time to convergence, 10 agents: Compose (2 shards, 2 actors), Swarm (the same stack, where the
+    engine can be a swarm manager), `genepi launch` (the same), `genepi train`."""
     if not docker_works():
         print("container bench: skipped: no Docker engine")
         return 0
     if not args.no_build:
         build_image()
     exe = str(find_genepi())
-    rows: dict[str, list[dict]] = {"compose": [], "launch": [], "train": []}
+    rows: dict[str, list[dict]] = {"compose": [], "swarm": [], "launch": [], "train": []}
+    node = SwarmNode().__enter__()
+    try:
+        return bench_rounds(args, exe, rows, node)
+    finally:
+        node.__exit__()
+
+
+def bench_rounds(args, exe: str, rows: dict[str, list[dict]], node: SwarmNode) -> int:
+    if node.skip:
+        log(f"swarm: skipped: {node.skip}")
+        del rows["swarm"]
     for k in range(args.runs):
         p = Project(f"genepi-bench-{os.getpid()}-{k}", [BASE, CONVERGE])
         try:
@@ -955,6 +968,15 @@ def cmd_bench(args) -> int:
             rows["compose"].append({"time_to_convergence_s": s["time_to_convergence_s"], "wall_s": time.monotonic() - t0, "converged": True})
         finally:
             p.down()
+        if "swarm" in rows:
+            st = Stack(f"genepi-bench-{os.getpid()}-{k}", [CONVERGE])
+            try:
+                t0 = time.monotonic()
+                st.up()
+                s = converged_summary(st)
+                rows["swarm"].append({"time_to_convergence_s": s["time_to_convergence_s"], "wall_s": time.monotonic() - t0, "converged": True})
+            finally:
+                st.down()
         with tempfile.TemporaryDirectory() as d:
             out = Path(d) / "launch"
             rows["launch"].append(timed([exe, "launch", "--actors", "2", "--shards", "2", "--agents", "10",
@@ -976,6 +998,70 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def net_bytes(pid: int) -> tuple[int, int]:
+    """(received, sent) bytes over every interface but loopback of a process's network namespace."""
+    rx = tx = 0
+    with open(f"/proc/{pid}/net/dev") as f:
+        for line in f.readlines()[2:]:
+            name, data = line.split(":", 1)
+            if name.strip() != "lo":
+                cols = data.split()
+                rx, tx = rx + int(cols[0]), tx + int(cols[8])
+    return rx, tx
+
+
+def cmd_scale(args) -> int:
+    """docs/SCALING.md: learner steps/s and decisions/s with 1, 2, 4, 8 actor containers of a fixed number
+    of agents each (the no-stop overlay, 2 shards), each measured over a window after a warm-up."""
+    if not docker_works():
+        print("container scale: skipped: no Docker engine")
+        return 0
+    if not args.no_build:
+        build_image()
+    rows = []
+    for n in [int(x) for x in args.actors.split(",")]:
+        p = Project(f"genepi-scale-{os.getpid()}-{n}", [BASE, NO_STOP])
+        p.env["GENEPI_ACTOR_AGENTS"] = str(args.agents_per_actor)
+        try:
+            p.up(actors=n)
+            wait("the learner at step 200", learner_step_at_least(p, 200), 240)
+            time.sleep(args.warmup_s)
+            roles = {"learner": [p.one("learner")], "replay": [p.one("replay-0"), p.one("replay-1")],
+                     "actor": p.containers("actor")}
+            pids = {r: [p.inspect(c)["State"]["Pid"] for c in cs] for r, cs in roles.items()}
+            net0 = {r: [net_bytes(x) for x in ps] for r, ps in pids.items()}
+            a, t0 = p.must_status(), time.monotonic()
+            time.sleep(args.seconds)
+            b, t1 = p.must_status(), time.monotonic()
+            net1 = {r: [net_bytes(x) for x in ps] for r, ps in pids.items()}
+            dt = t1 - t0
+            rate = lambda r, i: sum(y[i] - x[i] for x, y in zip(net0[r], net1[r])) / dt
+            cpu = sh(["docker", "stats", "--no-stream", "--format", "{{.Name}} {{.CPUPerc}}"]).stdout.decode().split("\n")
+            row = {
+                "actors": n,
+                "agents": n * args.agents_per_actor,
+                "learner_steps_per_s": (b["learner_step"] - a["learner_step"]) / dt,
+                "decisions_per_s": (b["decisions"] - a["decisions"]) / dt,
+                "policy_versions_per_s": (b["policy_version"] - a["policy_version"]) / dt,
+                "inserted_per_s": (sum(s["inserted"] for s in b["shards"]) - sum(s["inserted"] for s in a["shards"])) / dt,
+                "learner_sent_bytes_per_s": rate("learner", 1),
+                "learner_received_bytes_per_s": rate("learner", 0),
+                "actors_sent_bytes_per_s": rate("actor", 1),
+                "actors_received_bytes_per_s": rate("actor", 0),
+                "shards_received_bytes_per_s": rate("replay", 0),
+                "shards_sent_bytes_per_s": rate("replay", 1),
+                "cpu_percent": {line.split()[0]: line.split()[1] for line in cpu if p.name in line},
+            }
+            rows.append(row)
+            log(f"{n} actors: {row['learner_steps_per_s']:.0f} learner steps/s, {row['decisions_per_s']:.0f} decisions/s")
+        finally:
+            p.down()
+    print(json.dumps(rows, indent=2))
+    if args.figures:
+        Path(args.figures).write_text(json.dumps(rows, indent=2) + "\n")
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -987,10 +1073,17 @@ def main() -> int:
     b.add_argument("--runs", type=int, default=3)
     b.add_argument("--no-build", action="store_true")
     b.add_argument("--figures", help="also write the figures to this JSON file")
+    c = sub.add_parser("scale", help="learner steps/s and decisions/s against the number of actor containers")
+    c.add_argument("--actors", default="1,2,4,8", help="actor containers per point (comma-separated)")
+    c.add_argument("--agents-per-actor", type=int, default=5)
+    c.add_argument("--warmup-s", type=float, default=15.0)
+    c.add_argument("--seconds", type=float, default=30.0)
+    c.add_argument("--no-build", action="store_true")
+    c.add_argument("--figures", help="also write the figures to this JSON file")
     args = ap.parse_args()
     # Interrupted: the `finally` blocks remove what was made.
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(130))
-    return cmd_test(args) if args.cmd == "test" else cmd_bench(args)
+    return {"test": cmd_test, "bench": cmd_bench, "scale": cmd_scale}[args.cmd](args)
 
 
 if __name__ == "__main__":

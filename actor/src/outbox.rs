@@ -82,13 +82,15 @@ impl OutState {
         self.in_flight = call.batches.iter().map(|b| b.sequence).collect();
     }
 
-    /// Transitions of the batches in flight, and of the rest of the queue.
+    /// Transitions whose shard may hold them (in flight, or pinned after a call that broke without an
+    /// answer), and those of the rest of the queue (no shard has them).
     pub fn split_transitions(&self) -> (u64, u64) {
-        let (mut flying, mut rest) = (0, 0);
+        let (mut maybe, mut rest) = (0, 0);
         for q in &self.queue {
-            *(if self.in_flight.contains(&q.seq) { &mut flying } else { &mut rest }) += q.batch.len() as u64;
+            let unknown = q.pin.is_some() || self.in_flight.contains(&q.seq);
+            *(if unknown { &mut maybe } else { &mut rest }) += q.batch.len() as u64;
         }
-        (flying, rest)
+        (maybe, rest)
     }
 
     /// Batches not pinned to a shard: what the bound counts. Pinned batches wait for their shard; they
@@ -277,8 +279,14 @@ pub struct SenderStats<'a> {
     pub account: &'a Account,
 }
 
-/// Sends the outbox's batches as `writer` until `stop` turns true; `table_name` names each policy's
-/// table.
+/// A stopping actor's calls: each gets this long, and the shard answers within it with what it stored
+/// (a rate limiter that no learner's samples will open again, as at the end of a run, cannot hold the
+/// flush).
+pub const FLUSH_CALL_TIMEOUT: Duration = Duration::from_secs(1);
+
+/// Sends the outbox's batches as `writer`; once `stop` turns true it flushes: it sends what is queued
+/// while every call stores everything (each call within [`FLUSH_CALL_TIMEOUT`]) and returns at the first
+/// that does not, or when the queue is empty. `table_name` names each policy's table.
 pub async fn send_loop(
     outbox: &Outbox,
     replay: &ShardedClient,
@@ -304,7 +312,28 @@ pub async fn send_loop(
                 _ = stop.wait_for(|s| *s) => return,
             }
         };
-        let sent = replay.send(&table_name(call.table), writer, &call.batches, call.pin).await;
+        let flushing = *stop.borrow();
+        let table = table_name(call.table);
+        let sent = if flushing {
+            replay.send_within(&table, writer, &call.batches, call.pin, FLUSH_CALL_TIMEOUT).await
+        } else {
+            // A stop while a call waits (on a rate limiter that no sample may open again, say) gives
+            // the call FLUSH_CALL_TIMEOUT more; then it is cut, its batches left in flight (counted as
+            // cut: the shard may hold them).
+            let call_out = replay.send(&table, writer, &call.batches, call.pin);
+            tokio::pin!(call_out);
+            let answered = tokio::select! {
+                s = &mut call_out => Some(s),
+                _ = stop.wait_for(|s| *s) => None,
+            };
+            match answered {
+                Some(s) => s,
+                None => match tokio::time::timeout(FLUSH_CALL_TIMEOUT, &mut call_out).await {
+                    Ok(s) => s,
+                    Err(_) => return,
+                },
+            }
+        };
         let (stored, dropped) = {
             let mut st = outbox.lock();
             let r = st.settle(&call, &sent);
@@ -329,6 +358,8 @@ pub async fn send_loop(
                 backoff.reset();
                 continue;
             }
+            // Flushing, a shard that did not take everything ends the flush (what is left is counted).
+            Sent::Partial { retry: true, .. } | Sent::Unknown { .. } | Sent::NotSent { .. } if flushing => return,
             Sent::Partial { retry: false, error, .. } => {
                 tracing::error!(%error, transitions = dropped, "replay refused a batch; dropping it");
                 continue;

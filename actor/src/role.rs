@@ -160,8 +160,8 @@ pub async fn run_actor(
     // 2. The thread is joined off the runtime (its last step may take a while) ...
     let result = tokio::task::spawn_blocking(move || thread.join()).await;
     // 3. ... then the sender sends what the outbox holds while some shard takes it, for a bounded time;
-    //    cut after that, the batches of its call in flight are counted as cut (their shard may hold
-    //    them), the rest as dropped at shutdown.
+    //    what is left is counted: as cut where a shard may hold it (the call in flight, batches pinned
+    //    after a call that broke without an answer), else as dropped at shutdown.
     let _ = sender_stop.send(true);
     if tokio::time::timeout(SEND_FLUSH, &mut sender).await.is_err() {
         sender.abort();

@@ -6,6 +6,7 @@ network, from the image deploy/build-image.sh builds (no registry needed).
     python3 deploy/test/faults.py test tls        # some of them (names below)
     python3 deploy/test/faults.py bench --runs 3  # docs/BENCHMARKS.md "Containers": compose vs launch vs train
     python3 deploy/test/faults.py scale           # docs/SCALING.md: 1, 2, 4, 8 actor containers
+    python3 deploy/test/faults.py soak --minutes 30   # the swarm stack under a fault a minute, then its accounting
 
 Scenarios: `converge` (the run converges; an actor's process is killed mid-run and restarted),
 `learner` (the learner's process is killed mid-run and resumes from its volume at the checkpoint's step
@@ -50,6 +51,7 @@ BASE = DEPLOY / "docker-compose.yml"
 CONVERGE = DEPLOY / "test" / "converge.yml"
 NO_STOP = DEPLOY / "test" / "no-stop.yml"
 TLS = DEPLOY / "test" / "tls.yml"
+SOAK = DEPLOY / "test" / "soak.yml"
 ACTORS = 2
 
 
@@ -1062,6 +1064,95 @@ def cmd_scale(args) -> int:
     return 0
 
 
+def rss_mib(pid: int) -> float | None:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        return None
+    return None
+
+
+def cmd_soak(args) -> int:
+    """The swarm stack for MINUTES minutes with a fault every FAULT_EVERY seconds, in turn: an actor
+    task's process killed, a shard task's process killed (restored from its last periodic checkpoint,
+    losing what it took since), the evaluator's process killed, the learner's process killed; in the
+    middle stretch (0.4–0.7 of the run) only actors and shards, so that the learner and the evaluator
+    each live past 5 minutes. Then the actors are scaled to 0 and the run's accounting read: every
+    transition explained. Resident memory of every task, from /proc, every 10 s."""
+    if not docker_works():
+        print("container soak: skipped: no Docker engine")
+        return 0
+    if not args.no_build:
+        build_image()
+    with SwarmNode() as node:
+        if node.skip:
+            print(f"container soak: skipped: {node.skip}")
+            return 0
+        p = Stack(f"genepi-soak-{os.getpid()}", [SOAK])
+        result: dict = {"minutes": args.minutes, "fault_every_s": args.fault_every, "faults": [], "memory": {}}
+        mem: dict[str, list[tuple[float, float]]] = {}
+        try:
+            p.up()
+            start = time.monotonic()
+            wait("the learner at step 300", learner_step_at_least(p, 300), 240)
+            rotation = ["actor", "replay", "evaluator", "learner"]
+            n, next_fault, last_mem = 0, start + args.fault_every, 0.0
+            end = start + args.minutes * 60
+            while time.monotonic() < end:
+                now = time.monotonic()
+                if now - last_mem >= 10:
+                    last_mem = now
+                    for svc in ("actor", "replay-0", "replay-1", "evaluator", "learner"):
+                        for c in p.containers(svc):
+                            pid = p.inspect(c)["State"]["Pid"]
+                            mib = rss_mib(pid) if pid else None
+                            if mib:
+                                mem.setdefault(c, []).append((now - start, mib))
+                # No fault in the last 2 minutes: every role recovers before the final counts.
+                if now >= next_fault and now < end - 120:
+                    name = rotation[n % 4]
+                    if name in ("evaluator", "learner") and 0.4 <= (now - start) / (args.minutes * 60) < 0.7:
+                        name = rotation[n % 2]
+                    svc = {"actor": "actor", "replay": f"replay-{(n // 4) % 2}"}.get(name, name)
+                    n += 1
+                    next_fault += args.fault_every
+                    cs = p.containers(svc)
+                    if cs:
+                        victim = cs[(n // 4) % len(cs)]
+                        p.crash(victim)
+                        result["faults"].append({"t": round(now - start, 1), "service": svc, "container": victim})
+                        log(f"soak {now - start:6.0f} s: killed {victim}")
+                    else:
+                        result["faults"].append({"t": round(now - start, 1), "service": svc, "container": None})
+                time.sleep(1)
+            status = p.must_status()
+            p.scale("actor", 0)
+            wait("no actor running", lambda: not p.containers("actor"), 60)
+            ledger = p.audit(result, "accounting")
+            result["final_accounts"] = sum(1 for a in ledger["writers"] if a["final"])
+            result["learner"] = {k: status.get(k) for k in ("learner_step", "policy_version", "converged", "elapsed_s")}
+            result["learner"]["latest_evaluation"] = status.get("latest_evaluation")
+        finally:
+            for c, series in mem.items():
+                warm = [x for x in series if x[0] - series[0][0] >= 300]
+                result["memory"][c] = {
+                    "lived_s": round(series[-1][0] - series[0][0]),
+                    "first_mib": round(series[0][1], 1),
+                    "peak_mib": round(max(m for _, m in series), 1),
+                    "last_mib": round(series[-1][1], 1),
+                    "growth_after_5_min": None if len(warm) < 2 else round((warm[-1][1] - warm[0][1]) / warm[0][1], 4),
+                }
+            p.down()
+        print(json.dumps(result, indent=2))
+        if args.figures:
+            Path(args.figures).write_text(json.dumps(result, indent=2) + "\n")
+        unexplained = result.get("accounting", {}).get("unexplained")
+        return 0 if unexplained == 0 else 1
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -1080,10 +1171,15 @@ def main() -> int:
     c.add_argument("--seconds", type=float, default=30.0)
     c.add_argument("--no-build", action="store_true")
     c.add_argument("--figures", help="also write the figures to this JSON file")
+    k = sub.add_parser("soak", help="the swarm stack under a fault a minute, then its accounting")
+    k.add_argument("--minutes", type=float, default=30)
+    k.add_argument("--fault-every", type=float, default=60)
+    k.add_argument("--no-build", action="store_true")
+    k.add_argument("--figures", help="also write the figures to this JSON file")
     args = ap.parse_args()
     # Interrupted: the `finally` blocks remove what was made.
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(130))
-    return {"test": cmd_test, "bench": cmd_bench, "scale": cmd_scale}[args.cmd](args)
+    return {"test": cmd_test, "bench": cmd_bench, "scale": cmd_scale, "soak": cmd_soak}[args.cmd](args)
 
 
 if __name__ == "__main__":

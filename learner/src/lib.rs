@@ -13,6 +13,8 @@
 //!   `thread`, its run folder in [`folder`] (rows, milestone policies, the final files).
 //! - [`service`]: the `Learner` gRPC service; [`shared`]: what the role's parts share (parameter hub,
 //!   counters, run record).
+//! - [`accounting`]: every actor life's account of its transitions, reconciled with the shards'
+//!   holdings into the run folder's `accounting.json` (`genepi audit`).
 //! - [`run`]: the run summary and the `metrics.csv` format; [`events`]: its TensorBoard event files; [`checkpoint`]: continuing a run.
 //! - [`learner`]: the step itself, [`Learner`] and [`StepMetrics`]; the reference step on candle's
 //!   autograd lives there too.

@@ -255,6 +255,19 @@ impl ShardedClient {
     /// `writer`, its sequence number and offset, so a shard stores each row once however often it is
     /// resent there. What the outcome says of the rows decides where the rest may go: see [`Sent`].
     pub async fn send(&self, table: &str, writer: &str, batches: &[Outgoing], pin: Option<usize>) -> Sent {
+        self.send_within(table, writer, batches, pin, self.cfg.rpc_timeout).await
+    }
+
+    /// [`ShardedClient::send`] with a deadline of its own for each shard's call: the shard answers
+    /// before it with what it stored (a rate limiter holds the call no longer), as a `Partial` outcome.
+    pub async fn send_within(
+        &self,
+        table: &str,
+        writer: &str,
+        batches: &[Outgoing],
+        pin: Option<usize>,
+        timeout: Duration,
+    ) -> Sent {
         let n = self.shards.len();
         let msgs: Vec<pb::TransitionBatch> = batches
             .iter()
@@ -283,7 +296,7 @@ impl ShardedClient {
             }
             let mut client = shard.client.clone();
             let mut req = tonic::Request::new(tokio_stream::iter(msgs.clone()));
-            req.set_timeout(self.cfg.rpc_timeout);
+            req.set_timeout(timeout);
             let status = match client.insert(req).await {
                 Ok(_) => {
                     shard.succeeded();

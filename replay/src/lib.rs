@@ -11,7 +11,9 @@
 //! - [`table`]: [`Table`], [`SampledBatch`], [`TableInfo`].
 //! - [`limiter`]: the rate limiter's counters and admission rules.
 //! - [`sum_tree`]: the prioritized sampler's tree.
-//! - [`checkpoint`]: the versioned, checksummed checkpoint format.
+//! - [`checkpoint`]: the versioned, checksummed checkpoint format (items, counters, the writers'
+//!   exactly-once memory, whether it was the table's final checkpoint).
+//! - [`writers`]: the exactly-once memory: rows held per writer and batch, and per writer in all.
 //! - [`tables`]: [`TableSet`], a shard's named tables with their restore and checkpoint.
 //! - [`service`]: the `Replay` gRPC service over a [`TableSet`]; [`server`]: a shard as a process role
 //!   (table declarations, `TableSet::open`, periodic and final checkpoints, health, reflection). The

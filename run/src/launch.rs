@@ -290,16 +290,23 @@ async fn terminate(child: &Child) {
     }
 }
 
+/// Stops the children in the order the data flows, within `grace` in all: the actors and the evaluator
+/// first (an actor sends what its outbox holds and reports its final account while the shards and the
+/// learner still answer), then the learner (its last row and accounting with the shards up), the
+/// shards last (their final checkpoints). A child still running at the deadline is killed.
 async fn teardown(procs: &mut [Proc], grace: Duration) {
-    for c in procs.iter().filter_map(|p| p.child.as_ref()) {
-        terminate(c).await;
-    }
     let deadline = tokio::time::Instant::now() + grace;
-    for p in procs.iter_mut() {
-        let Some(c) = p.child.as_mut() else { continue };
-        if tokio::time::timeout_at(deadline, c.wait()).await.is_err() {
-            tracing::warn!(role = %p.role, "did not stop within the grace period; killing it");
-            let _ = c.kill().await;
+    for stage in [&["actor", "evaluator"][..], &["learner"], &["replay"]] {
+        let in_stage = |p: &Proc| stage.iter().any(|s| p.role.starts_with(s));
+        for c in procs.iter().filter(|p| in_stage(p)).filter_map(|p| p.child.as_ref()) {
+            terminate(c).await;
+        }
+        for p in procs.iter_mut().filter(|p| in_stage(p)) {
+            let Some(c) = p.child.as_mut() else { continue };
+            if tokio::time::timeout_at(deadline, c.wait()).await.is_err() {
+                tracing::warn!(role = %p.role, "did not stop within the grace period; killing it");
+                let _ = c.kill().await;
+            }
         }
     }
 }

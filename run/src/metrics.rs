@@ -313,6 +313,10 @@ pub mod sources {
                     "genepi_replay_duplicates_total",
                     "Rows a writer sent again that the table already held (skipped, not stored twice).",
                 ),
+                Family::gauge(
+                    "genepi_replay_crash_restores",
+                    "Restores from a checkpoint that was not the table's final one (the shard was killed).",
+                ),
             ];
             for t in tables.iter() {
                 let i = t.info();
@@ -327,6 +331,7 @@ pub mod sources {
                     i.limiter.insert_waits as f64,
                     i.limiter.sample_waits as f64,
                     i.duplicates as f64,
+                    f64::from(i.crash_restores),
                 ];
                 for (fam, v) in f.iter_mut().zip(values) {
                     fam.labelled(l(), v);
@@ -429,6 +434,25 @@ pub mod sources {
                     "Transitions dropped (replay away, or refused).",
                 )
                 .value(s.transitions_dropped.load(Relaxed) as f64),
+                Family::counter("genepi_actor_transitions_generated_total", "Transitions made (put into the outbox).")
+                    .value(s.account.generated.load(Relaxed) as f64),
+                {
+                    let a = &s.account;
+                    let mut f = Family::counter(
+                        "genepi_actor_transitions_dropped_by_reason_total",
+                        "Transitions dropped or cut, by reason (outbox: the bound while no shard takes batches; \
+                         refused; shutdown: queued when stopped; cut: in a call cut when stopped).",
+                    );
+                    for (reason, c) in [
+                        ("outbox", &a.dropped_outbox),
+                        ("refused", &a.dropped_refused),
+                        ("shutdown", &a.dropped_shutdown),
+                        ("cut", &a.cut_at_shutdown),
+                    ] {
+                        f.labelled(vec![("reason", reason.to_owned())], c.load(Relaxed) as f64);
+                    }
+                    f
+                },
                 Family::counter("genepi_actor_reports_dropped_total", "Episode reports dropped (learner away).")
                     .value(s.reports_dropped.load(Relaxed) as f64),
                 Family::gauge("genepi_actor_pending_batches", "Transition batches waiting for replay.")

@@ -112,7 +112,8 @@ fn compose_file(name: &str) -> Value {
 
 /// The Compose overlays of the container tests, each over the base file (`tls.yml` over the
 /// converging run, as the tests use it).
-const OVERLAYS: &[&[&str]] = &[&["test/converge.yml"], &["test/no-stop.yml"], &["test/converge.yml", "test/tls.yml"]];
+const OVERLAYS: &[&[&str]] =
+    &[&["test/converge.yml"], &["test/no-stop.yml"], &["test/soak.yml"], &["test/converge.yml", "test/tls.yml"]];
 
 fn compose(image_env: &BTreeMap<String, String>, overlays: &[&str]) -> Vec<Invocation> {
     let mut doc = compose_file("docker-compose.yml");

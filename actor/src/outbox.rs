@@ -73,7 +73,7 @@ impl OutState {
             .queue
             .iter()
             .position(|q| q.pin.is_none() && idle(q))
-            .or_else(|| self.queue.iter().position(|q| idle(q)))?;
+            .or_else(|| self.queue.iter().position(idle))?;
         self.queue.remove(i).map(|q| q.batch.len())
     }
 

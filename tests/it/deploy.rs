@@ -370,7 +370,7 @@ fn the_swarm_stack_keeps_its_tokens_in_secrets_and_rolls_actors_one_at_a_time() 
         let env = svc["environment"].as_mapping().unwrap();
         for (k, v) in env {
             let k = k.as_str().unwrap();
-            assert!(!(k.contains("TOKEN") && !k.ends_with("_FILE")), "{name}: token {k} in the environment");
+            assert!(!k.contains("TOKEN") || k.ends_with("_FILE"), "{name}: token {k} in the environment");
             if k.ends_with("_FILE") && k.contains("TOKEN") {
                 let target = v.as_str().unwrap().strip_prefix("/run/secrets/").expect("a secret's file");
                 let secrets = svc["secrets"].as_sequence().expect("secrets");

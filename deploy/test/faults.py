@@ -428,14 +428,17 @@ class Stack(Roles):
         return parse_metrics(p.stdout.decode()) if p.returncode == 0 else {}
 
     def follow_tasks(self) -> None:
+        # One `docker ps` a second for the whole stack: the poll must not take the CPU the roles need.
         while not self.stop.is_set():
-            for c in [c for svc in ("actor", "replay-0", "replay-1", "learner", "evaluator") for c in self.tasks(svc, every=True)]:
+            ps = sh(["docker", "ps", "-a", "--filter", f"label=com.docker.stack.namespace={self.name}",
+                     "--format", "{{.Names}}"], check=False).stdout.decode().split()
+            for c in ps:
                 with self.lock:
                     if c in self.followed:
                         continue
                     self.followed[c] = []
                 threading.Thread(target=self.follow, args=(c,), daemon=True).start()
-            self.stop.wait(0.5)
+            self.stop.wait(1.0)
 
     def follow(self, container: str) -> None:
         """`docker logs -f` until the container has ended. A container seen before it started gives an

@@ -69,11 +69,8 @@ impl OutState {
     /// may already be stored on its shard); returns its transitions (`None`: every batch is in flight).
     pub fn drop_oldest(&mut self) -> Option<usize> {
         let idle = |q: &Queued| !self.in_flight.contains(&q.seq);
-        let i = self
-            .queue
-            .iter()
-            .position(|q| q.pin.is_none() && idle(q))
-            .or_else(|| self.queue.iter().position(idle))?;
+        let i =
+            self.queue.iter().position(|q| q.pin.is_none() && idle(q)).or_else(|| self.queue.iter().position(idle))?;
         self.queue.remove(i).map(|q| q.batch.len())
     }
 

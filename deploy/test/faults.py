@@ -102,12 +102,19 @@ def find_genepi() -> Path:
 
 class Roles:
     """What the fault tests ask of a deployment, whichever tool runs it: its containers, what the roles
-    report, and faults. `containers`, `learner_container` and `metrics` are the tool's own."""
+    report, and faults. `up`, `down`, `containers`, `learner_container` and `metrics` are the tool's
+    own."""
 
     name: str
     port: int
     tls: Path | None = None
     genepi: Path
+
+    def up(self, actors: int = ACTORS) -> None:
+        raise NotImplementedError
+
+    def down(self) -> None:
+        raise NotImplementedError
 
     def containers(self, service: str) -> list[str]:
         raise NotImplementedError
@@ -953,11 +960,19 @@ def cmd_bench(args) -> int:
         build_image()
     exe = str(find_genepi())
     rows: dict[str, list[dict]] = {"compose": [], "swarm": [], "launch": [], "train": []}
-    node = SwarmNode().__enter__()
-    try:
+    with SwarmNode() as node:
         return bench_rounds(args, exe, rows, node)
+
+
+def converge_once(p: Roles) -> dict:
+    """Deploys `p`, waits for the learner's convergence, removes it: the bench's row."""
+    try:
+        t0 = time.monotonic()
+        p.up()
+        s = converged_summary(p)
+        return {"time_to_convergence_s": s["time_to_convergence_s"], "wall_s": time.monotonic() - t0, "converged": True}
     finally:
-        node.__exit__()
+        p.down()
 
 
 def bench_rounds(args, exe: str, rows: dict[str, list[dict]], node: SwarmNode) -> int:
@@ -965,23 +980,9 @@ def bench_rounds(args, exe: str, rows: dict[str, list[dict]], node: SwarmNode) -
         log(f"swarm: skipped: {node.skip}")
         del rows["swarm"]
     for k in range(args.runs):
-        p = Project(f"genepi-bench-{os.getpid()}-{k}", [BASE, CONVERGE])
-        try:
-            t0 = time.monotonic()
-            p.up()
-            s = converged_summary(p)
-            rows["compose"].append({"time_to_convergence_s": s["time_to_convergence_s"], "wall_s": time.monotonic() - t0, "converged": True})
-        finally:
-            p.down()
+        rows["compose"].append(converge_once(Project(f"genepi-bench-{os.getpid()}-{k}", [BASE, CONVERGE])))
         if "swarm" in rows:
-            st = Stack(f"genepi-bench-{os.getpid()}-{k}", [CONVERGE])
-            try:
-                t0 = time.monotonic()
-                st.up()
-                s = converged_summary(st)
-                rows["swarm"].append({"time_to_convergence_s": s["time_to_convergence_s"], "wall_s": time.monotonic() - t0, "converged": True})
-            finally:
-                st.down()
+            rows["swarm"].append(converge_once(Stack(f"genepi-bench-{os.getpid()}-{k}", [CONVERGE])))
         with tempfile.TemporaryDirectory() as d:
             out = Path(d) / "launch"
             rows["launch"].append(timed([exe, "launch", "--actors", "2", "--shards", "2", "--agents", "10",

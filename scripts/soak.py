@@ -16,7 +16,9 @@ restarts from the checkpoint's counters: the difference is what the kill lost. R
 
     sent (all actor processes)  =  inserted (final, all shards) + lost in shard kills  ±  in flight
 
-Writes soak.json into the run folder and prints a table. Not run by CI (it takes MINUTES minutes).
+Faults come at the middle of each period (30 in the default 30 minutes). Writes soak.json into the run
+folder and prints it; exits 1 when the launch did not end cleanly or the run's accounting leaves any
+transition unexplained. Not run by CI (it takes MINUTES minutes).
 """
 
 import argparse
@@ -108,7 +110,9 @@ def main():
     rss = {r: [] for r in ports}        # role -> [(t, pid, MiB)]
     faults = []
     rotation = ["actor-{}", "replay-{}", "evaluator", "learner"]
-    next_fault = start + args.fault_every
+    # Faults at the middle of each period: MINUTES × 60 / FAULT_EVERY of them (30 in the default 30
+    # minutes), the last half a period before the end so that every role is back for the final counts.
+    next_fault = start + args.fault_every / 2
     n = 0
     try:
         while time.time() - start < args.minutes * 60:
@@ -126,8 +130,7 @@ def main():
                     mib = rss_mib(kids[role])
                     if mib is not None:
                         rss[role].append((now, kids[role], mib))
-            # No fault in the last minute: every role recovers before the final counts.
-            if time.time() >= next_fault and time.time() - start < args.minutes * 60 - max(60, args.fault_every):
+            if time.time() >= next_fault and time.time() - start < args.minutes * 60 - args.fault_every / 2:
                 name = rotation[n % 4]
                 # The middle stretch spares the learner and the evaluator (their memory after 5 minutes).
                 if name in ("evaluator", "learner") and 0.4 <= now / (args.minutes * 60) < 0.7:
@@ -234,7 +237,11 @@ def main():
     with open(os.path.join(args.out, "soak.json"), "w") as f:
         json.dump(result, f, indent=2)
     print(json.dumps(result, indent=2))
-    return 0 if launch.returncode in (0, None) or True else 1
+    # Fails when the launch did not end cleanly or the run's own accounting leaves anything unexplained.
+    ok = launch.returncode == 0 and ledger.get("unexplained") == 0
+    if not ok:
+        print(f"soak failed: launch exit {launch.returncode}, unexplained {ledger.get('unexplained', ledger)}", file=sys.stderr)
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

@@ -3,11 +3,11 @@
 //! discrimination checks and the driving test once converged), reporting each round to the learner.
 //! It writes nothing to replay.
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::evaluator::Evaluator;
 use crate::parameters::subscribe;
 use crate::reporter::send_reports;
-use crate::threads::on_one_core;
+use crate::threads::OneCore;
 use crate::wire::evaluation_to_proto;
 use genepi_proto::access::Peer;
 use genepi_proto::{Milestone, pb};
@@ -58,17 +58,17 @@ pub async fn run_evaluator(
     let slot = &params.slot;
     let every = Duration::from_secs_f64(cfg.evaluator.config().every_s);
     let evaluator = Arc::new(cfg.evaluator.clone());
+    // Rounds and checks on one thread for the whole life (see `OneCore`).
+    let core = OneCore::new(&cfg.id)?;
     let mut converged = false;
     let mut reached: Vec<Milestone> = Vec::new();
     let start = Instant::now();
     let result = loop {
         let policy = slot.latest();
         let ev = evaluator.clone();
-        let run = off_runtime("evaluator round", move || {
-            on_one_core("evaluator round", || {
-                let round = ev.round(&policy)?;
-                Ok((round, policy))
-            })
+        let run = core.run("evaluator round", move || {
+            let round = ev.round(&policy)?;
+            Ok((round, policy))
         });
         let (round, policy) = tokio::select! {
             r = run => match r {
@@ -89,7 +89,7 @@ pub async fn run_evaluator(
         // the closed-loop cases once the policy also discriminates (qualification, docs/ROAD.md).
         let checks = if converged {
             let (ev, p) = (evaluator.clone(), policy.clone());
-            let checks = off_runtime("evaluator checks", move || {
+            let checks = core.run("evaluator checks", move || {
                 let c = ev.config();
                 let disc = if c.discrimination { Some(ev.discrimination(&p)?) } else { None };
                 let drive = if c.qualification {
@@ -100,9 +100,12 @@ pub async fn run_evaluator(
                 };
                 Ok((disc, drive))
             });
-            match checks.await {
-                Ok(x) => x,
-                Err(e) => break Err(e),
+            tokio::select! {
+                r = checks => match r {
+                    Ok(x) => x,
+                    Err(e) => break Err(e),
+                },
+                _ = &mut shutdown => break Ok(()),
             }
         } else {
             (None, None)
@@ -151,13 +154,4 @@ pub async fn run_evaluator(
     params.stop();
     params.abort();
     result
-}
-
-/// Runs `f` on the runtime's blocking threads; a task that panicked or was cancelled is an
-/// [`Error::Thread`] named `name`.
-async fn off_runtime<R: Send + 'static>(name: &str, f: impl FnOnce() -> Result<R> + Send + 'static) -> Result<R> {
-    match tokio::task::spawn_blocking(f).await {
-        Ok(r) => r,
-        Err(e) => Err(Error::thread(name, e)),
-    }
 }

@@ -101,6 +101,12 @@ pub async fn first_parameters(
 
 /// Follows the parameter stream into `slot` until `stop`, reconnecting with backoff; a slow reader
 /// gets the newest version, never a backlog.
+///
+/// Each new stream starts with the learner's current set. One learner life only ever moves its version
+/// forward, so a lower version there means a new life resumed from a checkpoint older than the set in
+/// `slot` (the steps after that checkpoint died with the old life): it is taken at once, so that no role
+/// acts on, or an evaluator judges, weights that no longer exist under a version number the new life
+/// gives to other weights.
 pub async fn follow_parameters(
     channel: Peer,
     subscriber: String,
@@ -110,10 +116,11 @@ pub async fn follow_parameters(
     let mut backoff = Backoff::default();
     while !*stop.borrow() {
         let mut c = learner_client(&channel);
-        let req = pb::ParametersRequest { subscriber: subscriber.clone(), min_version: slot.version() + 1 };
+        let req = pb::ParametersRequest { subscriber: subscriber.clone(), min_version: 0 };
         match c.parameters(req).await {
             Ok(resp) => {
                 let mut s = resp.into_inner();
+                let mut first = true;
                 loop {
                     let msg = tokio::select! {
                         m = s.message() => m,
@@ -122,11 +129,19 @@ pub async fn follow_parameters(
                     match msg {
                         Ok(Some(snap)) => {
                             backoff.reset();
-                            if snap.version <= slot.version() {
+                            let held = slot.version();
+                            let went_back = first && snap.version < held;
+                            first = false;
+                            if snap.version <= held && !went_back {
                                 continue;
                             }
                             match PolicySet::from_bytes(&snap.weights, &device()) {
-                                Ok(set) => slot.publish(set),
+                                Ok(set) => {
+                                    if went_back {
+                                        tracing::info!(%subscriber, held, version = snap.version, "the learner went back to an earlier version (resumed from a checkpoint); following it");
+                                    }
+                                    slot.publish(set)
+                                }
                                 Err(e) => tracing::error!(%subscriber, error = %e, "unreadable parameter snapshot"),
                             }
                         }

@@ -18,6 +18,10 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::str::FromStr;
 
+/// The most states [`PolicySet::act`] passes through a network at once: enough rows for full-speed
+/// matrix kernels, few enough that activations stay a few MiB.
+pub const ACT_CHUNK_ROWS: usize = 4096;
+
 /// How agents map to policies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -380,9 +384,14 @@ impl PolicySet {
         }
         match self.sharing {
             Sharing::Shared => {
-                let x = Tensor::from_slice(obs, (n, od), &self.device)?;
-                let u: Vec<f32> = self.actors[0].1.forward(&x)?.0.flatten_all()?.to_vec1()?;
-                out.copy_from_slice(&u);
+                // In chunks: a batch of tens of thousands of states (the driving test's probes, a
+                // client's large request) would otherwise hold every layer's activations at once.
+                let ad = self.cfg.action_dim;
+                for (o, u) in obs.chunks(ACT_CHUNK_ROWS * od).zip(out.chunks_mut(ACT_CHUNK_ROWS * ad)) {
+                    let x = Tensor::from_slice(o, (o.len() / od, od), &self.device)?;
+                    let a: Vec<f32> = self.actors[0].1.forward(&x)?.0.flatten_all()?.to_vec1()?;
+                    u.copy_from_slice(&a);
+                }
             }
             Sharing::Individual => {
                 let ad = self.cfg.action_dim;
@@ -510,6 +519,26 @@ impl PolicySet {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_batch_longer_than_a_chunk_gets_the_answers_of_its_rows_alone() {
+        let dev = Device::Cpu;
+        let cfg = NetworkConfig::default();
+        let set = PolicySet::init(&cfg, Sharing::Shared, 3, 5, &dev).unwrap();
+        let (od, n) = (cfg.observation_dim, 2 * ACT_CHUNK_ROWS + 17);
+        // Deterministic observations in [-1, 1].
+        let obs: Vec<f32> = (0..n * od).map(|i| ((i * 7919 % 2001) as f32 / 1000.0) - 1.0).collect();
+        let agents: Vec<u32> = (0..n as u32).map(|i| i % 3).collect();
+        let mut batch = vec![0.0; n * cfg.action_dim];
+        set.act(&obs, &agents, &mut batch).unwrap();
+        for i in (0..n).step_by(97).chain([ACT_CHUNK_ROWS - 1, ACT_CHUNK_ROWS, n - 1]) {
+            let mut one = vec![0.0; cfg.action_dim];
+            set.act(&obs[i * od..(i + 1) * od], &agents[i..=i], &mut one).unwrap();
+            for (a, b) in one.iter().zip(&batch[i * cfg.action_dim..]) {
+                assert!((a - b).abs() <= 1e-5, "row {i}: alone {a}, in the batch {b}");
+            }
+        }
+    }
 
     #[test]
     fn corrupt_or_non_finite_weights_are_refused() {

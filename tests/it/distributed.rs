@@ -1,6 +1,7 @@
 //! The distributed actor–learner with every service in-process: a small run that learns, an actor
-//! dropped and replaced, a shard stopped mid-run, a learner stopped and resumed, and a slow parameter
-//! subscriber; the accounting of every transition of actor lives that stopped.
+//! dropped and replaced, a shard stopped mid-run, a learner stopped and resumed, a subscriber of a
+//! learner resumed at an earlier version, and a slow parameter subscriber; the accounting of every
+//! transition of actor lives that stopped.
 
 use genepi_learner::run::Summary;
 use genepi_proto::grpc::in_process;
@@ -202,6 +203,88 @@ async fn bind_retry(addr: std::net::SocketAddr) -> tokio::net::TcpListener {
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     panic!("could not rebind {addr}");
+}
+
+/// A learner life serving `set` (and what it publishes after) on `listener` until the returned sender
+/// fires: its shared state, the sender, and the server task.
+async fn learner_life(
+    set: genepi_policy::PolicySet,
+    shard: &LocalShard,
+    listener: tokio::net::TcpListener,
+) -> (genepi_learner::service::LearnerShared, tokio::sync::oneshot::Sender<()>, tokio::task::JoinHandle<()>) {
+    let (tx, _rx) = tokio::sync::mpsc::unbounded_channel();
+    let shared = genepi_learner::service::LearnerShared::new(set, Summary::default(), client(&[shard]), tx).unwrap();
+    let svc = pb::learner_server::LearnerServer::new(genepi_learner::service::LearnerService::new(shared.clone()))
+        .max_encoding_message_size(64 << 20);
+    let router = genepi_proto::access::ServerOptions::default().builder().unwrap().add_service(svc);
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(async move {
+        let _ = genepi_proto::grpc::serve_router(router, listener.into(), async {
+            let _ = stopped.await;
+        })
+        .await;
+    });
+    (shared, stop, task)
+}
+
+async fn wait_version(slot: &genepi_actor::role::ParameterSlot, v: u64) {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+    while slot.version() != v {
+        assert!(tokio::time::Instant::now() < deadline, "the subscriber holds version {}, not {v}", slot.version());
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_subscriber_follows_a_learner_resumed_at_an_earlier_version_at_once() {
+    // A learner life publishes up to version 40 and dies; the next life resumes from a checkpoint of
+    // version 25 with other weights. Subscribers must drive the new life's weights at once, not the dead
+    // life's version 40 until the new life happens to pass it.
+    let cfg = config();
+    let init = |seed| {
+        genepi_policy::PolicySet::init(&cfg.network, genepi_policy::Sharing::Shared, 6, seed, &candle_core::Device::Cpu)
+            .unwrap()
+    };
+    let (old, new) = (init(1), init(2));
+    let shard = start_shard(&cfg, 1);
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (shared, stop, task) = learner_life(old.clone(), &shard, listener).await;
+    let channel = tonic::transport::Endpoint::from_shared(format!("http://{addr}")).unwrap().connect_lazy();
+    let slot = std::sync::Arc::new(genepi_actor::role::ParameterSlot::new(old.clone()));
+    let (stop_sub, stop_rx) = tokio::sync::watch::channel(false);
+    let follower = tokio::spawn(genepi_actor::role::follow_parameters(
+        genepi_proto::access::Peer::open(channel),
+        "subscriber".into(),
+        slot.clone(),
+        stop_rx,
+    ));
+    for v in 1..=40 {
+        let mut s = old.clone();
+        s.version = v;
+        shared.params.publish(s).unwrap();
+    }
+    wait_version(&slot, 40).await;
+    shared.request_stop();
+    let _ = stop.send(());
+    task.await.unwrap();
+
+    let mut resumed = new.clone();
+    resumed.version = 25;
+    let (shared, stop, task) = learner_life(resumed.clone(), &shard, bind_retry(addr).await).await;
+    wait_version(&slot, 25).await;
+    assert_eq!(slot.latest().to_bytes().unwrap(), resumed.to_bytes().unwrap(), "the new life's weights");
+    // And on from there, version by version.
+    let mut next = new.clone();
+    next.version = 26;
+    shared.params.publish(next).unwrap();
+    wait_version(&slot, 26).await;
+    let _ = stop_sub.send(true);
+    follower.await.unwrap();
+    shared.request_stop();
+    let _ = stop.send(());
+    task.await.unwrap();
+    shard.stop().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

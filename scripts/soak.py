@@ -191,12 +191,22 @@ def main():
                 worst = g if worst is None else max(worst, g)
         longest = max(by_pid.values(), key=len) if by_pid else []
         late = [x for x in longest if x[0] - longest[0][0] >= 300] if longest else []
+        # Peak to peak: the highest reading of the minute after 5 min of life against the highest of the
+        # life's last minute (a process whose working set comes and goes, as the evaluator's checks do,
+        # reads low or high by when it is sampled; a leak raises its peaks).
+        first_minute = [m for t, m in late if t - late[0][0] < 60] if late else []
+        last_minute = [m for t, m in late if late[-1][0] - t < 60] if late else []
+        peak_growth = None
+        if len(late) >= 2 and late[-1][0] - late[0][0] >= 120 and first_minute and last_minute:
+            peak_growth = round((max(last_minute) - max(first_minute)) / max(first_minute), 4)
         growth[role] = {
             "processes": len(by_pid),
             "peak_mib": round(max((x[2] for x in series), default=0), 1),
             "last_mib": round(series[-1][2], 1) if series else None,
             "worst_growth_after_warmup": None if worst is None else round(worst, 4),
             "growth_after_5_min_longest": None if len(late) < 2 else round((late[-1][1] - late[0][1]) / late[0][1], 4),
+            "peak_growth_after_5_min_longest": peak_growth,
+            "life_s_longest": round(longest[-1][0] - longest[0][0]) if longest else None,
         }
     audit = subprocess.run([args.exe, "audit", args.out, "--json"], capture_output=True, text=True)
     try:

@@ -211,7 +211,11 @@ async fn learner_life(
     set: genepi_policy::PolicySet,
     shard: &LocalShard,
     listener: tokio::net::TcpListener,
-) -> (genepi_learner::service::LearnerShared, tokio::sync::oneshot::Sender<()>, tokio::task::JoinHandle<()>) {
+) -> (
+    std::sync::Arc<genepi_learner::service::LearnerShared>,
+    tokio::sync::oneshot::Sender<()>,
+    tokio::task::JoinHandle<()>,
+) {
     let (tx, _rx) = tokio::sync::mpsc::unbounded_channel();
     let shared = genepi_learner::service::LearnerShared::new(set, Summary::default(), client(&[shard]), tx).unwrap();
     let svc = pb::learner_server::LearnerServer::new(genepi_learner::service::LearnerService::new(shared.clone()))

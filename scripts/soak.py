@@ -130,7 +130,8 @@ def main():
                     mib = rss_mib(kids[role])
                     if mib is not None:
                         rss[role].append((now, kids[role], mib))
-            if time.time() >= next_fault and time.time() - start < args.minutes * 60 - args.fault_every / 2:
+            # Judged by the fault's scheduled time, not the moment of the check (the loop wakes every 2 s).
+            if time.time() >= next_fault and next_fault - start <= args.minutes * 60 - args.fault_every / 2:
                 name = rotation[n % 4]
                 # The middle stretch spares the learner and the evaluator (their memory after 5 minutes).
                 if name in ("evaluator", "learner") and 0.4 <= now / (args.minutes * 60) < 0.7:
@@ -241,6 +242,8 @@ def main():
             "reconciled": abs(unexplained) <= 1024 * (sum(1 for f in faults if f["killed"] and f["role"].startswith("actor-")) + actors),
         },
         "rss": growth,
+        # Every reading: role -> [[t s, pid, MiB]].
+        "rss_series": {r: [[round(t, 1), pid, round(m, 1)] for t, pid, m in v] for r, v in rss.items()},
         "learner_summary": {k: summary.get(k) for k in ["converged", "time_to_convergence_s", "learner_steps",
                                                          "last_mean_score", "last_collisions", "rounds", "stopped_by"]},
     }
@@ -248,7 +251,10 @@ def main():
         json.dump(result, f, indent=2)
     print(json.dumps(result, indent=2))
     # Fails when the launch did not end cleanly or the run's own accounting leaves anything unexplained.
-    ok = launch.returncode == 0 and ledger.get("unexplained") == 0
+    # `launch` answers the SIGINT that ends the soak with "launch: interrupted" and exit status 1.
+    with open(os.path.join(args.out, "launch.log")) as f:
+        interrupted = "launch: interrupted" in f.read()
+    ok = (launch.returncode == 0 or (launch.returncode == 1 and interrupted)) and ledger.get("unexplained") == 0
     if not ok:
         print(f"soak failed: launch exit {launch.returncode}, unexplained {ledger.get('unexplained', ledger)}", file=sys.stderr)
     return 0 if ok else 1

@@ -581,9 +581,12 @@ def scenario_learner(p: Project, figures: dict) -> None:
             raise Failed(f"Learner.Status after the restart {first['learner_step']}/{first['policy_version']} is behind the checkpoint {step}/{version}")
         log(f"resumed at step {step}, version {version} (Status: step {first['learner_step']}, version {first['policy_version']})")
         rec = rate.recovery(killed, before)
-        converged_summary(p)
+        s = converged_summary(p)
         figures["learner crash"] = {
             "recovery_s": rec,
+            # The learner's clock continues across the resume: the run's time to convergence.
+            "time_to_convergence_s": s["time_to_convergence_s"],
+            "converged_after_restart_s": time.monotonic() - killed,
             "rate_before": before,
             "steps_lost": last["learner_step"] - step,
             "dropped": "learner steps since its last checkpoint (steps_lost); no transitions",

@@ -1,7 +1,7 @@
 //! Finds how many lockstep learner steps a small seeded run needs to pass (a helper for sizing the CI
 //! learning test): `cargo run --release --example lockstep_probe -- 3 600 200,400,800`.
 
-use genepi_actor::Evaluator;
+use genepi_qualify::Evaluator;
 use genepi_run::config::Config;
 use genepi_run::lockstep;
 

@@ -1,7 +1,7 @@
 //! Errors of the acting side, one variant per kind of failure: what the caller can do about each
 //! differs (fix a config value, fix a credential, look at a crashed thread).
 
-/// What acting or evaluating can fail with.
+/// What acting can fail with.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// The road refused.

@@ -169,7 +169,7 @@ pub async fn follow_parameters(
 /// A role's hold on the learner's parameters: the newest set in `slot`, kept current by a follower
 /// task until [`Subscription::stop`].
 #[derive(Debug)]
-pub(crate) struct Subscription {
+pub struct Subscription {
     /// The newest set received.
     pub slot: Arc<ParameterSlot>,
     /// Turns true at [`Subscription::stop`]: the role's other tasks watch it too.
@@ -192,7 +192,7 @@ impl Subscription {
 
 /// Waits for the first parameters as `subscriber` ([`first_parameters`]), then follows the stream
 /// ([`follow_parameters`]): the first set and the subscription; `None` if `shutdown` comes first.
-pub(crate) async fn subscribe(
+pub async fn subscribe(
     learner: &Peer,
     subscriber: &str,
     shutdown: Pin<&mut impl Future<Output = ()>>,

@@ -18,10 +18,7 @@ const REPORT_TIMEOUT: Duration = Duration::from_secs(10);
 const REPORT_EVERY: Duration = Duration::from_secs(1);
 
 /// Sends `reports` to the learner in one `ReportEpisodes` call.
-pub(crate) async fn send_reports(
-    channel: &Peer,
-    reports: Vec<pb::EpisodeReport>,
-) -> std::result::Result<(), tonic::Status> {
+pub async fn send_reports(channel: &Peer, reports: Vec<pb::EpisodeReport>) -> std::result::Result<(), tonic::Status> {
     let mut c = learner_client(channel);
     let mut req = tonic::Request::new(tokio_stream::iter(reports));
     req.set_timeout(REPORT_TIMEOUT);

@@ -3,15 +3,13 @@
 //! ([`crate::outbox`]) and reports its finished episodes ([`crate::reporter`]). When the learner or a
 //! shard goes away it keeps driving with the parameters it has, reconnects with backoff, and bounds
 //! what it holds meanwhile, counting what it drops.
-//!
-//! The evaluator process is [`crate::evaluator_role`]; its items are re-exported here, as are the
-//! parameter helpers, so that `role::*` paths keep naming every process-level item.
 
 use crate::actor::{Actor, ActorConfig};
 use crate::error::{Error, Result};
 use crate::outbox::{Outbox, SenderStats, send_loop};
-use crate::parameters::subscribe;
+use crate::parameters::{ParameterSlot, subscribe};
 use crate::reporter::{ReportQueue, report_loop};
+use crate::stats::ActorStats;
 use crate::threads::{on_one_core, panic_message};
 use crate::wire::episode_to_proto;
 use genepi_policy::PolicySet;
@@ -23,10 +21,6 @@ use std::future::Future;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
-
-pub use crate::evaluator_role::{EvaluatorRoleConfig, EvaluatorStats, run_evaluator};
-pub use crate::parameters::{ParameterSlot, first_parameters, follow_parameters};
-pub use crate::stats::ActorStats;
 
 /// How long a stopping actor waits for its reporter's last send.
 const REPORT_FLUSH: Duration = Duration::from_secs(5);

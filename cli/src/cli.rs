@@ -108,7 +108,7 @@ impl Cli {
             Command::Bench(a) => commands::bench::run(&a),
             Command::Report(a) => commands::report::run(&a),
             Command::Audit(a) => commands::audit::run(&a),
-            Command::Completions(a) => commands::completions::run(&a),
+            Command::Completions(a) => commands::completions::run(&a, &mut <Cli as clap::CommandFactory>::command()),
         }
     }
 }

@@ -55,3 +55,8 @@ impl MetricsArgs {
         genepi_run::metrics::start(self.metrics_listen).await
     }
 }
+
+/// `url` with a scheme: `host:port` alone means plain `http://`.
+pub fn with_scheme(url: &str) -> String {
+    if url.contains("://") { url.to_owned() } else { format!("http://{url}") }
+}

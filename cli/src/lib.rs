@@ -7,9 +7,11 @@
 //! - [`commands`]: one module per subcommand.
 //! - [`access`]: the token and TLS flags; [`flags`]: listen addresses and `--metrics-listen`;
 //!   [`logging`]: log set-up.
-//! - [`eval`]: recorded noise-free episodes for `genepi eval`, its scenarios (the road's, a ring, a platoon) and
-//!   the road a saved policy was trained on.
-//! - [`table`], [`plot`]: terminal tables and PNG figures; [`progress`]: the live line of `genepi train`.
+//! - [`eval`]: the scenarios of `genepi eval` (the road's, a ring, a platoon) and its ring table's cells;
+//!   the episodes and readings are `genepi_qualify::readings`.
+//! - [`run_flags`]: the training flags `train`, `launch` and `learner` share, and the end-of-run summary.
+//! - [`table`], [`plot`]: terminal tables (and the episode tables of `sim` and `eval`) and PNG figures;
+//!   [`progress`]: the live line of `genepi train`.
 
 pub mod access;
 pub mod cli;
@@ -19,4 +21,5 @@ pub mod flags;
 pub mod logging;
 pub mod plot;
 pub mod progress;
+pub mod run_flags;
 pub mod table;

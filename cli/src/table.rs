@@ -1,5 +1,6 @@
 //! Plain-text tables for the terminal: a header row and right-aligned columns.
 
+use genepi_sim::EpisodeMetrics;
 use std::fmt::Write;
 
 /// A table being built row by row.
@@ -84,6 +85,52 @@ impl Table {
 /// `Some(x)` with `digits` decimals, `None` as a dash.
 pub fn opt(x: Option<f32>, digits: usize) -> String {
     x.map_or_else(|| "-".to_owned(), |v| format!("{v:.digits$}"))
+}
+
+/// Per-agent metrics of an episode.
+pub fn agent_table(m: &EpisodeMetrics) -> Table {
+    let mut t = Table::new([
+        "agent",
+        "v* m/s",
+        "δ",
+        "score",
+        "trip s",
+        "collisions",
+        "|v-v*| m/s",
+        "ER>δ",
+        "min TTC s",
+        "mean THW s",
+    ]);
+    for a in &m.agents {
+        t.row([
+            a.agent.to_string(),
+            format!("{:.2}", a.desired_speed),
+            format!("{:.2}", a.risk_threshold),
+            format!("{:.3}", a.score),
+            format!("{:.1}", a.trip_time_s),
+            a.collisions.to_string(),
+            format!("{:.2}", a.mean_abs_speed_error),
+            format!("{:.1}%", 100.0 * a.share_over_risk),
+            opt(a.min_ttc_s, 1),
+            opt(a.mean_thw_s, 2),
+        ]);
+    }
+    t
+}
+
+/// Per-segment metrics of an episode, with the mean and worst agent scores.
+pub fn segment_table(m: &EpisodeMetrics) -> Table {
+    let s = &m.segment;
+    let mut t = Table::new(["segment", "value"]);
+    t.row(["mean speed (m/s)".to_owned(), format!("{:.2}", s.mean_speed)]);
+    t.row(["throughput (veh/h)".to_owned(), format!("{:.0}", s.throughput_per_hour)]);
+    t.row(["collisions".to_owned(), s.collisions.to_string()]);
+    t.row(["duration (s)".to_owned(), format!("{:.1}", s.duration_s)]);
+    t.row(["agent decisions".to_owned(), s.agent_decisions.to_string()]);
+    t.row(["clamped actions".to_owned(), s.clamped_actions.to_string()]);
+    t.row(["mean agent score".to_owned(), format!("{:.3}", m.mean_score())]);
+    t.row(["worst agent score".to_owned(), format!("{:.3}", m.worst_score())]);
+    t
 }
 
 #[cfg(test)]

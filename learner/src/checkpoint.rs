@@ -155,6 +155,21 @@ pub fn policy_set(bytes: &[u8], path: &Path) -> Result<Option<genepi_policy::Pol
     Ok(Some(set))
 }
 
+/// Reads a saved policy to drive or serve with: a policy file (`policy.safetensors`) or a learner
+/// checkpoint (`learner.safetensors`, whose actors it holds), checked to drive the road, and to read
+/// observation layout `layout` when a server promises one.
+pub fn load_policy(path: &Path, layout: Option<genepi_sim::Layout>) -> Result<genepi_policy::PolicySet> {
+    let bytes = std::fs::read(path).map_err(Error::io(path))?;
+    let refused = |problem: String| Error::PolicyFile { path: path.to_path_buf(), problem };
+    let set = match policy_set(&bytes, path)? {
+        Some(set) => set,
+        None => genepi_policy::PolicySet::from_bytes(&bytes, &candle_core::Device::Cpu)
+            .map_err(|e| refused(format!("is not a usable policy: {e}")))?,
+    };
+    genepi_policy::service::check_servable(&set, layout).map_err(refused)?;
+    Ok(set)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -39,6 +39,15 @@ pub enum Error {
         /// What is wrong.
         problem: String,
     },
+    /// A saved policy that cannot drive: not a policy file, damaged, or for other networks or another
+    /// observation layout than asked.
+    #[error("{}: {problem}", path.display())]
+    PolicyFile {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        problem: String,
+    },
     /// The services could not be set up or served (TLS material, listener, reflection).
     #[error("learner server: {0}")]
     Server(String),

@@ -3,18 +3,48 @@
 //! episode returns and rates) as TensorBoard events; the policy of each
 //! milestone as it is reached; and at the end `policy.safetensors` (the policy the run is for),
 //! `policy-final.safetensors` and `summary.json`. `accounting.json` is rewritten with every row: the
-//! transitions' accounting ([`crate::accounting`]).
+//! transitions' accounting ([`crate::accounting`]). A fresh run's folder name is [`fresh_run_dir`].
 
 use crate::accounting::{Account, Holding, Ledger};
 use crate::error::{Error, Result};
-use crate::events::EventWriter;
-use crate::run::{MetricsRow, MetricsTable, MetricsWriter, Summary};
-use crate::service::LearnerShared;
-use crate::shared::EpisodeSums;
-use genepi_policy::PolicySet;
+use crate::metrics_csv::{MetricsRow, MetricsTable, MetricsWriter};
+use crate::shared::{EpisodeSums, LearnerShared};
+use crate::summary::Summary;
+use crate::tensorboard::EventWriter;
+use genepi_policy::{PolicySet, Sharing};
 use genepi_proto::{Milestone, pb};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
+use std::time::{SystemTime, UNIX_EPOCH};
+
+/// `<root>/<UTC date-time>-<agents>a-<sharing>-s<seed>`, made unique with a suffix if it exists.
+pub fn fresh_run_dir(root: &Path, agents: usize, sharing: Sharing, seed: u64) -> PathBuf {
+    let secs = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let base = format!("{}-{agents}a-{sharing}-s{seed}", utc_stamp(secs));
+    let mut dir = root.join(&base);
+    let mut k = 1;
+    while dir.exists() {
+        k += 1;
+        dir = root.join(format!("{base}-{k}"));
+    }
+    dir
+}
+
+/// `YYYYmmdd-HHMMSS` of a Unix time, UTC (civil-from-days, Howard Hinnant's algorithm).
+pub fn utc_stamp(secs: u64) -> String {
+    let days = (secs / 86_400) as i64;
+    let rem = secs % 86_400;
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}", rem / 3600, rem % 3600 / 60, rem % 60)
+}
 
 /// The accounting of the run's transitions in its folder ([`crate::accounting`]).
 pub const ACCOUNTING: &str = "accounting.json";
@@ -32,7 +62,7 @@ pub fn milestone_policy(dir: &Path, m: Milestone) -> PathBuf {
 /// Where a resumed learner's run left off in `dir`: its `summary.json` (milestones, their times and
 /// versions, the clock and decisions) when the run wrote one and it is this run's; else a fresh summary
 /// whose clock and decisions continue from the last row of `metrics.csv` (a learner that was killed).
-pub fn previous_summary(dir: &Path, cfg: &crate::role::LearnerRoleConfig) -> Summary {
+pub fn previous_summary(dir: &Path, cfg: &crate::config::LearnerRoleConfig) -> Summary {
     let fresh = Summary::new(cfg.agents, cfg.sharing, cfg.seed);
     if let Ok(s) = Summary::read(&dir.join("summary.json"))
         && (s.agents, s.sharing.as_str(), s.seed) == (fresh.agents, fresh.sharing.as_str(), fresh.seed)
@@ -189,5 +219,17 @@ impl RunFolder {
     pub fn write_summary(&self, summary: &Summary) -> Result<()> {
         let file = self.dir.join("summary.json");
         summary.write(&file).map_err(Error::io(file))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stamps() {
+        assert_eq!(utc_stamp(0), "19700101-000000");
+        assert_eq!(utc_stamp(1_797_130_000), "20261213-024640");
+        assert_eq!(utc_stamp(951_782_400), "20000229-000000");
     }
 }

@@ -15,7 +15,9 @@
 //!   counters, run record).
 //! - [`accounting`]: every actor life's account of its transitions, reconciled with the shards'
 //!   holdings into the run folder's `accounting.json` (`genepi audit`).
-//! - [`run`]: the run summary and the `metrics.csv` format; [`events`]: its TensorBoard event files; [`checkpoint`]: continuing a run.
+//! - [`summary`]: `summary.json` ([`summary::Summary`], [`summary::StopReason`]); [`metrics_csv`]: the one
+//!   `metrics.csv` schema, its writer and reader; [`tensorboard`]: the TensorBoard event files;
+//!   [`checkpoint`]: continuing a run.
 //! - [`learner`]: the step itself, [`Learner`] and [`StepMetrics`]; the reference step on candle's
 //!   autograd lives there too.
 //! - `fused`: the default step without autograd, in two halves (critic, actor) that can run on two
@@ -27,16 +29,17 @@ pub mod checkpoint;
 pub mod config;
 pub mod dense;
 pub mod error;
-pub mod events;
 pub mod folder;
 mod fused;
 pub mod learner;
+pub mod metrics_csv;
 pub mod projection;
 pub mod reports;
 pub mod role;
-pub mod run;
 pub mod service;
 pub mod shared;
+pub mod summary;
+pub mod tensorboard;
 mod thread;
 
 pub use config::{LearnerConfig, MonotonicityConfig};

@@ -128,10 +128,13 @@ fn validate_evaluation(ev: &pb::EvaluationReport) -> Result<(), tonic::Status> {
     }
     // One reading per follower of the heterogeneity road, or none (no discrimination check this round).
     let followers = ev.follower_mean_risk.len();
-    if followers != 0 && followers != crate::run::FOLLOWERS {
+    if followers != 0 && followers != crate::metrics_csv::FOLLOWERS {
         return Err(invalid(
             "evaluation.follower_mean_risk",
-            format!("{followers} entries; the heterogeneity road has {} followers (or none)", crate::run::FOLLOWERS),
+            format!(
+                "{followers} entries; the heterogeneity road has {} followers (or none)",
+                crate::metrics_csv::FOLLOWERS
+            ),
         ));
     }
     // NaN marks a follower that never had a leader; an infinity is no reading.
@@ -167,10 +170,8 @@ pub fn judge(
     converged_before: bool,
     discriminated_before: bool,
 ) -> pb::EvaluationReport {
-    let seeds_ok = ev.seed_mean_score.len() == criteria.seeds && criteria.seeds > 0;
-    let passed = seeds_ok
-        && ev.seed_collisions.iter().all(|&c| c == 0)
-        && ev.seed_mean_score.iter().all(|&m| m >= criteria.pass_score);
+    let passed = ev.seed_mean_score.len() == criteria.seeds
+        && Milestone::converges(&ev.seed_mean_score, &ev.seed_collisions, criteria.pass_score);
     if ev.passed && !passed {
         tracing::warn!(
             seeds = ev.seed_mean_score.len(),
@@ -181,11 +182,12 @@ pub fn judge(
     ev.passed = passed;
     let converged = converged_before || passed;
     if let Some(d) = ev.discriminated.as_mut() {
-        *d &= converged;
+        *d = Milestone::discriminates(converged, *d);
     }
     let discriminated = discriminated_before || ev.discriminated == Some(true);
+    let probes_passed = ev.probes_passed == Some(true);
     if let Some(q) = ev.qualified.as_mut() {
-        *q &= converged && discriminated && ev.probes_passed == Some(true) && ev.drive_collisions == Some(0);
+        *q &= ev.drive_collisions.is_some_and(|c| Milestone::qualifies(converged, discriminated, probes_passed, c));
     }
     // Milestones the round names must be ones it reached by the learner's judgement.
     let reached = |m: &str| match Milestone::from_name(m) {

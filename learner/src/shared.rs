@@ -4,7 +4,7 @@
 //! the evaluations, the criteria, who reports) and the stop signal. [`LearnerShared`] holds one of each.
 
 use crate::reports::{self, Criteria};
-use crate::run::Summary;
+use crate::summary::Summary;
 use genepi_policy::PolicySet;
 use genepi_proto::pb;
 use genepi_replay::ShardedClient;

@@ -6,7 +6,7 @@ use crate::checkpoint;
 use crate::config::LearnerRoleConfig;
 use crate::error::{Error, Result};
 use crate::learner::Learner;
-use crate::service::LearnerShared;
+use crate::shared::LearnerShared;
 use genepi_policy::PolicySet;
 use genepi_policy::TrainingInfo;
 use genepi_replay::SampledBatch;

@@ -1,6 +1,7 @@
 //! The milestones of a run, by name: evaluation rounds carry them on the wire
 //! (`EvaluationReport.milestones`), run folders in file names (`policy-<milestone>.safetensors`) and in
-//! `summary.json`. The names are the serialised form everywhere.
+//! `summary.json`. The names are the serialised form everywhere. Each milestone's rule is here too, the
+//! one copy that the evaluator (claiming) and the learner (judging) apply.
 
 use std::fmt;
 use std::str::FromStr;
@@ -32,6 +33,26 @@ impl Milestone {
     /// The milestone called `name`, if one is.
     pub fn from_name(name: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|m| m.name() == name)
+    }
+
+    /// The rule of [`Milestone::Converged`] for one round: at least one seed, and every seed's episode
+    /// collision-free with a mean agent score of at least `pass_score` (docs/ROAD.md).
+    pub fn converges(seed_mean_score: &[f32], seed_collisions: &[u32], pass_score: f32) -> bool {
+        !seed_mean_score.is_empty()
+            && seed_mean_score.len() == seed_collisions.len()
+            && seed_mean_score.iter().zip(seed_collisions).all(|(&m, &c)| c == 0 && m >= pass_score)
+    }
+
+    /// The rule of [`Milestone::Discriminated`]: converged (at this round or before) and the
+    /// discrimination checks passed.
+    pub fn discriminates(converged: bool, checks_passed: bool) -> bool {
+        converged && checks_passed
+    }
+
+    /// The rule of [`Milestone::Qualified`]: converged and discriminated (at this round or before), every
+    /// bar of the state probes met, and no collision of any kind in the closed-loop cases.
+    pub fn qualifies(converged: bool, discriminated: bool, probes_passed: bool, drive_collisions: u32) -> bool {
+        converged && discriminated && probes_passed && drive_collisions == 0
     }
 }
 

@@ -5,7 +5,7 @@
 use crate::config::Config;
 use anyhow::Result;
 use genepi_actor::Actor;
-use genepi_learner::run::Summary;
+use genepi_learner::summary::Summary;
 use genepi_learner::{Learner, LearnerConfig, random_batch};
 use genepi_policy::{NetworkConfig, PolicySet, Sharing};
 use std::time::{Duration, Instant};

@@ -20,9 +20,10 @@
 //! Command-line flags override the file.
 
 use anyhow::{Context, Result, bail};
-use genepi_actor::{ActorConfig, DriveTestConfig, EvalConfig};
+use genepi_actor::ActorConfig;
 use genepi_learner::LearnerConfig;
 use genepi_policy::{NetworkConfig, Sharing};
+use genepi_qualify::{DriveTestConfig, EvalConfig};
 use genepi_replay::{RateLimiterConfig, SamplerConfig, TableConfig};
 use genepi_sim::{
     EpisodeConfig, EventsConfig, Idm, Layout, MotivationConfig, ObservationConfig, RewardConfig, RoadConfig,

@@ -14,12 +14,14 @@ use crate::config::Config;
 use crate::metrics::{Registry, sources};
 use crate::plan::{RunPlan, ShardPlan, plan};
 use anyhow::{Context, Result, anyhow};
-use genepi_actor::role::{ActorRoleConfig, ActorStats, EvaluatorRoleConfig, run_actor, run_evaluator};
+use genepi_actor::role::{ActorRoleConfig, run_actor};
+use genepi_actor::stats::ActorStats;
 use genepi_learner::role::{self, LearnerHandle, LearnerRoleConfig};
-use genepi_learner::run::Summary;
+use genepi_learner::summary::Summary;
 use genepi_proto::access::Peer;
 use genepi_proto::grpc::{InProcessConnector, Incoming, in_process};
 use genepi_proto::{Milestone, pb};
+use genepi_qualify::role::{EvaluatorRoleConfig, run_evaluator};
 use genepi_replay::{ClientConfig, ShardedClient, TableSet, serve};
 use std::path::Path;
 use std::sync::Arc;
@@ -282,12 +284,12 @@ impl LocalLearner {
 
 /// An actor or the evaluator running in this process until stopped.
 #[derive(Debug)]
-pub struct LocalRole<T> {
+pub struct LocalRole<T, E = genepi_actor::Error> {
     stop: Option<oneshot::Sender<()>>,
-    task: JoinHandle<genepi_actor::Result<T>>,
+    task: JoinHandle<std::result::Result<T, E>>,
 }
 
-impl<T> LocalRole<T> {
+impl<T, E: std::error::Error + Send + Sync + 'static> LocalRole<T, E> {
     /// Asks it to stop without waiting (so that several can stop at once).
     pub fn request_stop(&mut self) {
         if let Some(s) = self.stop.take() {
@@ -305,9 +307,9 @@ impl<T> LocalRole<T> {
     }
 }
 
-fn spawn_role<T: Send + 'static>(
-    run: impl FnOnce(oneshot::Receiver<()>) -> BoxFuture<genepi_actor::Result<T>>,
-) -> LocalRole<T> {
+fn spawn_role<T: Send + 'static, E: Send + 'static>(
+    run: impl FnOnce(oneshot::Receiver<()>) -> BoxFuture<std::result::Result<T, E>>,
+) -> LocalRole<T, E> {
     let (stop, stopped) = oneshot::channel::<()>();
     LocalRole { stop: Some(stop), task: tokio::spawn(run(stopped)) }
 }
@@ -324,7 +326,7 @@ pub fn start_actor(cfg: ActorRoleConfig, learner: Peer, replay: ShardedClient) -
 }
 
 /// Starts the evaluator following `learner`.
-pub fn start_evaluator(cfg: EvaluatorRoleConfig, learner: Peer) -> LocalRole<()> {
+pub fn start_evaluator(cfg: EvaluatorRoleConfig, learner: Peer) -> LocalRole<(), genepi_qualify::Error> {
     spawn_role(move |stopped| {
         Box::pin(run_evaluator(cfg, learner, async {
             let _ = stopped.await;

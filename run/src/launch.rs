@@ -8,7 +8,7 @@
 
 use crate::plan::RunPlan;
 use anyhow::{Context, Result, anyhow};
-use genepi_learner::run::Summary;
+use genepi_learner::summary::Summary;
 use genepi_proto::Backoff;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;

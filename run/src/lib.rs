@@ -7,6 +7,8 @@
 //! - [`plan`]: [`plan()`], the only place role configs, seeds and defaults come from ([`RunPlan`]).
 //! - [`embedded`]: the in-process runner (`genepi train`): every part of a plan in one process over
 //!   in-process gRPC; tests reuse it instead of their own start-up code.
+//! - [`folder`]: what a run folder must hold to be written into (never replacing a run silently) or
+//!   resumed.
 //! - [`lockstep`]: the deterministic trainer (actor and learner taking turns on one thread).
 //! - [`launch`]: the same plan as supervised local processes (`genepi launch`): command lines,
 //!   tokens, restarts.
@@ -17,6 +19,7 @@
 pub mod bench;
 pub mod config;
 pub mod embedded;
+pub mod folder;
 pub mod launch;
 pub mod lockstep;
 pub mod metrics;

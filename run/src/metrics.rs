@@ -288,8 +288,10 @@ pub async fn spawn(
 /// The sources of each role; every name here is listed in `docs/METRICS.md`.
 pub mod sources {
     use super::{Family, Registry};
-    use genepi_actor::role::{ActorStats, EvaluatorStats, unix_ms};
+    use genepi_actor::role::unix_ms;
+    use genepi_actor::stats::ActorStats;
     use genepi_learner::service::LearnerShared;
+    use genepi_qualify::role::EvaluatorStats;
     use genepi_replay::TableSet;
     use std::sync::Arc;
     use std::sync::atomic::Ordering::Relaxed;

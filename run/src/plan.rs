@@ -5,10 +5,11 @@
 
 use crate::config::Config;
 use anyhow::Result;
-use genepi_actor::Evaluator;
-use genepi_actor::role::{ActorRoleConfig, EvaluatorRoleConfig};
+use genepi_actor::role::ActorRoleConfig;
 use genepi_learner::role::LearnerRoleConfig;
 use genepi_policy::Sharing;
+use genepi_qualify::Evaluator;
+use genepi_qualify::role::EvaluatorRoleConfig;
 use genepi_replay::{RateLimiterConfig, ReplayServerConfig, SamplerConfig, TableSpec};
 use std::path::{Path, PathBuf};
 use std::time::Duration;

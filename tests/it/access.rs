@@ -2,8 +2,8 @@
 //! UNAUTHENTICATED and changes nothing, with the token it works, open calls stay open unless
 //! `token_all`, health stays open always; a TLS client with the right CA connects and others are refused.
 
-use genepi_learner::run::Summary;
 use genepi_learner::service::{LearnerService, LearnerShared};
+use genepi_learner::summary::Summary;
 use genepi_policy::service::{PolicyService, serve as serve_policy};
 use genepi_policy::{PolicySet, Sharing};
 use genepi_proto::access::{ClientOptions, Peer, ServerOptions};
@@ -244,7 +244,7 @@ async fn learner_parameters_and_reports_need_the_token() {
     // An actor or evaluator with a wrong token stops at once with the reason, instead of waiting forever.
     let (_stop_tx, mut stop) = tokio::sync::watch::channel(false);
     let wrong = with_token(Some("guess")).peer(&url).unwrap();
-    let first = genepi_actor::role::first_parameters(wrong, "actor-x", &mut stop);
+    let first = genepi_actor::parameters::first_parameters(wrong, "actor-x", &mut stop);
     let e = tokio::time::timeout(Duration::from_secs(5), first).await.expect("no retrying").unwrap_err();
     assert!(e.to_string().contains("refused this client's credentials"), "{e}");
 }

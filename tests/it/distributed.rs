@@ -3,7 +3,7 @@
 //! learner resumed at an earlier version, and a slow parameter subscriber; the accounting of every
 //! transition of actor lives that stopped.
 
-use genepi_learner::run::Summary;
+use genepi_learner::summary::Summary;
 use genepi_proto::grpc::in_process;
 use genepi_proto::pb;
 use genepi_proto::pb::learner_client::LearnerClient;
@@ -79,9 +79,12 @@ async fn a_small_distributed_run_learns() {
         assert!(stats.transitions_sent.load(Ordering::Relaxed) > 1000);
     }
     assert!(summary.converged, "{summary:?}");
-    assert_eq!(summary.stopped_by, Some(genepi_learner::run::StopReason::Reached(genepi_proto::Milestone::Converged)));
+    assert_eq!(
+        summary.stopped_by,
+        Some(genepi_learner::summary::StopReason::Reached(genepi_proto::Milestone::Converged))
+    );
     // The first round evaluated the untrained policy; the last one is clearly better.
-    let metrics = genepi_learner::run::MetricsTable::read(&dir.path().join("metrics.csv")).unwrap();
+    let metrics = genepi_learner::metrics_csv::MetricsTable::read(&dir.path().join("metrics.csv")).unwrap();
     let scores: Vec<f32> = metrics.column("eval/mean_score").unwrap().into_iter().flatten().collect();
     assert!(scores.len() >= 2, "{metrics:?}");
     assert!(
@@ -211,7 +214,11 @@ async fn learner_life(
     set: genepi_policy::PolicySet,
     shard: &LocalShard,
     listener: tokio::net::TcpListener,
-) -> (genepi_learner::service::LearnerShared, tokio::sync::oneshot::Sender<()>, tokio::task::JoinHandle<()>) {
+) -> (
+    std::sync::Arc<genepi_learner::service::LearnerShared>,
+    tokio::sync::oneshot::Sender<()>,
+    tokio::task::JoinHandle<()>,
+) {
     let (tx, _rx) = tokio::sync::mpsc::unbounded_channel();
     let shared = genepi_learner::service::LearnerShared::new(set, Summary::default(), client(&[shard]), tx).unwrap();
     let svc = pb::learner_server::LearnerServer::new(genepi_learner::service::LearnerService::new(shared.clone()))
@@ -227,7 +234,7 @@ async fn learner_life(
     (shared, stop, task)
 }
 
-async fn wait_version(slot: &genepi_actor::role::ParameterSlot, v: u64) {
+async fn wait_version(slot: &genepi_actor::parameters::ParameterSlot, v: u64) {
     let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
     while slot.version() != v {
         assert!(tokio::time::Instant::now() < deadline, "the subscriber holds version {}, not {v}", slot.version());
@@ -251,9 +258,9 @@ async fn a_subscriber_follows_a_learner_resumed_at_an_earlier_version_at_once() 
     let addr = listener.local_addr().unwrap();
     let (shared, stop, task) = learner_life(old.clone(), &shard, listener).await;
     let channel = tonic::transport::Endpoint::from_shared(format!("http://{addr}")).unwrap().connect_lazy();
-    let slot = std::sync::Arc::new(genepi_actor::role::ParameterSlot::new(old.clone()));
+    let slot = std::sync::Arc::new(genepi_actor::parameters::ParameterSlot::new(old.clone()));
     let (stop_sub, stop_rx) = tokio::sync::watch::channel(false);
-    let follower = tokio::spawn(genepi_actor::role::follow_parameters(
+    let follower = tokio::spawn(genepi_actor::parameters::follow_parameters(
         genepi_proto::access::Peer::open(channel),
         "subscriber".into(),
         slot.clone(),

@@ -1,8 +1,8 @@
 //! Hostile and careless clients against real loopback servers: each case here once exhausted, corrupted
 //! or steered a run (issue "Hardening"), and must now get a clear refusal that changes nothing.
 
-use genepi_learner::run::Summary;
 use genepi_learner::service::{LearnerService, LearnerShared};
+use genepi_learner::summary::Summary;
 use genepi_policy::{PolicySet, Sharing};
 use genepi_proto::access::{ClientOptions, Peer, Role, ServerOptions};
 use genepi_proto::grpc::serve_router;

@@ -1,7 +1,7 @@
 //! The seeded learning test: a short lockstep run must turn a failing policy into a passing one.
 
-use genepi_actor::Evaluator;
 use genepi_policy::PolicySet;
+use genepi_qualify::Evaluator;
 use genepi_run::config::Config;
 use genepi_run::{lockstep, lockstep_until};
 
@@ -62,7 +62,7 @@ fn braked_share(cfg: &Config, set: &PolicySet) -> f32 {
     raw.set_envelope(false);
     let mut driver = genepi_actor::PolicyDriver::new(&raw);
     let probes =
-        genepi_actor::drive_test::probes(&cfg.drive_test, &cfg.road, cfg.observation.layout, &mut driver).unwrap();
+        genepi_qualify::drive_test::probes(&cfg.drive_test, &cfg.road, cfg.observation.layout, &mut driver).unwrap();
     assert!(probes.dangerous > 1000);
     probes.braked_share
 }

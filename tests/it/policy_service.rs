@@ -217,10 +217,10 @@ fn a_checkpoint_for_other_networks_is_refused_at_start() {
     let other = genepi_policy::NetworkConfig { observation_dim: 12, monotone_inputs: vec![], ..Default::default() };
     let set = PolicySet::init(&other, genepi_policy::Sharing::Shared, 1, 1, &candle_core::Device::Cpu).unwrap();
     std::fs::write(&path, set.to_bytes().unwrap()).unwrap();
-    let err = genepi_cli::commands::serve::load_policy(&path).unwrap_err().to_string();
+    let err = genepi_learner::checkpoint::load_policy(&path, None).unwrap_err().to_string();
     assert!(err.contains("12 observation floats"), "{err}");
     std::fs::write(&path, b"garbage").unwrap();
-    let err = genepi_cli::commands::serve::load_policy(&path).unwrap_err().to_string();
+    let err = genepi_learner::checkpoint::load_policy(&path, None).unwrap_err().to_string();
     assert!(err.contains("not a usable policy"), "{err}");
 }
 
@@ -234,7 +234,7 @@ fn a_policy_of_another_layout_is_refused_by_a_server_that_promises_one() {
         PolicySet::init(&cfg.network, genepi_policy::Sharing::Shared, 1, 1, &candle_core::Device::Cpu).unwrap();
     set.training = Some(cfg.training_info());
     std::fs::write(&path, set.to_bytes().unwrap()).unwrap();
-    let load = |layout| genepi_cli::commands::serve::load_policy_for(&path, layout);
+    let load = |layout| genepi_learner::checkpoint::load_policy(&path, layout);
     let err = load(Some(genepi_sim::Layout::Monotone)).unwrap_err().to_string();
     assert!(err.contains("layout 2") && err.contains("layout 3"), "{err}");
     // Without a promise it serves the file's own layout, and says which.

@@ -1,7 +1,7 @@
 //! The run folder of `genepi train`: build metadata, TensorBoard events, checkpoints, and `--resume`
 //! continuing a run where it stopped.
 
-use genepi_learner::run::Summary;
+use genepi_learner::summary::Summary;
 use genepi_run::config::Config;
 use genepi_run::{TrainOptions, train_with};
 use std::path::Path;
@@ -43,7 +43,7 @@ fn event_files(dir: &Path) -> Vec<std::path::PathBuf> {
 }
 
 fn last_wall_time(metrics: &str) -> f64 {
-    genepi_learner::run::MetricsTable::parse(metrics).last("wall_time_s").unwrap()
+    genepi_learner::metrics_csv::MetricsTable::parse(metrics).last("wall_time_s").unwrap()
 }
 
 #[test]

@@ -8,7 +8,8 @@
 
 use crate::table::Table;
 use anyhow::{Context, Result, bail};
-use genepi_learner::run::{Summary, utc_stamp};
+use genepi_learner::folder::utc_stamp;
+use genepi_learner::summary::Summary;
 use genepi_policy::{NetworkConfig, Sharing};
 use genepi_run::bench::{self, learner_rate, matmul_peak, matmul_rate, median, step_macs};
 use genepi_run::config::Config;

@@ -1,12 +1,12 @@
 //! `genepi drive-test`: the driving test (docs/ROAD.md, "Qualified") of a saved policy or of IDM: state
 //! probes and closed-loop cases with a verdict each, a table, JSON, and time–space figures of the cases.
 
-use crate::commands::serve::load_policy;
 use crate::plot::{self, Trajectory};
 use crate::table::{Table, opt};
 use anyhow::{Context, Result, bail};
-use genepi_actor::drive_test::{CaseTrace, DriveTestConfig, DriveTestReport, drive_test};
 use genepi_actor::{Driver, IdmDriver, PolicyDriver};
+use genepi_learner::checkpoint::load_policy;
+use genepi_qualify::drive_test::{CaseTrace, DriveTestConfig, DriveTestReport, drive_test};
 use genepi_run::config::{Config, Profile};
 use std::path::{Path, PathBuf};
 
@@ -46,7 +46,7 @@ pub fn run(args: &DriveTestArgs) -> Result<()> {
     let mut set;
     let mut driver: Box<dyn Driver> = match &args.checkpoint {
         Some(path) => {
-            set = load_policy(path)?;
+            set = load_policy(path, None)?;
             args.envelope.apply(&mut set);
             if let Some(t) = &set.training {
                 road.road.speed_limit = t.speed_limit;
@@ -130,7 +130,7 @@ pub fn render(r: &DriveTestReport, cfg: &DriveTestConfig) -> String {
     if !p.violation_examples.is_empty() {
         out += "\nlargest monotonicity violations (shorter gap or slower leader → higher acceleration):\n";
         for [a, b] in p.violation_examples.iter().take(5) {
-            let f = |e: &genepi_actor::drive_test::ProbeExample| {
+            let f = |e: &genepi_qualify::drive_test::ProbeExample| {
                 format!(
                     "gap {} m, leader {} m/s: {:+.2}",
                     e.gap.map_or("-".into(), |g| format!("{g:.0}")),

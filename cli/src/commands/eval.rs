@@ -3,16 +3,15 @@
 //! time and the time–space diagram; the heterogeneity and genericity readings; and, for `idm`, the
 //! learned policy next to IDM drivers on the same roads.
 
-use crate::commands::serve::load_policy;
-use crate::commands::sim::{agent_table, segment_table};
-use crate::eval::{
-    Episode, EvalScenario, RING_COLUMNS, Reference, ordered_as_delta, policy_road, queue_readings, reference,
-    ring_cells, risk_readings, run_episode,
-};
+use crate::eval::{EvalScenario, RING_COLUMNS, ring_cells};
 use crate::plot::{self, Curve, Trajectory};
-use crate::table::{Table, opt};
+use crate::table::{Table, agent_table, opt, segment_table};
 use anyhow::{Context, Result, bail};
 use genepi_actor::{IdmDriver, PolicyDriver};
+use genepi_learner::checkpoint::load_policy;
+use genepi_qualify::readings::{
+    Episode, Reference, ordered_as_delta, policy_road, queue_readings, reference, risk_readings, run_episode,
+};
 use genepi_run::config::Config;
 use genepi_sim::{Scenario, SegmentConfig};
 use std::io::Write;
@@ -189,7 +188,7 @@ fn comparison_plots(out: &Path, policy: &Episode, idm: &Episode) -> Result<()> {
 
 /// Runs `genepi eval`.
 pub fn run(args: &EvalArgs) -> Result<()> {
-    let mut set = load_policy(&args.checkpoint)?;
+    let mut set = load_policy(&args.checkpoint, None)?;
     args.envelope.apply(&mut set);
     let base = Config::load_or_default(args.config.as_deref(), None)?;
     let road = policy_road(base.segment(), &set);
@@ -213,10 +212,11 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating --out {}", args.out.display()))?;
     let seeds: Vec<u64> = (args.seed..args.seed + args.episodes).collect();
     let mut driver = PolicyDriver::new(&set);
-    let policy_eps: Vec<Episode> = seeds.iter().map(|&s| run_episode(&cfg, s, &mut driver)).collect::<Result<_>>()?;
+    let policy_eps: Vec<Episode> =
+        seeds.iter().map(|&s| run_episode(&cfg, s, &mut driver)).collect::<Result<_, _>>()?;
     let mut idm = IdmDriver { idm: base.idm.clone(), max_acceleration: cfg.road.max_acceleration };
     let idm_eps: Vec<Episode> = if matches!(scenario, Scenario::Idm | Scenario::Queue) {
-        seeds.iter().map(|&s| run_episode(&cfg, s, &mut idm)).collect::<Result<_>>()?
+        seeds.iter().map(|&s| run_episode(&cfg, s, &mut idm)).collect::<Result<_, _>>()?
     } else {
         Vec::new()
     };

@@ -26,7 +26,7 @@ pub struct ExportArgs {
 
 /// Runs `genepi export`.
 pub fn run(args: &ExportArgs) -> Result<()> {
-    let set = super::serve::load_policy(&args.checkpoint)?;
+    let set = genepi_learner::checkpoint::load_policy(&args.checkpoint, None)?;
     if args.agent >= set.agents() {
         bail!("--agent {}: the policy drives agents 0..{} only", args.agent, set.agents());
     }

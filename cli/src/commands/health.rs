@@ -50,14 +50,9 @@ fn local(listen: SocketAddr) -> SocketAddr {
     }
 }
 
-/// `url` with a scheme: `host:port` alone means plain `http://`.
-pub fn with_scheme(url: &str) -> String {
-    if url.contains("://") { url.to_owned() } else { format!("http://{url}") }
-}
-
 /// The target of a URL: `/metrics` (or any other path) is an HTTP endpoint, none a gRPC server.
 fn parse_url(url: &str) -> Result<Target> {
-    let url = &with_scheme(url);
+    let url = &crate::flags::with_scheme(url);
     let rest = url
         .strip_prefix("http://")
         .or_else(|| url.strip_prefix("https://"))

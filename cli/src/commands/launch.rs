@@ -1,8 +1,8 @@
 //! `genepi launch`: the run's plan as supervised local processes ([`genepi_run::launch`]).
 
-use crate::commands::train::TrainArgs;
+use crate::run_flags::{TrainArgs, print_summary, resumed_config};
 use anyhow::{Result, bail};
-use genepi_learner::run::fresh_run_dir;
+use genepi_learner::folder::fresh_run_dir;
 use genepi_run::launch::{self, LaunchOptions};
 use std::path::{Path, PathBuf};
 
@@ -43,7 +43,7 @@ pub struct LaunchArgs {
 /// Runs `genepi launch`.
 pub fn run(args: &LaunchArgs) -> Result<()> {
     let mut cfg = match &args.resume {
-        Some(run) => crate::commands::train::resumed_config(run, &args.train)?,
+        Some(run) => resumed_config(run, &args.train)?,
         None => args.train.resolve()?,
     };
     if args.actors == 0 || args.actors > cfg.run.agents {
@@ -61,14 +61,14 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
                 .out
                 .clone()
                 .unwrap_or_else(|| fresh_run_dir(Path::new("runs"), cfg.run.agents, cfg.run.sharing, cfg.run.seed));
-            crate::commands::train::check_out_dir(&out, args.overwrite)?;
+            genepi_run::folder::check_out_dir(&out, args.overwrite)?;
             out
         }
     };
     let opts = options(args, out, std::env::current_exe()?);
     match launch::run(&genepi_run::plan(&cfg)?, &opts) {
         Ok(s) => {
-            crate::commands::train::print_summary(&opts.out, &s);
+            print_summary(&opts.out, &s);
             Ok(())
         }
         Err(e) => {

@@ -5,7 +5,7 @@
 use crate::plot::{self, Curve};
 use crate::table::Table;
 use anyhow::{Context, Result, bail};
-use genepi_learner::run::Summary;
+use genepi_learner::summary::Summary;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -27,7 +27,8 @@ struct RunData {
 }
 
 fn read_curve(path: &Path) -> Result<Vec<(f32, f32)>> {
-    let table = genepi_learner::run::MetricsTable::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let table =
+        genepi_learner::metrics_csv::MetricsTable::read(path).with_context(|| format!("reading {}", path.display()))?;
     let col = |name: &str| table.column::<f32>(name).with_context(|| format!("{}: no column {name}", path.display()));
     let (t, w) = (col("wall_time_s")?, col("eval/worst_score")?);
     Ok(t.into_iter().zip(w).filter_map(|(t, w)| Some((t?, w?))).collect())

@@ -1,9 +1,10 @@
 //! The roles as processes: `genepi learner`, `genepi actor`, `genepi evaluator`.
 
 use crate::access::{ClientAccess, ServerAccess};
-use crate::commands::train::TrainArgs;
+use crate::run_flags::TrainArgs;
 use anyhow::{Context, Result, anyhow};
-use genepi_actor::role::{ActorRoleConfig, run_actor, run_evaluator};
+use genepi_actor::role::{ActorRoleConfig, run_actor};
+use genepi_qualify::role::run_evaluator;
 use genepi_replay::{ClientConfig, ShardedClient};
 use genepi_run::config::Config;
 use genepi_run::plan;
@@ -86,7 +87,7 @@ pub fn learner(args: &LearnerArgs) -> Result<()> {
         let s = genepi_learner::role::run(lcfg, replay, listener, genepi_run::shutdown::signal(), Some(started)).await?;
         let stopped_by = s.stopped_by.map_or("", |r| r.name());
         tracing::info!(stopped_by, converged = s.converged, time_to_convergence_s = ?s.time_to_convergence_s, learner_steps = s.learner_steps, "learner done");
-        if s.stopped_by == Some(genepi_learner::run::StopReason::Error) {
+        if s.stopped_by == Some(genepi_learner::summary::StopReason::Error) {
             return Err(anyhow!("the learner stopped on an error"));
         }
         Ok(())

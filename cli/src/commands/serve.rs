@@ -1,10 +1,9 @@
 //! `genepi serve`: the policy service over a saved policy.
 
 use anyhow::{Context, Result, anyhow};
-use genepi_policy::PolicySet;
-use genepi_policy::service::{PolicyService, check_servable, serve};
+use genepi_policy::service::{PolicyService, serve};
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Flags of `genepi serve`.
 #[derive(clap::Args, Debug, Clone)]
@@ -34,28 +33,10 @@ fn parse_layout(s: &str) -> Result<genepi_sim::Layout, String> {
     genepi_sim::Layout::try_from(s.parse::<u32>().map_err(|e| format!("{s:?}: {e}"))?)
 }
 
-/// Reads a policy file and checks that it can drive the road.
-pub fn load_policy(path: &Path) -> Result<PolicySet> {
-    load_policy_for(path, None)
-}
-
-/// [`load_policy`] for a server that promises observation layout `layout`.
-pub fn load_policy_for(path: &Path, layout: Option<genepi_sim::Layout>) -> Result<PolicySet> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    // A learner checkpoint (`learner.safetensors`) holds the actors too.
-    let set = match genepi_learner::checkpoint::policy_set(&bytes, path).map_err(|e| anyhow!("{e}"))? {
-        Some(set) => set,
-        None => PolicySet::from_bytes(&bytes, &candle_core::Device::Cpu)
-            .map_err(|e| anyhow!("{} is not a usable policy: {e}", path.display()))?,
-    };
-    check_servable(&set, layout).map_err(|e| anyhow!("{}: {e}", path.display()))?;
-    Ok(set)
-}
-
 /// Runs `genepi serve` until SIGINT or SIGTERM.
 pub fn run(args: &ServeArgs) -> Result<()> {
     let access = args.access.options()?;
-    let mut set = load_policy_for(&args.checkpoint, args.observation_layout)?;
+    let mut set = genepi_learner::checkpoint::load_policy(&args.checkpoint, args.observation_layout)?;
     args.envelope.apply(&mut set);
     let (version, sharing, layout, envelope) = (set.version, set.sharing(), set.layout(), set.envelope().is_some());
     let rt = genepi_run::runtime::build("genepi-io")?;

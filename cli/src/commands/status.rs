@@ -26,7 +26,7 @@ pub fn run(args: &StatusArgs) -> Result<()> {
         return Err(anyhow!("--timeout-s must be a positive number of seconds, got {}", args.timeout_s));
     }
     let timeout = Duration::from_secs_f64(args.timeout_s);
-    let args = &StatusArgs { url: crate::commands::health::with_scheme(&args.url), ..args.clone() };
+    let args = &StatusArgs { url: crate::flags::with_scheme(&args.url), ..args.clone() };
     let rt = genepi_run::runtime::current_thread()?;
     let v = rt.block_on(async {
         let peer = args.access.options()?.peer(&args.url).map_err(|e| anyhow!(e))?;

@@ -2,12 +2,13 @@
 //! fundamental diagram, ring waves, headway/acceleration/jerk distributions) for a saved policy and for
 //! IDM, for each population asked for; tables on stdout, CSV, JSON, markdown and figures in `--out`.
 
-use crate::commands::serve::load_policy;
-use crate::eval::{RING_COLUMNS, policy_road, ring_cells};
+use crate::eval::{RING_COLUMNS, ring_cells};
 use crate::plot::{self, Curve};
 use crate::table::Table;
 use anyhow::{Context, Result, bail};
 use genepi_actor::{Driver, IdmDriver, PolicyDriver};
+use genepi_learner::checkpoint::load_policy;
+use genepi_qualify::readings::policy_road;
 use genepi_run::config::Config;
 use genepi_sim::SegmentConfig;
 use genepi_traffic::stats::Quantiles;
@@ -200,7 +201,7 @@ pub fn run(args: &TrafficArgs) -> Result<()> {
     let base = Config::load_or_default(args.config.as_deref(), None)?;
     let set = match &args.checkpoint {
         Some(path) => {
-            let mut set = load_policy(path)?;
+            let mut set = load_policy(path, None)?;
             args.envelope.apply(&mut set);
             Some(set)
         }

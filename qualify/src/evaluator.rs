@@ -1,12 +1,12 @@
 //! The [`Evaluator`]: noise-free rounds on fixed evaluation seeds, the convergence criterion and the
 //! discrimination checks of docs/ROAD.md. It writes nothing to replay.
 
-pub use crate::decision::rollout;
 use crate::drive_test::{DriveTestConfig, DriveTestReport, drive_test};
-use crate::driver::PolicyDriver;
 use crate::error::{Error, Result};
-use crate::layout::build_segments;
+use genepi_actor::layout::build_segments;
+use genepi_actor::{PolicyDriver, rollout};
 use genepi_policy::PolicySet;
+use genepi_proto::Milestone;
 use genepi_sim::scenario::{HETEROGENEITY_RISK, free_road};
 use genepi_sim::{Scenario, Segment, SegmentConfig};
 use serde::{Deserialize, Serialize};
@@ -180,7 +180,9 @@ impl Evaluator {
     pub fn segments(&self, seed: u64) -> Result<(Vec<Segment>, Vec<u32>)> {
         // Convergence is the paper's criterion, judged on the paper's traffic; the events are the
         // driving test's business (a follower stuck behind a slow truck cannot score 0.9).
-        build_segments(self.agents, self.max_per_segment, 0, seed, |size| Scenario::Paper.config(&self.segment, size))
+        Ok(build_segments(self.agents, self.max_per_segment, 0, seed, |size| {
+            Scenario::Paper.config(&self.segment, size)
+        })?)
     }
 
     /// One noise-free round over every evaluation seed, all segments batched together.
@@ -210,7 +212,7 @@ impl Evaluator {
             decisions += m.segment.agent_decisions;
         }
         let means: Vec<f32> = sums.iter().zip(&counts).map(|(s, &c)| (s / c.max(1) as f64) as f32).collect();
-        let passed = means.iter().zip(&collisions).all(|(&m, &c)| c == 0 && m >= self.cfg.pass_score);
+        let passed = Milestone::converges(&means, &collisions, self.cfg.pass_score);
         Ok(RoundResult {
             mean_score: means.iter().sum::<f32>() / n_seeds as f32,
             worst_score: worst,

@@ -5,10 +5,10 @@
 
 use crate::error::Result;
 use crate::evaluator::Evaluator;
-use crate::parameters::subscribe;
-use crate::reporter::send_reports;
 use crate::threads::OneCore;
 use crate::wire::evaluation_to_proto;
+use genepi_actor::parameters::subscribe;
+use genepi_actor::reporter::send_reports;
 use genepi_proto::access::Peer;
 use genepi_proto::{Milestone, pb};
 use std::future::Future;

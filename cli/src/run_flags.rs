@@ -1,0 +1,152 @@
+//! The training flags that `train`, `launch` and the `learner` role share ([`TrainArgs`]), and the
+//! summary `train` and `launch` print at the end.
+
+use anyhow::Result;
+use genepi_policy::Sharing;
+use genepi_run::config::Config;
+use std::path::PathBuf;
+
+/// Flags of `genepi train` (each overrides the TOML config).
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct TrainArgs {
+    /// Learning agents (default 10).
+    #[arg(long)]
+    pub agents: Option<usize>,
+    /// `shared` (GENEPI, default) or `individual` (one policy per agent).
+    #[arg(long)]
+    pub sharing: Option<Sharing>,
+    /// Seed of every draw (default 1).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Wall-clock limit in minutes (default 10).
+    #[arg(long, allow_negative_numbers = true)]
+    pub max_minutes: Option<f64>,
+    /// Seconds between evaluation rounds (default 5).
+    #[arg(long, allow_negative_numbers = true)]
+    pub eval_every_s: Option<f64>,
+    /// Run folder (default: a fresh folder under runs/).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// TOML config for everything else.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The defaults the config starts from: `default` (the qualified driver) or `paper` (Table 2's setup).
+    #[arg(long, env = "GENEPI_PROFILE", value_parser = clap::builder::ValueParser::new(str::parse::<genepi_run::config::Profile>))]
+    pub profile: Option<genepi_run::config::Profile>,
+    /// Stop at the first passing evaluation round (the paper's criterion) instead of at qualification.
+    #[arg(long, alias = "stop-on-converge", conflicts_with_all = ["stop_on_discrimination", "stop_on_qualification"])]
+    pub stop_on_convergence: bool,
+    /// Stop once the policy also discriminates motivations (docs/ROAD.md) instead of at qualification.
+    #[arg(long, conflicts_with = "stop_on_qualification")]
+    pub stop_on_discrimination: bool,
+    /// Stop once the policy qualifies: converged, discriminates and passes the driving test (the default
+    /// of `train` and `launch`; a standalone `learner` trains on unless given this).
+    #[arg(long)]
+    pub stop_on_qualification: bool,
+    /// Keep training until the time limit.
+    #[arg(long, conflicts_with_all = ["stop_on_convergence", "stop_on_discrimination", "stop_on_qualification"])]
+    pub no_stop: bool,
+    /// No progress bar (log lines instead).
+    #[arg(long)]
+    pub quiet: bool,
+    /// Memory the run may plan for, MiB (default 4096): a run whose replay, policies and agents need
+    /// more refuses to start.
+    #[arg(long)]
+    pub memory_budget_mib: Option<u64>,
+    /// Threads of the learner's step (`learner.threads`): 2 runs its critic and actor halves side by
+    /// side, 1 one after the other. Default: 2 on a machine with two cores or more.
+    #[arg(long, env = "GENEPI_LEARNER_THREADS")]
+    pub learner_threads: Option<usize>,
+}
+
+impl TrainArgs {
+    /// The config file with these flags applied.
+    pub fn resolve(&self) -> Result<Config> {
+        let mut cfg = Config::load_or_default(self.config.as_deref(), self.profile)?;
+        let r = &mut cfg.run;
+        if let Some(a) = self.agents {
+            r.agents = a;
+        }
+        if let Some(s) = self.sharing {
+            r.sharing = s;
+        }
+        if let Some(s) = self.seed {
+            r.seed = s;
+        }
+        if let Some(m) = self.max_minutes {
+            r.max_minutes = m;
+        }
+        if let Some(m) = self.memory_budget_mib {
+            r.memory_budget_mib = m;
+        }
+        if self.stop_on_convergence {
+            (r.stop_on_convergence, r.stop_on_discrimination, r.stop_on_qualification) = (true, false, false);
+        }
+        if self.stop_on_discrimination {
+            (r.stop_on_discrimination, r.stop_on_qualification) = (true, false);
+        }
+        if self.stop_on_qualification {
+            r.stop_on_qualification = true;
+        }
+        if self.no_stop {
+            r.stop_on_convergence = false;
+            r.stop_on_discrimination = false;
+            r.stop_on_qualification = false;
+        }
+        if let Some(e) = self.eval_every_s {
+            cfg.eval.every_s = e;
+        }
+        if let Some(t) = self.learner_threads {
+            cfg.learner.threads = Some(t);
+        }
+        cfg.validate_training()?;
+        Ok(cfg)
+    }
+}
+
+/// The config of the run in `run` to resume ([`genepi_run::folder::resumable`]), with `args` applied.
+pub fn resumed_config(run: &std::path::Path, args: &TrainArgs) -> Result<Config> {
+    let config = genepi_run::folder::resumable(run)?;
+    TrainArgs { config: Some(config), ..args.clone() }.resolve()
+}
+
+/// Prints what a finished run reached (for `train` and `launch`).
+pub fn print_summary(out: &std::path::Path, summary: &genepi_learner::summary::Summary) {
+    let opt = |x: Option<f64>| x.map_or("not reached".into(), |v| format!("{v:.1} s"));
+    let steps = |x: Option<u64>| x.map_or(String::new(), |v| format!(" ({v} learner steps)"));
+    println!("run folder: {}", out.display());
+    println!("stopped by: {}", summary.stopped_by.map_or("(still running)", |r| r.name()));
+    println!("convergence: {}{}", opt(summary.time_to_convergence_s), steps(summary.steps_to_convergence));
+    println!("discrimination: {}{}", opt(summary.time_to_discrimination_s), steps(summary.steps_to_discrimination));
+    println!("qualification: {}{}", opt(summary.time_to_qualification_s), steps(summary.steps_to_qualification));
+    if let (Some(b), Some(v)) = (summary.last_probe_braked_share, summary.last_probe_violation_share) {
+        println!(
+            "last driving test: {:.2} % of dangerous probes braked, {:.2} % monotonicity violations{}",
+            100.0 * b,
+            100.0 * v,
+            summary.last_drive_collisions.map_or(String::new(), |c| format!(", {c} closed-loop collisions"))
+        );
+    }
+    println!(
+        "learner steps {}, agent decisions {}, {:.1} s; last round: mean {:.3}, worst {:.3}",
+        summary.learner_steps,
+        summary.decisions,
+        summary.wall_time_s,
+        summary.last_mean_score.unwrap_or(f32::NAN),
+        summary.last_worst_score.unwrap_or(f32::NAN)
+    );
+    if let Some(share) = summary.envelope_share {
+        println!("the safety envelope lowered {:.2} % of the training actions", 100.0 * share);
+    }
+    let reached = summary.furthest();
+    let policy = out.join("policy.safetensors");
+    match reached {
+        Some(m) => println!("\npolicy.safetensors holds the {m} policy: {}", policy.display()),
+        None => println!("\nno milestone reached: policy.safetensors holds the final weights: {}", policy.display()),
+    }
+    if reached != Some(genepi_proto::Milestone::Qualified) {
+        println!("(not qualified: it has not passed the driving test; see docs/DRIVING.md)");
+    }
+    println!("serve it to any gRPC client:  genepi serve --checkpoint {}", policy.display());
+    println!("take its driving test:        genepi drive-test --checkpoint {}", policy.display());
+}

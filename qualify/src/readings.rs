@@ -1,0 +1,227 @@
+//! Noise-free episodes with full recording and the readings `genepi eval` prints: trajectories, metrics,
+//! the heterogeneity and queue readings, and the human-driver (IDM) reference.
+
+use crate::error::Result;
+use crate::evaluator::ordered_as;
+use genepi_actor::{Driver, rollout};
+use genepi_policy::PolicySet;
+use genepi_sim::{EpisodeMetrics, Segment, SegmentConfig};
+use serde::Serialize;
+
+/// `road` as `set` was trained on it: its speed limit (which scales the observation), acceleration of
+/// an action of +1, decision interval and observation layout.
+pub fn policy_road(mut road: SegmentConfig, set: &PolicySet) -> SegmentConfig {
+    if let Some(t) = &set.training {
+        road.road.speed_limit = t.speed_limit;
+        road.road.max_acceleration = t.max_acceleration;
+        road.road.decision_interval_s = t.decision_interval_s;
+    }
+    road.observation.layout = set.layout();
+    road
+}
+
+/// One vehicle at one decision.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Sample {
+    /// Seconds since the episode started.
+    pub t: f32,
+    /// Agent slot.
+    pub agent: u32,
+    /// Front position, m.
+    pub x: f32,
+    /// Speed, m/s.
+    pub v: f32,
+    /// Acceleration commanded for the last decision, m/s².
+    pub a: f32,
+    /// Evaluated risk towards its leader; `None` without one.
+    pub er: Option<f32>,
+    /// δ.
+    pub delta: f32,
+    /// v*, m/s (a scripted vehicle's cruise speed).
+    pub desired: f32,
+    /// A scripted vehicle of a training event (not an agent).
+    pub scripted: bool,
+}
+
+/// A recorded episode.
+#[derive(Debug, Clone)]
+pub struct Episode {
+    /// Its seed.
+    pub seed: u64,
+    /// Every vehicle at every decision of the episode.
+    pub samples: Vec<Sample>,
+    /// Its metrics.
+    pub metrics: EpisodeMetrics,
+}
+
+/// Drives one episode of `cfg` from `seed` with `driver` (the one rollout: a batched decision per step, as
+/// the evaluator decides) and records every vehicle at every decision.
+pub fn run_episode(cfg: &SegmentConfig, seed: u64, driver: &mut dyn Driver) -> Result<Episode> {
+    let mut segments = [Segment::new(cfg.clone(), seed)?];
+    let mut samples: Vec<Sample> = samples_of(&segments[0]).collect();
+    let mut metrics = rollout(&mut segments, &[0], driver, |_, seg| samples.extend(samples_of(seg)))?;
+    Ok(Episode { seed, samples, metrics: metrics.remove(0) })
+}
+
+/// Every vehicle of `seg` now.
+fn samples_of(seg: &Segment) -> impl Iterator<Item = Sample> + '_ {
+    let t = seg.time_s();
+    seg.vehicles().map(move |v| Sample {
+        t,
+        agent: v.agent,
+        x: v.x,
+        v: v.speed,
+        a: v.acceleration,
+        er: v.evaluated_risk,
+        delta: v.risk_threshold,
+        desired: v.desired_speed,
+        scripted: v.scripted.is_some(),
+    })
+}
+
+/// An agent's reading: its δ and its mean ER over its last `window` decisions with a leader ahead.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RiskReading {
+    /// Agent slot.
+    pub agent: u32,
+    /// δ.
+    pub delta: f32,
+    /// v*, m/s.
+    pub desired: f32,
+    /// Mean ER once caught up; `None` if it never had a leader.
+    pub mean_risk: Option<f32>,
+    /// Highest ER over its decisions with a leader (the approach); `None` if it never had one.
+    pub peak_risk: Option<f32>,
+    /// Decisions with a leader.
+    pub with_leader: usize,
+}
+
+/// Every agent's [`RiskReading`], in slot order.
+pub fn risk_readings(ep: &Episode, window: usize) -> Vec<RiskReading> {
+    let n = ep.metrics.agents.len();
+    let mut ers: Vec<Vec<f32>> = vec![Vec::new(); n];
+    for s in ep.samples.iter().filter(|s| !s.scripted) {
+        if let Some(er) = s.er {
+            ers[s.agent as usize].push(er);
+        }
+    }
+    ep.metrics
+        .agents
+        .iter()
+        .zip(&ers)
+        .map(|(a, e)| {
+            let tail = &e[e.len().saturating_sub(window)..];
+            RiskReading {
+                agent: a.agent,
+                delta: a.risk_threshold,
+                desired: a.desired_speed,
+                mean_risk: (!tail.is_empty()).then(|| tail.iter().sum::<f32>() / tail.len() as f32),
+                peak_risk: e.iter().copied().reduce(f32::max),
+                with_leader: e.len(),
+            }
+        })
+        .collect()
+}
+
+/// Whether the readings of the agents that had a leader are ordered as their δ, by the evaluator's
+/// one rule ([`crate::evaluator::ordered_as`]: higher δ, higher risk; equal δs are not ordered).
+pub fn ordered_as_delta(readings: &[RiskReading]) -> bool {
+    let (risk, delta): (Vec<Option<f32>>, Vec<f32>) =
+        readings.iter().filter(|x| x.mean_risk.is_some()).map(|x| (x.mean_risk, x.delta)).unzip();
+    risk.len() >= 2 && ordered_as(&risk, &delta)
+}
+
+/// Figures of the human-driver comparison, averaged over episodes and agents.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Reference {
+    /// `policy` or `idm`.
+    pub driver: String,
+    /// Mean speed on the road, m/s.
+    pub mean_speed: f32,
+    /// Vehicles per hour past the exit.
+    pub throughput_per_hour: f32,
+    /// Collisions over every episode.
+    pub collisions: u32,
+    /// Smallest time to collision of any agent, s.
+    pub min_ttc_s: Option<f32>,
+    /// Share of decisions with ER > δ.
+    pub share_over_risk: f32,
+    /// Mean |v − v*|, m/s.
+    pub mean_abs_speed_error: f32,
+    /// Mean agent score.
+    pub mean_score: f32,
+}
+
+/// The comparison figures of `episodes` driven by `driver`.
+pub fn reference(driver: &str, episodes: &[Episode]) -> Reference {
+    let k = episodes.len().max(1) as f32;
+    let agents: Vec<_> = episodes.iter().flat_map(|e| &e.metrics.agents).collect();
+    let weight: f32 = agents.iter().map(|a| a.decisions as f32).sum::<f32>().max(1.0);
+    Reference {
+        driver: driver.into(),
+        mean_speed: episodes.iter().map(|e| e.metrics.segment.mean_speed).sum::<f32>() / k,
+        throughput_per_hour: episodes.iter().map(|e| e.metrics.segment.throughput_per_hour).sum::<f32>() / k,
+        collisions: episodes.iter().map(|e| e.metrics.segment.collisions).sum(),
+        min_ttc_s: agents.iter().filter_map(|a| a.min_ttc_s).reduce(f32::min),
+        share_over_risk: agents.iter().map(|a| a.share_over_risk * a.decisions as f32).sum::<f32>() / weight,
+        mean_abs_speed_error: agents.iter().map(|a| a.mean_abs_speed_error * a.decisions as f32).sum::<f32>() / weight,
+        mean_score: agents.iter().map(|a| a.score).sum::<f32>() / agents.len().max(1) as f32,
+    }
+}
+
+/// A vehicle's reading in the queue scenario.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct QueueReading {
+    /// Agent slot (the head of the queue is scripted and not listed).
+    pub agent: u32,
+    /// Place in the queue behind its head (1: right behind it).
+    pub place: usize,
+    /// Bumper-to-bumper gap to the vehicle ahead at the last decision before the head drove off, m.
+    pub standstill_gap_m: f32,
+    /// Seconds from the vehicle ahead's start to its own (a start: reaching 1 m/s once the head drove
+    /// off); `None` when it never started.
+    pub start_delay_s: Option<f32>,
+}
+
+/// The queue of `ep` (the queue scenario): the vehicles standing (below 0.1 m/s) in one line behind the
+/// standing scripted vehicle at the last decision before that one drove off (reached 1 m/s), front to
+/// back, each with its gap to the vehicle ahead then and its start delay behind it. `vehicle_length_m`
+/// turns fronts into gaps. Empty when the head never drove off.
+pub fn queue_readings(ep: &Episode, vehicle_length_m: f32) -> Vec<QueueReading> {
+    use std::collections::BTreeMap;
+    // Samples by decision (milliseconds), each decision's vehicles front to back.
+    let mut at: BTreeMap<u32, Vec<&Sample>> = BTreeMap::new();
+    for s in &ep.samples {
+        at.entry((s.t * 1000.0).round() as u32).or_default().push(s);
+    }
+    for vs in at.values_mut() {
+        vs.sort_by(|a, b| b.x.total_cmp(&a.x));
+    }
+    let head_stands = |vs: &[&Sample]| vs.iter().any(|s| s.scripted && s.v < 0.1);
+    let Some((&t0, _)) = at.iter().skip_while(|(_, vs)| !head_stands(vs)).find(|(_, vs)| !head_stands(vs)) else {
+        return Vec::new();
+    };
+    let Some((_, before)) = at.range(..t0).next_back() else { return Vec::new() };
+    let Some(head) = before.iter().position(|s| s.scripted && s.v < 0.1) else { return Vec::new() };
+    let queue: Vec<&Sample> = before[head..].iter().take_while(|s| s.v < 0.1).copied().collect();
+    let start = |key: (bool, u32)| {
+        at.range(t0..).find_map(|(&t, vs)| {
+            vs.iter().any(|s| (s.scripted, s.agent) == key && s.v >= 1.0).then_some(t as f32 / 1000.0)
+        })
+    };
+    let starts: Vec<Option<f32>> = queue.iter().map(|s| start((s.scripted, s.agent))).collect();
+    queue
+        .iter()
+        .enumerate()
+        .skip(1)
+        .map(|(place, s)| QueueReading {
+            agent: s.agent,
+            place,
+            standstill_gap_m: queue[place - 1].x - vehicle_length_m - s.x,
+            start_delay_s: match (starts[place], starts[place - 1]) {
+                (Some(mine), Some(ahead)) => Some(mine - ahead),
+                _ => None,
+            },
+        })
+        .collect()
+}

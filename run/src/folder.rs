@@ -1,0 +1,73 @@
+//! What a run folder must hold before a run writes into it or continues from it: a fresh run never
+//! replaces another silently, and a resume needs the run's config and a learner checkpoint.
+
+use anyhow::{Result, bail};
+use std::path::{Path, PathBuf};
+
+/// Files that say a folder holds a run.
+const RUN_FILES: [&str; 3] = ["summary.json", "metrics.csv", "config.toml"];
+
+/// Refuses an `--out` folder that already holds a run unless `overwrite` (a run is never replaced
+/// silently), and one that is a file.
+pub fn check_out_dir(out: &Path, overwrite: bool) -> Result<()> {
+    if out.exists() && !out.is_dir() {
+        bail!("--out {}: is a file, not a folder", out.display());
+    }
+    if let Some(f) = RUN_FILES.iter().find(|f| out.join(f).exists())
+        && !overwrite
+    {
+        bail!(
+            "--out {}: holds a run already ({f}); choose another folder, or pass --overwrite to replace it",
+            out.display()
+        );
+    }
+    Ok(())
+}
+
+/// The `config.toml` of the run in `run`, to resume it: refused when `run` holds no run or no learner
+/// checkpoint to continue from.
+pub fn resumable(run: &Path) -> Result<PathBuf> {
+    let config = run.join("config.toml");
+    if !config.is_file() {
+        bail!("--resume {}: holds no run (no config.toml)", run.display());
+    }
+    let ckpt = genepi_learner::checkpoint::path_in(&crate::plan::learner_checkpoint_dir(run));
+    if !ckpt.is_file() {
+        bail!(
+            "--resume {}: holds no learner checkpoint ({}): the run stopped before its first checkpoint, or was made by a genepi that did not checkpoint `train` runs",
+            run.display(),
+            ckpt.display()
+        );
+    }
+    Ok(config)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_folder_holding_a_run_is_not_replaced_silently() {
+        let dir = tempfile::tempdir().unwrap();
+        check_out_dir(&dir.path().join("new"), false).unwrap();
+        check_out_dir(dir.path(), false).unwrap();
+        std::fs::write(dir.path().join("metrics.csv"), "t\n").unwrap();
+        let e = check_out_dir(dir.path(), false).unwrap_err().to_string();
+        assert!(e.contains("holds a run already (metrics.csv)") && e.contains("--overwrite"), "{e}");
+        check_out_dir(dir.path(), true).unwrap();
+        let file = dir.path().join("metrics.csv");
+        assert!(check_out_dir(&file, true).unwrap_err().to_string().contains("is a file"));
+    }
+
+    #[test]
+    fn a_resume_needs_the_config_and_a_learner_checkpoint() {
+        let dir = tempfile::tempdir().unwrap();
+        assert!(resumable(dir.path()).unwrap_err().to_string().contains("no config.toml"));
+        std::fs::write(dir.path().join("config.toml"), "").unwrap();
+        assert!(resumable(dir.path()).unwrap_err().to_string().contains("holds no learner checkpoint"));
+        let ckpt = genepi_learner::checkpoint::path_in(&crate::plan::learner_checkpoint_dir(dir.path()));
+        std::fs::create_dir_all(ckpt.parent().unwrap()).unwrap();
+        std::fs::write(&ckpt, b"x").unwrap();
+        assert_eq!(resumable(dir.path()).unwrap(), dir.path().join("config.toml"));
+    }
+}

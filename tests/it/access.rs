@@ -75,14 +75,13 @@ async fn replay(opts: ServerOptions, checkpoints: Option<&Path>) -> Running {
 /// A client presenting `token` (or none) to `url`, waiting until the server answers health checks.
 async fn peer(url: &str, opts: &ClientOptions) -> Peer {
     let peer = opts.peer(url).unwrap();
-    let mut health = HealthClient::new(peer.channel.clone());
-    for _ in 0..100 {
-        if health.check(HealthCheckRequest { service: String::new() }).await.is_ok() {
-            return peer;
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    panic!("{url} never answered its health check");
+    let health = HealthClient::new(peer.channel.clone());
+    crate::common::retry(&format!("{url}'s health check"), 100, || {
+        let mut h = health.clone();
+        async move { h.check(HealthCheckRequest { service: String::new() }).await.ok() }
+    })
+    .await;
+    peer
 }
 
 fn with_token(token: Option<&str>) -> ClientOptions {

@@ -3,6 +3,7 @@
 //! learner resumed at an earlier version, and a slow parameter subscriber; the accounting of every
 //! transition of actor lives that stopped.
 
+use crate::common::bind_retry;
 use genepi_learner::summary::Summary;
 use genepi_proto::grpc::in_process;
 use genepi_proto::pb;
@@ -196,16 +197,6 @@ fn safetensors_meta(bytes: &[u8]) -> (usize, String) {
     let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
     let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
     (n, header["__metadata__"]["genepi"].as_str().unwrap().to_owned())
-}
-
-async fn bind_retry(addr: std::net::SocketAddr) -> tokio::net::TcpListener {
-    for _ in 0..100 {
-        if let Ok(l) = tokio::net::TcpListener::bind(addr).await {
-            return l;
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-    panic!("could not rebind {addr}");
 }
 
 /// A learner life serving `set` (and what it publishes after) on `listener` until the returned sender

@@ -2,6 +2,7 @@
 //! serves the names `docs/METRICS.md` lists for its role, and the counters move during a short run.
 //! The actor logs JSON lines that carry its role and id.
 
+use crate::common::free_port;
 use std::collections::BTreeMap;
 use std::io::{Read, Write};
 use std::net::TcpStream;
@@ -18,10 +19,6 @@ impl Drop for Processes {
             let _ = c.wait();
         }
     }
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
 
 fn spawn(processes: &mut Processes, args: &[String], stderr: Option<std::fs::File>) {

@@ -8,7 +8,6 @@ use genepi_run::config::Config;
 use genepi_run::lockstep;
 use genepi_sim::{Segment, SegmentConfig};
 use std::sync::OnceLock;
-use std::time::Duration;
 use tonic::Code;
 use tonic::transport::Channel;
 
@@ -35,13 +34,12 @@ async fn start(set: PolicySet) -> (PolicyClient<Channel>, tokio::sync::oneshot::
         })
         .await
     });
-    for _ in 0..100 {
-        if let Ok(c) = PolicyClient::connect(addr.clone()).await {
-            return (c, tx, addr);
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    panic!("policy service did not start");
+    let c = crate::common::retry("connecting to the policy service", 100, || {
+        let addr = addr.clone();
+        async move { PolicyClient::connect(addr).await.ok() }
+    })
+    .await;
+    (c, tx, addr)
 }
 
 fn driver(speed: f32, desired: f32, leaders: Vec<pb::Leader>) -> pb::DriverState {

@@ -33,13 +33,12 @@ impl Shard {
     }
 
     async fn client(&self) -> ReplayClient<Channel> {
-        for _ in 0..50 {
-            if let Ok(c) = ReplayClient::connect(self.addr.clone()).await {
-                return c.max_decoding_message_size(64 << 20).max_encoding_message_size(64 << 20);
-            }
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
-        panic!("shard {} never came up", self.addr);
+        let c = crate::common::retry(&format!("connecting to shard {}", self.addr), 50, || {
+            let addr = self.addr.clone();
+            async move { ReplayClient::connect(addr).await.ok() }
+        })
+        .await;
+        c.max_decoding_message_size(64 << 20).max_encoding_message_size(64 << 20)
     }
 
     async fn stop(mut self) {

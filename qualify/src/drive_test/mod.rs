@@ -198,7 +198,7 @@ mod tests {
         fn name(&self) -> String {
             "always-accelerate".into()
         }
-        fn act(&mut self, _: &[DriverState], _: &[u32], out: &mut [f32]) -> Result<()> {
+        fn act(&mut self, _: &[DriverState], _: &[u32], out: &mut [f32]) -> genepi_actor::Result<()> {
             out.fill(1.0);
             Ok(())
         }
@@ -210,7 +210,7 @@ mod tests {
         fn name(&self) -> String {
             "ignores-leader".into()
         }
-        fn act(&mut self, states: &[DriverState], agents: &[u32], out: &mut [f32]) -> Result<()> {
+        fn act(&mut self, states: &[DriverState], agents: &[u32], out: &mut [f32]) -> genepi_actor::Result<()> {
             let blind: Vec<DriverState> = states
                 .iter()
                 .map(|s| DriverState { leaders: [None; LEADERS], zone_speeds: [None; ZONES], ..*s })

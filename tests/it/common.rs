@@ -1,0 +1,25 @@
+//! Fixtures the test modules share: retrying until a server answers, free ports, rebinding a port.
+
+use std::future::Future;
+use std::time::Duration;
+
+/// Calls `attempt` every 20 ms until it gives `Some`, at most `tries` times; panics naming `what`.
+pub async fn retry<T, F: Future<Output = Option<T>>>(what: &str, tries: usize, mut attempt: impl FnMut() -> F) -> T {
+    for _ in 0..tries {
+        if let Some(x) = attempt().await {
+            return x;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    panic!("{what}: no success in {tries} tries 20 ms apart");
+}
+
+/// A port free on loopback now (the OS's pick; another process may take it before the caller does).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// Binds `addr` again once its previous listener is gone.
+pub async fn bind_retry(addr: std::net::SocketAddr) -> tokio::net::TcpListener {
+    retry(&format!("rebinding {addr}"), 100, || async move { tokio::net::TcpListener::bind(addr).await.ok() }).await
+}

@@ -3,7 +3,8 @@
 //! learner resumed at an earlier version, and a slow parameter subscriber; the accounting of every
 //! transition of actor lives that stopped.
 
-use genepi_learner::run::Summary;
+use crate::common::bind_retry;
+use genepi_learner::summary::Summary;
 use genepi_proto::grpc::in_process;
 use genepi_proto::pb;
 use genepi_proto::pb::learner_client::LearnerClient;
@@ -79,9 +80,12 @@ async fn a_small_distributed_run_learns() {
         assert!(stats.transitions_sent.load(Ordering::Relaxed) > 1000);
     }
     assert!(summary.converged, "{summary:?}");
-    assert_eq!(summary.stopped_by, Some(genepi_learner::run::StopReason::Reached(genepi_proto::Milestone::Converged)));
+    assert_eq!(
+        summary.stopped_by,
+        Some(genepi_learner::summary::StopReason::Reached(genepi_proto::Milestone::Converged))
+    );
     // The first round evaluated the untrained policy; the last one is clearly better.
-    let metrics = genepi_learner::run::MetricsTable::read(&dir.path().join("metrics.csv")).unwrap();
+    let metrics = genepi_learner::metrics_csv::MetricsTable::read(&dir.path().join("metrics.csv")).unwrap();
     let scores: Vec<f32> = metrics.column("eval/mean_score").unwrap().into_iter().flatten().collect();
     assert!(scores.len() >= 2, "{metrics:?}");
     assert!(
@@ -195,16 +199,6 @@ fn safetensors_meta(bytes: &[u8]) -> (usize, String) {
     (n, header["__metadata__"]["genepi"].as_str().unwrap().to_owned())
 }
 
-async fn bind_retry(addr: std::net::SocketAddr) -> tokio::net::TcpListener {
-    for _ in 0..100 {
-        if let Ok(l) = tokio::net::TcpListener::bind(addr).await {
-            return l;
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-    panic!("could not rebind {addr}");
-}
-
 /// A learner life serving `set` (and what it publishes after) on `listener` until the returned sender
 /// fires: its shared state, the sender, and the server task.
 async fn learner_life(
@@ -231,7 +225,7 @@ async fn learner_life(
     (shared, stop, task)
 }
 
-async fn wait_version(slot: &genepi_actor::role::ParameterSlot, v: u64) {
+async fn wait_version(slot: &genepi_actor::parameters::ParameterSlot, v: u64) {
     let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
     while slot.version() != v {
         assert!(tokio::time::Instant::now() < deadline, "the subscriber holds version {}, not {v}", slot.version());
@@ -255,9 +249,9 @@ async fn a_subscriber_follows_a_learner_resumed_at_an_earlier_version_at_once() 
     let addr = listener.local_addr().unwrap();
     let (shared, stop, task) = learner_life(old.clone(), &shard, listener).await;
     let channel = tonic::transport::Endpoint::from_shared(format!("http://{addr}")).unwrap().connect_lazy();
-    let slot = std::sync::Arc::new(genepi_actor::role::ParameterSlot::new(old.clone()));
+    let slot = std::sync::Arc::new(genepi_actor::parameters::ParameterSlot::new(old.clone()));
     let (stop_sub, stop_rx) = tokio::sync::watch::channel(false);
-    let follower = tokio::spawn(genepi_actor::role::follow_parameters(
+    let follower = tokio::spawn(genepi_actor::parameters::follow_parameters(
         genepi_proto::access::Peer::open(channel),
         "subscriber".into(),
         slot.clone(),

@@ -41,3 +41,19 @@ impl OneCore {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn jobs_run_on_one_thread_and_a_panic_is_an_error() {
+        let core = OneCore::new("test-core").unwrap();
+        let id = || Ok(std::thread::current().id());
+        let a = core.run("a", id).await.unwrap();
+        assert_eq!(core.run("b", id).await.unwrap(), a, "one thread for every job");
+        let e = core.run("boom", || -> Result<()> { panic!("it broke") }).await.unwrap_err();
+        assert!(e.to_string().contains("boom") && e.to_string().contains("it broke"), "{e}");
+        assert_eq!(core.run("c", id).await.unwrap(), a, "the thread outlives a job that panicked");
+    }
+}

@@ -2,7 +2,6 @@
 
 pub mod audit;
 pub mod bench;
-pub mod bench_replay;
 pub mod completions;
 pub mod drive_test;
 pub mod eval;

@@ -6,6 +6,8 @@
 //! - `convergence`: the paper's Table 2 for this project (time and learner steps to convergence and to
 //!   discrimination), one training run per row and seed.
 
+mod replay;
+
 use crate::table::Table;
 use anyhow::{Context, Result, bail};
 use genepi_learner::folder::utc_stamp;
@@ -137,10 +139,10 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         BenchWhat::Learner(a) => learner(a),
         BenchWhat::Actor { agents, seconds } => actor(agents, *seconds),
         BenchWhat::Convergence(a) => convergence(a),
-        BenchWhat::Replay { seconds } => crate::commands::bench_replay::run(*seconds),
-        BenchWhat::Policy { seconds, clients } => crate::commands::bench_replay::policy(*seconds, *clients),
+        BenchWhat::Replay { seconds } => replay::run(*seconds),
+        BenchWhat::Policy { seconds, clients } => replay::policy(*seconds, *clients),
         BenchWhat::ReplayLoad { target, streams, hostile, seconds, table } => {
-            crate::commands::bench_replay::load(target, *streams, *hostile, *seconds, table)
+            replay::load(target, *streams, *hostile, *seconds, table)
         }
     }
 }

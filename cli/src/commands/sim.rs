@@ -7,6 +7,7 @@ use anyhow::{Context, Result};
 use genepi_actor::{IdmDriver, rollout};
 use genepi_run::config::Config;
 use genepi_sim::{Scenario, Segment};
+use std::fmt::Write;
 use std::path::PathBuf;
 
 /// Flags of `genepi sim`.
@@ -58,8 +59,10 @@ pub fn run(args: &SimArgs) -> Result<()> {
             if args.csv.is_some() {
                 let er = v.evaluated_risk.map_or(String::new(), |e| format!("{e:.4}"));
                 let kind = v.scripted.map_or("", |k| k.name());
-                rows += &format!(
-                    "{t:.1},{},{:.3},{:.3},{:.3},{er},{:.3},{:.3},{kind}\n",
+                // Writing into a String cannot fail.
+                let _ = writeln!(
+                    rows,
+                    "{t:.1},{},{:.3},{:.3},{:.3},{er},{:.3},{:.3},{kind}",
                     v.agent, v.x, v.speed, v.acceleration, v.risk_threshold, v.desired_speed
                 );
             }

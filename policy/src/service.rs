@@ -77,52 +77,31 @@ fn bad(i: usize, field: &str, problem: String) -> Status {
     Status::invalid_argument(format!("drivers[{i}].{field}: {problem}"))
 }
 
-/// Fastest speed (own, leaders', zones', desired, limit) a driver state may give, m/s (540 km/h).
-pub const MAX_SPEED: f32 = 150.0;
-/// Slowest speed limit, m/s (the observation divides by it).
-pub const MIN_SPEED_LIMIT: f32 = 1.0;
-/// Longest gap to a leader, m.
-pub const MAX_GAP: f32 = 100_000.0;
-/// Largest accepted risk δ.
-pub const MAX_RISK_THRESHOLD: f32 = 100.0;
-
-fn within(i: usize, field: &str, v: f32, lo: f32, hi: f32, lo_open: bool) -> Result<f32, Status> {
-    let ok = v.is_finite() && (if lo_open { v > lo } else { v >= lo }) && v <= hi;
-    let lo_sign = if lo_open { ">" } else { "≥" };
-    if ok { Ok(v) } else { Err(bad(i, field, format!("{v} must be a finite number {lo_sign} {lo} and ≤ {hi}"))) }
-}
-
-fn speed(i: usize, field: &str, v: f32) -> Result<f32, Status> {
-    within(i, field, v, 0.0, MAX_SPEED, false)
-}
-
-/// The simulator's driver state of wire driver `i`, every field checked.
+/// The simulator's driver state of wire driver `i`, every field checked ([`DriverState::check`]: the one
+/// rule of the simulator, shared with the Python extension); a request without a speed limit takes the
+/// server's road's `speed_limit`.
 pub fn driver_state(i: usize, d: &pb::DriverState, speed_limit: f32) -> Result<DriverState, Status> {
     if d.zone_speeds.len() > ZONES {
         return Err(bad(i, "zone_speeds", format!("has {} zones; the policy observes {ZONES}", d.zone_speeds.len())));
     }
     let mut zone_speeds = [None; ZONES];
     for (k, &z) in d.zone_speeds.iter().enumerate() {
-        zone_speeds[k] = Some(speed(i, &format!("zone_speeds[{k}]"), z)?);
+        zone_speeds[k] = Some(z);
     }
     let mut leaders = [None; LEADERS];
     for (k, l) in d.leaders.iter().take(LEADERS).enumerate() {
-        leaders[k] = Some(Leader {
-            gap: within(i, &format!("leaders[{k}].gap"), l.gap, 0.0, MAX_GAP, false)?,
-            speed: speed(i, &format!("leaders[{k}].speed"), l.speed)?,
-        });
+        leaders[k] = Some(Leader { gap: l.gap, speed: l.speed });
     }
-    Ok(DriverState {
-        speed: speed(i, "speed", d.speed)?,
-        desired_speed: within(i, "desired_speed", d.desired_speed, 0.0, MAX_SPEED, true)?,
-        risk_threshold: within(i, "risk_threshold", d.risk_threshold, 0.0, MAX_RISK_THRESHOLD, true)?,
+    let state = DriverState {
+        speed: d.speed,
+        desired_speed: d.desired_speed,
+        risk_threshold: d.risk_threshold,
         zone_speeds,
         leaders,
-        speed_limit: match d.speed_limit {
-            Some(l) => within(i, "speed_limit", l, MIN_SPEED_LIMIT, MAX_SPEED, false)?,
-            None => speed_limit,
-        },
-    })
+        speed_limit: d.speed_limit.unwrap_or(speed_limit),
+    };
+    state.check().map_err(|e| bad(i, &e.field, e.problem))?;
+    Ok(state)
 }
 
 /// The wire form of a simulator driver state (zones as the speed limit when empty).

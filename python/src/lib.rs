@@ -238,62 +238,28 @@ fn zone_speeds(
     Ok(genepi_sim::zone_speeds(layout_of(layout)?, geometry, speed, ahead).to_vec())
 }
 
-// Limits of a driver state given from Python: those of the `Policy` service (policy/src/service.rs), so
-// that whatever observe() takes here, the service takes too.
-const MAX_SPEED: f32 = 150.0;
-const MIN_SPEED_LIMIT: f32 = 1.0;
-const MAX_GAP: f32 = 100_000.0;
-const MAX_RISK_THRESHOLD: f32 = 100.0;
-
-fn within(field: &dyn Fn() -> String, v: f32, lo: f32, hi: f32, lo_open: bool) -> PyResult<f32> {
-    let ok = v.is_finite() && (if lo_open { v > lo } else { v >= lo }) && v <= hi;
-    if ok {
-        Ok(v)
-    } else {
-        let sign = if lo_open { ">" } else { "≥" };
-        Err(PyValueError::new_err(format!("{}: {v} must be a finite number {sign} {lo} and ≤ {hi}", field())))
-    }
-}
-
-fn speed(field: &dyn Fn() -> String, v: f32) -> PyResult<f32> {
-    within(field, v, 0.0, MAX_SPEED, false)
-}
-
-/// One driver state, each value checked (`at` names the driver in a batch: `speed[3]`).
+/// One driver state, each value checked by the simulator's rule (the `Policy` service's too, so that
+/// whatever observe() takes here, the service takes); `at` names the driver in a batch: `speed[3]`.
 #[allow(clippy::too_many_arguments)]
 fn driver_state(
     at: &str,
     v: f32,
     desired_speed: f32,
     risk_threshold: f32,
-    zones: [Option<f32>; ZONES],
+    zone_speeds: [Option<f32>; ZONES],
     leaders: [Option<(f32, f32)>; LEADERS],
     speed_limit: f32,
 ) -> PyResult<DriverState> {
-    let name = |f: &str| format!("{f}{at}");
-    let mut zone_speeds = [None; ZONES];
-    for (k, z) in zones.iter().enumerate() {
-        if let Some(z) = *z {
-            zone_speeds[k] = Some(speed(&|| name(&format!("zone_speeds[{k}]")), z)?);
-        }
-    }
-    let mut ls = [None; LEADERS];
-    for (k, l) in leaders.iter().enumerate() {
-        if let Some((gap, s)) = *l {
-            ls[k] = Some(Leader {
-                gap: within(&|| name(&format!("leaders[{k}].gap")), gap, 0.0, MAX_GAP, false)?,
-                speed: speed(&|| name(&format!("leaders[{k}].speed")), s)?,
-            });
-        }
-    }
-    Ok(DriverState {
-        speed: speed(&|| name("speed"), v)?,
-        desired_speed: within(&|| name("desired_speed"), desired_speed, 0.0, MAX_SPEED, true)?,
-        risk_threshold: within(&|| name("risk_threshold"), risk_threshold, 0.0, MAX_RISK_THRESHOLD, true)?,
+    let d = DriverState {
+        speed: v,
+        desired_speed,
+        risk_threshold,
         zone_speeds,
-        leaders: ls,
-        speed_limit: within(&|| name("speed_limit"), speed_limit, MIN_SPEED_LIMIT, MAX_SPEED, false)?,
-    })
+        leaders: leaders.map(|l| l.map(|(gap, speed)| Leader { gap, speed })),
+        speed_limit,
+    };
+    d.check().map_err(|e| PyValueError::new_err(format!("{}{at}: {}", e.field, e.problem)))?;
+    Ok(d)
 }
 
 /// The 11-float observation of one driver (the simulator's and the policy service's `observe()`):
@@ -680,29 +646,8 @@ impl Road {
 
     /// Bounds of every observation feature on this road: `(low, high)`, 11 floats each.
     fn observation_bounds(&self) -> (Vec<f32>, Vec<f32>) {
-        let r = &self.seg_cfg.road;
-        let m = &self.seg_cfg.motivation;
-        let up = |x: f64| (x * (1.0 + 1e-4)) as f32;
-        let down = |x: f64| (x * (1.0 - 1e-4)) as f32;
-        let speed_hi = up((r.max_speed / r.speed_limit) as f64);
-        let zone_hi = up((r.max_speed.max(r.speed_limit) / r.speed_limit) as f64);
-        let (f_lo, f_hi) = m.desired_speed_factor.support();
-        let (d_lo, d_hi) = m.risk_threshold.support();
-        let (low, high) = match self.seg_cfg.observation.layout {
-            Layout::Paper | Layout::PaperFloor => (
-                vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -5.0, 0.0, -5.0, down(f_lo), down(d_lo)],
-                vec![speed_hi, zone_hi, zone_hi, zone_hi, zone_hi, 5.0, 5.0, 5.0, 5.0, up(f_hi), up(d_hi)],
-            ),
-            // Rates bounded by RATE_SCALE, the opening share by 1.
-            Layout::Monotone => {
-                let rate = genepi_sim::observation::RATE_SCALE;
-                (
-                    vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, down(f_lo), down(d_lo)],
-                    vec![speed_hi, zone_hi, zone_hi, zone_hi, zone_hi, rate, rate, 1.0, rate, up(f_hi), up(d_hi)],
-                )
-            }
-        };
-        (low, high)
+        let (low, high) = genepi_sim::observation_bounds(&self.seg_cfg);
+        (low.to_vec(), high.to_vec())
     }
 }
 

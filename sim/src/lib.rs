@@ -16,6 +16,8 @@
 //! - [`segment`]: the segment: entry queue, kinematics, collisions, exits, episode ends.
 //! - [`metrics`]: per-agent and per-segment episode metrics.
 //! - [`idm`]: the Intelligent Driver Model reference driver.
+//! - [`limits`]: the bounds of a driver state given from outside (one check for every door) and of
+//!   each observation feature.
 //! - [`lane`]: a ring and a platoon for traffic-flow measurements (no entries, exits or episodes).
 //! - [`scenario`]: the shipped scenarios.
 
@@ -25,6 +27,7 @@ pub mod error;
 pub mod events;
 pub mod idm;
 pub mod lane;
+pub mod limits;
 pub mod metrics;
 pub mod observation;
 pub mod safety;
@@ -39,6 +42,7 @@ pub use error::{Error, Result};
 pub use events::{EventsConfig, ScriptKind};
 pub use idm::Idm;
 pub use lane::{Disturbance, Lane, LaneVehicle, PlatoonConfig, RingConfig};
+pub use limits::{FieldError, observation_bounds};
 pub use metrics::{AgentMetrics, EpisodeMetrics, SegmentMetrics};
 pub use observation::{
     DriverState, FEATURE_SPEED_FLOOR, Features, LEADERS, Layout, Leader, OBS_DIM, OBSERVATION_LAYOUT, Observation,

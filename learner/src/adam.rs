@@ -37,7 +37,7 @@ fn with_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Result<R> {
             let start = layout.start_offset();
             Ok(f(&v[start..start + t.elem_count()]))
         }
-        _ => Err(Error::Batch("Adam runs on f32 CPU tensors".into())),
+        _ => Err(Error::internal("Adam", "runs on f32 CPU tensors only")),
     }
 }
 
@@ -210,7 +210,10 @@ impl Adam {
     /// [`Adam::vars`], each of its parameter's length.
     pub fn step_slices(&mut self, grads: &[&[f32]], max_norm: f64) -> Result<f64> {
         if grads.len() != self.vars.len() {
-            return Err(Error::Batch(format!("{} gradients for {} parameters", grads.len(), self.vars.len())));
+            return Err(Error::internal(
+                "Adam",
+                format!("{} gradients for {} parameters", grads.len(), self.vars.len()),
+            ));
         }
         let norm = grads.iter().map(|g| sum_squares(g)).sum::<f64>().sqrt();
         let c = self.next(norm, max_norm);

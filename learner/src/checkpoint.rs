@@ -134,7 +134,7 @@ fn restore(
         return Err(bad(path, "has no checksum (written by an older genepi?): refusing to trust it".into()));
     }
     let mut learner = Learner::new(cfg, h.network, h.sharing, h.agents, 0)?;
-    learner.restore(tensors, &h.counters)?;
+    learner.restore(tensors, &h.counters, path)?;
     Ok((learner, h.version))
 }
 
@@ -166,7 +166,7 @@ pub fn load_policy(path: &Path, layout: Option<genepi_sim::Layout>) -> Result<ge
         None => genepi_policy::PolicySet::from_bytes(&bytes, &candle_core::Device::Cpu)
             .map_err(|e| refused(format!("is not a usable policy: {e}")))?,
     };
-    genepi_policy::service::check_servable(&set, layout).map_err(refused)?;
+    genepi_policy::service::check_servable(&set, layout).map_err(|e| refused(e.to_string()))?;
     Ok(set)
 }
 
@@ -194,6 +194,24 @@ mod tests {
         t
     }
 
+    /// Rewrites the checkpoint at `path` with `change` made to its tensors (and a checksum that matches:
+    /// the file is intact, its content not).
+    fn rewrite(path: &Path, change: impl FnOnce(&mut BTreeMap<String, candle_core::Tensor>)) {
+        let bytes = std::fs::read(path).unwrap();
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+        let meta: BTreeMap<String, String> = header.metadata().clone().unwrap().into_iter().collect();
+        let mut tensors: BTreeMap<String, candle_core::Tensor> =
+            candle_core::safetensors::load_buffer(&bytes, &candle_core::Device::Cpu).unwrap().into_iter().collect();
+        change(&mut tensors);
+        std::fs::write(path, genepi_policy::params::to_safetensors(&tensors, &meta).unwrap()).unwrap();
+    }
+
+    fn weight_name(path: &Path) -> String {
+        let bytes = std::fs::read(path).unwrap();
+        let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+        st.names().into_iter().find(|n| n.contains("weight")).unwrap().to_string()
+    }
+
     #[test]
     fn a_checkpoint_with_a_nan_weight_is_refused() {
         let dir = tempfile::tempdir().unwrap();
@@ -201,21 +219,32 @@ mod tests {
         let (cfg, net) = (LearnerConfig::default(), NetworkConfig::default());
         let a = Learner::new(cfg.clone(), net.clone(), Sharing::Shared, 1, 5).unwrap();
         save(&a, 1, 3, None, &path).unwrap();
-        // Rewrite it with one weight NaN (and a checksum that matches: the file is intact, the numbers not).
-        let bytes = std::fs::read(&path).unwrap();
-        let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
-        let meta: BTreeMap<String, String> = header.metadata().clone().unwrap().into_iter().collect();
-        let mut tensors: BTreeMap<String, candle_core::Tensor> =
-            candle_core::safetensors::load_buffer(&bytes, &candle_core::Device::Cpu).unwrap().into_iter().collect();
-        let name = st.names().into_iter().find(|n| n.contains("weight")).unwrap().to_string();
-        let t = &tensors[&name];
-        let mut v = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        v[0] = f32::NAN;
-        tensors.insert(name.clone(), candle_core::Tensor::from_vec(v, t.shape(), t.device()).unwrap());
-        std::fs::write(&path, genepi_policy::params::to_safetensors(&tensors, &meta).unwrap()).unwrap();
+        let name = weight_name(&path);
+        rewrite(&path, |tensors| {
+            let t = &tensors[&name];
+            let mut v = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            v[0] = f32::NAN;
+            let nan = candle_core::Tensor::from_vec(v, t.shape(), t.device()).unwrap();
+            tensors.insert(name.clone(), nan);
+        });
         let Err(e) = load(&path, cfg, net, Sharing::Shared, 1) else { panic!("NaN refused") };
         assert!(e.to_string().contains("NaN") && e.to_string().contains(&name), "{e}");
+    }
+
+    #[test]
+    fn a_checkpoint_that_misses_a_tensor_is_refused_naming_its_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = path_in(dir.path());
+        let (cfg, net) = (LearnerConfig::default(), NetworkConfig::default());
+        let a = Learner::new(cfg.clone(), net.clone(), Sharing::Shared, 1, 5).unwrap();
+        save(&a, 1, 3, None, &path).unwrap();
+        let name = weight_name(&path);
+        rewrite(&path, |tensors| {
+            tensors.remove(&name);
+        });
+        let Err(e) = load(&path, cfg, net, Sharing::Shared, 1) else { panic!("a checkpoint missing {name} refused") };
+        assert!(matches!(&e, Error::Checkpoint { path: p, .. } if *p == path), "{e:?}");
+        assert!(e.to_string().contains("misses") && e.to_string().contains(&name), "{e}");
     }
 
     #[test]

@@ -113,7 +113,13 @@ impl MonotonicityConfig {
     /// floats, only), and their perturbed copies ([`MonotonicityConfig::perturb`]).
     pub fn states(&self, obs: &[f32], dim: usize, rng: &mut impl rand::Rng) -> Result<PriorStates> {
         if self.ithw_feature.max(self.ittc_feature) >= dim {
-            return Err(Error::Batch(format!("monotonicity features beyond the {dim} observation floats")));
+            return Err(Error::Config {
+                field: "monotonicity.ithw_feature / ittc_feature".into(),
+                problem: format!(
+                    "features {} and {} lie beyond the {dim} observation floats",
+                    self.ithw_feature, self.ittc_feature
+                ),
+            });
         }
         let extra = if dim == 11 { self.random_states } else { 0 };
         let mut here = obs.to_vec();

@@ -38,7 +38,10 @@ impl Net {
     fn new(shape: Shape, tensors: Vec<Tensor>) -> Result<Self> {
         let lens = shape.param_lens();
         if lens.len() != tensors.len() || lens.iter().zip(&tensors).any(|(&n, t)| n != t.elem_count()) {
-            return Err(Error::Batch(format!("network parameters do not have the shapes of {shape:?}")));
+            return Err(Error::internal(
+                "fused step",
+                format!("network parameters do not have the shapes of {shape:?}"),
+            ));
         }
         Ok(Self { shape, tensors })
     }
@@ -48,7 +51,7 @@ impl Net {
         for t in &self.tensors {
             let (storage, layout) = t.storage_and_layout();
             if !layout.is_contiguous() {
-                return Err(Error::Batch("the fused step needs contiguous parameters".into()));
+                return Err(Error::internal("fused step", "needs contiguous parameters"));
             }
             out.push((storage, layout.start_offset(), t.elem_count()));
         }
@@ -62,7 +65,7 @@ impl Locked<'_> {
             .iter()
             .map(|(s, start, n)| match &**s {
                 Storage::Cpu(CpuStorage::F32(v)) => Ok(&v[*start..*start + *n]),
-                _ => Err(Error::Batch("the fused step runs on f32 CPU parameters".into())),
+                _ => Err(Error::internal("fused step", "runs on f32 CPU parameters only")),
             })
             .collect()
     }
@@ -76,7 +79,7 @@ fn optimiser_order(opt: &Adam, net: &Net) -> Result<Vec<usize>> {
             net.tensors
                 .iter()
                 .position(|t| t.id() == v.as_tensor().id())
-                .ok_or_else(|| Error::Batch("an optimised parameter is not in the network".into()))
+                .ok_or_else(|| Error::internal("fused step", "an optimised parameter is not in the network"))
         })
         .collect()
 }

@@ -232,7 +232,7 @@ impl Learner {
     ) -> Result<(Losses, f64, f64, Vec<f32>)> {
         let slices = Batch::of(batch, weights);
         let p = &mut self.policies[policy];
-        let fused = p.fused.as_mut().ok_or_else(|| Error::Batch("the fused step is off".into()))?;
+        let fused = p.fused.as_mut().ok_or_else(|| Error::internal("fused step", "is off in this learner"))?;
         let (losses, an, cn) =
             fused.step(&self.cfg, &self.support, &slices, &mut self.rng, &mut p.actor_opt, &mut p.critic_opt)?;
         Ok((losses, an, cn, fused.sample_loss().to_vec()))
@@ -360,7 +360,7 @@ impl Learner {
         self.rng = rng;
         let slices = Batch::of(batch, weights);
         let p = &mut self.policies[policy];
-        let fused = p.fused.as_mut().ok_or_else(|| Error::Batch("the fused step is off".into()))?;
+        let fused = p.fused.as_mut().ok_or_else(|| Error::internal("fused step", "is off in this learner"))?;
         let losses = fused.halves(&self.cfg, &self.support, &slices, &mut self.rng)?;
         let (a, c) = fused.gradients();
         Ok([reference, (a, c, losses)])
@@ -411,19 +411,21 @@ impl Learner {
     }
 
     /// Restores what [`Learner::state`] saved into a learner built with the same config; every tensor
-    /// must be present with its shape.
-    pub fn restore(&mut self, tensors: &std::collections::HashMap<String, Tensor>, c: &LearnerCounters) -> Result<()> {
+    /// must be present with its shape (else [`Error::Checkpoint`] naming `path`, the file they came from).
+    pub fn restore(
+        &mut self,
+        tensors: &std::collections::HashMap<String, Tensor>,
+        c: &LearnerCounters,
+        path: &std::path::Path,
+    ) -> Result<()> {
+        let bad = |problem: String| Error::Checkpoint { path: path.to_path_buf(), problem };
         if c.policies.len() != self.policies.len() {
-            return Err(Error::Batch(format!(
-                "checkpoint has {} policies, this learner {}",
-                c.policies.len(),
-                self.policies.len()
-            )));
+            return Err(bad(format!("has {} policies, this learner {}", c.policies.len(), self.policies.len())));
         }
         let get = |name: &str, shape: &candle_core::Shape| -> Result<Tensor> {
-            let t = tensors.get(name).ok_or_else(|| Error::Batch(format!("checkpoint misses {name:?}")))?;
+            let t = tensors.get(name).ok_or_else(|| bad(format!("misses {name:?}")))?;
             if t.shape() != shape {
-                return Err(Error::Batch(format!("checkpoint {name:?} has shape {:?}, expected {shape:?}", t.dims())));
+                return Err(bad(format!("{name:?} has shape {:?}, expected {shape:?}", t.dims())));
             }
             Ok(t.clone())
         };

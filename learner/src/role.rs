@@ -69,7 +69,7 @@ async fn serve_services(
     let router = cfg
         .server
         .builder()
-        .map_err(|e| Error::Config { field: "tls".into(), problem: e })?
+        .map_err(Error::Server)?
         .add_service(health_service)
         .add_service(reflection.0)
         .add_service(reflection.1)

@@ -20,6 +20,10 @@ pub enum Error {
     /// Weights that cannot be read.
     #[error("weights: {0}")]
     Weights(String),
+    /// A policy that cannot drive the road asked of it (other observation or action sizes, another
+    /// observation layout than a server promises).
+    #[error("cannot drive this road: {0}")]
+    NotServable(String),
     /// An input of the wrong shape or value.
     #[error("{0}")]
     Input(String),

@@ -54,21 +54,21 @@ pub struct PolicyStats {
 
 /// Checks that `set` can drive the road: the observation and action sizes of its networks, and, for a
 /// server that promises one observation layout (`layout`), that the set reads that layout.
-pub fn check_servable(set: &PolicySet, layout: Option<Layout>) -> Result<(), String> {
+pub fn check_servable(set: &PolicySet, layout: Option<Layout>) -> crate::Result<()> {
     let n = set.config();
     if n.observation_dim != OBS_DIM || n.action_dim != 1 {
-        return Err(format!(
+        return Err(crate::Error::NotServable(format!(
             "the networks take {} observation floats and give {} actions; the road's observation has {OBS_DIM} floats and 1 action",
             n.observation_dim, n.action_dim
-        ));
+        )));
     }
     if let Some(want) = layout
         && set.layout() != want
     {
-        return Err(format!(
+        return Err(crate::Error::NotServable(format!(
             "the policy reads observation layout {}, and this server serves layout {want} (docs/ROAD.md, \"Observation\")",
             set.layout()
-        ));
+        )));
     }
     Ok(())
 }

@@ -63,16 +63,30 @@ fn main() -> ExitCode {
         .identity()
         .and_then(|who| genepi_cli::logging::init(&cli.log, cli.log_format, who).map_err(|e| anyhow::anyhow!(e)));
     if let Err(e) = logging {
-        eprintln!("error: {e:#}");
+        eprintln!("error: {}", report(&e));
         return ExitCode::FAILURE;
     }
     match cli.run() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", report(&e));
             ExitCode::FAILURE
         }
     }
+}
+
+/// `e` and each of its causes that its message does not already give (the crates' errors say their
+/// cause in their message and also return it as their `source()`; contexts added here do not).
+fn report(e: &anyhow::Error) -> String {
+    let mut text = e.to_string();
+    for cause in e.chain().skip(1) {
+        let c = cause.to_string();
+        if !text.contains(&c) {
+            text.push_str(": ");
+            text.push_str(&c);
+        }
+    }
+    text
 }
 
 /// mimalloc: candle allocates a fresh buffer per tensor op; glibc returns large ones to the kernel and

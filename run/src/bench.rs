@@ -3,7 +3,7 @@
 //! command line renders them as tables.
 
 use crate::config::Config;
-use anyhow::Result;
+use crate::error::Result;
 use genepi_actor::Actor;
 use genepi_learner::summary::Summary;
 use genepi_learner::{Learner, LearnerConfig, random_batch};

@@ -19,7 +19,7 @@
 //! the paper's setup (layout 2, the D2RL actor, the −1 collision reward, no events, no envelope: Table 2).
 //! Command-line flags override the file.
 
-use anyhow::{Context, Result, bail};
+use crate::error::{Error, Result};
 use genepi_actor::ActorConfig;
 use genepi_learner::LearnerConfig;
 use genepi_policy::{NetworkConfig, Sharing};
@@ -239,24 +239,32 @@ impl Config {
     /// Parses TOML text (not yet validated): the file's fields over the defaults of its profile, or of
     /// `profile` when given (which then replaces the file's `run.profile`).
     pub fn from_toml(text: &str, profile: Option<Profile>) -> Result<Self> {
-        let mut table: toml::Table = toml::from_str(text)?;
+        let text_error = |e: &dyn std::fmt::Display| Error::ConfigText { path: None, problem: e.to_string() };
+        let mut table: toml::Table = toml::from_str(text).map_err(|e| text_error(&e))?;
         let named = match table.get("run").and_then(|r| r.get("profile")) {
-            Some(v) => Some(v.clone().try_into::<Profile>().context("run.profile: expected \"default\" or \"paper\"")?),
+            Some(v) => Some(
+                v.clone()
+                    .try_into::<Profile>()
+                    .map_err(|_| Error::config("run.profile", format!("{v}: expected \"default\" or \"paper\"")))?,
+            ),
             None => None,
         };
         let profile = profile.or(named).unwrap_or_default();
         if let Some(toml::Value::Table(run)) = table.get_mut("run") {
             run.remove("profile");
         }
-        let mut base = toml::Table::try_from(Self::of_profile(profile)).context("the profile's defaults")?;
+        let mut base = toml::Table::try_from(Self::of_profile(profile)).map_err(|e| text_error(&e))?;
         merge(&mut base, table);
-        Ok(base.try_into()?)
+        base.try_into().map_err(|e| text_error(&e))
     }
 
     /// Reads and parses a TOML file (not yet validated; see [`Config::from_toml`]).
     pub fn load(path: &Path, profile: Option<Profile>) -> Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading config {}", path.display()))?;
-        Self::from_toml(&text, profile).with_context(|| format!("parsing config {}", path.display()))
+        let text = std::fs::read_to_string(path).map_err(Error::io("reading config", path))?;
+        Self::from_toml(&text, profile).map_err(|e| match e {
+            Error::ConfigText { problem, .. } => Error::ConfigText { path: Some(path.to_path_buf()), problem },
+            e => e,
+        })
     }
 
     /// The file's config, or the profile's defaults without a file.
@@ -288,57 +296,73 @@ impl Config {
     pub fn validate_training(&self) -> Result<()> {
         let r = &self.run;
         if r.agents == 0 {
-            bail!("invalid config: run.agents: must be at least 1");
+            return Err(Error::config("run.agents", "must be at least 1"));
         }
         if !(r.max_minutes.is_finite() && r.max_minutes > 0.0) {
-            bail!("invalid config: run.max_minutes: {} must be a positive number", r.max_minutes);
+            return Err(Error::config("run.max_minutes", format!("{} must be a positive number", r.max_minutes)));
         }
         if r.publish_every_steps == 0 {
-            bail!("invalid config: run.publish_every_steps: must be at least 1");
+            return Err(Error::config("run.publish_every_steps", "must be at least 1"));
         }
         if r.insert_batch == 0 {
-            bail!("invalid config: run.insert_batch: must be at least 1");
+            return Err(Error::config("run.insert_batch", "must be at least 1"));
         }
         if r.shards == 0 {
-            bail!("invalid config: run.shards: must be at least 1");
+            return Err(Error::config("run.shards", "must be at least 1"));
         }
         if r.actors == 0 || r.actors > r.agents {
-            bail!("invalid config: run.actors: {} must be between 1 and the {} agents", r.actors, r.agents);
+            return Err(Error::config(
+                "run.actors",
+                format!("{} must be between 1 and the {} agents", r.actors, r.agents),
+            ));
         }
         let mut seg = self.segment();
         seg.traffic.vehicles = r.agents.min(self.actor.max_vehicles_per_segment);
         seg.validate()?;
         self.network.validate()?;
         if self.network.observation_dim != genepi_sim::OBS_DIM || self.network.action_dim != 1 {
-            bail!(
-                "invalid config: network.observation_dim/action_dim: the road has {} observation floats and 1 action",
-                genepi_sim::OBS_DIM
-            );
+            return Err(Error::config(
+                "network.observation_dim/action_dim",
+                format!("the road has {} observation floats and 1 action", genepi_sim::OBS_DIM),
+            ));
         }
         let signs = &self.network.monotone_inputs;
         let layout = self.observation.layout;
         if !signs.is_empty() {
             match layout.monotone_signs() {
                 Some(want) if signs.iter().zip(want).all(|(&s, w)| s == 0 || s == w) => {}
-                Some(want) => bail!(
-                    "invalid config: network.monotone_inputs: {signs:?} must give each feature observation layout \
-                     {layout}'s sign {want:?} or 0 (free), or be [] for the unconstrained D2RL actor"
-                ),
-                None => bail!(
-                    "invalid config: network.monotone_inputs: observation layout {layout} has features that are not \
-                     monotone in the gap (docs/ROAD.md); a monotone actor needs layout 3 ([observation] layout = 3), \
-                     or set network.monotone_inputs = [] for the unconstrained D2RL actor"
-                ),
+                Some(want) => {
+                    return Err(Error::config(
+                        "network.monotone_inputs",
+                        format!(
+                            "{signs:?} must give each feature observation layout {layout}'s sign {want:?} or 0 (free), \
+                             or be [] for the unconstrained D2RL actor"
+                        ),
+                    ));
+                }
+                None => {
+                    return Err(Error::config(
+                        "network.monotone_inputs",
+                        format!(
+                            "observation layout {layout} has features that are not monotone in the gap (docs/ROAD.md); \
+                             a monotone actor needs layout 3 ([observation] layout = 3), or set \
+                             network.monotone_inputs = [] for the unconstrained D2RL actor"
+                        ),
+                    ));
+                }
             }
         }
         self.safety.validate("safety")?;
         let worst = self.reward.collision_penalty;
         if self.network.v_min > -worst {
-            bail!(
-                "invalid config: network.v_min: {} cannot hold the collision penalty of {worst} (reward.collision_penalty); \
-                 the critic's support must reach below it",
-                self.network.v_min
-            );
+            return Err(Error::config(
+                "network.v_min",
+                format!(
+                    "{} cannot hold the collision penalty of {worst} (reward.collision_penalty); the critic's support \
+                     must reach below it",
+                    self.network.v_min
+                ),
+            ));
         }
         self.learner.validate()?;
         self.actor.validate()?;
@@ -348,15 +372,18 @@ impl Config {
         let needed = self.memory_bytes();
         let budget = r.memory_budget_mib.saturating_mul(1 << 20);
         if needed > budget {
-            bail!(
-                "invalid config: run.agents: {} agents with replay capacity {} need about {} MiB ({needed} bytes), above \
+            return Err(Error::config(
+                "run.agents",
+                format!(
+                    "{} agents with replay capacity {} need about {} MiB ({needed} bytes), above \
                  the memory budget of {} MiB (--memory-budget-mib / run.memory_budget_mib): use fewer agents or a \
                  smaller replay.capacity, or raise the budget",
-                r.agents,
-                self.replay.capacity,
-                needed.div_ceil(1 << 20),
-                r.memory_budget_mib
-            );
+                    r.agents,
+                    self.replay.capacity,
+                    needed.div_ceil(1 << 20),
+                    r.memory_budget_mib
+                ),
+            ));
         }
         Ok(())
     }

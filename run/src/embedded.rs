@@ -11,9 +11,9 @@
 //! take); the shards stop last, so that nothing an actor sends while stopping meets a closed table.
 
 use crate::config::Config;
+use crate::error::{Error, Result};
 use crate::metrics::{Registry, sources};
 use crate::plan::{RunPlan, ShardPlan, plan};
-use anyhow::{Context, Result, anyhow};
 use genepi_actor::role::{ActorRoleConfig, run_actor};
 use genepi_actor::stats::ActorStats;
 use genepi_learner::role::{self, LearnerHandle, LearnerRoleConfig};
@@ -80,7 +80,12 @@ pub fn train_with(
         plan = plan.with_checkpoints(out, every_s);
     }
     if opts.resume {
-        anyhow::ensure!(opts.checkpoint_every_s.is_some(), "resuming a run needs its checkpoints");
+        if opts.checkpoint_every_s.is_none() {
+            return Err(Error::Flag {
+                flag: "--resume".into(),
+                problem: "resuming a run needs its checkpoints".into(),
+            });
+        }
         plan.learner.resume = true;
     }
     crate::runtime::build("genepi-io")?.block_on(async {
@@ -93,7 +98,7 @@ pub fn train_with(
 /// registering each part's metrics with `registry`.
 pub async fn run_plan(plan: RunPlan, registry: &Registry, mut on_progress: impl FnMut(&Progress)) -> Result<Summary> {
     if let Some(out) = &plan.learner.run_dir {
-        std::fs::create_dir_all(out).with_context(|| format!("creating run folder {}", out.display()))?;
+        std::fs::create_dir_all(out).map_err(Error::io("creating run folder", out))?;
     }
     let mut shards = Vec::new();
     for shard in plan.shards {
@@ -191,9 +196,9 @@ impl LocalShard {
         let id = self.id;
         tokio::time::timeout(STOP_WITHIN, self.task)
             .await
-            .map_err(|_| anyhow!("{id} did not stop within {STOP_WITHIN:?}"))?
-            .map_err(|e| anyhow!("{id} failed: {e}"))??;
-        Ok(())
+            .map_err(|_| Error::Stuck { role: id.clone(), within: STOP_WITHIN })?
+            .map_err(|e| Error::Ended { role: id.clone(), problem: e.to_string() })?
+            .map_err(|e| Error::role(id, e))
     }
 }
 
@@ -223,8 +228,10 @@ impl LocalLearner {
     /// [`LocalLearner::start`] on a TCP listener (its [`peer`](Self::peer)s connect to its address, so
     /// that they find a learner restarted there).
     pub async fn start_tcp(cfg: LearnerRoleConfig, replay: ShardedClient, listener: TcpListener) -> Result<Self> {
-        let url = format!("http://{}", listener.local_addr()?);
-        let channel = tonic::transport::Endpoint::from_shared(url)?.connect_lazy();
+        let addr = listener.local_addr().map_err(Error::system("reading the learner's listening address"))?;
+        let channel = tonic::transport::Endpoint::from_shared(format!("http://{addr}"))
+            .map_err(|e| Error::Flag { flag: format!("learner address {addr}"), problem: e.to_string() })?
+            .connect_lazy();
         Self::serve(cfg, replay, listener.into(), channel).await
     }
 
@@ -249,9 +256,9 @@ impl LocalLearner {
             Ok(handle) => Ok(Self { handle, channel, stop: Some(stop), task }),
             // It ended before its services came up: its own error says why.
             Err(_) => Err(match task.await {
-                Ok(Err(e)) => anyhow::Error::from(e).context("the learner failed to start"),
-                Ok(Ok(_)) => anyhow!("the learner stopped before it started"),
-                Err(e) => anyhow!("the learner task failed: {e}"),
+                Ok(Err(e)) => Error::role("the learner failed to start", e),
+                Ok(Ok(_)) => Error::Ended { role: "the learner".into(), problem: "stopped before it started".into() },
+                Err(e) => Error::Ended { role: "the learner".into(), problem: e.to_string() },
             }),
         }
     }
@@ -268,7 +275,10 @@ impl LocalLearner {
 
     /// Waits until it stops by its own rule (a milestone, the time limit, an error); cancel-safe.
     pub async fn finished(&mut self) -> Result<Summary> {
-        Ok((&mut self.task).await.map_err(|e| anyhow!("the learner task failed: {e}"))??)
+        (&mut self.task)
+            .await
+            .map_err(|e| Error::Ended { role: "the learner".into(), problem: e.to_string() })?
+            .map_err(|e| Error::role("the learner", e))
     }
 
     /// Asks it to stop and waits for its summary (it writes its checkpoint and run folder first).
@@ -278,7 +288,7 @@ impl LocalLearner {
         }
         tokio::time::timeout(2 * STOP_WITHIN, self.finished())
             .await
-            .map_err(|_| anyhow!("the learner did not stop within {:?}", 2 * STOP_WITHIN))?
+            .map_err(|_| Error::Stuck { role: "the learner".into(), within: 2 * STOP_WITHIN })?
     }
 }
 
@@ -300,10 +310,11 @@ impl<T, E: std::error::Error + Send + Sync + 'static> LocalRole<T, E> {
     /// Asks it to stop and waits for what it returns.
     pub async fn stop(mut self) -> Result<T> {
         self.request_stop();
-        Ok(tokio::time::timeout(STOP_WITHIN, self.task)
+        tokio::time::timeout(STOP_WITHIN, self.task)
             .await
-            .map_err(|_| anyhow!("a role did not stop within {STOP_WITHIN:?}"))?
-            .map_err(|e| anyhow!("a role task failed: {e}"))??)
+            .map_err(|_| Error::Stuck { role: "a role".into(), within: STOP_WITHIN })?
+            .map_err(|e| Error::Ended { role: "a role".into(), problem: e.to_string() })?
+            .map_err(|e| Error::role("a role", e))
     }
 }
 

@@ -1,8 +1,12 @@
 //! What a run folder must hold before a run writes into it or continues from it: a fresh run never
 //! replaces another silently, and a resume needs the run's config and a learner checkpoint.
 
-use anyhow::{Result, bail};
+use crate::error::{Error, Result};
 use std::path::{Path, PathBuf};
+
+fn folder(flag: &'static str, path: &Path, problem: String) -> Error {
+    Error::Folder { flag, path: path.to_path_buf(), problem }
+}
 
 /// Files that say a folder holds a run.
 const RUN_FILES: [&str; 3] = ["summary.json", "metrics.csv", "config.toml"];
@@ -11,15 +15,16 @@ const RUN_FILES: [&str; 3] = ["summary.json", "metrics.csv", "config.toml"];
 /// silently), and one that is a file.
 pub fn check_out_dir(out: &Path, overwrite: bool) -> Result<()> {
     if out.exists() && !out.is_dir() {
-        bail!("--out {}: is a file, not a folder", out.display());
+        return Err(folder("--out", out, "is a file, not a folder".into()));
     }
     if let Some(f) = RUN_FILES.iter().find(|f| out.join(f).exists())
         && !overwrite
     {
-        bail!(
-            "--out {}: holds a run already ({f}); choose another folder, or pass --overwrite to replace it",
-            out.display()
-        );
+        return Err(folder(
+            "--out",
+            out,
+            format!("holds a run already ({f}); choose another folder, or pass --overwrite to replace it"),
+        ));
     }
     Ok(())
 }
@@ -29,15 +34,18 @@ pub fn check_out_dir(out: &Path, overwrite: bool) -> Result<()> {
 pub fn resumable(run: &Path) -> Result<PathBuf> {
     let config = run.join("config.toml");
     if !config.is_file() {
-        bail!("--resume {}: holds no run (no config.toml)", run.display());
+        return Err(folder("--resume", run, "holds no run (no config.toml)".into()));
     }
     let ckpt = genepi_learner::checkpoint::path_in(&crate::plan::learner_checkpoint_dir(run));
     if !ckpt.is_file() {
-        bail!(
-            "--resume {}: holds no learner checkpoint ({}): the run stopped before its first checkpoint, or was made by a genepi that did not checkpoint `train` runs",
-            run.display(),
-            ckpt.display()
-        );
+        return Err(folder(
+            "--resume",
+            run,
+            format!(
+                "holds no learner checkpoint ({}): the run stopped before its first checkpoint, or was made by a genepi that did not checkpoint `train` runs",
+                ckpt.display()
+            ),
+        ));
     }
     Ok(config)
 }

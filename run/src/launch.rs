@@ -6,8 +6,8 @@
 //! from its own), each restart logged and counted in `supervision.json`; everything is torn down on
 //! Ctrl-C or when the learner stops (a milestone, the time limit).
 
+use crate::error::{Error, Result};
 use crate::plan::RunPlan;
-use anyhow::{Context, Result, anyhow};
 use genepi_learner::summary::Summary;
 use genepi_proto::Backoff;
 use std::path::{Path, PathBuf};
@@ -60,14 +60,24 @@ pub struct Prepared {
 /// `--metrics-listen` for the child at `offset` from the base port (nothing without a base port).
 fn metrics_flag(base: Option<u16>, offset: usize) -> Result<Vec<String>> {
     let Some(base) = base else { return Ok(Vec::new()) };
-    let port = u16::try_from(usize::from(base) + offset)
-        .map_err(|_| anyhow!("--metrics-base-port {base}: the ports of every child must stay below 65536"))?;
+    let port = u16::try_from(usize::from(base) + offset).map_err(|_| Error::Flag {
+        flag: format!("--metrics-base-port {base}"),
+        problem: "the ports of every child must stay below 65536".into(),
+    })?;
     Ok(vec!["--metrics-listen".into(), format!("127.0.0.1:{port}")])
+}
+
+/// Writes `value` as TOML into `file`, a file a child reads.
+fn write_toml(file: &Path, value: &impl serde::Serialize) -> Result<()> {
+    let text = toml::to_string(value)
+        .map_err(|e| Error::ConfigText { path: Some(file.to_path_buf()), problem: e.to_string() })?;
+    std::fs::write(file, text).map_err(Error::io("writing", file))
 }
 
 /// A free port on loopback.
 pub fn free_port() -> Result<u16> {
-    Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").map_err(Error::system("binding a free loopback port"))?;
+    Ok(listener.local_addr().map_err(Error::system("binding a free loopback port"))?.port())
 }
 
 /// Writes the files the children read into `opts.out` (`launch.toml`, one `replay-<s>.toml` per
@@ -79,7 +89,7 @@ pub fn prepare(plan: &RunPlan, opts: &LaunchOptions, mut port: impl FnMut() -> R
     let s = |v: &dyn ToString| v.to_string();
     let path = |p: &Path| p.display().to_string();
     let launch_cfg = out.join("launch.toml");
-    std::fs::write(&launch_cfg, toml::to_string(cfg)?).with_context(|| format!("writing {}", launch_cfg.display()))?;
+    write_toml(&launch_cfg, cfg)?;
     // Refuse a base port whose last child would not fit before anything starts.
     metrics_flag(opts.metrics_base_port, 1 + plan.shards.len() + plan.actors.len())?;
     let mut children = Vec::new();
@@ -87,8 +97,7 @@ pub fn prepare(plan: &RunPlan, opts: &LaunchOptions, mut port: impl FnMut() -> R
     for (k, shard) in plan.shards.iter().enumerate() {
         let p = port()?;
         let file = out.join(format!("{}.toml", shard.id));
-        std::fs::write(&file, toml::to_string(&shard.server)?)
-            .with_context(|| format!("writing {}", file.display()))?;
+        write_toml(&file, &shard.server)?;
         let mut a: Vec<String> = vec!["replay".into(), "--listen".into(), format!("127.0.0.1:{p}")];
         a.extend(["--config".into(), path(&file), "--id".into(), shard.id.clone()]);
         a.extend(metrics_flag(opts.metrics_base_port, 2 + k)?);
@@ -99,7 +108,7 @@ pub fn prepare(plan: &RunPlan, opts: &LaunchOptions, mut port: impl FnMut() -> R
     let lport = port()?;
     let learner_url = format!("http://127.0.0.1:{lport}");
     let l = &plan.learner;
-    let ckpt = l.checkpoint_dir.as_deref().context("the launch plan checkpoints its learner")?;
+    let ckpt = l.checkpoint_dir.as_deref().expect("with_checkpoints above gave the learner a checkpoint folder");
     let mut la: Vec<String> = vec!["learner".into(), "--listen".into(), format!("127.0.0.1:{lport}")];
     la.extend(["--replay".into(), replay.clone(), "--config".into(), path(&launch_cfg), "--out".into(), path(out)]);
     la.extend(["--quiet".into(), "--checkpoint-dir".into(), path(ckpt)]);
@@ -264,7 +273,7 @@ fn spawn(exe: &Path, role: &str, args: &[String], tokens: &Tokens) -> Result<Chi
         .stderr(Stdio::piped())
         .kill_on_drop(true)
         .spawn()
-        .with_context(|| format!("starting {role}"))?;
+        .map_err(Error::system(format!("starting {role} ({})", exe.display())))?;
     for pipe in [
         child.stdout.take().map(|p| Box::new(p) as Box<dyn tokio::io::AsyncRead + Unpin + Send>),
         child.stderr.take().map(|p| Box::new(p) as _),
@@ -323,7 +332,7 @@ fn write_supervision(out: &Path, restarts: &std::collections::BTreeMap<String, u
 /// SIGINT/SIGTERM (an error).
 pub fn run(plan: &RunPlan, opts: &LaunchOptions) -> Result<Summary> {
     let out = &opts.out;
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(Error::io("creating run folder", out))?;
     let prepared = prepare(plan, opts, free_port)?;
     crate::runtime::build("genepi-launch")?.block_on(async move {
         // Fresh tokens for this launch, one per role: the children require them of each other.
@@ -336,7 +345,7 @@ pub fn run(plan: &RunPlan, opts: &LaunchOptions) -> Result<Summary> {
                 token.operator
             ),
         )
-        .with_context(|| format!("writing {}", tokens_file.display()))?;
+        .map_err(Error::io("writing", &tokens_file))?;
         restrict_to_owner(&tokens_file);
         let exe = &opts.exe;
         let mut procs: Vec<Proc> = Vec::new();
@@ -351,7 +360,7 @@ pub fn run(plan: &RunPlan, opts: &LaunchOptions) -> Result<Summary> {
         let mut restarts: std::collections::BTreeMap<String, u32> = Default::default();
         let outcome: Result<()> = loop {
             tokio::select! {
-                _ = &mut signal => break Err(anyhow!("interrupted")),
+                _ = &mut signal => break Err(Error::Interrupted),
                 _ = tokio::time::sleep(Duration::from_millis(200)) => {}
             }
             let mut done = None;
@@ -385,7 +394,8 @@ pub fn run(plan: &RunPlan, opts: &LaunchOptions) -> Result<Summary> {
                     tracing::error!(role = %p.role, %status, restarts = p.restarts, "child died too often; giving it up");
                     p.gone = true;
                     if p.role == "learner" {
-                        done = Some(Err(anyhow!("the learner exited with {status} after {} restarts", p.restarts)));
+                        let problem = format!("exited with {status} after {} restarts", p.restarts);
+                        done = Some(Err(Error::Ended { role: "the learner".into(), problem }));
                         break;
                     }
                 }
@@ -397,7 +407,10 @@ pub fn run(plan: &RunPlan, opts: &LaunchOptions) -> Result<Summary> {
         teardown(&mut procs, grace).await;
         outcome?;
         let file = out.join("summary.json");
-        Summary::read(&file).map_err(|e| anyhow!("the learner stopped but {} is unreadable: {e}", file.display()))
+        Summary::read(&file).map_err(|e| Error::Ended {
+            role: "the learner".into(),
+            problem: format!("stopped, but {} is unreadable: {e}", file.display()),
+        })
     })
 }
 

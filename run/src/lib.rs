@@ -14,11 +14,13 @@
 //!   tokens, restarts.
 //! - [`metrics`]: the Prometheus registry, its HTTP endpoint and every role's [`metrics::sources`].
 //! - [`bench`]: the measurements behind `genepi bench`.
+//! - [`error`]: the errors of this crate, by kind.
 //! - [`runtime`], [`shutdown`]: the one runtime builder, and SIGINT/SIGTERM.
 
 pub mod bench;
 pub mod config;
 pub mod embedded;
+pub mod error;
 pub mod folder;
 pub mod launch;
 pub mod lockstep;
@@ -29,5 +31,6 @@ pub mod shutdown;
 
 pub use config::Config;
 pub use embedded::{Progress, TrainOptions, train, train_with};
+pub use error::{Error, Result};
 pub use lockstep::{lockstep, lockstep_until};
 pub use plan::{RunPlan, plan};

@@ -3,7 +3,7 @@
 //! learner types as [`crate::embedded`], without gRPC or threads.
 
 use crate::config::Config;
-use anyhow::Result;
+use crate::error::{Error, Result};
 use genepi_actor::Actor;
 use genepi_learner::Learner;
 use genepi_policy::PolicySet;
@@ -28,7 +28,9 @@ pub fn lockstep_until(
     every: u64,
     mut done: impl FnMut(u64, &PolicySet) -> Result<bool>,
 ) -> Result<(u64, PolicySet)> {
-    anyhow::ensure!(every >= 1, "lockstep_until: every must be at least 1");
+    if every == 0 {
+        return Err(Error::Flag { flag: "lockstep_until: every".into(), problem: "must be at least 1".into() });
+    }
     let steps = max_steps;
     cfg.validate_training()?;
     let run = &cfg.run;

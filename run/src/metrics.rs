@@ -262,7 +262,7 @@ pub async fn serve(registry: Arc<Registry>, listener: TcpListener, shutdown: imp
 
 /// A registry for a role's sources, served in the background (until the runtime ends) on `listen`
 /// when given (`--metrics-listen`).
-pub async fn start(listen: Option<SocketAddr>) -> anyhow::Result<Arc<Registry>> {
+pub async fn start(listen: Option<SocketAddr>) -> crate::Result<Arc<Registry>> {
     let registry = Registry::new();
     if let Some(addr) = listen {
         spawn(registry.clone(), addr, std::future::pending()).await?;
@@ -276,10 +276,10 @@ pub async fn spawn(
     registry: Arc<Registry>,
     addr: SocketAddr,
     shutdown: impl Future<Output = ()> + Send + 'static,
-) -> anyhow::Result<SocketAddr> {
-    use anyhow::Context;
-    let listener = TcpListener::bind(addr).await.with_context(|| format!("binding --metrics-listen {addr}"))?;
-    let bound = listener.local_addr()?;
+) -> crate::Result<SocketAddr> {
+    let what = || format!("binding --metrics-listen {addr}");
+    let listener = TcpListener::bind(addr).await.map_err(crate::Error::system(what()))?;
+    let bound = listener.local_addr().map_err(crate::Error::system(what()))?;
     tracing::info!(metrics = %format!("http://{bound}/metrics"), "serving metrics");
     tokio::spawn(serve(registry, listener, shutdown));
     Ok(bound)

@@ -4,7 +4,7 @@
 //! lines) and the single-role commands all build their roles from here, so they cannot drift.
 
 use crate::config::Config;
-use anyhow::Result;
+use crate::error::Result;
 use genepi_actor::role::ActorRoleConfig;
 use genepi_learner::role::LearnerRoleConfig;
 use genepi_policy::Sharing;

@@ -1,6 +1,6 @@
 //! The one tokio runtime builder of every role and command.
 
-use anyhow::{Context, Result};
+use crate::error::{Error, Result};
 
 /// Worker threads of a role's runtime: the I/O (gRPC, decoding, replay) stays on two, so that on a
 /// small machine the acting and learning threads keep their cores.
@@ -13,10 +13,10 @@ pub fn build(name: &str) -> Result<tokio::runtime::Runtime> {
         .thread_name(name)
         .enable_all()
         .build()
-        .with_context(|| format!("starting the {name} runtime"))
+        .map_err(Error::system(format!("starting the {name} runtime")))
 }
 
 /// A runtime on the calling thread, for short client commands (`health`, `status`).
 pub fn current_thread() -> Result<tokio::runtime::Runtime> {
-    tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting a runtime")
+    tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(Error::system("starting a runtime"))
 }

@@ -72,8 +72,8 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
             Ok(())
         }
         Err(e) => {
-            eprintln!("launch: {e:#}");
-            Err(e)
+            eprintln!("launch: {e}");
+            Err(e.into())
         }
     }
 }

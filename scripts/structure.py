@@ -18,7 +18,8 @@ def code_lines(f):
                 return i
     return len(text)
 rs = [f for f in files("rs") if not f.startswith(("tests/", "fuzz/", "target/")) and not f.endswith("/tests.rs")]
-py = [f for f in files("py") if "_pb2" not in f and "/tests/" not in f and not f.startswith("tests/")]
+# deploy/test/ holds the container fault tests.
+py = [f for f in files("py") if "_pb2" not in f and "/tests/" not in f and "/test/" not in f and not f.startswith("tests/")]
 cli = sum(len(open(f).read().split("\n")) - 1 for f in rs if f.startswith(("cli/src/", "src/")))
 print("cli lines (cli/src + src):", cli)
 long = sorted(((code_lines(f), f) for f in rs + py), reverse=True)

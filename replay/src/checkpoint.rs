@@ -26,7 +26,8 @@
 use crate::config::TableConfig;
 use crate::error::{Error, Result};
 use crate::limiter::RateLimiter;
-use crate::table::{Core, Table};
+use crate::store::Store;
+use crate::table::Table;
 use crate::writers::Writers;
 use genepi_proto::transitions::TransitionRef;
 use rand_chacha::ChaCha8Rng;
@@ -282,7 +283,7 @@ pub fn decode(bytes: &[u8], cfg: &TableConfig, path: &Path) -> Result<Table> {
     rng.set_stream(h.rng_stream);
     rng.set_word_pos(word_pos);
 
-    let mut core = Core::new(cfg.clone(), rng);
+    let mut core = Store::new(cfg.clone(), rng);
     for i in 0..n {
         let t = TransitionRef {
             observation: &obs[i * od..(i + 1) * od],

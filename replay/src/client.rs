@@ -4,7 +4,7 @@
 
 use crate::error::{Error, Result};
 use crate::service::{ACCEPTED_BATCHES, PARTIAL_ROWS, RETRYABLE};
-use crate::table::SampledBatch;
+use crate::store::SampledBatch;
 use genepi_proto::access::{AuthChannel, ClientOptions, Peer};
 use genepi_proto::grpc::MAX_MESSAGE_BYTES;
 use genepi_proto::pb::replay_client::ReplayClient;

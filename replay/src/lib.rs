@@ -8,7 +8,9 @@
 //!
 //! # Layout
 //! - [`config`]: table, sampler and rate-limiter configs, with `validate()` (deadlocks refused).
-//! - [`table`]: [`Table`], [`SampledBatch`], [`TableInfo`].
+//! - [`store`]: [`SampledBatch`], [`TableInfo`] and the store behind a table's lock: columns, sampler, removers,
+//!   exactly-once memory, limiter counters.
+//! - [`table`]: [`Table`]: the store behind a lock, and the one rule of its waiting calls.
 //! - [`limiter`]: the rate limiter's counters and admission rules.
 //! - [`sum_tree`]: the prioritized sampler's tree.
 //! - [`checkpoint`]: the versioned, checksummed checkpoint format (items, counters, the writers'
@@ -28,6 +30,7 @@ pub mod error;
 pub mod limiter;
 pub mod server;
 pub mod service;
+pub mod store;
 pub mod sum_tree;
 pub mod table;
 pub mod tables;
@@ -38,7 +41,8 @@ pub use config::{RateLimiterConfig, SamplerConfig, TableConfig};
 pub use error::{Error, Result};
 pub use limiter::RateLimiter;
 pub use server::{ReplayServerConfig, TableSpec, serve};
-pub use table::{InsertError, Inserted, SampledBatch, Table, TableInfo};
+pub use store::{SampledBatch, TableInfo};
+pub use table::{InsertError, Inserted, Table};
 pub use tables::TableSet;
 pub use writers::Mark;
 

@@ -1,7 +1,7 @@
 //! The `Replay` gRPC service over a [`TableSet`].
 
 use crate::error::Error;
-use crate::table::{SampledBatch, TableInfo};
+use crate::store::{SampledBatch, TableInfo};
 use crate::tables::TableSet;
 use crate::writers::Mark;
 use genepi_proto::Transitions;

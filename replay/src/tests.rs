@@ -201,7 +201,7 @@ async fn async_waits_unblock_without_blocking_the_runtime() {
         t2.sample_async(4, &mut out, Some(Duration::from_secs(10))).await.map(|_| out.len())
     });
     tokio::time::sleep(Duration::from_millis(20)).await;
-    t.insert_async(&batch(0, 4), None).await.unwrap();
+    t.insert_marked_async(&batch(0, 4), None, None).await.unwrap();
     assert_eq!(sampler.await.unwrap().unwrap(), 4);
     let mut out = SampledBatch::default();
     t.close();

@@ -52,7 +52,7 @@ pub struct MetricsArgs {
 impl MetricsArgs {
     /// A registry for the role's sources, served in the background when the flag is given.
     pub async fn start(&self) -> anyhow::Result<std::sync::Arc<genepi_run::metrics::Registry>> {
-        Ok(genepi_run::metrics::start(self.metrics_listen).await?)
+        Ok(genepi_run::metrics::http::start(self.metrics_listen).await?)
     }
 }
 

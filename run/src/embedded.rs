@@ -89,7 +89,7 @@ pub fn train_with(
         plan.learner.resume = true;
     }
     crate::runtime::build("genepi-io")?.block_on(async {
-        let registry = crate::metrics::start(opts.metrics).await?;
+        let registry = crate::metrics::http::start(opts.metrics).await?;
         run_plan(plan, &registry, on_progress).await
     })
 }

@@ -13,7 +13,6 @@ use genepi_proto::pb::learner_client::LearnerClient;
 use genepi_proto::pb::learner_server::LearnerServer;
 use genepi_proto::pb::policy_client::PolicyClient;
 use genepi_proto::pb::replay_client::ReplayClient;
-use genepi_proto::transitions::TransitionRef;
 use genepi_proto::{Transitions, access::AuthChannel};
 use genepi_replay::{ClientConfig, RateLimiterConfig, ReplayServerConfig, ShardedClient, TableSet, TableSpec, serve};
 use std::future::Future;
@@ -93,21 +92,7 @@ fn batch(n: usize) -> pb::TransitionBatch {
 }
 
 fn transitions(n: usize) -> Transitions {
-    let mut t = Transitions::with_capacity(11, 1, n);
-    for k in 0..n {
-        let o = [0.1; 11];
-        t.push(TransitionRef {
-            observation: &o,
-            action: &[0.2],
-            reward: 0.5,
-            discount: 0.9,
-            next_observation: &o,
-            agent_id: k as u32,
-            policy_version: 1,
-        })
-        .unwrap();
-    }
-    t
+    crate::common::transitions(n, 0)
 }
 
 fn replay_client(p: &Peer) -> ReplayClient<AuthChannel> {

@@ -10,7 +10,6 @@ use genepi_proto::pb;
 use genepi_proto::pb::learner_client::LearnerClient;
 use genepi_proto::pb::learner_server::LearnerServer;
 use genepi_proto::pb::replay_client::ReplayClient;
-use genepi_proto::transitions::TransitionRef;
 use genepi_proto::{Transitions, access::AuthChannel};
 use genepi_replay::service::{ACCEPTED_BATCHES, PARTIAL_ROWS};
 use genepi_replay::{
@@ -54,21 +53,7 @@ fn replay_client(p: &Peer) -> ReplayClient<AuthChannel> {
 }
 
 fn batch(n: usize, first: usize) -> Transitions {
-    let mut t = Transitions::with_capacity(11, 1, n);
-    for k in first..first + n {
-        let o = [k as f32 * 0.01; 11];
-        t.push(TransitionRef {
-            observation: &o,
-            action: &[0.5],
-            reward: 1.0,
-            discount: 0.85,
-            next_observation: &o,
-            agent_id: k as u32,
-            policy_version: 1,
-        })
-        .unwrap();
-    }
-    t
+    crate::common::transitions(n, first)
 }
 
 fn shard_config(capacity: usize, limiter: RateLimiterConfig) -> ReplayServerConfig {
@@ -329,77 +314,4 @@ async fn an_oversized_act_is_resource_exhausted_like_every_other_oversized_messa
     let req = pb::ActRequest { drivers: vec![driver; 4 << 20] };
     let e = c.act(req).await.unwrap_err();
     assert_eq!(e.code(), Code::ResourceExhausted, "{e:?}");
-}
-
-/// Writes seed inputs for the fuzz targets into `fuzz/corpus/<target>/` (run by hand, see
-/// docs/BENCHMARKS.md, "Reliability": `cargo test --release --test hardening -- --ignored write_fuzz_seeds`).
-#[test]
-#[ignore = "writes the fuzz corpora's seeds"]
-fn write_fuzz_seeds() {
-    use prost::Message;
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus");
-    let put = |target: &str, name: &str, bytes: Vec<u8>| {
-        let dir = root.join(target);
-        std::fs::create_dir_all(&dir).unwrap();
-        std::fs::write(dir.join(name), bytes).unwrap();
-    };
-    let tagged = |kind: u8, m: Vec<u8>| [vec![kind], m].concat();
-    let mut b = batch(4, 0).to_proto("shared");
-    (b.writer, b.sequence, b.offset) = ("actor-0#1".into(), 3, 0);
-    put("requests", "insert", tagged(0, b.encode_to_vec()));
-    let up = pb::UpdatePrioritiesRequest { table: "shared".into(), key: vec![0, 1], priority: vec![0.0, 2.5] };
-    put("requests", "priorities", tagged(1, up.encode_to_vec()));
-    let ev = pb::EvaluationReport {
-        mean_score: 0.95,
-        seed_mean_score: vec![0.95; 5],
-        seed_collisions: vec![0; 5],
-        follower_mean_risk: vec![0.5, f32::NAN],
-        milestones: vec!["converged".into()],
-        milestone_policy: vec![1],
-        ..Default::default()
-    };
-    let r = pb::EpisodeReport { source: "evaluator".into(), evaluation: Some(ev), decisions: 3, ..Default::default() };
-    put("requests", "report", tagged(2, r.encode_to_vec()));
-    let d = pb::DriverState {
-        speed: 20.0,
-        desired_speed: 30.0,
-        risk_threshold: 1.5,
-        zone_speeds: vec![25.0, 30.0],
-        leaders: vec![pb::Leader { gap: 15.0, speed: 0.0 }, pb::Leader { gap: 40.0, speed: 10.0 }],
-        speed_limit: Some(36.11),
-    };
-    put("requests", "act", tagged(3, pb::ActRequest { drivers: vec![d.clone(); 2] }.encode_to_vec()));
-    let floats: Vec<f32> = vec![
-        f32::from_bits(2),
-        f32::from_bits(2),
-        20.0,
-        30.0,
-        1.5,
-        25.0,
-        30.0,
-        0.0,
-        0.0,
-        15.0,
-        0.0,
-        40.0,
-        10.0,
-        0.0,
-        36.11,
-    ];
-    put("observe", "follower", floats.iter().flat_map(|f| f.to_le_bytes()).collect());
-    let small = genepi_policy::NetworkConfig { hidden: 8, layers: 2, atoms: 5, ..Default::default() };
-    let set = PolicySet::init(&small, Sharing::Shared, 2, 1, &candle_core::Device::Cpu).unwrap();
-    put("policy_file", "small", set.to_bytes().unwrap());
-    let l = genepi_learner::learner::Learner::new(Default::default(), small, Sharing::Shared, 1, 1).unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("l.safetensors");
-    genepi_learner::checkpoint::save(&l, 1, 2, None, &path).unwrap();
-    put("learner_checkpoint", "small", std::fs::read(&path).unwrap());
-    let cfg =
-        genepi_replay::TableConfig { capacity: 64, rate_limiter: RateLimiterConfig::min_size(1), ..Default::default() };
-    let t = genepi_replay::Table::new(cfg, 1).unwrap();
-    t.insert(&batch(10, 0), None).unwrap();
-    let p = dir.path().join("t.replay");
-    genepi_replay::checkpoint::write(&t, &p).unwrap();
-    put("replay_checkpoint", "ten-items", std::fs::read(&p).unwrap());
 }

@@ -64,21 +64,7 @@ fn config(min_size: u64) -> ReplayServerConfig {
 }
 
 fn batch(n: usize, first: usize) -> Transitions {
-    let mut t = Transitions::with_capacity(11, 1, n);
-    for k in first..first + n {
-        let o = [k as f32 * 0.01; 11];
-        t.push(TransitionRef {
-            observation: &o,
-            action: &[0.1],
-            reward: 0.5,
-            discount: 0.85,
-            next_observation: &o,
-            agent_id: k as u32,
-            policy_version: 1,
-        })
-        .unwrap();
-    }
-    t
+    crate::common::transitions(n, first)
 }
 
 async fn size(c: &mut ReplayClient<Channel>) -> (u64, u64) {

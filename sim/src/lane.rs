@@ -12,110 +12,12 @@
 //! vehicle 0 is the last one, one lap ahead. Positions are odometers (they never wrap), so gaps need no
 //! modular arithmetic; [`LaneVehicle::position`] folds them onto the ring.
 
-use crate::config::{MotivationConfig, RoadConfig, positive};
+use crate::config::{MotivationConfig, PlatoonConfig, RingConfig, RoadConfig, positive};
 use crate::error::{Error, Result};
 use crate::observation::{DriverState, LEADERS, Layout, Leader, ZONES, zone_speeds};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
-use serde::{Deserialize, Serialize};
-
-/// A closed single-lane ring.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct RingConfig {
-    /// Circumference, m.
-    pub length_m: f32,
-    /// Vehicles on it (at least 3: two leaders other than itself).
-    pub vehicles: usize,
-    /// Everyone starts evenly spaced at `gap / initial_headway_s` m/s (at most 70 % of the speed limit).
-    pub initial_headway_s: f32,
-    /// Each start position is moved by a uniform draw in `±jitter_m` (the perturbation that lets a wave
-    /// form on an unstable ring); at most a quarter of the even gap.
-    pub jitter_m: f32,
-    /// Standard deviation of a Gaussian acceleration noise added to every decision, m/s² (0: none).
-    pub noise_m_s2: f32,
-}
-
-impl Default for RingConfig {
-    fn default() -> Self {
-        Self { length_m: 2000.0, vehicles: 40, initial_headway_s: 2.0, jitter_m: 0.5, noise_m_s2: 0.0 }
-    }
-}
-
-impl RingConfig {
-    /// Vehicles per km.
-    pub fn density_per_km(&self) -> f32 {
-        self.vehicles as f32 * 1000.0 / self.length_m
-    }
-}
-
-/// A sinusoidal speed disturbance of a platoon's head: `v(t) = base − amplitude · sin(2π f (t − start))`
-/// for `periods` periods (it brakes first), the base speed before and after.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct Disturbance {
-    /// Speed amplitude, m/s.
-    pub amplitude: f32,
-    /// Frequency, Hz.
-    pub frequency_hz: f32,
-    /// Periods it lasts.
-    pub periods: f32,
-    /// When it starts, s.
-    pub start_s: f32,
-}
-
-impl Default for Disturbance {
-    fn default() -> Self {
-        Self { amplitude: 3.0, frequency_hz: 0.05, periods: 1.0, start_s: 120.0 }
-    }
-}
-
-impl Disturbance {
-    /// When it ends, s.
-    pub fn end_s(&self) -> f32 {
-        self.start_s + self.periods / self.frequency_hz
-    }
-
-    /// Its peak acceleration, `amplitude · 2π f`, m/s² (the head follows its profile exactly, even past
-    /// the road's acceleration limit: it is the input signal, not a driver).
-    pub fn peak_acceleration(&self) -> f32 {
-        self.amplitude * std::f32::consts::TAU * self.frequency_hz
-    }
-}
-
-/// A platoon: a scripted head vehicle at a base speed with an optional [`Disturbance`], and followers.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct PlatoonConfig {
-    /// Followers behind the head (the drivers).
-    pub followers: usize,
-    /// The head's speed outside the disturbance, m/s; every follower starts at it.
-    pub base_speed: f32,
-    /// Followers start this far behind their leader (bumper to bumper), m.
-    pub initial_gap_m: f32,
-    /// The head's disturbance; `None`: it drives at the base speed throughout.
-    pub disturbance: Option<Disturbance>,
-}
-
-impl Default for PlatoonConfig {
-    fn default() -> Self {
-        Self { followers: 10, base_speed: 20.0, initial_gap_m: 40.0, disturbance: Some(Disturbance::default()) }
-    }
-}
-
-impl PlatoonConfig {
-    /// The head's speed at `t` s.
-    pub fn head_speed(&self, t: f64) -> f32 {
-        let Some(d) = self.disturbance else { return self.base_speed };
-        let since = t - d.start_s as f64;
-        if since <= 0.0 || since >= (d.periods / d.frequency_hz) as f64 {
-            return self.base_speed;
-        }
-        let phase = std::f64::consts::TAU * d.frequency_hz as f64 * since;
-        (self.base_speed as f64 - d.amplitude as f64 * phase.sin()).max(0.0) as f32
-    }
-}
 
 /// A vehicle on a [`Lane`], as a recorder sees it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -507,6 +409,7 @@ impl Lane {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::Disturbance;
     use crate::dist::Dist;
     use crate::idm::Idm;
 

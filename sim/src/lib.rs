@@ -7,7 +7,7 @@
 //! alike.
 //!
 //! # Layout
-//! - [`config`]: typed configs with the defaults of docs/ROAD.md, and `validate()`.
+//! - [`config`]: typed configs with the defaults of docs/ROAD.md, and `validate()`; the lanes' configs.
 //! - [`dist`]: distributions as data (fixed, uniform, normal, per-agent).
 //! - [`events`]: training events: scripted vehicles (hard braking, stopped, slow, stop-and-go) and dense entries.
 //! - [`observation`]: driver state, evaluated risk, reward, the observation layouts and function, the
@@ -35,13 +35,14 @@ pub mod scenario;
 pub mod segment;
 
 pub use config::{
-    EpisodeConfig, MotivationConfig, ObservationConfig, RewardConfig, RoadConfig, SegmentConfig, TrafficConfig,
+    Disturbance, EpisodeConfig, MotivationConfig, ObservationConfig, PlatoonConfig, RewardConfig, RingConfig, RoadConfig,
+    SegmentConfig, TrafficConfig,
 };
 pub use dist::Dist;
 pub use error::{Error, Result};
 pub use events::{EventsConfig, ScriptKind};
 pub use idm::Idm;
-pub use lane::{Disturbance, Lane, LaneVehicle, PlatoonConfig, RingConfig};
+pub use lane::{Lane, LaneVehicle};
 pub use limits::{FieldError, observation_bounds};
 pub use metrics::{AgentMetrics, EpisodeMetrics, SegmentMetrics};
 pub use observation::{

@@ -9,7 +9,9 @@
 //! # Layout
 //! - [`config`]: typed configs with the defaults of docs/ROAD.md, and `validate()`; the lanes' configs.
 //! - [`dist`]: distributions as data (fixed, uniform, normal, per-agent).
-//! - [`events`]: training events: scripted vehicles (hard braking, stopped, slow, stop-and-go) and dense entries.
+//! - [`events`]: the training events' configs: scripted vehicles (hard braking, stopped, slow,
+//!   stop-and-go) and dense entries.
+//! - [`script`]: scripted vehicles at run time: the episode's draw, speed plans, tracking.
 //! - [`observation`]: driver state, evaluated risk, reward, the observation layouts and function, the
 //!   control zones.
 //! - [`safety`]: the safety envelope (the ballistic safe acceleration behind a leader that may brake).
@@ -32,6 +34,7 @@ pub mod metrics;
 pub mod observation;
 pub mod safety;
 pub mod scenario;
+pub mod script;
 pub mod segment;
 
 pub use config::{
@@ -40,7 +43,8 @@ pub use config::{
 };
 pub use dist::Dist;
 pub use error::{Error, Result};
-pub use events::{EventsConfig, ScriptKind};
+pub use events::EventsConfig;
+pub use script::ScriptKind;
 pub use idm::Idm;
 pub use lane::{Lane, LaneVehicle};
 pub use limits::{FieldError, observation_bounds};

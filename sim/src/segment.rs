@@ -9,7 +9,7 @@
 
 use crate::config::SegmentConfig;
 use crate::error::{Error, Result};
-use crate::events::{EpisodeEvents, Script, ScriptKind, draw};
+use crate::script::{EpisodeEvents, Script, ScriptKind, draw};
 use crate::idm::Idm;
 use crate::metrics::{AgentAccumulator, EpisodeMetrics, SegmentAccumulator};
 use crate::observation::{DriverState, LEADERS, Leader, OBS_DIM, Observation, ZONES, risk, zone_speeds};

@@ -20,7 +20,7 @@
 //! - [`service`]: the `Replay` gRPC service over a [`TableSet`]; [`server`]: a shard as a process role
 //!   (table declarations, `TableSet::open`, periodic and final checkpoints, health, reflection). The
 //!   server uses the service and both use `tables`; nothing points back.
-//! - [`client`]: the sharded client of actors and learners.
+//! - [`client`]: the sharded client of actors and learners; [`status`]: how it reads a shard's answer.
 //! - [`error`]: [`Error`] and its mapping to gRPC status codes.
 
 pub mod checkpoint;
@@ -31,6 +31,7 @@ pub mod limiter;
 pub mod server;
 pub mod service;
 pub mod store;
+pub mod status;
 pub mod sum_tree;
 pub mod table;
 pub mod tables;

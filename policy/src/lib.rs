@@ -9,8 +9,8 @@
 //! - [`network`]: the networks, [`ActorNet`], [`CriticNet`] and [`Support`].
 //! - [`monotone`]: the monotone actor's weight signs.
 //! - [`onnx`]: the actor as an ONNX model.
-//! - [`set`]: [`Policy`] (a learner's online networks), [`PolicySet`] (the actors that drive agents),
-//!   [`Sharing`].
+//! - [`set`]: [`Policy`] (a learner's online networks), [`PolicySet`] (the actors that drive agents).
+//! - [`sharing`]: [`Sharing`], which policy drives which agent.
 //! - [`service`]: the `Policy` gRPC service (accelerations for any client) next to the inference it
 //!   serves, so that `genepi serve` of a saved file needs no learner.
 
@@ -24,9 +24,11 @@ pub mod ops;
 pub mod params;
 pub mod service;
 pub mod set;
+pub mod sharing;
 
 pub use config::NetworkConfig;
 pub use error::{Error, Result};
 pub use network::{ActorNet, CriticNet, DenseNet, Linear, Support};
 pub use params::Params;
-pub use set::{Policy, PolicySet, Sharing, TrainingInfo, policy_seed};
+pub use set::{Policy, PolicySet, TrainingInfo};
+pub use sharing::{Sharing, policy_seed};

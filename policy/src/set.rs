@@ -9,88 +9,17 @@ use crate::error::{Error, Result};
 use crate::monotone::actor_constraints;
 use crate::network::{ActorNet, CriticNet};
 use crate::params::{Params, from_safetensors, to_safetensors};
+use crate::sharing::{Sharing, policy_seed};
 use candle_core::{Device, Tensor};
 use genepi_sim::{DriverState, Envelope, Layout, OBS_DIM, SafetyConfig};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::fmt;
-use std::str::FromStr;
 
 /// The most states [`PolicySet::act`] passes through a network at once: enough rows for full-speed
 /// matrix kernels, few enough that activations stay a few MiB.
 pub const ACT_CHUNK_ROWS: usize = 4096;
-
-/// How agents map to policies.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Sharing {
-    /// One policy for every agent (GENEPI).
-    Shared,
-    /// One policy per agent (the decentralized baseline).
-    Individual,
-}
-
-impl Sharing {
-    /// Policies in a set for `agents` agents.
-    pub fn policies(self, agents: usize) -> usize {
-        match self {
-            Sharing::Shared => 1,
-            Sharing::Individual => agents,
-        }
-    }
-
-    /// The policy of agent `agent`.
-    pub fn policy_of(self, agent: usize) -> usize {
-        match self {
-            Sharing::Shared => 0,
-            Sharing::Individual => agent,
-        }
-    }
-
-    /// The replay table that holds policy `k`'s transitions: `shared`, or `agent-<k>`.
-    pub fn table_name(self, k: usize) -> String {
-        match self {
-            Sharing::Shared => "shared".to_owned(),
-            Sharing::Individual => format!("agent-{k}"),
-        }
-    }
-
-    /// Its name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Sharing::Shared => "shared",
-            Sharing::Individual => "individual",
-        }
-    }
-}
-
-impl fmt::Display for Sharing {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Sharing {
-    type Err = Error;
-
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "shared" => Ok(Sharing::Shared),
-            "individual" => Ok(Sharing::Individual),
-            _ => Err(Error::Input(format!("unknown sharing {s:?} (expected shared or individual)"))),
-        }
-    }
-}
-
-/// Seed of policy `k` of a set seeded with `seed` (SplitMix64 of both).
-pub fn policy_seed(seed: u64, k: usize) -> u64 {
-    let mut z = seed.wrapping_add(0x9E37_79B9_7F4A_7C15u64.wrapping_mul(k as u64 + 1));
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
 
 /// One policy's online networks for learning: an actor (`actor.*`) and a critic (`critic.*`) over one
 /// parameter map.

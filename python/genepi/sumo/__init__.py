@@ -15,7 +15,9 @@ import tempfile
 from pathlib import Path
 from typing import Optional
 
-from .bridge import BACKENDS, MissingSumo, PolicyError, PolicyInfo, describe, load_backend, simulate, steps_per_decision
+from .bridge import simulate
+from .connect import BACKENDS, PolicyError, PolicyInfo, describe, load_backend, steps_per_decision
+from .networks import MissingSumo
 from .networks import NETWORKS, build_network, make_demand
 
 __all__ = ["run", "simulate", "make_demand", "NETWORKS", "BACKENDS", "MissingSumo", "PolicyError", "PolicyInfo"]

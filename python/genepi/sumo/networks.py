@@ -19,13 +19,12 @@ each vehicle changes (``genepi``, ``krauss`` or ``idm``).
 """
 
 import math
-import os
 import random
 import shutil
 import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Tuple
 from xml.sax.saxutils import quoteattr
 
 HERE = Path(__file__).resolve().parent / "networks"

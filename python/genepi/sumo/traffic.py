@@ -28,7 +28,7 @@ import tempfile
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
 
-from .bridge import load_backend
+from .connect import load_backend
 from .networks import (
     DESIRED_SPEED_FACTOR_MEAN,
     DESIRED_SPEED_FACTOR_STD,
@@ -235,7 +235,6 @@ def platoon_speeds(sim, net: Path, workdir: Path, model: str, amplitude: Optiona
     n = p["followers"] + 1
     vtype = "krauss0" if model == "krauss" else model
     routes = workdir / f"platoon-{model}-{amplitude}-{frequency}.rou.xml"
-    edge_length = PLATOON_RING_M / 4
     total = p["warmup_s"] + p["periods"] / frequency + p["settle_s"]
     repeat = int(math.ceil(total * 40.0 / PLATOON_RING_M)) + 2
     lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<routes>", vtypes_xml(5.0).rstrip("\n"),

@@ -5,21 +5,29 @@ use clap::Parser;
 use genepi_cli::cli::Cli;
 use std::process::ExitCode;
 
-/// candle sizes its CPU pools (elementwise ops, matmul parallelism) from these variables, once per
-/// process. One thread per role is fastest for these network sizes on 2 cores, and leaves the other
-/// core to the actors; a user who sets them keeps their values.
-const THREAD_ENV: [(&str, &str); 2] = [("CANDLE_NUM_THREADS", "1"), ("RAYON_NUM_THREADS", "1")];
+/// Variables read once per process, at its start; a user who sets one keeps their value.
+/// - candle sizes its CPU pools (elementwise ops, matmul parallelism) from the first two. One thread per
+///   role is fastest for these network sizes on 2 cores, and leaves the other core to the actors.
+/// - mimalloc returns freed memory to the kernel 10 ms after it is freed (`MIMALLOC_PURGE_DELAY`, its
+///   default 10) and faults it in again at the next use: every actor decision and evaluation round
+///   reallocates the same tensors, so resident memory sawed (an actor 41–50 MiB and ~3,400 page faults
+///   a second; the evaluator 44–105 MiB, each driving test). Kept for 10 s (arenas 100 s, mimalloc's
+///   `arena_purge_mult`), the pages are reused instead: memory stays at the working set's high mark
+///   and faults stop (docs/BENCHMARKS.md, "Reliability").
+const PROCESS_ENV: [(&str, &str); 3] =
+    [("CANDLE_NUM_THREADS", "1"), ("RAYON_NUM_THREADS", "1"), ("MIMALLOC_PURGE_DELAY", "10000")];
 
-/// Re-runs this program with the thread variables set when some are missing (setting them in-process
-/// would need `unsafe`). Returns the exit code to use when it did.
-fn with_thread_env() -> Option<ExitCode> {
-    if THREAD_ENV.iter().all(|(k, _)| std::env::var_os(k).is_some()) {
+/// Re-runs this program with the variables of [`PROCESS_ENV`] set when some are missing (setting them
+/// in-process would need `unsafe`, and come too late for the allocator). Returns the exit code to use
+/// when it did.
+fn with_process_env() -> Option<ExitCode> {
+    if PROCESS_ENV.iter().all(|(k, _)| std::env::var_os(k).is_some()) {
         return None;
     }
     let exe = std::env::current_exe().ok()?;
     let mut cmd = std::process::Command::new(exe);
     cmd.args(std::env::args_os().skip(1));
-    for (k, v) in THREAD_ENV {
+    for (k, v) in PROCESS_ENV {
         if std::env::var_os(k).is_none() {
             cmd.env(k, v);
         }
@@ -28,7 +36,7 @@ fn with_thread_env() -> Option<ExitCode> {
     {
         use std::os::unix::process::CommandExt;
         let err = cmd.exec();
-        eprintln!("warning: could not re-run with {THREAD_ENV:?}: {err}; continuing with candle's defaults");
+        eprintln!("warning: could not re-run with {PROCESS_ENV:?}: {err}; continuing with the defaults");
         None
     }
     #[cfg(not(unix))]
@@ -41,7 +49,7 @@ fn with_thread_env() -> Option<ExitCode> {
 }
 
 fn main() -> ExitCode {
-    if let Some(code) = with_thread_env() {
+    if let Some(code) = with_process_env() {
         return code;
     }
     // A reader that closes stdout early (`genepi sim | head -1`) ends the command quietly with the
@@ -90,6 +98,6 @@ fn report(e: &anyhow::Error) -> String {
 }
 
 /// mimalloc: candle allocates a fresh buffer per tensor op; glibc returns large ones to the kernel and
-/// pays page faults on every learner step.
+/// pays page faults on every learner step (mimalloc's purge delay: [`PROCESS_ENV`]).
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;

@@ -38,13 +38,12 @@ pub mod script;
 pub mod segment;
 
 pub use config::{
-    Disturbance, EpisodeConfig, MotivationConfig, ObservationConfig, PlatoonConfig, RewardConfig, RingConfig, RoadConfig,
-    SegmentConfig, TrafficConfig,
+    Disturbance, EpisodeConfig, MotivationConfig, ObservationConfig, PlatoonConfig, RewardConfig, RingConfig,
+    RoadConfig, SegmentConfig, TrafficConfig,
 };
 pub use dist::Dist;
 pub use error::{Error, Result};
 pub use events::EventsConfig;
-pub use script::ScriptKind;
 pub use idm::Idm;
 pub use lane::{Lane, LaneVehicle};
 pub use limits::{FieldError, observation_bounds};
@@ -55,6 +54,7 @@ pub use observation::{
 };
 pub use safety::{Envelope, SafetyConfig};
 pub use scenario::Scenario;
+pub use script::ScriptKind;
 pub use segment::{End, Outcome, Segment, StepInfo, VehicleView};
 
 #[cfg(test)]

@@ -9,10 +9,10 @@
 
 use crate::config::SegmentConfig;
 use crate::error::{Error, Result};
-use crate::script::{EpisodeEvents, Script, ScriptKind, draw};
 use crate::idm::Idm;
 use crate::metrics::{AgentAccumulator, EpisodeMetrics, SegmentAccumulator};
 use crate::observation::{DriverState, LEADERS, Leader, OBS_DIM, Observation, ZONES, risk, zone_speeds};
+use crate::script::{EpisodeEvents, Script, ScriptKind, draw};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 

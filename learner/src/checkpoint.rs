@@ -206,20 +206,24 @@ mod tests {
         std::fs::write(path, genepi_policy::params::to_safetensors(&tensors, &meta).unwrap()).unwrap();
     }
 
-    fn weight_name(path: &Path) -> String {
-        let bytes = std::fs::read(path).unwrap();
+    /// A folder holding the checkpoint of a default one-agent learner, and the name of one of its
+    /// weight tensors.
+    fn saved() -> (tempfile::TempDir, String) {
+        let dir = tempfile::tempdir().unwrap();
+        let path = path_in(dir.path());
+        let a = Learner::new(LearnerConfig::default(), NetworkConfig::default(), Sharing::Shared, 1, 5).unwrap();
+        save(&a, 1, 3, None, &path).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
         let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-        st.names().into_iter().find(|n| n.contains("weight")).unwrap().to_string()
+        let name = st.names().into_iter().find(|n| n.contains("weight")).unwrap().to_string();
+        (dir, name)
     }
 
     #[test]
     fn a_checkpoint_with_a_nan_weight_is_refused() {
-        let dir = tempfile::tempdir().unwrap();
+        let (dir, name) = saved();
         let path = path_in(dir.path());
         let (cfg, net) = (LearnerConfig::default(), NetworkConfig::default());
-        let a = Learner::new(cfg.clone(), net.clone(), Sharing::Shared, 1, 5).unwrap();
-        save(&a, 1, 3, None, &path).unwrap();
-        let name = weight_name(&path);
         rewrite(&path, |tensors| {
             let t = &tensors[&name];
             let mut v = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
@@ -233,12 +237,9 @@ mod tests {
 
     #[test]
     fn a_checkpoint_that_misses_a_tensor_is_refused_naming_its_file() {
-        let dir = tempfile::tempdir().unwrap();
+        let (dir, name) = saved();
         let path = path_in(dir.path());
         let (cfg, net) = (LearnerConfig::default(), NetworkConfig::default());
-        let a = Learner::new(cfg.clone(), net.clone(), Sharing::Shared, 1, 5).unwrap();
-        save(&a, 1, 3, None, &path).unwrap();
-        let name = weight_name(&path);
         rewrite(&path, |tensors| {
             tensors.remove(&name);
         });

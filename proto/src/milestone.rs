@@ -22,7 +22,7 @@ impl Milestone {
     pub const ALL: [Milestone; 3] = [Milestone::Converged, Milestone::Discriminated, Milestone::Qualified];
 
     /// Its name: `converged`, `discriminated` or `qualified`.
-    pub fn name(self) -> &'static str {
+    pub const fn name(self) -> &'static str {
         match self {
             Milestone::Converged => "converged",
             Milestone::Discriminated => "discriminated",

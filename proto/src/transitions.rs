@@ -204,27 +204,9 @@ impl Transitions {
         Ok(())
     }
 
-    /// The wire form of this batch, for `table`.
+    /// The wire form of this batch, for `table` (a copy of its columns; `From` moves them).
     pub fn to_proto(&self, table: &str) -> pb::TransitionBatch {
-        pb::TransitionBatch {
-            table: table.to_owned(),
-            size: self.len() as u32,
-            observation_dim: self.observation_dim as u32,
-            action_dim: self.action_dim as u32,
-            observation: self.observation.clone(),
-            action: self.action.clone(),
-            reward: self.reward.clone(),
-            discount: self.discount.clone(),
-            next_observation: self.next_observation.clone(),
-            agent_id: self.agent_id.clone(),
-            policy_version: self.policy_version.clone(),
-            key: Vec::new(),
-            probability: Vec::new(),
-            weight: Vec::new(),
-            writer: String::new(),
-            sequence: 0,
-            offset: 0,
-        }
+        pb::TransitionBatch { table: table.to_owned(), ..self.clone().into() }
     }
 }
 

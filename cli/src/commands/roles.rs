@@ -12,6 +12,31 @@ use genepi_run::runtime::build as runtime;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
+/// What the client roles (`genepi actor`, `genepi evaluator`) share: the run config they start from,
+/// their token and TLS towards the learner, their metrics.
+#[derive(clap::Args, Debug, Clone)]
+pub struct RoleClientArgs {
+    /// TOML run config (its road, traffic, motivation, observation and the role's own section).
+    #[arg(long, env = "GENEPI_CONFIG")]
+    pub config: Option<PathBuf>,
+    /// The defaults the config starts from: `default` (the qualified driver) or `paper` (Table 2's setup).
+    #[arg(long, env = "GENEPI_PROFILE", value_parser = clap::builder::ValueParser::new(str::parse::<genepi_run::config::Profile>))]
+    pub profile: Option<genepi_run::config::Profile>,
+    /// Token and TLS.
+    #[command(flatten)]
+    pub access: ClientAccess,
+    /// Prometheus metrics.
+    #[command(flatten)]
+    pub metrics: crate::flags::MetricsArgs,
+}
+
+impl RoleClientArgs {
+    /// The run config the flags name.
+    fn load(&self) -> Result<Config> {
+        Ok(Config::load_or_default(self.config.as_deref(), self.profile)?)
+    }
+}
+
 /// Flags of `genepi learner`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct LearnerArgs {
@@ -126,19 +151,9 @@ pub struct ActorArgs {
     /// actor of a run).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// TOML config (road, traffic, motivation, observation, actor sections).
-    #[arg(long, env = "GENEPI_CONFIG")]
-    pub config: Option<PathBuf>,
-    /// The defaults the config starts from: `default` (the qualified driver) or `paper` (Table 2's setup).
-    #[arg(long, env = "GENEPI_PROFILE", value_parser = clap::builder::ValueParser::new(str::parse::<genepi_run::config::Profile>))]
-    pub profile: Option<genepi_run::config::Profile>,
-
-    /// Token and TLS.
+    /// Its run config, token, TLS and metrics.
     #[command(flatten)]
-    pub access: ClientAccess,
-    /// Prometheus metrics.
-    #[command(flatten)]
-    pub metrics: crate::flags::MetricsArgs,
+    pub client: RoleClientArgs,
 }
 
 impl ActorArgs {
@@ -154,7 +169,7 @@ impl ActorArgs {
 /// The actor role `args` describe: the config file's run seed, road and acting settings with the
 /// flags applied, seeded by [`plan::actor_seed`] unless `--seed` says otherwise.
 pub fn actor_config(args: &ActorArgs) -> Result<ActorRoleConfig> {
-    let mut cfg = Config::load_or_default(args.config.as_deref(), args.profile)?;
+    let mut cfg = args.client.load()?;
     cfg.actor.max_vehicles_per_segment = args.vehicles;
     if let Some(s) = args.sigma {
         cfg.actor.sigma = s;
@@ -176,8 +191,8 @@ pub fn actor(args: &ActorArgs) -> Result<()> {
     let a = actor_config(args)?;
     let (id, agents) = (a.id.clone(), a.agents);
     runtime("genepi-io")?.block_on(async {
-        genepi_run::metrics::sources::actor(&*args.metrics.start().await?, &id, a.stats.clone());
-        let opts = args.access.options()?;
+        genepi_run::metrics::sources::actor(&*args.client.metrics.start().await?, &id, a.stats.clone());
+        let opts = args.client.access.options()?;
         let replay = ShardedClient::connect_lazy(&args.replay, ClientConfig::default(), &opts)?;
         let learner = opts.peer(&args.learner).map_err(|e| anyhow!(e))?;
         tracing::info!(actor = %id, agents, segments = args.segments, learner = %args.learner, "actor starting; waiting for parameters");
@@ -198,24 +213,14 @@ pub struct EvaluatorArgs {
     /// Seconds between rounds.
     #[arg(long)]
     pub eval_every_s: Option<f64>,
-    /// TOML config.
-    #[arg(long, env = "GENEPI_CONFIG")]
-    pub config: Option<PathBuf>,
-    /// The defaults the config starts from: `default` (the qualified driver) or `paper` (Table 2's setup).
-    #[arg(long, env = "GENEPI_PROFILE", value_parser = clap::builder::ValueParser::new(str::parse::<genepi_run::config::Profile>))]
-    pub profile: Option<genepi_run::config::Profile>,
-
-    /// Token and TLS.
+    /// Its run config, token, TLS and metrics.
     #[command(flatten)]
-    pub access: ClientAccess,
-    /// Prometheus metrics.
-    #[command(flatten)]
-    pub metrics: crate::flags::MetricsArgs,
+    pub client: RoleClientArgs,
 }
 
 /// Runs `genepi evaluator` until SIGINT/SIGTERM.
 pub fn evaluator(args: &EvaluatorArgs) -> Result<()> {
-    let mut cfg = Config::load_or_default(args.config.as_deref(), args.profile)?;
+    let mut cfg = args.client.load()?;
     if let Some(a) = args.agents {
         cfg.run.agents = a;
     }
@@ -224,8 +229,8 @@ pub fn evaluator(args: &EvaluatorArgs) -> Result<()> {
     }
     let e = plan::evaluator_role_config(&cfg)?;
     runtime("genepi-io")?.block_on(async {
-        genepi_run::metrics::sources::evaluator(&*args.metrics.start().await?, e.stats.clone());
-        let learner = args.access.options()?.peer(&args.learner).map_err(|e| anyhow!(e))?;
+        genepi_run::metrics::sources::evaluator(&*args.client.metrics.start().await?, e.stats.clone());
+        let learner = args.client.access.options()?.peer(&args.learner).map_err(|e| anyhow!(e))?;
         tracing::info!(learner = %args.learner, agents = cfg.run.agents, "evaluator starting; waiting for parameters");
         run_evaluator(e, learner, genepi_run::shutdown::signal()).await?;
         Ok(())

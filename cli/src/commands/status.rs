@@ -3,6 +3,7 @@
 
 use crate::access::ClientAccess;
 use anyhow::{Result, anyhow};
+use genepi_proto::Milestone;
 use genepi_proto::pb::{InfoRequest, StatusRequest, learner_client::LearnerClient, replay_client::ReplayClient};
 use serde_json::{Value, json};
 use std::time::Duration;
@@ -50,23 +51,24 @@ pub fn run(args: &StatusArgs) -> Result<()> {
 
 fn learner_json(s: &genepi_proto::pb::StatusResponse) -> Value {
     let eval = s.latest_evaluation.as_ref().map(|e| {
-        json!({
+        let mut v = json!({
             "policy_version": e.policy_version,
             "learner_step": e.learner_step,
             "mean_score": e.mean_score,
             "worst_score": e.worst_score,
             "collisions": e.collisions,
-            "discriminated": e.discriminated,
-            "qualified": e.qualified,
-        })
+        });
+        with_milestones(
+            &mut v,
+            [(Milestone::Discriminated, json!(e.discriminated)), (Milestone::Qualified, json!(e.qualified))],
+        );
+        v
     });
-    json!({
+    let mut v = json!({
         "server": "learner",
         "learner_step": s.learner_step,
         "policy_version": s.policy_version,
         "steps_per_second": s.steps_per_second,
-        "converged": s.converged,
-        "discriminated": s.discriminated,
         "elapsed_s": s.elapsed_s,
         "decisions": s.decisions,
         "shards": s.shards.iter().map(|h| json!({
@@ -77,7 +79,22 @@ fn learner_json(s: &genepi_proto::pb::StatusResponse) -> Value {
             "sampled": h.sampled,
         })).collect::<Vec<_>>(),
         "latest_evaluation": eval,
-    })
+    });
+    with_milestones(
+        &mut v,
+        [(Milestone::Converged, json!(s.converged)), (Milestone::Discriminated, json!(s.discriminated))],
+    );
+    v
+}
+
+/// Adds whether each milestone was reached (`null`: not judged) to the JSON object `v`, under the
+/// milestone's name.
+fn with_milestones<const N: usize>(v: &mut Value, reached: [(Milestone, Value); N]) {
+    if let Some(map) = v.as_object_mut() {
+        for (m, r) in reached {
+            map.insert(m.name().to_owned(), r);
+        }
+    }
 }
 
 fn replay_json(info: &genepi_proto::pb::InfoResponse) -> Value {

@@ -13,6 +13,7 @@ use anyhow::{Context, Result, bail};
 use genepi_learner::folder::utc_stamp;
 use genepi_learner::summary::Summary;
 use genepi_policy::{NetworkConfig, Sharing};
+use genepi_proto::Milestone;
 use genepi_run::bench::{self, learner_rate, matmul_peak, matmul_rate, median, step_macs};
 use genepi_run::config::Config;
 use std::path::PathBuf;
@@ -259,13 +260,13 @@ impl Row {
 const HEADER: [&str; 13] = [
     "agents",
     "sharing",
-    "converged",
+    Milestone::Converged.name(),
     "convergence s, median [min–max]",
     "learner steps",
-    "discriminated",
+    Milestone::Discriminated.name(),
     "discrimination s, median [min–max]",
     "learner steps",
-    "qualified",
+    Milestone::Qualified.name(),
     "qualification s, median [min–max]",
     "learner steps",
     "last probes braked %",

@@ -1,6 +1,6 @@
 //! The measurements behind `genepi bench` (docs/BENCHMARKS.md): learner step rates and FLOPs, the
-//! machine's matmul peak, one actor's decision rate, and the runs of the convergence benchmark. The
-//! command line renders them as tables.
+//! machine's matmul peak, one actor's decision rate, and the runs of the convergence benchmark; the
+//! services' figures in [`services`]. The command line renders them as tables.
 
 use crate::config::Config;
 use crate::error::Result;
@@ -9,6 +9,8 @@ use genepi_learner::summary::Summary;
 use genepi_learner::{Learner, LearnerConfig, random_batch};
 use genepi_policy::{NetworkConfig, PolicySet, Sharing};
 use std::time::{Duration, Instant};
+
+pub mod services;
 
 /// The median of `xs` (sorted in place; NaN when empty).
 pub fn median(xs: &mut [f64]) -> f64 {

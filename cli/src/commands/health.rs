@@ -3,10 +3,9 @@
 //! is installed). Without a URL it checks what this container's environment says it serves.
 
 use crate::access::ClientAccess;
-use anyhow::{Context, Result, anyhow, bail};
+use anyhow::{Result, anyhow, bail};
 use std::net::SocketAddr;
 use std::time::Duration;
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tonic_health::pb::health_check_response::ServingStatus;
 use tonic_health::pb::{HealthCheckRequest, health_client::HealthClient};
 
@@ -107,10 +106,9 @@ pub fn run(args: &HealthArgs) -> Result<()> {
             Target::Grpc(url) => grpc(args, &url, timeout).await,
             Target::Metrics { addr, path } => {
                 let what = format!("http://{addr}{path}");
-                tokio::time::timeout(timeout, http_get(&addr, &path))
+                tokio::time::timeout(timeout, genepi_run::metrics::http::check(&addr, &path))
                     .await
-                    .map_err(|_| anyhow!("{what}: no answer within {} s", args.timeout_s))?
-                    .with_context(|| what.clone())?;
+                    .map_err(|_| anyhow!("{what}: no answer within {} s", args.timeout_s))??;
                 println!("{what}: OK");
                 Ok(())
             }
@@ -133,28 +131,6 @@ async fn grpc(args: &HealthArgs, url: &str, timeout: Duration) -> Result<()> {
             Ok(())
         }
         other => Err(anyhow!("{url}: {}", other.as_str_name())),
-    }
-}
-
-/// `GET path` over HTTP/1.0; Ok when the status is 200.
-async fn http_get(addr: &str, path: &str) -> Result<()> {
-    let mut s = tokio::net::TcpStream::connect(addr).await?;
-    s.write_all(format!("GET {path} HTTP/1.0\r\nHost: {addr}\r\n\r\n").as_bytes()).await?;
-    let mut head = Vec::new();
-    let mut buf = [0u8; 256];
-    while !head.contains(&b'\n') && head.len() < 4096 {
-        let n = s.read(&mut buf).await?;
-        if n == 0 {
-            break;
-        }
-        head.extend_from_slice(&buf[..n]);
-    }
-    let line = String::from_utf8_lossy(&head);
-    let line = line.lines().next().unwrap_or_default();
-    match line.split_whitespace().nth(1) {
-        Some("200") => Ok(()),
-        Some(code) => bail!("answered HTTP {code}"),
-        None => bail!("no HTTP answer (got {line:?})"),
     }
 }
 

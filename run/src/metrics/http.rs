@@ -1,5 +1,6 @@
 //! The metrics endpoint: a minimal HTTP/1.1 server answering `GET /metrics` with a [`Registry`]'s text
-//! (and 404 or 405 otherwise), one connection at a time per task, closing after each answer.
+//! (and 404 or 405 otherwise), one connection at a time per task, closing after each answer; and
+//! [`check`], the client that asks whether such an endpoint answers (`genepi health URL/metrics`).
 
 use super::Registry;
 use std::future::Future;
@@ -104,9 +105,50 @@ pub async fn spawn(
     Ok(bound)
 }
 
+/// Whether `GET path` on `addr` answers HTTP 200 (the status line only is read).
+pub async fn check(addr: &str, path: &str) -> crate::Result<()> {
+    let what = format!("http://{addr}{path}");
+    let io = |e: std::io::Error| crate::Error::System { what: what.clone(), source: e };
+    let mut s = TcpStream::connect(addr).await.map_err(io)?;
+    s.write_all(format!("GET {path} HTTP/1.0\r\nHost: {addr}\r\n\r\n").as_bytes()).await.map_err(io)?;
+    let mut head = Vec::new();
+    let mut buf = [0u8; 256];
+    while !head.contains(&b'\n') && head.len() < 4096 {
+        let n = s.read(&mut buf).await.map_err(io)?;
+        if n == 0 {
+            break;
+        }
+        head.extend_from_slice(&buf[..n]);
+    }
+    let line = String::from_utf8_lossy(&head);
+    let line = line.lines().next().unwrap_or_default();
+    let refused = |problem: String| crate::Error::Ended { role: what.clone(), problem };
+    match line.split_whitespace().nth(1) {
+        Some("200") => Ok(()),
+        Some(code) => Err(refused(format!("answered HTTP {code}"))),
+        None => Err(refused(format!("no HTTP answer (got {line:?})"))),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[tokio::test]
+    async fn check_asks_the_endpoint_what_it_serves() {
+        let registry = Registry::new();
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let addr = spawn(registry, "127.0.0.1:0".parse().unwrap(), async {
+            let _ = stopped.await;
+        })
+        .await
+        .unwrap()
+        .to_string();
+        check(&addr, "/metrics").await.unwrap();
+        let e = check(&addr, "/other").await.unwrap_err().to_string();
+        assert!(e.contains("answered HTTP 404"), "{e}");
+        let _ = stop.send(());
+    }
 
     #[test]
     fn routes() {

@@ -9,6 +9,14 @@ pub enum Error {
     /// The driver failed (the policy, or a rollout of the road).
     #[error(transparent)]
     Driver(#[from] genepi_actor::Error),
+    /// A file of measurements that cannot be read (another model's, for comparison).
+    #[error("{}: {problem}", path.display())]
+    File {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong with it.
+        problem: String,
+    },
     /// A measurement setting that cannot work.
     #[error("invalid traffic config: {field}: {problem}")]
     Config {

@@ -20,11 +20,13 @@
 //! - [`theory`]: IDM's equilibrium and capacity, and the linear string-stability criterion of any model.
 //! - [`stats`]: quantiles, shares, norms, histograms.
 //! - [`report`]: [`TrafficPlan`] (every measurement's config) and [`measure`], one driver's [`TrafficReport`].
+//! - [`files`]: the CSV files of a run, and another model's read back for comparison.
 //! - [`error`]: the [`Error`] of every measurement.
 
 pub mod diagram;
 pub mod drive;
 pub mod error;
+pub mod files;
 pub mod human;
 pub mod platoon;
 pub mod population;

@@ -11,6 +11,7 @@ use genepi_learner::checkpoint::load_policy;
 use genepi_qualify::readings::policy_road;
 use genepi_run::config::Config;
 use genepi_sim::SegmentConfig;
+use genepi_traffic::files::{self, Compared};
 use genepi_traffic::stats::Quantiles;
 use genepi_traffic::theory::{idm_capacity, idm_equilibrium_at_density};
 use genepi_traffic::{Population, TrafficPlan, TrafficReport, measure};
@@ -60,118 +61,6 @@ pub struct TrafficArgs {
     /// and figures.
     #[arg(long)]
     pub compare: Option<PathBuf>,
-}
-
-/// A point of another model's diagram: density veh/km, flow veh/h, mean speed m/s, collisions.
-type ComparedPoint = (f32, f32, f32, u64);
-
-/// Another model's reading of one disturbance: amplitude m/s, frequency Hz, largest ratio, head→tail,
-/// undisturbed speed range m/s, smallest gap m, collisions.
-type ComparedCell = (f32, f32, f32, f32, f32, f32, u64);
-
-/// Another model's readings, from `--compare`.
-#[derive(Debug, Default)]
-struct Compared {
-    /// `(driver, population)` and its string-stability cells (`string.csv`, when the folder has one).
-    strings: Vec<((String, String), Vec<ComparedCell>)>,
-    /// `(driver, population)` and its points.
-    diagrams: Vec<((String, String), Vec<ComparedPoint>)>,
-    /// The waves table's cells, row by row.
-    waves: Vec<Vec<String>>,
-}
-
-/// Reads `file` as CSV with exactly `header`; its rows.
-fn read_csv(file: &Path, header: &str) -> Result<Vec<Vec<String>>> {
-    let text = std::fs::read_to_string(file).with_context(|| format!("--compare: reading {}", file.display()))?;
-    let mut lines = text.lines();
-    let first = lines.next().unwrap_or_default();
-    if first != header {
-        bail!("--compare: {}: expected the columns `{header}`, found `{first}`", file.display());
-    }
-    let width = header.split(',').count();
-    lines
-        .enumerate()
-        .filter(|(_, l)| !l.is_empty())
-        .map(|(k, l)| {
-            let cells: Vec<String> = l.split(',').map(str::to_owned).collect();
-            if cells.len() != width {
-                bail!("--compare: {} line {}: {} cells, expected {width}", file.display(), k + 2, cells.len());
-            }
-            Ok(cells)
-        })
-        .collect()
-}
-
-fn number<T: std::str::FromStr>(file: &Path, column: &str, cell: &str) -> Result<T> {
-    cell.parse()
-        .map_err(|_| anyhow::anyhow!("--compare: {}: column {column}: {cell:?} is not a number", file.display()))
-}
-
-const STRING_COLUMNS: &str = "driver,population,amplitude,frequency_hz,head_peak_acceleration,max_ratio,head_to_tail,stable,collisions,min_gap_m,undisturbed_speed_range,ratios";
-const DIAGRAM_COLUMNS: &str = "driver,population,density_per_km,vehicles,flow_per_h,mean_speed,speed_spread,collisions";
-const WAVES_COLUMNS: &str = "driver,population,vehicles,length_m,mean_speed,flow_per_h,speed_spread,min_speed,wave_forms,stop_and_go,gridlock,wave_speed_km_h,collisions";
-
-/// Appends `item` to the entry of `key`, in first-seen order.
-fn group<T>(groups: &mut Vec<((String, String), Vec<T>)>, key: (String, String), item: T) {
-    match groups.iter_mut().find(|(k, _)| *k == key) {
-        Some((_, items)) => items.push(item),
-        None => groups.push((key, vec![item])),
-    }
-}
-
-fn load_compared(dir: &Path) -> Result<Compared> {
-    let mut c = Compared::default();
-    let file = dir.join("string.csv");
-    if file.exists() {
-        for r in read_csv(&file, STRING_COLUMNS)? {
-            let f = |column: &str, cell: &str| number::<f32>(&file, column, cell);
-            let cell = (
-                f("amplitude", &r[2])?,
-                f("frequency_hz", &r[3])?,
-                f("max_ratio", &r[5])?,
-                f("head_to_tail", &r[6])?,
-                f("undisturbed_speed_range", &r[10])?,
-                f("min_gap_m", &r[9])?,
-                number(&file, "collisions", &r[8])?,
-            );
-            group(&mut c.strings, (r[0].clone(), r[1].clone()), cell);
-        }
-    }
-    let file = dir.join("diagram.csv");
-    for r in read_csv(&file, DIAGRAM_COLUMNS)? {
-        let key = (r[0].clone(), r[1].clone());
-        let point = (
-            number(&file, "density_per_km", &r[2])?,
-            number(&file, "flow_per_h", &r[4])?,
-            number(&file, "mean_speed", &r[5])?,
-            number(&file, "collisions", &r[7])?,
-        );
-        group(&mut c.diagrams, key, point);
-    }
-    let file = dir.join("waves.csv");
-    for r in read_csv(&file, WAVES_COLUMNS)? {
-        let f = |column: &str, cell: &str| number::<f32>(&file, column, cell);
-        let wave = match (r[8].as_str(), r[9].as_str(), r[10].as_str()) {
-            (_, _, "true") => "gridlock",
-            (_, "true", _) => "stop-and-go",
-            ("true", _, _) => "yes",
-            _ => "no",
-        };
-        let speed = if r[11].is_empty() { "-".to_owned() } else { format!("{:.1}", f("wave_speed_km_h", &r[11])?) };
-        c.waves.push(vec![
-            r[0].clone(),
-            r[1].clone(),
-            format!("{} on {} m", r[2], r[3]),
-            format!("{:.2}", f("mean_speed", &r[4])?),
-            format!("{:.0}", f("flow_per_h", &r[5])?),
-            format!("{:.2}", f("speed_spread", &r[6])?),
-            format!("{:.2}", f("min_speed", &r[7])?),
-            wave.to_owned(),
-            speed,
-            r[12].clone(),
-        ]);
-    }
-    Ok(c)
 }
 
 /// A file-name form of a driver and population: `policy-mixed`, `idm-delta=1`.
@@ -233,7 +122,7 @@ pub fn run(args: &TrafficArgs) -> Result<()> {
         }
     }
     let compared = match &args.compare {
-        Some(dir) => load_compared(dir)?,
+        Some(dir) => Compared::load(dir).context("--compare")?,
         None => Compared::default(),
     };
     let summary = render(&reports, &compared, &plan, &road, &base);
@@ -296,18 +185,21 @@ fn render(
         ]);
     }
     for ((driver, population), cells) in &compared.strings {
-        let unstable: Vec<String> =
-            cells.iter().filter(|c| c.2 > 1.0).map(|c| format!("{} m/s @ {} Hz", c.0, c.1)).collect();
-        let worst = cells.iter().max_by(|a, b| a.2.total_cmp(&b.2));
+        let unstable: Vec<String> = cells
+            .iter()
+            .filter(|c| c.max_ratio > 1.0)
+            .map(|c| format!("{} m/s @ {} Hz", c.amplitude, c.frequency_hz))
+            .collect();
+        let worst = cells.iter().max_by(|a, b| a.max_ratio.total_cmp(&b.max_ratio));
         t.row([
             driver.clone(),
             population.clone(),
             if unstable.is_empty() { "yes".into() } else { format!("no: {}", unstable.join(", ")) },
-            worst.map_or("–".into(), |c| format!("{:.3} ({} m/s, {} Hz)", c.2, c.0, c.1)),
-            format!("{:.3}", cells.iter().map(|c| c.3).fold(0.0, f32::max)),
-            format!("{:.2}", cells.iter().map(|c| c.4).fold(0.0, f32::max)),
-            format!("{:.2}", cells.iter().map(|c| c.5).fold(f32::INFINITY, f32::min)),
-            cells.iter().map(|c| c.6).sum::<u64>().to_string(),
+            worst.map_or("–".into(), |c| format!("{:.3} ({} m/s, {} Hz)", c.max_ratio, c.amplitude, c.frequency_hz)),
+            format!("{:.3}", cells.iter().map(|c| c.head_to_tail).fold(0.0, f32::max)),
+            format!("{:.2}", cells.iter().map(|c| c.undisturbed_speed_range).fold(0.0, f32::max)),
+            format!("{:.2}", cells.iter().map(|c| c.min_gap_m).fold(f32::INFINITY, f32::min)),
+            cells.iter().map(|c| c.collisions).sum::<u64>().to_string(),
         ]);
     }
     let _ = writeln!(out, "## String stability (platoon behind a disturbed head)\n\n{}", t.markdown());
@@ -324,13 +216,15 @@ fn render(
         ]);
     }
     for ((driver, population), points) in &compared.diagrams {
-        let best = points.iter().copied().fold((0.0f32, 0.0f32), |b, p| if p.1 > b.1 { (p.0, p.1) } else { b });
+        let best = points
+            .iter()
+            .fold((0.0f32, 0.0f32), |b, p| if p.flow_per_h > b.1 { (p.density_per_km, p.flow_per_h) } else { b });
         t.row([
             driver.clone(),
             population.clone(),
             format!("{:.0}", best.1),
             format!("{:.1}", best.0),
-            points.iter().map(|p| p.3).sum::<u64>().to_string(),
+            points.iter().map(|p| p.collisions).sum::<u64>().to_string(),
         ]);
     }
     t.row([
@@ -349,8 +243,19 @@ fn render(
             t.row([r.driver.clone(), r.population.to_string(), ring].into_iter().chain(ring_cells(w)));
         }
     }
-    for row in &compared.waves {
-        t.row(row.iter().cloned());
+    for w in &compared.waves {
+        t.row([
+            w.driver.clone(),
+            w.population.clone(),
+            format!("{} on {} m", w.vehicles, w.length_m),
+            format!("{:.2}", w.mean_speed),
+            format!("{:.0}", w.flow_per_h),
+            format!("{:.2}", w.speed_spread),
+            format!("{:.2}", w.min_speed),
+            w.wave.name().to_owned(),
+            w.wave_speed_km_h.map_or("-".to_owned(), |v| format!("{v:.1}")),
+            w.collisions.to_string(),
+        ]);
     }
     let _ = writeln!(out, "## Ring-road experiment\n\n{}", t.markdown());
 
@@ -395,65 +300,11 @@ fn write_files(out: &Path, reports: &[TrafficReport], plan: &TrafficPlan, summar
         serde_json::to_string_pretty(&serde_json::json!({"plan": plan, "reports": reports}))? + "\n",
     )?;
     write("summary.md", summary.to_owned())?;
-    let mut s = format!("{STRING_COLUMNS}\n");
-    let mut d = format!("{DIAGRAM_COLUMNS}\n");
-    let mut w = format!("{WAVES_COLUMNS}\n");
-    let mut samples = String::from("driver,population,ring,t,vehicle,position,speed\n");
-    for r in reports {
-        let (driver, pop) = (&r.driver, r.population);
-        for c in &r.string {
-            let ratios: Vec<String> = c.ratios.iter().map(|x| format!("{x:.4}")).collect();
-            let _ = writeln!(
-                s,
-                "{driver},{pop},{},{},{:.3},{:.4},{:.4},{},{},{:.3},{:.3},{}",
-                c.amplitude,
-                c.frequency_hz,
-                c.head_peak_acceleration,
-                c.max_ratio,
-                c.head_to_tail,
-                c.stable,
-                c.collisions,
-                c.min_gap_m,
-                c.undisturbed_speed_range,
-                ratios.join(";")
-            );
-        }
-        for p in &r.diagram.points {
-            let _ = writeln!(
-                d,
-                "{driver},{pop},{:.2},{},{:.1},{:.3},{:.3},{}",
-                p.density_per_km, p.vehicles, p.flow_per_h, p.mean_speed, p.speed_spread, p.collisions
-            );
-        }
-        for x in &r.waves {
-            let _ = writeln!(
-                w,
-                "{driver},{pop},{},{},{:.3},{:.1},{:.3},{:.3},{},{},{},{},{}",
-                x.vehicles,
-                x.length_m,
-                x.mean_speed,
-                x.flow_per_h,
-                x.speed_spread,
-                x.min_speed,
-                x.wave_forms,
-                x.stop_and_go,
-                x.gridlock,
-                x.wave_speed_km_h.map_or(String::new(), |c| format!("{c:.2}")),
-                x.collisions
-            );
-            for p in &x.samples {
-                let _ = writeln!(
-                    samples,
-                    "{driver},{pop},{}x{},{},{},{:.2},{:.3}",
-                    x.vehicles, x.length_m, p.t, p.vehicle, p.position, p.speed
-                );
-            }
-        }
-    }
-    write("string.csv", s)?;
-    write("diagram.csv", d)?;
-    write("waves.csv", w)?;
-    write("ring-samples.csv", samples)?;
+    let csv = files::csv(reports);
+    write("string.csv", csv.string)?;
+    write("diagram.csv", csv.diagram)?;
+    write("waves.csv", csv.waves)?;
+    write("ring-samples.csv", csv.samples)?;
     Ok(())
 }
 
@@ -496,7 +347,7 @@ fn plots(
         let mut c = Curve::of_agent(
             populations.len() + k,
             format!("{driver}, {population}"),
-            points.iter().map(|p| (p.0, p.1)).collect(),
+            points.iter().map(|p| (p.density_per_km, p.flow_per_h)).collect(),
             None,
         );
         c.dashed = true;
@@ -532,7 +383,8 @@ fn plots(
             })
             .collect();
         for (k, ((driver, population), cells)) in compared.strings.iter().enumerate() {
-            let pts: Vec<(f32, f32)> = cells.iter().filter(|c| c.0 == a).map(|c| (c.1, c.2)).collect();
+            let pts: Vec<(f32, f32)> =
+                cells.iter().filter(|c| c.amplitude == a).map(|c| (c.frequency_hz, c.max_ratio)).collect();
             if !pts.is_empty() {
                 let mut c = Curve::of_agent(populations.len() + k, format!("{driver}, {population}"), pts, None);
                 c.dashed = true;

@@ -63,6 +63,25 @@ pub fn run_episode(cfg: &SegmentConfig, seed: u64, driver: &mut dyn Driver) -> R
     Ok(Episode { seed, samples, metrics: metrics.remove(0) })
 }
 
+/// Columns of an episode recording (`genepi eval`'s `trajectories.csv`).
+pub const SAMPLE_COLUMNS: &str = "driver,seed,t,agent,x,v,a,er,delta,desired_speed,scripted";
+
+/// Writes the recordings of `runs` (a driver's name and its episode) as CSV with [`SAMPLE_COLUMNS`].
+pub fn samples_csv(runs: &[(&str, &Episode)], w: &mut dyn std::io::Write) -> std::io::Result<()> {
+    writeln!(w, "{SAMPLE_COLUMNS}")?;
+    for (driver, ep) in runs {
+        for s in &ep.samples {
+            let er = s.er.map_or(String::new(), |e| format!("{e:.4}"));
+            writeln!(
+                w,
+                "{driver},{},{:.1},{},{:.3},{:.3},{:.3},{er},{:.3},{:.3},{}",
+                ep.seed, s.t, s.agent, s.x, s.v, s.a, s.delta, s.desired, s.scripted as u8
+            )?;
+        }
+    }
+    Ok(())
+}
+
 /// Every vehicle of `seg` now.
 fn samples_of(seg: &Segment) -> impl Iterator<Item = Sample> + '_ {
     let t = seg.time_s();

@@ -1,6 +1,7 @@
 //! The CSV files of a traffic run (`string.csv`, `diagram.csv`, `waves.csv`, `ring-samples.csv`): one
 //! schema for [`csv`], which writes them from reports, and [`Compared::load`], which reads another
-//! model's folder of them back (`genepi traffic --compare DIR`, e.g. the SUMO bridge's Krauss runs).
+//! model's folder of them back (`genepi traffic --compare DIR`, e.g. the SUMO bridge's Krauss runs);
+//! and a lane's recording ([`lane_csv`]).
 
 use crate::error::{Error, Result};
 use crate::report::TrafficReport;
@@ -88,6 +89,43 @@ pub fn csv(reports: &[TrafficReport]) -> Csv {
         }
     }
     Csv { string: s, diagram: d, waves: w, samples }
+}
+
+/// One vehicle of a lane at one decision (a row of a lane's `trajectories.csv`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LaneSample {
+    /// Lane time, s.
+    pub t: f32,
+    /// The vehicle.
+    pub v: genepi_sim::LaneVehicle,
+}
+
+/// Columns of a lane recording (`genepi eval --scenario ring|platoon`'s `trajectories.csv`).
+pub const LANE_COLUMNS: &str = "driver,t,vehicle,position,odometer,v,a,gap,desired_speed,delta,scripted";
+
+/// Writes the recordings of `runs` (a driver's name and its samples) as CSV with [`LANE_COLUMNS`].
+pub fn lane_csv(runs: &[(&str, Vec<LaneSample>)], w: &mut dyn std::io::Write) -> std::io::Result<()> {
+    writeln!(w, "{LANE_COLUMNS}")?;
+    for (name, samples) in runs {
+        for r in samples {
+            let v = &r.v;
+            let gap = v.gap.map_or(String::new(), |g| format!("{g:.3}"));
+            writeln!(
+                w,
+                "{name},{:.1},{},{:.3},{:.3},{:.3},{:.3},{gap},{:.3},{:.3},{}",
+                r.t,
+                v.index,
+                v.position,
+                v.odometer,
+                v.speed,
+                v.acceleration,
+                v.desired_speed,
+                v.risk_threshold,
+                v.scripted as u8
+            )?;
+        }
+    }
+    Ok(())
 }
 
 /// Another model's reading of one disturbance (a row of `string.csv`).

@@ -77,21 +77,11 @@ pub struct EvalArgs {
     pub window: usize,
 }
 
-fn write_csv(path: &Path, runs: &[(&str, &Episode)]) -> Result<()> {
+/// Writes `write` into the file at `path`, buffered.
+fn write_file(path: &Path, write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<()> {
     let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
     let mut w = std::io::BufWriter::new(f);
-    writeln!(w, "driver,seed,t,agent,x,v,a,er,delta,desired_speed,scripted")?;
-    for (driver, ep) in runs {
-        for s in &ep.samples {
-            let er = s.er.map_or(String::new(), |e| format!("{e:.4}"));
-            writeln!(
-                w,
-                "{driver},{},{:.1},{},{:.3},{:.3},{:.3},{er},{:.3},{:.3},{}",
-                ep.seed, s.t, s.agent, s.x, s.v, s.a, s.delta, s.desired, s.scripted as u8
-            )?;
-        }
-    }
-    Ok(w.flush()?)
+    write(&mut w).and_then(|()| w.flush()).with_context(|| format!("writing {}", path.display()))
 }
 
 /// Per-agent series of an episode: evaluated risk, speed, and the trajectory.
@@ -343,7 +333,7 @@ the standing queue and its discharge (start: 1 m/s after standing below 0.1 m/s)
     }
     let mut runs: Vec<(&str, &Episode)> = policy_eps.iter().map(|e| ("policy", e)).collect();
     runs.extend(idm_eps.iter().map(|e| ("idm", e)));
-    write_csv(&args.out.join("trajectories.csv"), &runs)?;
+    write_file(&args.out.join("trajectories.csv"), |w| genepi_qualify::readings::samples_csv(&runs, w))?;
     let metrics: Vec<_> =
         runs.iter().map(|(d, e)| serde_json::json!({"driver": d, "seed": e.seed, "metrics": e.metrics})).collect();
     std::fs::write(args.out.join("metrics.json"), serde_json::to_string_pretty(&metrics)? + "\n")?;
@@ -358,12 +348,6 @@ the standing queue and its discharge (start: 1 m/s after standing below 0.1 m/s)
     Ok(())
 }
 
-/// One vehicle of a lane at one decision, for `trajectories.csv` and the figures.
-struct LaneRow {
-    t: f32,
-    v: genepi_sim::LaneVehicle,
-}
-
 /// `genepi eval --scenario ring|platoon`: the policy and IDM on the same lane and seed.
 fn run_lane(
     args: &EvalArgs,
@@ -371,6 +355,7 @@ fn run_lane(
     road: &SegmentConfig,
     idm: &genepi_sim::Idm,
 ) -> Result<()> {
+    use genepi_traffic::files::{LaneSample, lane_csv};
     use genepi_traffic::{StringConfig, WaveConfig, measure_platoon, ring_wave_with};
     let ring = args.scenario == EvalScenario::Ring;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating --out {}", args.out.display()))?;
@@ -378,7 +363,7 @@ fn run_lane(
     let mut idm = IdmDriver { idm: idm.clone(), max_acceleration: road.road.max_acceleration };
     let drivers: [(&str, &mut dyn genepi_actor::Driver); 2] = [("policy", &mut policy), ("idm", &mut idm)];
     let mut readings = Vec::new();
-    let mut rows: Vec<(&str, Vec<LaneRow>)> = Vec::new();
+    let mut rows: Vec<(&str, Vec<LaneSample>)> = Vec::new();
     let mut t = if ring {
         Table::new(std::iter::once("driver").chain(RING_COLUMNS))
     } else {
@@ -409,7 +394,7 @@ fn run_lane(
         let mut recorded = Vec::new();
         let record = |lane: &genepi_sim::Lane| {
             let t = lane.time_s() as f32;
-            recorded.extend(lane.vehicles().map(|v| LaneRow { t, v }));
+            recorded.extend(lane.vehicles().map(|v| LaneSample { t, v }));
         };
         if ring {
             let w = ring_wave_with(driver, &road.road, &road.motivation, &wave, args.seed, record)?;
@@ -459,30 +444,7 @@ fn run_lane(
     print!("{}", t.render());
     std::fs::write(args.out.join("lane.json"), serde_json::to_string_pretty(&readings)? + "\n")?;
     std::fs::write(args.out.join("lane.md"), t.markdown())?;
-    let path = args.out.join("trajectories.csv");
-    let mut w =
-        std::io::BufWriter::new(std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?);
-    writeln!(w, "driver,t,vehicle,position,odometer,v,a,gap,desired_speed,delta,scripted")?;
-    for (name, recorded) in &rows {
-        for r in recorded {
-            let v = &r.v;
-            let gap = v.gap.map_or(String::new(), |g| format!("{g:.3}"));
-            writeln!(
-                w,
-                "{name},{:.1},{},{:.3},{:.3},{:.3},{:.3},{gap},{:.3},{:.3},{}",
-                r.t,
-                v.index,
-                v.position,
-                v.odometer,
-                v.speed,
-                v.acceleration,
-                v.desired_speed,
-                v.risk_threshold,
-                v.scripted as u8
-            )?;
-        }
-    }
-    w.flush()?;
+    write_file(&args.out.join("trajectories.csv"), |w| lane_csv(&rows, w))?;
     if args.plot {
         for (name, recorded) in &rows {
             let n = recorded.iter().map(|r| r.v.index + 1).max().unwrap_or(0);

@@ -1,6 +1,6 @@
 """What a genepi driver observes, built from vehicle positions on a single-lane road or ring.
 
-This mirrors `build_state` in sim/src/segment.rs (docs/ROAD.md, "Observation"):
+This mirrors `build_state` in sim/src/segment/mod.rs (docs/ROAD.md, "Observation"):
 
 - leader 1 is the vehicle directly ahead, its gap bumper to bumper (its rear minus the ego's front);
   leader 2 is the vehicle ahead of leader 1, its gap measured from leader 1's front;

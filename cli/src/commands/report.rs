@@ -34,13 +34,9 @@ fn read_curve(path: &Path) -> Result<Vec<(f32, f32)>> {
     Ok(t.into_iter().zip(w).filter_map(|(t, w)| Some((t?, w?))).collect())
 }
 
+/// The median of `xs` (`genepi_run::bench::median`), none when empty.
 fn median(mut xs: Vec<f64>) -> Option<f64> {
-    if xs.is_empty() {
-        return None;
-    }
-    xs.sort_by(|a, b| a.total_cmp(b));
-    let n = xs.len();
-    Some(if n % 2 == 1 { xs[n / 2] } else { 0.5 * (xs[n / 2 - 1] + xs[n / 2]) })
+    (!xs.is_empty()).then(|| genepi_run::bench::median(&mut xs))
 }
 
 fn minutes(x: Option<f64>) -> String {

@@ -18,8 +18,8 @@ use std::time::{Duration, Instant};
 use tonic::transport::Channel;
 
 /// A measurement that failed: what it was doing and what went wrong.
-fn failed(what: &'static str) -> impl FnOnce(&dyn std::fmt::Display) -> Error {
-    move |e| Error::Ended { role: format!("the benchmark ({what})"), problem: e.to_string() }
+fn failed(what: &str, e: impl std::fmt::Display) -> Error {
+    Error::Ended { role: format!("the benchmark ({what})"), problem: e.to_string() }
 }
 
 /// Runs `f` for `dur`; returns how many units it counted per second.
@@ -88,7 +88,7 @@ pub fn replay(seconds: f64) -> Result<Vec<ReplayRate>> {
 
 /// Connects to `addr` once it answers (a server started in this process a moment ago).
 async fn connected(addr: &str) -> Result<Channel> {
-    let endpoint = tonic::transport::Endpoint::from_shared(addr.to_owned()).map_err(|e| failed("connecting")(&e))?;
+    let endpoint = tonic::transport::Endpoint::from_shared(addr.to_owned()).map_err(|e| failed("connecting", e))?;
     for _ in 0..500 {
         if let Ok(c) = endpoint.connect().await {
             return Ok(c);
@@ -135,7 +135,7 @@ async fn shard_rates(dur: Duration, out: &mut Vec<ReplayRate>) -> Result<()> {
             async move {
                 Ok(c.insert(tokio_stream::iter(batches))
                     .await
-                    .map_err(|e| failed("insert")(&e))?
+                    .map_err(|e| failed("insert", e))?
                     .into_inner()
                     .transitions)
             }
@@ -151,7 +151,7 @@ async fn shard_rates(dur: Duration, out: &mut Vec<ReplayRate>) -> Result<()> {
         let per_second = rate(dur, || {
             let (mut c, one) = (client.clone(), msg.clone());
             async move {
-                Ok(c.insert(tokio_stream::once(one)).await.map_err(|e| failed("insert")(&e))?.into_inner().transitions)
+                Ok(c.insert(tokio_stream::once(one)).await.map_err(|e| failed("insert", e))?.into_inner().transitions)
             }
         })
         .await?;
@@ -163,20 +163,20 @@ async fn shard_rates(dur: Duration, out: &mut Vec<ReplayRate>) -> Result<()> {
         });
     }
     let req = pb::SampleRequest { table: "shared".into(), batch_size: 64, num_batches: 0, timeout_ms: 0, prefetch: 16 };
-    let mut stream = client.clone().sample(req).await.map_err(|e| failed("sample")(&e))?.into_inner();
+    let mut stream = client.clone().sample(req).await.map_err(|e| failed("sample", e))?.into_inner();
     for _ in 0..100 {
-        stream.message().await.map_err(|e| failed("sample")(&e))?;
+        stream.message().await.map_err(|e| failed("sample", e))?;
     }
     let (start, mut n) = (Instant::now(), 0u64);
     while start.elapsed() < dur {
-        stream.message().await.map_err(|e| failed("sample")(&e))?;
+        stream.message().await.map_err(|e| failed("sample", e))?;
         n += 1;
     }
     let per_second = n as f64 / start.elapsed().as_secs_f64();
     out.push(ReplayRate { path: grpc, operation: "sample stream, batches of 64".into(), per_second, batches: true });
     drop(stream);
     let _ = stop.send(());
-    server.await.map_err(|e| failed("the shard")(&e))??;
+    server.await.map_err(|e| failed("the shard", e))??;
     Ok(())
 }
 
@@ -225,13 +225,13 @@ pub fn policy(seconds: f64, clients: usize) -> Result<PolicyRates> {
         let mut c = PolicyClient::new(connected(&addr).await?);
         let one = pb::ActRequest { drivers: vec![probe_driver(1)] };
         for _ in 0..200 {
-            c.act(one.clone()).await.map_err(|e| failed("Act")(&e))?;
+            c.act(one.clone()).await.map_err(|e| failed("Act", e))?;
         }
         let mut lat = Vec::new();
         let start = Instant::now();
         while start.elapsed() < dur {
             let t0 = Instant::now();
-            c.act(one.clone()).await.map_err(|e| failed("Act")(&e))?;
+            c.act(one.clone()).await.map_err(|e| failed("Act", e))?;
             lat.push(t0.elapsed().as_secs_f64() * 1e6);
         }
         lat.sort_by(|a, b| a.total_cmp(b));
@@ -250,7 +250,7 @@ pub fn policy(seconds: f64, clients: usize) -> Result<PolicyRates> {
         }
         let mut actions_per_second = 0.0;
         for task in tasks {
-            actions_per_second += task.await.map_err(|e| failed("a client")(&e))?;
+            actions_per_second += task.await.map_err(|e| failed("a client", e))?;
         }
         Ok(PolicyRates {
             p50_us: q(0.5),
@@ -283,7 +283,7 @@ pub fn replay_load(target: &str, streams: usize, hostile: usize, seconds: f64, t
         let connect = || async {
             let endpoint = tonic::transport::Endpoint::from_shared(target.to_owned())
                 .map_err(|e| Error::Flag { flag: format!("--target {target}"), problem: e.to_string() })?;
-            let channel = endpoint.connect().await.map_err(|e| failed("connecting to the shard")(&e))?;
+            let channel = endpoint.connect().await.map_err(|e| failed("connecting to the shard", e))?;
             Ok::<_, Error>(
                 ReplayClient::new(channel).max_decoding_message_size(64 << 20).max_encoding_message_size(64 << 20),
             )
@@ -340,7 +340,7 @@ pub fn replay_load(target: &str, streams: usize, hostile: usize, seconds: f64, t
         }
         let mut load = Load { stored: 0, failed: 0, hostile_held: held.len(), hostile_refused };
         for t in tasks {
-            let (s, f) = t.await.map_err(|e| failed("an insert stream")(&e))?;
+            let (s, f) = t.await.map_err(|e| failed("an insert stream", e))?;
             load.stored += s;
             load.failed += f;
         }

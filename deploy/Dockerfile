@@ -20,7 +20,7 @@ USER 10001:10001
 WORKDIR /data
 # Logs as JSON lines for log collectors (override with GENEPI_LOG_FORMAT=text); every role serves its
 # metrics on :9464, and `genepi health` checks whatever the container serves (docs/DEPLOY.md).
-# deploy/build-image.sh makes an image with these same runtime lines without a registry.
+# deploy/build-image.sh builds its registry-free image with these lines, from USER on.
 ENV GENEPI_LOG_FORMAT=json
 ENV GENEPI_METRICS_LISTEN=0.0.0.0:9464
 EXPOSE 9464

@@ -6,6 +6,7 @@
 #
 #   deploy/build-image.sh                       # builds target/release/genepi first if it is missing
 #   deploy/build-image.sh --binary PATH --tag NAME:TAG
+#   deploy/build-image.sh --print-dockerfile    # prints the Dockerfile it builds from, builds nothing
 #
 # The image behaves like the one deploy/Dockerfile makes on machines with a registry: the same
 # entrypoint (/usr/local/bin/genepi), user (10001), working directory (/data), environment and default
@@ -15,12 +16,21 @@ cd "$(dirname "$0")/.."
 
 binary=target/release/genepi
 tag=genepi:local
+
+# The image's Dockerfile: the root file system, then the runtime lines (user, working directory,
+# environment, health check, entrypoint, command) of deploy/Dockerfile's last stage from its USER line
+# on, so that both images run the same way from one copy of those lines.
+dockerfile() {
+  printf 'FROM scratch\nCOPY rootfs/ /\nCOPY --chown=10001:10001 data /data\n'
+  awk '/^FROM /{on=0; lines=""} /^USER /{on=1} on{lines=lines $0 "\n"} END{printf "%s", lines}' deploy/Dockerfile
+}
 while [ $# -gt 0 ]; do
   case "$1" in
     --binary) binary="$2"; shift 2 ;;
     --tag) tag="$2"; shift 2 ;;
-    -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
-    *) echo "build-image.sh: unknown argument $1 (--binary PATH, --tag NAME:TAG)" >&2; exit 2 ;;
+    --print-dockerfile) dockerfile; exit 0 ;;
+    -h|--help) sed -n '2,13p' "$0"; exit 0 ;;
+    *) echo "build-image.sh: unknown argument $1 (--binary PATH, --tag NAME:TAG, --print-dockerfile)" >&2; exit 2 ;;
   esac
 done
 
@@ -65,19 +75,7 @@ printf 'root:x:0:\ngenepi:x:10001:\n' >"$root/etc/group"
 chmod 1777 "$root/tmp"
 
 # The runtime lines mirror the last stage of deploy/Dockerfile (tests/it/deploy.rs checks both).
-cat >"$ctx/Dockerfile" <<'EOF'
-FROM scratch
-COPY rootfs/ /
-COPY --chown=10001:10001 data /data
-USER 10001:10001
-WORKDIR /data
-ENV GENEPI_LOG_FORMAT=json
-ENV GENEPI_METRICS_LISTEN=0.0.0.0:9464
-EXPOSE 9464
-HEALTHCHECK --interval=10s --timeout=5s --retries=3 CMD ["/usr/local/bin/genepi", "health"]
-ENTRYPOINT ["/usr/local/bin/genepi"]
-CMD ["train", "--quiet", "--out", "/data/run"]
-EOF
+dockerfile >"$ctx/Dockerfile"
 
 DOCKER_BUILDKIT=0 docker build --quiet -t "$tag" "$ctx" >/dev/null 2>"$ctx/build.err" || {
   cat "$ctx/build.err" >&2

@@ -31,6 +31,8 @@ import sys
 import time
 import urllib.request
 
+from rss import reading  # scripts/rss.py: (role, resident MiB, minor faults) of a process
+
 METRIC = re.compile(r"^([a-z_]+)(\{[^}]*\})? ([-+0-9.eE]+|NaN|[-+]Inf)$")
 
 
@@ -68,17 +70,6 @@ def children(launch_pid):
             role = argv[argv.index("--id") + 1]
         roles[role] = int(pid)
     return roles
-
-
-def rss_mib(pid):
-    try:
-        with open(f"/proc/{pid}/status") as f:
-            for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024
-    except OSError:
-        return None
-    return None
 
 
 def main():
@@ -127,9 +118,9 @@ def main():
                     shard_lost += max(0.0, pending_restore.pop(role) - m["genepi_replay_inserted_total"])
                 last[role] = m
                 if role in kids:
-                    mib = rss_mib(kids[role])
-                    if mib is not None:
-                        rss[role].append((now, kids[role], mib))
+                    r = reading(kids[role])
+                    if r is not None:
+                        rss[role].append((now, kids[role], r[1]))
             # Judged by the fault's scheduled time, not the moment of the check (the loop wakes every 2 s).
             if time.time() >= next_fault and next_fault - start <= args.minutes * 60 - args.fault_every / 2:
                 name = rotation[n % 4]

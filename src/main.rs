@@ -11,11 +11,16 @@ use std::process::ExitCode;
 /// - mimalloc returns freed memory to the kernel 10 ms after it is freed (`MIMALLOC_PURGE_DELAY`, its
 ///   default 10) and faults it in again at the next use: every actor decision and evaluation round
 ///   reallocates the same tensors, so resident memory sawed (an actor 41–50 MiB and ~3,400 page faults
-///   a second; the evaluator 44–105 MiB, each driving test). Kept for 10 s (arenas 100 s, mimalloc's
-///   `arena_purge_mult`), the pages are reused instead: memory stays at the working set's high mark
-///   and faults stop (docs/BENCHMARKS.md, "Reliability").
-const PROCESS_ENV: [(&str, &str); 3] =
-    [("CANDLE_NUM_THREADS", "1"), ("RAYON_NUM_THREADS", "1"), ("MIMALLOC_PURGE_DELAY", "10000")];
+///   a second; the evaluator 44–105 MiB, each driving test). Kept for 10 s, the pages are reused
+///   instead: memory stays at the working set's high mark and faults stop. Arenas wait 1 × that delay
+///   (`MIMALLOC_ARENA_PURGE_MULT`, default 10 ×: 100 s), so that memory a burst took (a shard taking
+///   every write while the other is down) goes back within 10 s too (docs/BENCHMARKS.md, "Reliability").
+const PROCESS_ENV: [(&str, &str); 4] = [
+    ("CANDLE_NUM_THREADS", "1"),
+    ("RAYON_NUM_THREADS", "1"),
+    ("MIMALLOC_PURGE_DELAY", "10000"),
+    ("MIMALLOC_ARENA_PURGE_MULT", "1"),
+];
 
 /// Re-runs this program with the variables of [`PROCESS_ENV`] set when some are missing (setting them
 /// in-process would need `unsafe`, and come too late for the allocator). Returns the exit code to use

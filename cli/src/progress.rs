@@ -185,23 +185,16 @@ impl Watch {
                 Some((Milestone::Discriminated, gaps))
             }
             Some(Milestone::Converged | Milestone::Discriminated) if g.qualification => {
-                let mut gaps = Vec::new();
-                if let Some(b) = e.probe_braked_share {
-                    gaps.push(Gap {
-                        what: "dangerous probes braked",
-                        value: b as f64,
-                        bar: g.min_braked_share as f64,
-                        higher_is_better: true,
-                    });
-                }
-                if let Some(v) = e.probe_violation_share {
-                    gaps.push(Gap {
-                        what: "monotonicity violations",
-                        value: v as f64,
-                        bar: g.max_violation_share as f64,
-                        higher_is_better: false,
-                    });
-                }
+                let probes = [
+                    ("dangerous probes braked", e.probe_braked_share, g.min_braked_share, true),
+                    ("monotonicity violations", e.probe_violation_share, g.max_violation_share, false),
+                ];
+                let mut gaps: Vec<Gap> = probes
+                    .into_iter()
+                    .filter_map(|(what, value, bar, higher_is_better)| {
+                        value.map(|v| Gap { what, value: v as f64, bar: bar as f64, higher_is_better })
+                    })
+                    .collect();
                 if let Some(c) = e.drive_collisions {
                     gaps.push(Gap {
                         what: "closed-loop case collisions",

@@ -84,38 +84,8 @@ impl CustomOp1 for Expectation {
 
     fn bwd(&self, arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> candle_core::Result<Option<Tensor>> {
         // ∂q/∂l_j = p_j (z_j − q)
-        let op = ExpectationGrad { atoms: self.atoms.clone() };
+        let op = SoftmaxGrad::Expectation(self.atoms.clone());
         Ok(Some(arg.contiguous()?.apply_op3_no_bwd(&res.contiguous()?, &grad_res.contiguous()?, &op)?))
-    }
-}
-
-struct ExpectationGrad {
-    atoms: Vec<f32>,
-}
-
-impl CustomOp3 for ExpectationGrad {
-    fn name(&self) -> &'static str {
-        "categorical-expectation-grad"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let n = self.atoms.len();
-        let b = rows(l1, n, self.name())?;
-        let (logits, q, g) = (f32s(s1, l1, self.name())?, f32s(s2, l2, self.name())?, f32s(s3, l3, self.name())?);
-        let mut out = vec![0.0; b * n];
-        for (r, (row, o)) in logits.chunks_exact(n).zip(out.chunks_exact_mut(n)).enumerate() {
-            softmax_row(row, o);
-            expectation_grad_in_place(o, &self.atoms, q[r], g[r]);
-        }
-        Ok((CpuStorage::F32(out), Shape::from((b, n))))
     }
 }
 
@@ -159,17 +129,30 @@ impl CustomOp2 for CrossEntropy {
         grad_res: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
         // ∂loss/∂l_j = softmax(l)_j · Σm − m_j
-        let g =
-            logits.contiguous()?.apply_op3_no_bwd(&target.contiguous()?, &grad_res.contiguous()?, &CrossEntropyGrad)?;
+        let g = logits.contiguous()?.apply_op3_no_bwd(
+            &target.contiguous()?,
+            &grad_res.contiguous()?,
+            &SoftmaxGrad::CrossEntropy,
+        )?;
         Ok((Some(g), None))
     }
 }
 
-struct CrossEntropyGrad;
+/// The backward pass of both reductions, one op: each logits row's softmax, turned in place into the
+/// row's gradient times the row's incoming gradient `g` (the third argument, `[batch]`).
+enum SoftmaxGrad {
+    /// Of [`Expectation`] over these atoms; the second argument is its result `q`, `[batch]`.
+    Expectation(Vec<f32>),
+    /// Of [`CrossEntropy`]; the second argument is the target, `[batch, atoms]`.
+    CrossEntropy,
+}
 
-impl CustomOp3 for CrossEntropyGrad {
+impl CustomOp3 for SoftmaxGrad {
     fn name(&self) -> &'static str {
-        "softmax-cross-entropy-grad"
+        match self {
+            Self::Expectation(_) => "categorical-expectation-grad",
+            Self::CrossEntropy => "softmax-cross-entropy-grad",
+        }
     }
 
     fn cpu_fwd(
@@ -181,15 +164,24 @@ impl CustomOp3 for CrossEntropyGrad {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let n = *l1.dims().last().unwrap_or(&0);
-        let b = rows(l1, n, self.name())?;
-        let (logits, target, g) = (f32s(s1, l1, self.name())?, f32s(s2, l2, self.name())?, f32s(s3, l3, self.name())?);
+        let name = self.name();
+        let n = match self {
+            Self::Expectation(atoms) => atoms.len(),
+            Self::CrossEntropy => *l1.dims().last().unwrap_or(&0),
+        };
+        let b = rows(l1, n, name)?;
+        let (logits, second, g) = (f32s(s1, l1, name)?, f32s(s2, l2, name)?, f32s(s3, l3, name)?);
+        let per_row = if matches!(self, Self::Expectation(_)) { 1 } else { n };
+        if second.len() != b * per_row || g.len() != b {
+            candle_core::bail!("{name}: {b} rows of {n} logits, but {} values and {} gradients", second.len(), g.len());
+        }
         let mut out = vec![0.0; b * n];
-        for (r, ((l, m), o)) in
-            logits.chunks_exact(n).zip(target.chunks_exact(n)).zip(out.chunks_exact_mut(n)).enumerate()
-        {
-            softmax_row(l, o);
-            cross_entropy_grad_in_place(o, m, g[r]);
+        for (r, (row, o)) in logits.chunks_exact(n).zip(out.chunks_exact_mut(n)).enumerate() {
+            softmax_row(row, o);
+            match self {
+                Self::Expectation(atoms) => expectation_grad_in_place(o, atoms, second[r], g[r]),
+                Self::CrossEntropy => cross_entropy_grad_in_place(o, &second[r * n..(r + 1) * n], g[r]),
+            }
         }
         Ok((CpuStorage::F32(out), Shape::from((b, n))))
     }

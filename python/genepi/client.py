@@ -98,6 +98,9 @@ def _target(address: str, tls_ca: Optional[PathLike]) -> Tuple[str, bool]:
 
 
 class _Client:
+    #: The generated stub the subclass calls (built on the channel by ``__init__``).
+    _STUB = None
+
     def __init__(
         self,
         address: str,
@@ -127,6 +130,7 @@ class _Client:
         self.address = address
         self.tls = tls
         self._timeout = float(timeout_s)
+        self._stub = self._STUB(self._channel)
 
     def _call(self, method, request):
         return method(request, timeout=self._timeout, metadata=self._metadata)
@@ -149,17 +153,9 @@ class PolicyClient(_Client):
     the driver and field.
     """
 
-    def __init__(
-        self,
-        address: str,
-        token: Optional[str] = None,
-        tls_ca: Optional[PathLike] = None,
-        timeout_s: float = 5.0,
-        tls_server_name: Optional[str] = None,
-    ):
-        super().__init__(address, token, tls_ca, timeout_s, tls_server_name)
-        self._stub = policy_pb2_grpc.PolicyStub(self._channel)
-        self._limit: Optional[float] = None
+    _STUB = policy_pb2_grpc.PolicyStub
+    #: The served policy's training speed limit, asked once (see ``act_batch``).
+    _limit: Optional[float] = None
 
     def act(self, drivers: Sequence[policy_pb2.DriverState]) -> List[float]:
         """Accelerations in m/s², one per driver, in order."""
@@ -252,9 +248,7 @@ class PolicyClient(_Client):
 class LearnerClient(_Client):
     """A connection to a genepi learner: :meth:`status` (``Learner.Status``)."""
 
-    def __init__(self, address: str, token=None, tls_ca=None, timeout_s: float = 5.0, tls_server_name=None):
-        super().__init__(address, token, tls_ca, timeout_s, tls_server_name)
-        self._stub = learner_pb2_grpc.LearnerStub(self._channel)
+    _STUB = learner_pb2_grpc.LearnerStub
 
     def status(self, as_dict: bool = True):
         """The learner's step, policy version, steps/s, shards, latest evaluation, convergence and
@@ -266,9 +260,7 @@ class LearnerClient(_Client):
 class ReplayClient(_Client):
     """A connection to a genepi replay shard: :meth:`info` (``Replay.Info``)."""
 
-    def __init__(self, address: str, token=None, tls_ca=None, timeout_s: float = 5.0, tls_server_name=None):
-        super().__init__(address, token, tls_ca, timeout_s, tls_server_name)
-        self._stub = replay_pb2_grpc.ReplayStub(self._channel)
+    _STUB = replay_pb2_grpc.ReplayStub
 
     def info(self, as_dict: bool = True):
         """The shard's tables (size, capacity, counts, sampler, rate limiter): a plain dict (``as_dict=False``:

@@ -300,14 +300,19 @@ fn runtime_lines(text: &str) -> Vec<String> {
 
 #[test]
 fn the_image_built_without_a_registry_behaves_as_the_dockerfiles() {
-    // deploy/build-image.sh writes its Dockerfile from a heredoc: the same runtime lines as
-    // deploy/Dockerfile's last stage, so either image runs the same way.
-    let script = std::fs::read_to_string(deploy_dir().join("build-image.sh")).unwrap();
-    let heredoc =
-        script.split("<<'EOF'\n").nth(1).and_then(|h| h.split("\nEOF\n").next()).expect("a heredoc Dockerfile");
-    assert!(heredoc.starts_with("FROM scratch\n"), "no base image to pull");
+    // deploy/build-image.sh builds from the Dockerfile it prints: a root file system on no base image,
+    // then deploy/Dockerfile's own runtime lines, so either image runs the same way.
+    let out = std::process::Command::new("bash")
+        .arg(deploy_dir().join("build-image.sh"))
+        .arg("--print-dockerfile")
+        .output()
+        .expect("bash runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let printed = String::from_utf8(out.stdout).unwrap();
+    assert!(printed.starts_with("FROM scratch\n"), "no base image to pull: {printed}");
+    assert_eq!(printed.matches("FROM ").count(), 1, "one stage: {printed}");
     let dockerfile = std::fs::read_to_string(deploy_dir().join("Dockerfile")).unwrap();
-    let (a, b) = (runtime_lines(heredoc), runtime_lines(&dockerfile));
+    let (a, b) = (runtime_lines(&printed), runtime_lines(&dockerfile));
     assert!(a.iter().any(|l| l.starts_with("HEALTHCHECK ")) && a.iter().any(|l| l.starts_with("USER 10001")), "{a:?}");
     assert_eq!(a, b, "build-image.sh and deploy/Dockerfile describe different images");
     // The image's health check is `genepi health` as the binary parses it.

@@ -67,36 +67,30 @@ DEFAULT_RING_VEHICLES = 50
 DEFAULT_FLOW_PER_HOUR = 2400.0
 
 
-def netconvert_binary() -> str:
-    """The netconvert of the eclipse-sumo wheel (or one on PATH)."""
+def _sumo_tool(name: str) -> str:
+    """The `name` binary of the eclipse-sumo wheel, or one on PATH."""
     try:
         import sumo  # the eclipse-sumo wheel
 
-        exe = Path(sumo.SUMO_HOME) / "bin" / "netconvert"
+        exe = Path(sumo.SUMO_HOME) / "bin" / name
         if exe.exists():
             return str(exe)
     except ImportError:
         pass
-    found = shutil.which("netconvert")
+    found = shutil.which(name)
     if found:
         return found
-    raise MissingSumo("netconvert not found: install SUMO with `pip install eclipse-sumo` (SUMO 1.28)")
+    raise MissingSumo(f"the {name} binary was not found: install SUMO with `pip install eclipse-sumo` (SUMO 1.28)")
+
+
+def netconvert_binary() -> str:
+    """The netconvert of the eclipse-sumo wheel (or one on PATH)."""
+    return _sumo_tool("netconvert")
 
 
 def sumo_binary() -> str:
     """The sumo binary of the eclipse-sumo wheel (or one on PATH), for the traci backend."""
-    try:
-        import sumo
-
-        exe = Path(sumo.SUMO_HOME) / "bin" / "sumo"
-        if exe.exists():
-            return str(exe)
-    except ImportError:
-        pass
-    found = shutil.which("sumo")
-    if found:
-        return found
-    raise MissingSumo("the sumo binary was not found: install it with `pip install eclipse-sumo` (SUMO 1.28)")
+    return _sumo_tool("sumo")
 
 
 class MissingSumo(RuntimeError):

@@ -3,9 +3,10 @@
 Runs `genepi launch --actors 2 --shards 2 --no-stop --checkpoint-every-s C --seed S` for each seed, kills
 the learner child with SIGKILL KILL_AT seconds after the start (launch restarts it from its last
 checkpoint), and reads the run's metrics.csv: every evaluation round after the kill with the policy
-version and learner step it judged and whether it passed. Reported per run: the version the evaluator
-held at the kill, the seconds from the kill to the last round that still judged it (the dead life's
-weights) and to the first passing round on other weights, and summary.json's convergence at the end.
+version and learner step it judged and whether it passed. Reported per run: the step the learner died
+at and the one it resumed from, the seconds from the kill to the last round that judged the dead life's
+weights (a judged step beyond the learner's own at that row) and to the first passing round on the
+resumed life's, and summary.json's convergence at the end.
 
     python3 scripts/resume.py --exe target/release/genepi --seeds 1,2,3 --out /tmp/resume [--json F]
 """
@@ -82,23 +83,24 @@ def one_run(args, seed):
             summary = json.load(f)
     except (OSError, ValueError):
         pass
-    judged_before = [num(r, "eval/policy_version") for r in before if num(r, "eval/policy_version") is not None]
-    held = judged_before[-1] if judged_before else None
     rounds, last_stale, first_pass = [], None, None
     for r, t in zip(all_rows[len(before):], seen):
         if num(r, "eval/learner_step") is None:
             continue
         t = round(t, 1)
-        version, passed = num(r, "eval/policy_version"), r.get("eval/passed") in ("1", "true", "True")
-        stale = version == held
-        rounds.append({"t_after_kill_s": t, "version": version, "judged_step": num(r, "eval/learner_step"),
-                       "learner_step": num(r, "learner_step"), "passed": passed, "dead_life_weights": stale})
+        judged, own = num(r, "eval/learner_step"), num(r, "learner_step")
+        passed = r.get("eval/passed") in ("1", "true", "True")
+        # Weights of a step the learner has not reached yet are the dead life's.
+        stale = own is not None and judged > own
+        rounds.append({"t_after_kill_s": t, "version": num(r, "eval/policy_version"), "judged_step": judged,
+                       "learner_step": own, "passed": passed, "dead_life_weights": stale})
         if stale:
             last_stale = t
         elif passed and first_pass is None:
             first_pass = t
     return {"seed": seed, "dead_at_step": num(before[-1], "learner_step") if before else None,
-            "version_held_at_kill": held, "last_round_on_dead_weights_s": last_stale,
+            "resumed_at_step": next((num(r, "learner_step") for r in all_rows[len(before):]), None),
+            "last_round_on_dead_weights_s": last_stale,
             "first_passing_round_on_other_weights_s": first_pass,
             "summary": {k: (summary or {}).get(k) for k in ("converged", "time_to_convergence_s", "steps_to_convergence")},
             "rounds": rounds}

@@ -66,6 +66,10 @@ pub struct TrainOptions {
     /// Continue the run in `out` from those checkpoints (at the learner's step and version, with the
     /// shards' tables), appending to its metrics.csv.
     pub resume: bool,
+    /// Stop on SIGINT (Ctrl-C) or SIGTERM as the learner role does: the learner writes its checkpoint,
+    /// policy and summary (stopped by `shutdown`), then the rest stops; a second signal ends the process
+    /// at once (status 130).
+    pub stop_on_signal: bool,
 }
 
 /// [`train`] with `opts`.
@@ -88,15 +92,35 @@ pub fn train_with(
         }
         plan.learner.resume = true;
     }
-    crate::runtime::build("genepi-io")?.block_on(async {
+    let stop_on_signal = opts.stop_on_signal;
+    crate::runtime::build("genepi-io")?.block_on(async move {
         let registry = crate::metrics::http::start(opts.metrics).await?;
-        run_plan(plan, &registry, on_progress).await
+        let until = async move {
+            if !stop_on_signal {
+                return std::future::pending().await;
+            }
+            crate::shutdown::signal().await;
+            tracing::warn!(
+                "stopping: the learner writes its checkpoint, policy and summary (a second signal ends at once)"
+            );
+            tokio::spawn(async {
+                crate::shutdown::signal().await;
+                std::process::exit(130);
+            });
+        };
+        run_plan(plan, &registry, until, on_progress).await
     })
 }
 
-/// Runs every part of `plan` in this process (inside a tokio runtime) until the learner stops,
-/// registering each part's metrics with `registry`.
-pub async fn run_plan(plan: RunPlan, registry: &Registry, mut on_progress: impl FnMut(&Progress)) -> Result<Summary> {
+/// Runs every part of `plan` in this process (inside a tokio runtime) until the learner stops by its
+/// rule or `until` resolves (then the learner is stopped, as a learner role asked to stop), registering
+/// each part's metrics with `registry`.
+pub async fn run_plan(
+    plan: RunPlan,
+    registry: &Registry,
+    until: impl Future<Output = ()>,
+    mut on_progress: impl FnMut(&Progress),
+) -> Result<Summary> {
     if let Some(out) = &plan.learner.run_dir {
         std::fs::create_dir_all(out).map_err(Error::io("creating run folder", out))?;
     }
@@ -119,9 +143,11 @@ pub async fn run_plan(plan: RunPlan, registry: &Registry, mut on_progress: impl 
     let evaluator = start_evaluator(plan.evaluator, learner.peer());
 
     let shared = learner.handle.shared.clone();
+    tokio::pin!(until);
     let summary = loop {
         tokio::select! {
             r = learner.finished() => break r?,
+            () = &mut until => break learner.stop().await?,
             _ = tokio::time::sleep(Duration::from_millis(200)) => {
                 on_progress(&Progress {
                     elapsed_s: shared.counters.elapsed_s(),

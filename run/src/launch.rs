@@ -329,8 +329,10 @@ fn write_supervision(out: &Path, restarts: &std::collections::BTreeMap<String, u
 }
 
 /// Launches `plan` as `opts` says and supervises it until the learner stops (its summary) or
-/// SIGINT/SIGTERM (an error).
+/// SIGINT/SIGTERM: then every child is stopped in order, and the summary is the one the learner wrote
+/// when it was stopped (stopped by `shutdown`), [`Error::Interrupted`] when it wrote none.
 pub fn run(plan: &RunPlan, opts: &LaunchOptions) -> Result<Summary> {
+    let started = std::time::SystemTime::now();
     let out = &opts.out;
     std::fs::create_dir_all(out).map_err(Error::io("creating run folder", out))?;
     let prepared = prepare(plan, opts, free_port)?;
@@ -405,8 +407,17 @@ pub fn run(plan: &RunPlan, opts: &LaunchOptions) -> Result<Summary> {
             }
         };
         teardown(&mut procs, grace).await;
-        outcome?;
         let file = out.join("summary.json");
+        match outcome {
+            Err(Error::Interrupted) => {
+                // A summary from before this launch (a resumed run's) is not this stop's.
+                let written = file.metadata().and_then(|m| m.modified()).is_ok_and(|t| t >= started);
+                if !written {
+                    return Err(Error::Interrupted);
+                }
+            }
+            other => other?,
+        }
         Summary::read(&file).map_err(|e| Error::Ended {
             role: "the learner".into(),
             problem: format!("stopped, but {} is unreadable: {e}", file.display()),

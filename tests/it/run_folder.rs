@@ -189,3 +189,52 @@ fn a_killed_run_keeps_its_milestones_and_its_resume_continues_them() {
     assert_eq!(resumed.time_to_convergence_s, killed.time_to_convergence_s);
     assert_eq!(resumed.stopped_by.map(|s| s.to_string()).as_deref(), Some("converged"), "{resumed:?}");
 }
+
+/// Ctrl-C stops `train` and `launch` as their own rule would: the learner writes its policy and its
+/// summary (stopped by `shutdown`), and the command prints it and ends with status 0.
+#[test]
+fn train_and_launch_stop_on_ctrl_c_with_their_summary() {
+    use genepi_learner::summary::StopReason;
+    use std::process::{Command, Stdio};
+    use std::time::{Duration, Instant};
+    let bin = env!("CARGO_BIN_EXE_genepi");
+    for (command, extra) in [("train", &[][..]), ("launch", &["--actors", "1", "--shards", "1"][..])] {
+        let dir = tempfile::tempdir().unwrap();
+        let run = dir.path().join("run");
+        let mut child = Command::new(bin)
+            .arg(command)
+            .args(extra)
+            .args(["--agents", "3", "--seed", "1", "--no-stop", "--quiet", "--learner-threads", "1", "--out"])
+            .arg(&run)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        // Until the learner has trained for a few seconds (metrics.csv gets a row a second).
+        let deadline = Instant::now() + Duration::from_secs(90);
+        let rows = || std::fs::read_to_string(run.join("metrics.csv")).map_or(0, |t| t.lines().count());
+        while rows() < 4 {
+            assert!(Instant::now() < deadline, "{command}: no metrics.csv rows within 90 s");
+            assert!(child.try_wait().unwrap().is_none(), "{command} ended by itself");
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        let kill = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+        assert!(kill.success());
+        let deadline = Instant::now() + Duration::from_secs(60);
+        let status = loop {
+            if let Some(s) = child.try_wait().unwrap() {
+                break s;
+            }
+            if Instant::now() > deadline {
+                child.kill().unwrap();
+                panic!("{command} did not stop within 60 s of SIGINT");
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        };
+        assert!(status.success(), "{command} after SIGINT: {status}");
+        let summary = Summary::read(&run.join("summary.json")).unwrap();
+        assert_eq!(summary.stopped_by, Some(StopReason::Shutdown), "{command}: {summary:?}");
+        assert!(summary.learner_steps > 0, "{command}: {summary:?}");
+        assert!(run.join("policy.safetensors").is_file(), "{command}: no policy.safetensors");
+    }
+}

@@ -61,6 +61,7 @@ pub fn run(cmd: &TrainCommand) -> Result<()> {
         metrics: cmd.metrics.metrics_listen,
         checkpoint_every_s: Some(cmd.checkpoint_every_s),
         resume,
+        stop_on_signal: true,
     };
     let summary = genepi_run::train_with(&cfg, &out, &opts, |p| {
         if p.elapsed_s - last >= 1.0 || last == 0.0 {

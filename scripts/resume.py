@@ -19,7 +19,7 @@ import signal
 import subprocess
 import time
 
-from rss import children
+from rss import children, stop
 
 
 def learner_pid(launch_pid):
@@ -71,11 +71,7 @@ def one_run(args, seed):
             now = rows(out)
             seen.extend(time.time() - killed for _ in range(len(now) - len(before) - len(seen)))
     finally:
-        launch.send_signal(signal.SIGINT)
-        try:
-            launch.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            launch.kill()
+        stop(launch)
     all_rows = rows(out)
     summary = None
     try:

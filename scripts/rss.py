@@ -24,6 +24,16 @@ def children(pid: int):
         return []
 
 
+def stop(launch: subprocess.Popen, within_s: float = 60) -> None:
+    """Stops a `genepi launch` as Ctrl-C does (its children in order), killing it after `within_s`."""
+    launch.send_signal(signal.SIGINT)
+    try:
+        launch.wait(timeout=within_s)
+    except subprocess.TimeoutExpired:
+        launch.kill()
+        launch.wait()
+
+
 def reading(pid: int):
     """(role, resident MiB, minor faults) of a launched child, None once it is gone."""
     try:
@@ -61,8 +71,7 @@ def main() -> int:
                 if r:
                     series.setdefault(r[0], []).append((round(time.time() - start, 1), round(r[1], 1), r[2]))
     finally:
-        launch.send_signal(signal.SIGINT)
-        launch.wait()
+        stop(launch)
     for role, xs in sorted(series.items()):
         minutes = {}
         for t, rss, _ in xs:

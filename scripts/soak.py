@@ -31,7 +31,7 @@ import sys
 import time
 import urllib.request
 
-from rss import reading  # scripts/rss.py: (role, resident MiB, minor faults) of a process
+from rss import reading, stop  # scripts/rss.py: a process's memory reading; stopping a launch
 
 METRIC = re.compile(r"^([a-z_]+)(\{[^}]*\})? ([-+0-9.eE]+|NaN|[-+]Inf)$")
 
@@ -150,11 +150,7 @@ def main():
             if m is not None:
                 last[role] = m
     finally:
-        launch.send_signal(signal.SIGINT)
-        try:
-            launch.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            launch.kill()
+        stop(launch)
     total = lambda role_prefix, key: sum(
         m.get(key, 0.0) for r in ports if r.startswith(role_prefix)
         for m in finished[r] + ([last[r]] if r in last else []))

@@ -165,13 +165,16 @@ impl CustomOp3 for SoftmaxGrad {
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
         let name = self.name();
-        let n = match self {
-            Self::Expectation(atoms) => atoms.len(),
-            Self::CrossEntropy => *l1.dims().last().unwrap_or(&0),
+        // Logits per row, and values of the second argument per row.
+        let (n, per_row) = match self {
+            Self::Expectation(atoms) => (atoms.len(), 1),
+            Self::CrossEntropy => {
+                let n = *l1.dims().last().unwrap_or(&0);
+                (n, n)
+            }
         };
         let b = rows(l1, n, name)?;
         let (logits, second, g) = (f32s(s1, l1, name)?, f32s(s2, l2, name)?, f32s(s3, l3, name)?);
-        let per_row = if matches!(self, Self::Expectation(_)) { 1 } else { n };
         if second.len() != b * per_row || g.len() != b {
             candle_core::bail!("{name}: {b} rows of {n} logits, but {} values and {} gradients", second.len(), g.len());
         }

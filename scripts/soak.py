@@ -238,7 +238,8 @@ def main():
         json.dump(result, f, indent=2)
     print(json.dumps(result, indent=2))
     # Fails when the launch did not end cleanly or the run's own accounting leaves anything unexplained.
-    # `launch` answers the SIGINT that ends the soak with "launch: interrupted" and exit status 1.
+    # `launch` answers the SIGINT that ends the soak with its learner's summary and status 0 (a binary
+    # before fe17178 with "launch: interrupted" and status 1).
     with open(os.path.join(args.out, "launch.log")) as f:
         interrupted = "launch: interrupted" in f.read()
     ok = (launch.returncode == 0 or (launch.returncode == 1 and interrupted)) and ledger.get("unexplained") == 0

@@ -190,8 +190,8 @@ fn a_killed_run_keeps_its_milestones_and_its_resume_continues_them() {
     assert_eq!(resumed.stopped_by.map(|s| s.to_string()).as_deref(), Some("converged"), "{resumed:?}");
 }
 
-/// Ctrl-C stops `train` and `launch` as their own rule would: the learner writes its policy and its
-/// summary (stopped by `shutdown`), and the command prints it and ends with status 0.
+/// Ctrl-C stops `train` and `launch` as their own rule would: the learner writes its policy, its
+/// checkpoint and its summary (stopped by `shutdown`), and the command prints it and ends with status 0.
 #[test]
 fn train_and_launch_stop_on_ctrl_c_with_their_summary() {
     use genepi_learner::summary::StopReason;
@@ -236,5 +236,8 @@ fn train_and_launch_stop_on_ctrl_c_with_their_summary() {
         assert_eq!(summary.stopped_by, Some(StopReason::Shutdown), "{command}: {summary:?}");
         assert!(summary.learner_steps > 0, "{command}: {summary:?}");
         assert!(run.join("policy.safetensors").is_file(), "{command}: no policy.safetensors");
+        // Its last checkpoint too: a stopped run can be resumed.
+        let checkpoint = genepi_learner::checkpoint::path_in(&genepi_run::plan::learner_checkpoint_dir(&run));
+        assert!(checkpoint.is_file(), "{command}: no learner checkpoint at {}", checkpoint.display());
     }
 }

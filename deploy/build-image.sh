@@ -74,7 +74,6 @@ printf 'root:x:0:0:root:/root:/usr/sbin/nologin\ngenepi:x:10001:10001:genepi:/da
 printf 'root:x:0:\ngenepi:x:10001:\n' >"$root/etc/group"
 chmod 1777 "$root/tmp"
 
-# The runtime lines mirror the last stage of deploy/Dockerfile (tests/it/deploy.rs checks both).
 dockerfile >"$ctx/Dockerfile"
 
 DOCKER_BUILDKIT=0 docker build --quiet -t "$tag" "$ctx" >/dev/null 2>"$ctx/build.err" || {

@@ -19,19 +19,11 @@ import signal
 import subprocess
 import time
 
-from rss import children, stop
+from rss import children, reading, stop
 
 
 def learner_pid(launch_pid):
-    for pid in children(launch_pid):
-        try:
-            with open(f"/proc/{pid}/cmdline") as f:
-                argv = f.read().split("\0")
-        except OSError:
-            continue
-        if len(argv) > 1 and argv[1] == "learner":
-            return pid
-    return None
+    return next((pid for pid in children(launch_pid) if (reading(pid) or ("",))[0] == "learner"), None)
 
 
 def rows(folder):

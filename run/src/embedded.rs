@@ -92,11 +92,10 @@ pub fn train_with(
         }
         plan.learner.resume = true;
     }
-    let stop_on_signal = opts.stop_on_signal;
-    crate::runtime::build("genepi-io")?.block_on(async move {
+    crate::runtime::build("genepi-io")?.block_on(async {
         let registry = crate::metrics::http::start(opts.metrics).await?;
-        let until = async move {
-            if !stop_on_signal {
+        let until = async {
+            if !opts.stop_on_signal {
                 return std::future::pending().await;
             }
             crate::shutdown::signal().await;

@@ -74,7 +74,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let logging = cli
         .identity()
-        .and_then(|who| genepi_cli::logging::init(&cli.log, cli.log_format, who).map_err(|e| anyhow::anyhow!(e)));
+        .and_then(|who| genepi_run::logging::init(&cli.log, cli.log_format, who).map_err(|e| anyhow::anyhow!(e)));
     if let Err(e) = logging {
         eprintln!("error: {}", report(&e));
         return ExitCode::FAILURE;

@@ -11,8 +11,8 @@ pub struct Cli {
     #[arg(long, global = true, env = "GENEPI_LOG", default_value = "info", help_heading = "Logging (every command)")]
     pub log: String,
     /// Log lines as `text` (for people) or `json` (one object per line, for machines).
-    #[arg(long, global = true, env = "GENEPI_LOG_FORMAT", value_enum, default_value_t = crate::logging::LogFormat::Text, help_heading = "Logging (every command)")]
-    pub log_format: crate::logging::LogFormat,
+    #[arg(long, global = true, env = "GENEPI_LOG_FORMAT", value_parser = clap::builder::ValueParser::new(str::parse::<genepi_run::logging::LogFormat>), default_value = "text", help_heading = "Logging (every command)")]
+    pub log_format: genepi_run::logging::LogFormat,
     /// What to run.
     #[command(subcommand)]
     pub command: Command,
@@ -62,7 +62,7 @@ pub enum Command {
 
 impl Cli {
     /// The role and id every log line carries.
-    pub fn identity(&self) -> anyhow::Result<crate::logging::Identity> {
+    pub fn identity(&self) -> anyhow::Result<genepi_run::logging::Identity> {
         let (role, id) = match &self.command {
             Command::Train(_) => ("train", "train".to_owned()),
             Command::Launch(_) => ("launch", "launch".to_owned()),
@@ -74,7 +74,7 @@ impl Cli {
             Command::Serve(_) => ("policy", "policy".to_owned()),
             Command::Export(_) => ("export", "export".to_owned()),
             Command::Replay(a) => {
-                ("replay", crate::logging::expand_id(&a.id).map_err(|e| anyhow::anyhow!("--id: {e}"))?)
+                ("replay", genepi_run::logging::expand_id(&a.id).map_err(|e| anyhow::anyhow!("--id: {e}"))?)
             }
             Command::Sim(_) => ("sim", "sim".to_owned()),
             Command::Traffic(_) => ("traffic", "traffic".to_owned()),
@@ -85,7 +85,7 @@ impl Cli {
             Command::Bench(_) => ("bench", "bench".to_owned()),
             Command::Completions(_) => ("completions", "completions".to_owned()),
         };
-        Ok(crate::logging::Identity { role: role.into(), id })
+        Ok(genepi_run::logging::Identity { role: role.into(), id })
     }
 
     /// Runs the chosen subcommand.

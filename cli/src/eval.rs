@@ -1,5 +1,5 @@
-//! The scenarios of `genepi eval` and the cells of its ring table; the episodes and readings it prints
-//! are `genepi_qualify::readings`.
+//! The scenarios of `genepi eval`; the episodes and readings it prints are `genepi_qualify::readings`,
+//! its tables and figures `genepi_report::episodes`.
 
 use genepi_sim::Scenario;
 
@@ -34,21 +34,4 @@ impl std::fmt::Display for EvalScenario {
             EvalScenario::Platoon => f.write_str("platoon"),
         }
     }
-}
-
-/// The columns of a ring reading ([`ring_cells`]), after whatever names the driver.
-pub const RING_COLUMNS: [&str; 7] =
-    ["mean speed m/s", "flow veh/h", "speed spread m/s", "min speed m/s", "wave", "wave speed km/h", "collisions"];
-
-/// A ring reading as table cells, in [`RING_COLUMNS`]' order.
-pub fn ring_cells(w: &genepi_traffic::WaveReport) -> [String; 7] {
-    [
-        format!("{:.2}", w.mean_speed),
-        format!("{:.0}", w.flow_per_h),
-        format!("{:.2}", w.speed_spread),
-        format!("{:.2}", w.min_speed),
-        w.verdict().to_owned(),
-        crate::table::opt(w.wave_speed_km_h, 1),
-        w.collisions.to_string(),
-    ]
 }

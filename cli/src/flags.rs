@@ -55,8 +55,3 @@ impl MetricsArgs {
         Ok(genepi_run::metrics::http::start(self.metrics_listen).await?)
     }
 }
-
-/// `url` with a scheme: `host:port` alone means plain `http://`.
-pub fn with_scheme(url: &str) -> String {
-    if url.contains("://") { url.to_owned() } else { format!("http://{url}") }
-}

@@ -5,21 +5,17 @@
 //! # Layout
 //! - [`cli`]: the clap definitions (also used by tests that check deploy files against the parser).
 //! - [`commands`]: one module per subcommand.
-//! - [`access`]: the token and TLS flags; [`flags`]: listen addresses and `--metrics-listen`;
-//!   [`logging`]: log set-up.
-//! - [`eval`]: the scenarios of `genepi eval` (the road's, a ring, a platoon) and its ring table's cells;
-//!   the episodes and readings are `genepi_qualify::readings`.
+//! - [`access`]: the token and TLS flags; [`flags`]: listen addresses and `--metrics-listen`.
+//! - [`eval`]: the scenarios of `genepi eval` (the road's, a ring, a platoon); the episodes and readings
+//!   are `genepi_qualify::readings`.
 //! - [`run_flags`]: the training flags `train`, `launch` and `learner` share, and the end-of-run summary.
-//! - [`table`], [`plot`]: terminal tables (and the episode tables of `sim` and `eval`) and PNG figures;
-//!   [`progress`]: the live line of `genepi train`.
+//!
+//! What the commands print and draw (tables, figures, the live line of `genepi train`) is
+//! [`genepi_report`]'s.
 
 pub mod access;
 pub mod cli;
 pub mod commands;
 pub mod eval;
 pub mod flags;
-pub mod logging;
-pub mod plot;
-pub mod progress;
 pub mod run_flags;
-pub mod table;

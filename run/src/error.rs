@@ -87,6 +87,14 @@ pub enum Error {
         /// How it ended.
         problem: String,
     },
+    /// A server that answered a health check with anything but serving, or not at all.
+    #[error("{target}: {problem}")]
+    Unhealthy {
+        /// The URL asked.
+        target: String,
+        /// Its answer, or that none came.
+        problem: String,
+    },
     /// `launch` was interrupted (SIGINT or SIGTERM) before the learner stopped by its own rule.
     #[error("interrupted")]
     Interrupted,

@@ -50,9 +50,43 @@ pub fn resumable(run: &Path) -> Result<PathBuf> {
     Ok(config)
 }
 
+/// Where a learner role checkpoints, and whether it continues from a checkpoint there: `resume`
+/// continues from that folder; `checkpoint_dir` with `auto_resume` continues when the folder holds a
+/// learner checkpoint and starts afresh when it holds none (an orchestrator restarting a learner with
+/// one fixed command line); `checkpoint_dir` alone starts afresh.
+pub fn learner_checkpoints(
+    resume: Option<&Path>,
+    checkpoint_dir: Option<&Path>,
+    auto_resume: bool,
+) -> (Option<PathBuf>, bool) {
+    match (resume, checkpoint_dir) {
+        (Some(r), _) => (Some(r.to_owned()), true),
+        (None, Some(c)) if auto_resume => {
+            let found = genepi_learner::checkpoint::path_in(c).exists();
+            if !found {
+                tracing::info!(dir = %c.display(), "no learner checkpoint yet: starting afresh (--auto-resume)");
+            }
+            (Some(c.to_owned()), found)
+        }
+        (None, c) => (c.map(Path::to_owned), false),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn auto_resume_continues_only_from_a_checkpoint_that_is_there() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        assert_eq!(learner_checkpoints(None, Some(d), true), (Some(d.to_owned()), false));
+        std::fs::write(genepi_learner::checkpoint::path_in(d), b"x").unwrap();
+        assert_eq!(learner_checkpoints(None, Some(d), true), (Some(d.to_owned()), true));
+        assert_eq!(learner_checkpoints(None, Some(d), false), (Some(d.to_owned()), false));
+        assert_eq!(learner_checkpoints(Some(d), None, false), (Some(d.to_owned()), true));
+        assert_eq!(learner_checkpoints(None, None, false), (None, false));
+    }
 
     #[test]
     fn a_folder_holding_a_run_is_not_replaced_silently() {

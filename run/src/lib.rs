@@ -12,18 +12,23 @@
 //! - [`lockstep`]: the deterministic trainer (actor and learner taking turns on one thread).
 //! - [`launch`]: the same plan as supervised local processes (`genepi launch`): command lines,
 //!   tokens, restarts.
+//! - [`health`]: whether a role is serving (`genepi health`), the target from a URL or the container's
+//!   environment.
 //! - [`metrics`]: the Prometheus registry, its HTTP endpoint and every role's [`metrics::sources`].
 //! - [`bench`]: the measurements behind `genepi bench`.
 //! - [`error`]: the errors of this crate, by kind.
-//! - [`runtime`], [`shutdown`]: the one runtime builder, and SIGINT/SIGTERM.
+//! - [`runtime`], [`shutdown`], [`logging`]: the one runtime builder, SIGINT/SIGTERM, and every
+//!   process's log lines (its role and id on each, text or JSON).
 
 pub mod bench;
 pub mod config;
 pub mod embedded;
 pub mod error;
 pub mod folder;
+pub mod health;
 pub mod launch;
 pub mod lockstep;
+pub mod logging;
 pub mod metrics;
 pub mod plan;
 pub mod runtime;

@@ -3,15 +3,18 @@
 //! time and the time–space diagram; the heterogeneity and genericity readings; and, for `idm`, the
 //! learned policy next to IDM drivers on the same roads.
 
-use crate::eval::{EvalScenario, RING_COLUMNS, ring_cells};
-use crate::plot::{self, Curve, Trajectory};
-use crate::table::{Table, agent_table, opt, segment_table};
+use crate::eval::EvalScenario;
 use anyhow::{Context, Result, bail};
 use genepi_actor::{IdmDriver, PolicyDriver};
 use genepi_learner::checkpoint::load_policy;
 use genepi_qualify::readings::{
     Episode, Reference, ordered_as_delta, policy_road, queue_readings, reference, risk_readings, run_episode,
 };
+use genepi_report::episodes::{
+    comparison_figures, episode_figures, lane_figures, platoon_table, queue_table, reference_table, ring_table,
+    risk_table,
+};
+use genepi_report::table::{agent_table, segment_table};
 use genepi_run::config::Config;
 use genepi_sim::{Scenario, SegmentConfig};
 use std::io::Write;
@@ -84,98 +87,6 @@ fn write_file(path: &Path, write: impl FnOnce(&mut dyn Write) -> std::io::Result
     write(&mut w).and_then(|()| w.flush()).with_context(|| format!("writing {}", path.display()))
 }
 
-/// Per-agent series of an episode: evaluated risk, speed, and the trajectory.
-struct Series {
-    risk: Vec<Vec<(f32, f32)>>,
-    speed: Vec<Vec<(f32, f32)>>,
-    tracks: Vec<Trajectory>,
-}
-
-impl Series {
-    fn of(ep: &Episode) -> Self {
-        let n = ep.metrics.agents.len();
-        let mut s = Series { risk: vec![Vec::new(); n], speed: vec![Vec::new(); n], tracks: vec![Vec::new(); n] };
-        for x in ep.samples.iter().filter(|x| (x.agent as usize) < n) {
-            let k = x.agent as usize;
-            s.risk[k].push((x.t, x.er.unwrap_or(f32::NAN)));
-            s.speed[k].push((x.t, x.v));
-            s.tracks[k].push((x.t, x.x, x.v));
-        }
-        s
-    }
-}
-
-/// Agents drawn in the time series (the legend stays readable).
-const SHOWN: usize = 12;
-
-fn agent_label(ep: &Episode, k: usize) -> String {
-    let a = &ep.metrics.agents[k];
-    format!("agent {k}: δ {:.2}, v* {:.1}", a.risk_threshold, a.desired_speed)
-}
-
-/// The figures of one driver's episode; agent k has the same colour in each (and in the comparison).
-fn plots(out: &Path, name: &str, ep: &Episode, cfg: &SegmentConfig) -> Result<()> {
-    let s = Series::of(ep);
-    let agents = &ep.metrics.agents;
-    let show = agents.len().min(SHOWN);
-    let risk_curves: Vec<Curve> = (0..show)
-        .filter(|&k| s.risk[k].iter().any(|p| p.1.is_finite()))
-        .map(|k| Curve::of_agent(k, agent_label(ep, k), s.risk[k].clone(), Some(agents[k].risk_threshold)))
-        .collect();
-    plot::time_series(
-        &out.join(format!("{name}-risk.png")),
-        &format!("{name}: evaluated risk (dashed: each agent's δ)"),
-        "evaluated risk",
-        &risk_curves,
-    )?;
-    let speed_curves: Vec<Curve> = (0..show)
-        .map(|k| Curve::of_agent(k, agent_label(ep, k), s.speed[k].clone(), Some(agents[k].desired_speed)))
-        .collect();
-    plot::time_series(
-        &out.join(format!("{name}-speed.png")),
-        &format!("{name}: speed (dashed: each agent's v*)"),
-        "speed (m/s)",
-        &speed_curves,
-    )?;
-    plot::time_space(
-        &out.join(format!("{name}-time-space.png")),
-        &format!("{name}: time–space diagram"),
-        &s.tracks,
-        cfg.road.length_m,
-    )?;
-    Ok(())
-}
-
-/// The policy and IDM on the same road and seed, overlaid: each agent in its colour, the policy solid
-/// and IDM dashed (`comparison-speed.png`, `comparison-risk.png`).
-fn comparison_plots(out: &Path, policy: &Episode, idm: &Episode) -> Result<()> {
-    let (p, i) = (Series::of(policy), Series::of(idm));
-    let show = policy.metrics.agents.len().min(idm.metrics.agents.len()).min(SHOWN);
-    for (what, unit, pick) in [
-        ("speed", "speed (m/s)", (|s: &Series, k: usize| s.speed[k].clone()) as fn(&Series, usize) -> Vec<(f32, f32)>),
-        ("risk", "evaluated risk", |s: &Series, k: usize| s.risk[k].clone()),
-    ] {
-        let mut curves = Vec::new();
-        for k in 0..show {
-            for (driver, series, dashed) in [("policy", &p, false), ("IDM", &i, true)] {
-                let points = pick(series, k);
-                if points.iter().any(|x| x.1.is_finite()) {
-                    let mut c = Curve::of_agent(k, format!("agent {k}, {driver}"), points, None);
-                    c.dashed = dashed;
-                    curves.push(c);
-                }
-            }
-        }
-        plot::time_series(
-            &out.join(format!("comparison-{what}.png")),
-            &format!("{what}: learned policy (solid) and IDM (dashed), seed {}", policy.seed),
-            unit,
-            &curves,
-        )?;
-    }
-    Ok(())
-}
-
 /// Runs `genepi eval`.
 pub fn run(args: &EvalArgs) -> Result<()> {
     let mut set = load_policy(&args.checkpoint, None)?;
@@ -234,26 +145,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     if matches!(scenario, Scenario::Heterogeneity | Scenario::Genericity) {
         let readings = risk_readings(first, args.window);
         let followers: Vec<_> = readings.iter().filter(|r| r.mean_risk.is_some()).cloned().collect();
-        let mut t = Table::new([
-            "follower",
-            "δ",
-            "v* m/s",
-            "mean ER once caught up",
-            "ER − δ",
-            "peak ER − δ",
-            "decisions with a leader",
-        ]);
-        for r in &followers {
-            t.row([
-                r.agent.to_string(),
-                format!("{:.2}", r.delta),
-                format!("{:.2}", r.desired),
-                opt(r.mean_risk, 3),
-                opt(r.mean_risk.map(|m| m - r.delta), 3),
-                opt(r.peak_risk.map(|m| m - r.delta), 3),
-                r.with_leader.to_string(),
-            ]);
-        }
+        let t = risk_table(&followers);
         println!("\nmean evaluated risk over each follower's last {} decisions with a leader:", args.window);
         print!("{}", t.render());
         println!("ordered as their δ: {}", if ordered_as_delta(&followers) { "yes" } else { "no" });
@@ -261,40 +153,13 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     }
     if scenario == Scenario::Queue {
         let len = cfg.road.vehicle_length_m;
-        let mut t = Table::new([
-            "driver",
-            "seed",
-            "queued",
-            "standstill gap m, median [min–max]",
-            "start delay s, median [max]",
-            "trips done",
-        ]);
-        let mut all = Vec::new();
-        for (name, eps) in [("learned policy", &policy_eps), ("IDM", &idm_eps)] {
-            for e in eps.iter() {
-                let q = queue_readings(e, len);
-                let mut gaps: Vec<f32> = q.iter().map(|r| r.standstill_gap_m).filter(|g| g.is_finite()).collect();
-                let mut delays: Vec<f32> = q.iter().filter_map(|r| r.start_delay_s).collect();
-                gaps.sort_by(f32::total_cmp);
-                delays.sort_by(f32::total_cmp);
-                let median = |v: &[f32]| v.get(v.len() / 2).copied();
-                let exited = e.metrics.agents.iter().filter(|a| a.exited).count();
-                t.row([
-                    name.to_owned(),
-                    e.seed.to_string(),
-                    q.len().to_string(),
-                    format!(
-                        "{} [{}–{}]",
-                        opt(median(&gaps), 2),
-                        opt(gaps.first().copied(), 2),
-                        opt(gaps.last().copied(), 2)
-                    ),
-                    format!("{} [{}]", opt(median(&delays), 2), opt(delays.last().copied(), 2)),
-                    format!("{exited}/{}", e.metrics.agents.len()),
-                ]);
-                all.push(serde_json::json!({"driver": name, "seed": e.seed, "queue": q}));
-            }
-        }
+        let runs: Vec<(&str, &Episode, _)> = [("learned policy", &policy_eps), ("IDM", &idm_eps)]
+            .into_iter()
+            .flat_map(|(name, eps)| eps.iter().map(move |e| (name, e, queue_readings(e, len))))
+            .collect();
+        let t = queue_table(&runs);
+        let all: Vec<_> =
+            runs.iter().map(|(d, e, q)| serde_json::json!({"driver": d, "seed": e.seed, "queue": q})).collect();
         println!(
             "
 the standing queue and its discharge (start: 1 m/s after standing below 0.1 m/s):"
@@ -304,28 +169,7 @@ the standing queue and its discharge (start: 1 m/s after standing below 0.1 m/s)
     }
     if scenario == Scenario::Idm {
         let rows: Vec<Reference> = vec![reference("learned policy", &policy_eps), reference("IDM", &idm_eps)];
-        let mut t = Table::new([
-            "driver",
-            "mean speed m/s",
-            "throughput veh/h",
-            "collisions",
-            "min TTC s",
-            "ER > δ",
-            "mean |v − v*| m/s",
-            "mean score",
-        ]);
-        for r in &rows {
-            t.row([
-                r.driver.clone(),
-                format!("{:.2}", r.mean_speed),
-                format!("{:.0}", r.throughput_per_hour),
-                r.collisions.to_string(),
-                opt(r.min_ttc_s, 2),
-                format!("{:.1} %", 100.0 * r.share_over_risk),
-                format!("{:.2}", r.mean_abs_speed_error),
-                format!("{:.3}", r.mean_score),
-            ]);
-        }
+        let t = reference_table(&rows);
         println!("\nhuman-driver reference over {} episode(s):", seeds.len());
         print!("{}", t.render());
         std::fs::write(args.out.join("reference.json"), serde_json::to_string_pretty(&rows)? + "\n")?;
@@ -338,10 +182,10 @@ the standing queue and its discharge (start: 1 m/s after standing below 0.1 m/s)
         runs.iter().map(|(d, e)| serde_json::json!({"driver": d, "seed": e.seed, "metrics": e.metrics})).collect();
     std::fs::write(args.out.join("metrics.json"), serde_json::to_string_pretty(&metrics)? + "\n")?;
     if args.plot {
-        plots(&args.out, "policy", first, &cfg)?;
+        episode_figures(&args.out, "policy", first, &cfg)?;
         if let Some(e) = idm_eps.first() {
-            plots(&args.out, "idm", e, &cfg)?;
-            comparison_plots(&args.out, first, e)?;
+            episode_figures(&args.out, "idm", e, &cfg)?;
+            comparison_figures(&args.out, first, e)?;
         }
     }
     println!("\nwritten to {}", args.out.display());
@@ -363,20 +207,8 @@ fn run_lane(
     let mut idm = IdmDriver { idm: idm.clone(), max_acceleration: road.road.max_acceleration };
     let drivers: [(&str, &mut dyn genepi_actor::Driver); 2] = [("policy", &mut policy), ("idm", &mut idm)];
     let mut readings = Vec::new();
+    let (mut waves, mut cells) = (Vec::new(), Vec::new());
     let mut rows: Vec<(&str, Vec<LaneSample>)> = Vec::new();
-    let mut t = if ring {
-        Table::new(std::iter::once("driver").chain(RING_COLUMNS))
-    } else {
-        Table::new([
-            "driver",
-            "ratios to the vehicle ahead, front first",
-            "largest",
-            "head→tail",
-            "string stable",
-            "min gap m",
-            "collisions",
-        ])
-    };
     let wave = WaveConfig {
         ring: genepi_sim::RingConfig {
             length_m: args.ring_length,
@@ -398,26 +230,17 @@ fn run_lane(
         };
         if ring {
             let w = ring_wave_with(driver, &road.road, &road.motivation, &wave, args.seed, record)?;
-            t.row(std::iter::once(name.to_owned()).chain(ring_cells(&w)));
             readings.push(serde_json::json!({"driver": name, "ring": w}));
+            waves.push((name, w));
         } else {
             let c =
                 measure_platoon(driver, &road.road, &road.motivation, &platoon, string.settle_s, args.seed, record)?;
-            let ratios: Vec<String> = c.ratios.iter().map(|r| format!("{r:.3}")).collect();
-            t.row([
-                name.to_owned(),
-                ratios.join(" "),
-                format!("{:.3}", c.max_ratio),
-                format!("{:.3}", c.head_to_tail),
-                if c.stable { "yes" } else { "no" }.to_owned(),
-                format!("{:.2}", c.min_gap_m),
-                c.collisions.to_string(),
-            ]);
             readings.push(serde_json::json!({"driver": name, "platoon": c}));
+            cells.push((name, c));
         }
         rows.push((name, recorded));
     }
-    if ring {
+    let t = if ring {
         println!(
             "ring: {} vehicles on {} m ({:.1} veh/km), {} s (the last half read), policy version {}, seed {}\n",
             wave.ring.vehicles,
@@ -427,6 +250,7 @@ fn run_lane(
             set.version,
             args.seed
         );
+        ring_table(&waves.iter().map(|(n, w)| (*n, w)).collect::<Vec<_>>())
     } else {
         let d = platoon.disturbance.expect("a disturbance");
         println!(
@@ -440,49 +264,15 @@ fn run_lane(
             set.version,
             args.seed
         );
-    }
+        platoon_table(&cells.iter().map(|(n, c)| (*n, c)).collect::<Vec<_>>())
+    };
     print!("{}", t.render());
     std::fs::write(args.out.join("lane.json"), serde_json::to_string_pretty(&readings)? + "\n")?;
     std::fs::write(args.out.join("lane.md"), t.markdown())?;
     write_file(&args.out.join("trajectories.csv"), |w| lane_csv(&rows, w))?;
     if args.plot {
         for (name, recorded) in &rows {
-            let n = recorded.iter().map(|r| r.v.index + 1).max().unwrap_or(0);
-            let tracks = if ring {
-                plot::ring_laps(recorded.iter().map(|r| (r.v.index, r.t, r.v.position as f32, r.v.speed)), n)
-            } else {
-                let mut tracks: Vec<Trajectory> = vec![Vec::new(); n];
-                for r in recorded {
-                    tracks[r.v.index].push((r.t, r.v.odometer as f32, r.v.speed));
-                }
-                tracks
-            };
-            let length = if ring { args.ring_length } else { tracks.iter().flatten().map(|p| p.1).fold(0.0, f32::max) };
-            plot::time_space(
-                &args.out.join(format!("{name}-time-space.png")),
-                &format!("{name}: time–space diagram"),
-                &tracks,
-                length,
-            )?;
-            let mut speed: Vec<Vec<(f32, f32)>> = vec![Vec::new(); n];
-            for r in recorded {
-                speed[r.v.index].push((r.t, r.v.speed));
-            }
-            let curves: Vec<Curve> = speed
-                .into_iter()
-                .enumerate()
-                .take(SHOWN)
-                .map(|(k, pts)| {
-                    let label = if !ring && k == 0 { "head (scripted)".to_owned() } else { format!("vehicle {k}") };
-                    Curve::of_agent(k, label, pts, None)
-                })
-                .collect();
-            plot::time_series(
-                &args.out.join(format!("{name}-speed.png")),
-                &format!("{name}: speed"),
-                "speed (m/s)",
-                &curves,
-            )?;
+            lane_figures(&args.out, name, recorded, ring.then_some(args.ring_length))?;
         }
     }
     println!("\nwritten to {}", args.out.display());

@@ -139,7 +139,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         let listener =
             tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
         let registry = args.metrics.start().await?;
-        let id = crate::logging::expand_id(&args.id).map_err(|e| anyhow::anyhow!("--id: {e}"))?;
+        let id = genepi_run::logging::expand_id(&args.id).map_err(|e| anyhow::anyhow!("--id: {e}"))?;
         genepi_run::metrics::sources::replay(&registry, &id, tables.clone());
         let names: Vec<String> = tables.iter().map(|t| t.name().to_owned()).collect();
         tracing::info!(

@@ -2,11 +2,9 @@
 //! Table 2 for this project (markdown and CSV) and its Figure 6 (worst agent's evaluation score
 //! against wall-clock time, `shared` against `individual`).
 
-use crate::plot::{self, Curve};
-use crate::table::Table;
 use anyhow::{Context, Result, bail};
 use genepi_learner::summary::Summary;
-use std::collections::BTreeMap;
+use genepi_report::scalability::{BenchRun, BenchRuns, figure6, table2};
 use std::path::{Path, PathBuf};
 
 /// Flags of `genepi report`.
@@ -20,27 +18,12 @@ pub struct ReportArgs {
     pub out: Option<PathBuf>,
 }
 
-/// One benchmark run: its summary and its evaluation curve `(wall s, worst score)`.
-struct RunData {
-    summary: Summary,
-    worst: Vec<(f32, f32)>,
-}
-
 fn read_curve(path: &Path) -> Result<Vec<(f32, f32)>> {
     let table =
         genepi_learner::metrics_csv::MetricsTable::read(path).with_context(|| format!("reading {}", path.display()))?;
     let col = |name: &str| table.column::<f32>(name).with_context(|| format!("{}: no column {name}", path.display()));
     let (t, w) = (col("wall_time_s")?, col("eval/worst_score")?);
     Ok(t.into_iter().zip(w).filter_map(|(t, w)| Some((t?, w?))).collect())
-}
-
-/// The median of `xs` (`genepi_run::bench::median`), none when empty.
-fn median(mut xs: Vec<f64>) -> Option<f64> {
-    (!xs.is_empty()).then(|| genepi_run::bench::median(&mut xs))
-}
-
-fn minutes(x: Option<f64>) -> String {
-    x.map_or("-".into(), |s| format!("{:.2}", s / 60.0))
 }
 
 /// Runs `genepi report`.
@@ -53,7 +36,7 @@ pub fn run(args: &ReportArgs) -> Result<()> {
     }
     let out = args.out.clone().unwrap_or_else(|| args.bench.clone());
     std::fs::create_dir_all(&out).map_err(|e| anyhow::anyhow!("creating --out {}: {e}", out.display()))?;
-    let mut runs: BTreeMap<(String, usize), Vec<RunData>> = BTreeMap::new();
+    let mut runs = BenchRuns::new();
     for entry in std::fs::read_dir(&args.bench).with_context(|| format!("reading {}", args.bench.display()))? {
         let dir = entry?.path();
         let (summary, metrics) = (dir.join("summary.json"), dir.join("metrics.csv"));
@@ -62,104 +45,16 @@ pub fn run(args: &ReportArgs) -> Result<()> {
         }
         let s = Summary::read(&summary)?;
         let worst = read_curve(&metrics)?;
-        runs.entry((s.sharing.clone(), s.agents)).or_default().push(RunData { summary: s, worst });
+        runs.entry((s.sharing.clone(), s.agents)).or_default().push(BenchRun { summary: s, worst });
     }
     if runs.is_empty() {
         bail!("{} holds no benchmark runs (folders with summary.json and metrics.csv)", args.bench.display());
     }
-    // Table 2: minutes to convergence, paper style, with seconds and learner steps beside.
-    let mut agents: Vec<usize> = runs.keys().map(|(_, n)| *n).collect();
-    agents.sort_unstable();
-    agents.dedup();
-    let mut t = Table::new([
-        "agents",
-        "GENEPI (shared) min, median",
-        "shared s [min–max]",
-        "shared steps",
-        "shared converged",
-        "shared discrimination s",
-        "decentralized (individual) min, median",
-        "individual converged",
-    ]);
-    let mut csv = String::from(
-        "agents,sharing,runs,converged,median_convergence_s,min_convergence_s,max_convergence_s,median_steps,median_discrimination_s,discriminated\n",
-    );
-    for &n in &agents {
-        let mut cells = vec![n.to_string()];
-        for sharing in ["shared", "individual"] {
-            let Some(rs) = runs.get(&(sharing.to_string(), n)) else {
-                if sharing == "shared" {
-                    cells.extend(["-".into(), "-".into(), "-".into(), "-".into(), "-".into()]);
-                } else {
-                    cells.extend(["not run".into(), "-".into()]);
-                }
-                continue;
-            };
-            let conv: Vec<f64> = rs.iter().filter_map(|r| r.summary.time_to_convergence_s).collect();
-            let steps: Vec<f64> = rs.iter().filter_map(|r| r.summary.steps_to_convergence.map(|v| v as f64)).collect();
-            let disc: Vec<f64> = rs.iter().filter_map(|r| r.summary.time_to_discrimination_s).collect();
-            let (lo, hi) = conv.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
-            let m = median(conv.clone());
-            let converged = format!("{}/{}", conv.len(), rs.len());
-            let time = if conv.is_empty() { "no convergence".to_string() } else { minutes(m) };
-            csv.push_str(&format!(
-                "{n},{sharing},{},{},{},{},{},{},{},{}\n",
-                rs.len(),
-                conv.len(),
-                m.map_or(String::new(), |v| format!("{v:.2}")),
-                if conv.is_empty() { String::new() } else { format!("{lo:.2}") },
-                if conv.is_empty() { String::new() } else { format!("{hi:.2}") },
-                median(steps.clone()).map_or(String::new(), |v| format!("{v:.0}")),
-                median(disc.clone()).map_or(String::new(), |v| format!("{v:.1}")),
-                disc.len()
-            ));
-            if sharing == "shared" {
-                cells.push(time);
-                cells.push(if conv.is_empty() {
-                    "-".into()
-                } else {
-                    format!("{:.1} [{lo:.1}–{hi:.1}]", m.unwrap_or(0.0))
-                });
-                cells.push(median(steps).map_or("-".into(), |v| format!("{v:.0}")));
-                cells.push(converged);
-                cells
-                    .push(median(disc.clone()).map_or("-".into(), |v| format!("{v:.1} ({}/{})", disc.len(), rs.len())));
-            } else {
-                cells.push(time);
-                cells.push(converged);
-            }
-        }
-        t.row(cells);
-    }
+    let (t, csv) = table2(&runs);
     std::fs::write(out.join("table2.md"), t.markdown())?;
     std::fs::write(out.join("table2.csv"), csv)?;
     print!("{}", t.render());
-    // Figure 6, per agent count that has both sharings.
-    for &n in &agents {
-        let (Some(shared), Some(individual)) = (runs.get(&("shared".into(), n)), runs.get(&("individual".into(), n)))
-        else {
-            continue;
-        };
-        let mut curves = Vec::new();
-        // One colour per seed; GENEPI solid, the individual baseline dashed.
-        for (name, rs) in [("shared", shared), ("individual", individual)] {
-            for (k, r) in rs.iter().enumerate() {
-                curves.push(Curve {
-                    label: format!("{name}, seed {}", r.summary.seed),
-                    points: r.worst.clone(),
-                    reference: None,
-                    colour: plot::agent_colour(k),
-                    dashed: name == "individual",
-                });
-            }
-        }
-        let path = out.join(format!("figure6-{n}agents.png"));
-        plot::time_series(
-            &path,
-            &format!("{n} agents: worst agent's evaluation score, shared (GENEPI) vs individual"),
-            "worst agent score",
-            &curves,
-        )?;
+    for path in figure6(&out, &runs)? {
         println!("{}", path.display());
     }
     println!("table2.md, table2.csv and figures in {}", out.display());

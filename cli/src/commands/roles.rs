@@ -79,17 +79,11 @@ pub fn learner(args: &LearnerArgs) -> Result<()> {
     // --stop-on-convergence, --stop-on-discrimination or --no-stop says otherwise.
     let cfg = args.train.resolve()?;
     let run_dir = args.train.out.clone();
-    let (ckpt, resume) = match (&args.resume, &args.checkpoint_dir) {
-        (Some(r), _) => (Some(r.clone()), true),
-        (None, Some(c)) if args.auto_resume => {
-            let found = genepi_learner::checkpoint::path_in(c).exists();
-            if !found {
-                tracing::info!(dir = %c.display(), "no learner checkpoint yet: starting afresh (--auto-resume)");
-            }
-            (Some(c.clone()), found)
-        }
-        (None, c) => (c.clone(), false),
-    };
+    let (ckpt, resume) = genepi_run::folder::learner_checkpoints(
+        args.resume.as_deref(),
+        args.checkpoint_dir.as_deref(),
+        args.auto_resume,
+    );
     let mut lcfg = plan::plan(&cfg)?.learner;
     (lcfg.run_dir, lcfg.checkpoint_dir, lcfg.resume) = (run_dir, ckpt, resume);
     lcfg.checkpoint_every_s = args.checkpoint_every_s;
@@ -160,7 +154,7 @@ impl ActorArgs {
     /// Its id, `{hostname}` expanded.
     pub fn resolved_id(&self) -> Result<String> {
         match &self.id {
-            Some(id) => crate::logging::expand_id(id).map_err(|e| anyhow!("--id: {e}")),
+            Some(id) => genepi_run::logging::expand_id(id).map_err(|e| anyhow!("--id: {e}")),
             None => Ok(format!("actor-{}", self.first_agent)),
         }
     }

@@ -1,10 +1,10 @@
 //! `genepi sim`: one episode of a scenario driven by IDM drivers, with its metrics as a table, the
 //! trajectories as CSV and a time–space diagram.
 
-use crate::plot::{self, Trajectory};
-use crate::table::{agent_table, segment_table};
 use anyhow::{Context, Result};
 use genepi_actor::{IdmDriver, rollout};
+use genepi_report::figure::{self, Trajectory};
+use genepi_report::table::{agent_table, segment_table};
 use genepi_run::config::Config;
 use genepi_sim::{Scenario, Segment};
 use std::fmt::Write;
@@ -86,7 +86,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
     }
     if let Some(p) = &args.plot {
         let title = format!("{} scenario, IDM drivers, {n} vehicles, seed {}", args.scenario, args.seed);
-        plot::time_space(p, &title, &trajectories, length_m)?;
+        figure::time_space(p, &title, &trajectories, length_m)?;
         println!("time–space diagram written to {}", p.display());
     }
     Ok(())

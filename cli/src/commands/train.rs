@@ -53,7 +53,7 @@ pub fn run(cmd: &TrainCommand) -> Result<()> {
     let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
     bar.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}").expect("a valid template"));
     bar.enable_steady_tick(Duration::from_millis(200));
-    let mut watch = crate::progress::Watch::new(crate::progress::Goals::of(&cfg));
+    let mut watch = genepi_report::progress::Watch::new(genepi_report::progress::Goals::of(&cfg));
     let mut last = 0.0;
     let mut last_log = 0.0;
     let quiet = args.quiet || bar.is_hidden();
@@ -68,7 +68,7 @@ pub fn run(cmd: &TrainCommand) -> Result<()> {
             last = p.elapsed_s;
             let msg = watch.line(p);
             if quiet && p.elapsed_s - last_log >= 10.0 {
-                tracing::info!("{}", crate::progress::one_line(&msg));
+                tracing::info!("{}", genepi_report::progress::one_line(&msg));
                 last_log = p.elapsed_s;
             }
             bar.set_message(msg);

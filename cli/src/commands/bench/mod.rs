@@ -8,13 +8,13 @@
 
 mod replay;
 
-use crate::table::Table;
 use anyhow::{Context, Result, bail};
 use genepi_learner::folder::utc_stamp;
 use genepi_learner::summary::Summary;
 use genepi_policy::{NetworkConfig, Sharing};
-use genepi_proto::Milestone;
-use genepi_run::bench::{self, learner_rate, matmul_peak, matmul_rate, median, step_macs};
+use genepi_report::bench::{Row, convergence_table};
+use genepi_report::table::Table;
+use genepi_run::bench::{self, learner_rate, matmul_peak, matmul_rate, step_macs};
 use genepi_run::config::Config;
 use std::path::PathBuf;
 use std::time::{SystemTime, UNIX_EPOCH};
@@ -212,67 +212,6 @@ fn actor(agents: &[usize], seconds: f64) -> Result<()> {
     Ok(())
 }
 
-/// One row of the convergence table.
-#[derive(Debug, Clone)]
-struct Row {
-    agents: usize,
-    sharing: Sharing,
-    runs: Vec<Summary>,
-}
-
-fn fmt_stat(mut xs: Vec<f64>, digits: usize) -> String {
-    if xs.is_empty() {
-        return "-".into();
-    }
-    let lo = xs.iter().copied().fold(f64::INFINITY, f64::min);
-    let hi = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let m = median(&mut xs);
-    format!("{m:.digits$} [{lo:.digits$}–{hi:.digits$}]")
-}
-
-impl Row {
-    fn cells(&self) -> Vec<String> {
-        let n = self.runs.len();
-        let conv: Vec<&Summary> = self.runs.iter().filter(|s| s.converged).collect();
-        let disc: Vec<&Summary> = self.runs.iter().filter(|s| s.time_to_discrimination_s.is_some()).collect();
-        let qual: Vec<&Summary> = self.runs.iter().filter(|s| s.time_to_qualification_s.is_some()).collect();
-        vec![
-            self.agents.to_string(),
-            self.sharing.to_string(),
-            format!("{}/{n}", conv.len()),
-            fmt_stat(conv.iter().filter_map(|s| s.time_to_convergence_s).collect(), 1),
-            fmt_stat(conv.iter().filter_map(|s| s.steps_to_convergence.map(|v| v as f64)).collect(), 0),
-            format!("{}/{n}", disc.len()),
-            fmt_stat(disc.iter().filter_map(|s| s.time_to_discrimination_s).collect(), 1),
-            fmt_stat(disc.iter().filter_map(|s| s.steps_to_discrimination.map(|v| v as f64)).collect(), 0),
-            format!("{}/{n}", qual.len()),
-            fmt_stat(qual.iter().filter_map(|s| s.time_to_qualification_s).collect(), 1),
-            fmt_stat(qual.iter().filter_map(|s| s.steps_to_qualification.map(|v| v as f64)).collect(), 0),
-            fmt_stat(self.runs.iter().filter_map(|s| s.last_probe_braked_share.map(|v| 100.0 * v as f64)).collect(), 1),
-            fmt_stat(
-                self.runs.iter().filter_map(|s| s.last_probe_violation_share.map(|v| 100.0 * v as f64)).collect(),
-                1,
-            ),
-        ]
-    }
-}
-
-const HEADER: [&str; 13] = [
-    "agents",
-    "sharing",
-    Milestone::Converged.name(),
-    "convergence s, median [min–max]",
-    "learner steps",
-    Milestone::Discriminated.name(),
-    "discrimination s, median [min–max]",
-    "learner steps",
-    Milestone::Qualified.name(),
-    "qualification s, median [min–max]",
-    "learner steps",
-    "last probes braked %",
-    "last monotonicity violations %",
-];
-
 fn convergence(a: &ConvergenceArgs) -> Result<()> {
     if a.seeds == 0 {
         bail!("--seeds must be at least 1");
@@ -308,19 +247,11 @@ fn convergence(a: &ConvergenceArgs) -> Result<()> {
             row.runs.push(s);
         }
         rows.push(row);
-        let mut t = Table::new(HEADER);
-        for r in &rows {
-            t.row(r.cells());
-        }
-        std::fs::write(out.join("table.md"), t.markdown())?;
+        std::fs::write(out.join("table.md"), convergence_table(&rows).markdown())?;
         let runs: Vec<&Summary> = rows.iter().flat_map(|r| &r.runs).collect();
         std::fs::write(out.join("table.csv"), bench::summaries_csv(&runs))?;
     }
-    let mut t = Table::new(HEADER);
-    for r in &rows {
-        t.row(r.cells());
-    }
-    print!("{}", t.render());
+    print!("{}", convergence_table(&rows).render());
     println!("\nruns, table.md and table.csv in {}", out.display());
     Ok(())
 }

@@ -1,8 +1,8 @@
 //! `genepi bench replay`, `policy` and `replay-load`: the measurements of
 //! [`genepi_run::bench::services`], as tables.
 
-use crate::table::Table as TextTable;
 use anyhow::Result;
+use genepi_report::table::Table as TextTable;
 use genepi_run::bench::services;
 
 /// `genepi bench replay`: transitions inserted and batches of 64 sampled per second, in-process and over

@@ -10,14 +10,35 @@ use tracing_subscriber::fmt::time::{FormatTime, SystemTime};
 use tracing_subscriber::fmt::{FmtContext, FormatEvent, FormatFields};
 use tracing_subscriber::registry::LookupSpan;
 
-/// How log lines look.
-#[derive(clap::ValueEnum, Debug, Clone, Copy, Default, PartialEq, Eq)]
+/// How log lines look (`text` or `json`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub enum LogFormat {
     /// `time LEVEL role id target: message key=value`.
     #[default]
     Text,
     /// One JSON object per line: timestamp, level, role, id, target, message, fields.
     Json,
+}
+
+impl std::str::FromStr for LogFormat {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "text" => Ok(LogFormat::Text),
+            "json" => Ok(LogFormat::Json),
+            _ => Err(format!("{s:?}: expected text or json")),
+        }
+    }
+}
+
+impl std::fmt::Display for LogFormat {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            LogFormat::Text => "text",
+            LogFormat::Json => "json",
+        })
+    }
 }
 
 /// Who is logging.
@@ -192,7 +213,7 @@ mod tests {
     fn every_line_names_role_and_id() {
         let text = capture(LogFormat::Text);
         assert!(
-            text.contains("  INFO actor actor-7 genepi_cli::logging::tests: driving decisions=5 rate=1.5"),
+            text.contains("  INFO actor actor-7 genepi_run::logging::tests: driving decisions=5 rate=1.5"),
             "{text}"
         );
         let json: serde_json::Value = serde_json::from_str(capture(LogFormat::Json).trim()).unwrap();
@@ -203,6 +224,13 @@ mod tests {
         assert_eq!(json["fields"]["decisions"], 5);
         assert_eq!(json["fields"]["rate"], 1.5);
         assert!(json["timestamp"].as_str().unwrap().ends_with('Z'));
+    }
+
+    #[test]
+    fn formats_parse_by_name() {
+        assert_eq!("json".parse::<LogFormat>().unwrap(), LogFormat::Json);
+        assert_eq!(LogFormat::Text.to_string().parse::<LogFormat>().unwrap(), LogFormat::Text);
+        assert!("yaml".parse::<LogFormat>().unwrap_err().contains("expected text or json"));
     }
 
     #[test]

@@ -3,10 +3,49 @@
 //! Text needs a TrueType font: `GENEPI_FONT` names one, else the usual system locations are tried
 //! (Debian's `fonts-dejavu-core` provides one).
 
-use anyhow::{Context, Result, anyhow};
+use plotters::drawing::DrawingAreaErrorKind;
 use plotters::prelude::*;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
+
+/// Why a figure was not written.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// No TrueType font for the labels.
+    #[error(
+        "no TrueType font found for plot labels: set GENEPI_FONT to a .ttf file (on Debian: apt-get install fonts-dejavu-core)"
+    )]
+    NoFont,
+    /// Plotters could not draw it.
+    #[error("drawing {path}: {message}")]
+    Draw {
+        /// The figure's file.
+        path: PathBuf,
+        /// Plotters' error.
+        message: String,
+    },
+    /// The PNG could not be written.
+    #[error("writing {path}: {source}")]
+    Write {
+        /// The figure's file.
+        path: PathBuf,
+        /// The encoder's or the file system's error.
+        source: png::EncodingError,
+    },
+}
+
+/// The result of drawing a figure.
+pub type Result<T = (), E = Error> = std::result::Result<T, E>;
+
+/// A plotters error while drawing into memory (the file's path is added by [`write_png`]).
+#[derive(Debug)]
+struct DrawError(String);
+
+impl<E: std::error::Error + Send + Sync> From<DrawingAreaErrorKind<E>> for DrawError {
+    fn from(e: DrawingAreaErrorKind<E>) -> Self {
+        DrawError(e.to_string())
+    }
+}
 
 const FONT_CANDIDATES: &[&str] = &[
     "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
@@ -19,8 +58,8 @@ const FONT_CANDIDATES: &[&str] = &[
 ];
 
 /// Registers a system font as plotters' "sans-serif" once per process.
-pub fn ensure_font() -> Result<()> {
-    static FONT: OnceLock<Result<(), String>> = OnceLock::new();
+pub fn ensure_font() -> Result {
+    static FONT: OnceLock<bool> = OnceLock::new();
     FONT.get_or_init(|| {
         let env = std::env::var("GENEPI_FONT").ok();
         let candidates = env.iter().map(String::as_str).chain(FONT_CANDIDATES.iter().copied());
@@ -28,16 +67,14 @@ pub fn ensure_font() -> Result<()> {
             if let Ok(bytes) = std::fs::read(path) {
                 let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
                 if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
-                    return Ok(());
+                    return true;
                 }
             }
         }
-        Err("no TrueType font found for plot labels: set GENEPI_FONT to a .ttf file \
-             (on Debian: apt-get install fonts-dejavu-core)"
-            .to_owned())
+        false
     })
-    .clone()
-    .map_err(|e| anyhow!(e))
+    .then_some(())
+    .ok_or(Error::NoFont)
 }
 
 /// One vehicle's trajectory: `(t, x, v)` points in time order.
@@ -118,28 +155,29 @@ pub fn fitted(values: impl Iterator<Item = f32>, fallback: (f32, f32)) -> (f32, 
 
 /// Draws a figure of `size` pixels with `draw` into memory and writes it to `path` as an 8-bit RGB PNG
 /// (the `png` crate directly: plotters' own file encoder would add the whole `image` crate to the build).
-fn write_png<F>(path: &Path, (w, h): (u32, u32), draw: F) -> Result<()>
+fn write_png<F>(path: &Path, (w, h): (u32, u32), draw: F) -> Result
 where
-    F: FnOnce(&DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>) -> Result<()>,
+    F: FnOnce(&DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>) -> Result<(), DrawError>,
 {
     let mut pixels = vec![0u8; w as usize * h as usize * 3];
     {
         let root = BitMapBackend::with_buffer(&mut pixels, (w, h)).into_drawing_area();
-        draw(&root)?;
-        root.present()?;
+        draw(&root)
+            .and_then(|()| Ok(root.present()?))
+            .map_err(|DrawError(message)| Error::Draw { path: path.to_owned(), message })?;
     }
-    let file = std::fs::File::create(path).with_context(|| format!("writing {}", path.display()))?;
-    let mut png = png::Encoder::new(std::io::BufWriter::new(file), w, h);
-    png.set_color(png::ColorType::Rgb);
-    png.set_depth(png::BitDepth::Eight);
-    png.write_header()
-        .and_then(|mut writer| writer.write_image_data(&pixels))
-        .with_context(|| format!("writing {}", path.display()))
+    let written = std::fs::File::create(path).map_err(png::EncodingError::from).and_then(|file| {
+        let mut png = png::Encoder::new(std::io::BufWriter::new(file), w, h);
+        png.set_color(png::ColorType::Rgb);
+        png.set_depth(png::BitDepth::Eight);
+        png.write_header()?.write_image_data(&pixels)
+    });
+    written.map_err(|source| Error::Write { path: path.to_owned(), source })
 }
 
 /// Time–space diagram: position against time, one line per vehicle, coloured by speed on a scale
 /// fitted to the speeds drawn (its colour bar on the right).
-pub fn time_space(path: &Path, title: &str, trajectories: &[Trajectory], road_length: f32) -> Result<()> {
+pub fn time_space(path: &Path, title: &str, trajectories: &[Trajectory], road_length: f32) -> Result {
     ensure_font()?;
     let points = || trajectories.iter().flatten();
     let (t0, t1) = fitted(points().map(|p| p.0), (0.0, 1.0));
@@ -184,33 +222,30 @@ pub fn time_space(path: &Path, title: &str, trajectories: &[Trajectory], road_le
     })
 }
 
-fn colour_bar<DB: DrawingBackend>(area: &DrawingArea<DB, plotters::coord::Shift>, (lo, hi): (f32, f32)) -> Result<()>
-where
-    DB::ErrorType: 'static,
-{
+fn colour_bar<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    (lo, hi): (f32, f32),
+) -> Result<(), DrawError> {
     let mut c = ChartBuilder::on(area)
         .margin_top(46)
         .margin_bottom(56)
         .margin_right(8)
         .y_label_area_size(0)
         .right_y_label_area_size(64)
-        .build_cartesian_2d(0f32..1.0, lo..hi)
-        .map_err(|e| anyhow!("{e}"))?;
+        .build_cartesian_2d(0f32..1.0, lo..hi)?;
     c.configure_mesh()
         .disable_x_mesh()
         .disable_x_axis()
         .label_style(("sans-serif", 14))
         .axis_desc_style(("sans-serif", 15))
         .y_desc("speed (m/s)")
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
+        .draw()?;
     let steps = 60;
     c.draw_series((0..steps).map(|k| {
         let v0 = lo + (hi - lo) * k as f32 / steps as f32;
         let v1 = lo + (hi - lo) * (k + 1) as f32 / steps as f32;
         Rectangle::new([(0.0, v0), (1.0, v1)], speed_colour(0.5 * (v0 + v1), (lo, hi)).filled())
-    }))
-    .map_err(|e| anyhow!("{e}"))?;
+    }))?;
     Ok(())
 }
 
@@ -256,7 +291,7 @@ fn runs(points: &[(f32, f32)]) -> Vec<Vec<(f32, f32)>> {
 
 /// A chart of curves against time, axes fitted to the data (and to the reference lines), the legend in
 /// a panel of its own to the right so that it never covers a curve.
-pub fn time_series(path: &Path, title: &str, y_desc: &str, curves: &[Curve]) -> Result<()> {
+pub fn time_series(path: &Path, title: &str, y_desc: &str, curves: &[Curve]) -> Result {
     line_chart(path, title, ("time (s)", Some(0.0)), y_desc, curves)
 }
 
@@ -268,7 +303,7 @@ pub fn line_chart(
     (x_desc, x_floor): (&str, Option<f32>),
     y_desc: &str,
     curves: &[Curve],
-) -> Result<()> {
+) -> Result {
     ensure_font()?;
     let finite = || curves.iter().flat_map(|c| c.points.iter().filter(|p| p.1.is_finite()));
     let (t0, t1) = fitted(finite().map(|p| p.0), (0.0, 1.0));

@@ -1,0 +1,25 @@
+//! What `genepi` prints and draws, apart from the commands that measure it: terminal and markdown
+//! tables, the live line of `genepi train`, and PNG figures (plotters). The command line
+//! (`genepi-cli`) parses flags, runs the measurement in the crate that owns it and hands the result
+//! here; nothing here measures, trains or reads a run folder.
+//!
+//! # Layout
+//! - [`table`]: aligned text and markdown tables, and the episode tables of `sim` and `eval`.
+//! - [`figure`]: time–space diagrams, time series and line charts, with their colours.
+//! - [`progress`]: the live line of `genepi train` and what the run waits for next.
+//! - [`episodes`]: `genepi eval`'s tables and figures (episodes, readings, ring and platoon lanes).
+//! - [`traffic`]: `genepi traffic`'s summary tables and figures.
+//! - [`drive_test`]: the driving test's report and its case figures.
+//! - [`bench`], [`scalability`]: `genepi bench convergence`'s table, and `genepi report`'s Table 2 and
+//!   Figure 6 of a bench folder.
+//! - [`status`]: `genepi status`'s JSON of a learner or a shard.
+
+pub mod bench;
+pub mod drive_test;
+pub mod episodes;
+pub mod figure;
+pub mod progress;
+pub mod scalability;
+pub mod status;
+pub mod table;
+pub mod traffic;

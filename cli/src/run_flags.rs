@@ -1,5 +1,4 @@
-//! The training flags that `train`, `launch` and the `learner` role share ([`TrainArgs`]), and the
-//! summary `train` and `launch` print at the end.
+//! The training flags that `train`, `launch` and the `learner` role share ([`TrainArgs`]).
 
 use anyhow::Result;
 use genepi_policy::Sharing;
@@ -108,45 +107,4 @@ impl TrainArgs {
 pub fn resumed_config(run: &std::path::Path, args: &TrainArgs) -> Result<Config> {
     let config = genepi_run::folder::resumable(run)?;
     TrainArgs { config: Some(config), ..args.clone() }.resolve()
-}
-
-/// Prints what a finished run reached (for `train` and `launch`).
-pub fn print_summary(out: &std::path::Path, summary: &genepi_learner::summary::Summary) {
-    let opt = |x: Option<f64>| x.map_or("not reached".into(), |v| format!("{v:.1} s"));
-    let steps = |x: Option<u64>| x.map_or(String::new(), |v| format!(" ({v} learner steps)"));
-    println!("run folder: {}", out.display());
-    println!("stopped by: {}", summary.stopped_by.map_or("(still running)", |r| r.name()));
-    println!("convergence: {}{}", opt(summary.time_to_convergence_s), steps(summary.steps_to_convergence));
-    println!("discrimination: {}{}", opt(summary.time_to_discrimination_s), steps(summary.steps_to_discrimination));
-    println!("qualification: {}{}", opt(summary.time_to_qualification_s), steps(summary.steps_to_qualification));
-    if let (Some(b), Some(v)) = (summary.last_probe_braked_share, summary.last_probe_violation_share) {
-        println!(
-            "last driving test: {:.2} % of dangerous probes braked, {:.2} % monotonicity violations{}",
-            100.0 * b,
-            100.0 * v,
-            summary.last_drive_collisions.map_or(String::new(), |c| format!(", {c} closed-loop collisions"))
-        );
-    }
-    println!(
-        "learner steps {}, agent decisions {}, {:.1} s; last round: mean {:.3}, worst {:.3}",
-        summary.learner_steps,
-        summary.decisions,
-        summary.wall_time_s,
-        summary.last_mean_score.unwrap_or(f32::NAN),
-        summary.last_worst_score.unwrap_or(f32::NAN)
-    );
-    if let Some(share) = summary.envelope_share {
-        println!("the safety envelope lowered {:.2} % of the training actions", 100.0 * share);
-    }
-    let reached = summary.furthest();
-    let policy = out.join("policy.safetensors");
-    match reached {
-        Some(m) => println!("\npolicy.safetensors holds the {m} policy: {}", policy.display()),
-        None => println!("\nno milestone reached: policy.safetensors holds the final weights: {}", policy.display()),
-    }
-    if reached != Some(genepi_proto::Milestone::Qualified) {
-        println!("(not qualified: it has not passed the driving test; see docs/DRIVING.md)");
-    }
-    println!("serve it to any gRPC client:  genepi serve --checkpoint {}", policy.display());
-    println!("take its driving test:        genepi drive-test --checkpoint {}", policy.display());
 }

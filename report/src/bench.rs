@@ -1,10 +1,81 @@
-//! The tables of `genepi bench convergence`: the paper's Table 2 for this project, a row per agent count
-//! and sharing with the runs' times and learner steps to each milestone.
+//! The tables of `genepi bench`: learner steps per second with their FLOP rate, actor decisions per
+//! second, and the convergence table (the paper's Table 2 for this project: a row per agent count and
+//! sharing with the runs' times and learner steps to each milestone).
 
 use crate::table::Table;
 use genepi_learner::summary::Summary;
-use genepi_policy::Sharing;
+use genepi_policy::{NetworkConfig, Sharing};
 use genepi_proto::Milestone;
+use genepi_run::bench::{ActorRate, step_macs};
+
+/// One measured learner configuration.
+#[derive(Debug, Clone, Copy)]
+pub struct LearnerRate {
+    /// The fused step (else the autograd reference).
+    pub fused: bool,
+    /// Threads of the step.
+    pub threads: usize,
+    /// Batch size.
+    pub batch: usize,
+    /// Median steps per second.
+    pub steps_per_s: f64,
+    /// Floating-point operations of one step.
+    pub flops_per_step: f64,
+}
+
+/// A row per measured configuration, its FLOP rate against `peak` (one thread's matmul FLOP/s) times
+/// its threads.
+pub fn learner_table(rates: &[LearnerRate], peak: f64) -> Table {
+    let mut t = Table::new([
+        "step",
+        "threads",
+        "batch",
+        "steps/s",
+        "ms per step",
+        "transitions/s",
+        "GFLOP/s",
+        "share of peak (threads × 1-thread)",
+    ]);
+    for r in rates {
+        let flops = r.flops_per_step * r.steps_per_s;
+        t.row([
+            if r.fused { "fused" } else { "autograd" }.to_owned(),
+            r.threads.to_string(),
+            r.batch.to_string(),
+            format!("{:.0}", r.steps_per_s),
+            format!("{:.2}", 1e3 / r.steps_per_s),
+            format!("{:.0}", r.steps_per_s * r.batch as f64),
+            format!("{:.1}", flops / 1e9),
+            format!("{:.0} %", 100.0 * flops / (peak * r.threads as f64)),
+        ]);
+    }
+    t
+}
+
+/// The network's size and cost beside the machine's matmul rates (`peak`: 1024³, `small`: the
+/// learner's first layer at batch 64, both one thread, FLOP/s).
+pub fn learner_figures(net: &NetworkConfig, peak: f64, small: f64) -> Table {
+    let mut f = Table::new(["figure", "value"]);
+    f.row(["parameters (actor + critic)".to_owned(), format!("{}", net.actor_parameters() + net.critic_parameters())]);
+    f.row(["FLOPs per step at batch 64".to_owned(), format!("{:.3} G", 2.0 * step_macs(net, 64) / 1e9)]);
+    f.row(["matmul peak, 1 thread (1024³)".to_owned(), format!("{:.1} GFLOP/s", peak / 1e9)]);
+    f.row(["64×267·267×256 matmul alone".to_owned(), format!("{:.1} GFLOP/s", small / 1e9)]);
+    f
+}
+
+/// A row per actor size: `(agents, its rate)`.
+pub fn actor_table(rates: &[(usize, ActorRate)]) -> Table {
+    let mut t = Table::new(["agents", "segments", "decisions/s", "µs per decision step"]);
+    for (n, r) in rates {
+        t.row([
+            n.to_string(),
+            r.segments.to_string(),
+            format!("{:.0}", r.decisions_per_s),
+            format!("{:.0}", r.us_per_step),
+        ]);
+    }
+    t
+}
 
 /// One row of the convergence table: the runs of one agent count and sharing.
 #[derive(Debug, Clone)]

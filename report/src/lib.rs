@@ -6,7 +6,8 @@
 //! # Layout
 //! - [`table`]: aligned text and markdown tables, and the episode tables of `sim` and `eval`.
 //! - [`figure`]: time–space diagrams, time series and line charts, with their colours.
-//! - [`progress`]: the live line of `genepi train` and what the run waits for next.
+//! - [`progress`]: the live line of `genepi train` and what the run waits for next; [`summary`]: what
+//!   `train` and `launch` print at the end.
 //! - [`episodes`]: `genepi eval`'s tables and figures (episodes, readings, ring and platoon lanes).
 //! - [`traffic`]: `genepi traffic`'s summary tables and figures.
 //! - [`drive_test`]: the driving test's report and its case figures.
@@ -21,5 +22,6 @@ pub mod figure;
 pub mod progress;
 pub mod scalability;
 pub mod status;
+pub mod summary;
 pub mod table;
 pub mod traffic;

@@ -1,6 +1,6 @@
 //! `genepi launch`: the run's plan as supervised local processes ([`genepi_run::launch`]).
 
-use crate::run_flags::{TrainArgs, print_summary, resumed_config};
+use crate::run_flags::{TrainArgs, resumed_config};
 use anyhow::{Result, bail};
 use genepi_learner::folder::fresh_run_dir;
 use genepi_run::launch::{self, LaunchOptions};
@@ -68,7 +68,7 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
     let opts = options(args, out, std::env::current_exe()?);
     match launch::run(&genepi_run::plan(&cfg)?, &opts) {
         Ok(s) => {
-            print_summary(&opts.out, &s);
+            print!("{}", genepi_report::summary::text(&opts.out, &s));
             Ok(())
         }
         Err(e) => {

@@ -1,7 +1,7 @@
 //! `genepi train`: trains the shared policy (or the per-agent baseline) in one process and writes a run
 //! folder.
 
-use crate::run_flags::{TrainArgs, print_summary, resumed_config};
+use crate::run_flags::{TrainArgs, resumed_config};
 use anyhow::Result;
 use genepi_learner::folder::fresh_run_dir;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -75,6 +75,6 @@ pub fn run(cmd: &TrainCommand) -> Result<()> {
         }
     })?;
     bar.finish_and_clear();
-    print_summary(&out, &summary);
+    print!("{}", genepi_report::summary::text(&out, &summary));
     Ok(())
 }

@@ -12,8 +12,7 @@ use anyhow::{Context, Result, bail};
 use genepi_learner::folder::utc_stamp;
 use genepi_learner::summary::Summary;
 use genepi_policy::{NetworkConfig, Sharing};
-use genepi_report::bench::{Row, convergence_table};
-use genepi_report::table::Table;
+use genepi_report::bench::{LearnerRate, Row, actor_table, convergence_table, learner_figures, learner_table};
 use genepi_run::bench::{self, learner_rate, matmul_peak, matmul_rate, step_macs};
 use genepi_run::config::Config;
 use std::path::PathBuf;
@@ -156,59 +155,32 @@ fn learner(a: &LearnerBenchArgs) -> Result<()> {
     let one = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
     let peak = one.install(matmul_peak)?;
     let small = one.install(|| matmul_rate(64, 267, 256, 2000))?;
-    let mut t = Table::new([
-        "step",
-        "threads",
-        "batch",
-        "steps/s",
-        "ms per step",
-        "transitions/s",
-        "GFLOP/s",
-        "share of peak (threads × 1-thread)",
-    ]);
+    let mut rates = Vec::new();
     let paths: &[bool] = if a.autograd { &[true, false] } else { &[true] };
     for &fused in paths {
         // The reference step's products are candle's, threaded by CANDLE_NUM_THREADS, not by the pool.
         let threads: &[usize] = if fused { &a.threads } else { &[1] };
         for &threads in threads {
-            for &b in &a.batch {
-                let sps = learner_rate(fused, threads, b, a.repeats, a.steps)?;
-                let flops = 2.0 * step_macs(&net, b) * sps;
-                t.row([
-                    if fused { "fused" } else { "autograd" }.to_owned(),
-                    threads.to_string(),
-                    b.to_string(),
-                    format!("{sps:.0}"),
-                    format!("{:.2}", 1e3 / sps),
-                    format!("{:.0}", sps * b as f64),
-                    format!("{:.1}", flops / 1e9),
-                    format!("{:.0} %", 100.0 * flops / (peak * threads as f64)),
-                ]);
+            for &batch in &a.batch {
+                let steps_per_s = learner_rate(fused, threads, batch, a.repeats, a.steps)?;
+                rates.push(LearnerRate {
+                    fused,
+                    threads,
+                    batch,
+                    steps_per_s,
+                    flops_per_step: 2.0 * step_macs(&net, batch),
+                });
             }
         }
     }
-    print!("{}", t.render());
-    let mut f = Table::new(["figure", "value"]);
-    f.row(["parameters (actor + critic)".to_owned(), format!("{}", net.actor_parameters() + net.critic_parameters())]);
-    f.row(["FLOPs per step at batch 64".to_owned(), format!("{:.3} G", 2.0 * step_macs(&net, 64) / 1e9)]);
-    f.row(["matmul peak, 1 thread (1024³)".to_owned(), format!("{:.1} GFLOP/s", peak / 1e9)]);
-    f.row(["64×267·267×256 matmul alone".to_owned(), format!("{:.1} GFLOP/s", small / 1e9)]);
-    print!("{}", f.render());
+    print!("{}", learner_table(&rates, peak).render());
+    print!("{}", learner_figures(&net, peak, small).render());
     Ok(())
 }
 
 fn actor(agents: &[usize], seconds: f64) -> Result<()> {
-    let mut t = Table::new(["agents", "segments", "decisions/s", "µs per decision step"]);
-    for &n in agents {
-        let r = bench::actor_rate(n, seconds)?;
-        t.row([
-            n.to_string(),
-            r.segments.to_string(),
-            format!("{:.0}", r.decisions_per_s),
-            format!("{:.0}", r.us_per_step),
-        ]);
-    }
-    print!("{}", t.render());
+    let rates = agents.iter().map(|&n| Ok((n, bench::actor_rate(n, seconds)?))).collect::<Result<Vec<_>>>()?;
+    print!("{}", actor_table(&rates).render());
     Ok(())
 }
 

@@ -3,7 +3,7 @@
 use anyhow::Result;
 use genepi_policy::Sharing;
 use genepi_run::config::Config;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Flags of `genepi train` (each overrides the TOML config).
 #[derive(clap::Args, Debug, Clone, Default)]
@@ -103,8 +103,15 @@ impl TrainArgs {
     }
 }
 
-/// The config of the run in `run` to resume ([`genepi_run::folder::resumable`]), with `args` applied.
-pub fn resumed_config(run: &std::path::Path, args: &TrainArgs) -> Result<Config> {
-    let config = genepi_run::folder::resumable(run)?;
-    TrainArgs { config: Some(config), ..args.clone() }.resolve()
+/// The run's config and folder: the run in `resume` with its config.toml ([`genepi_run::folder::resumable`]),
+/// else the config `args` name and their `--out` ([`genepi_run::folder::fresh_run_folder`]); `args`
+/// applied either way.
+pub fn config_and_folder(args: &TrainArgs, resume: Option<&Path>, overwrite: bool) -> Result<(Config, PathBuf)> {
+    if let Some(run) = resume {
+        let config = genepi_run::folder::resumable(run)?;
+        return Ok((TrainArgs { config: Some(config), ..args.clone() }.resolve()?, run.to_owned()));
+    }
+    let cfg = args.resolve()?;
+    let out = genepi_run::folder::fresh_run_folder(args.out.as_deref(), &cfg, overwrite)?;
+    Ok((cfg, out))
 }

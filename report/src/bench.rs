@@ -65,16 +65,9 @@ pub fn learner_figures(net: &NetworkConfig, peak: f64, small: f64) -> Table {
 
 /// A row per actor size: `(agents, its rate)`.
 pub fn actor_table(rates: &[(usize, ActorRate)]) -> Table {
-    let mut t = Table::new(["agents", "segments", "decisions/s", "µs per decision step"]);
-    for (n, r) in rates {
-        t.row([
-            n.to_string(),
-            r.segments.to_string(),
-            format!("{:.0}", r.decisions_per_s),
-            format!("{:.0}", r.us_per_step),
-        ]);
-    }
-    t
+    Table::new(["agents", "segments", "decisions/s", "µs per decision step"]).with_rows(rates, |(n, r)| {
+        [n.to_string(), r.segments.to_string(), format!("{:.0}", r.decisions_per_s), format!("{:.0}", r.us_per_step)]
+    })
 }
 
 /// One row of the convergence table: the runs of one agent count and sharing.

@@ -106,7 +106,7 @@ pub fn comparison_figures(out: &Path, policy: &Episode, idm: &Episode) -> figure
 
 /// The heterogeneity readings of the followers (those with a mean evaluated risk).
 pub fn risk_table(followers: &[RiskReading]) -> Table {
-    let mut t = Table::new([
+    Table::new([
         "follower",
         "δ",
         "v* m/s",
@@ -114,9 +114,9 @@ pub fn risk_table(followers: &[RiskReading]) -> Table {
         "ER − δ",
         "peak ER − δ",
         "decisions with a leader",
-    ]);
-    for r in followers {
-        t.row([
+    ])
+    .with_rows(followers, |r| {
+        [
             r.agent.to_string(),
             format!("{:.2}", r.delta),
             format!("{:.2}", r.desired),
@@ -124,9 +124,8 @@ pub fn risk_table(followers: &[RiskReading]) -> Table {
             opt(r.mean_risk.map(|m| m - r.delta), 3),
             opt(r.peak_risk.map(|m| m - r.delta), 3),
             r.with_leader.to_string(),
-        ]);
-    }
-    t
+        ]
+    })
 }
 
 /// The standing queue and its discharge, a row per driver and episode.
@@ -160,7 +159,7 @@ pub fn queue_table(runs: &[(&str, &Episode, Vec<QueueReading>)]) -> Table {
 
 /// The human-driver reference, a row per driver.
 pub fn reference_table(rows: &[Reference]) -> Table {
-    let mut t = Table::new([
+    Table::new([
         "driver",
         "mean speed m/s",
         "throughput veh/h",
@@ -169,9 +168,9 @@ pub fn reference_table(rows: &[Reference]) -> Table {
         "ER > δ",
         "mean |v − v*| m/s",
         "mean score",
-    ]);
-    for r in rows {
-        t.row([
+    ])
+    .with_rows(rows, |r| {
+        [
             r.driver.clone(),
             format!("{:.2}", r.mean_speed),
             format!("{:.0}", r.throughput_per_hour),
@@ -180,9 +179,8 @@ pub fn reference_table(rows: &[Reference]) -> Table {
             format!("{:.1} %", 100.0 * r.share_over_risk),
             format!("{:.2}", r.mean_abs_speed_error),
             format!("{:.3}", r.mean_score),
-        ]);
-    }
-    t
+        ]
+    })
 }
 
 /// A ring reading per driver.

@@ -23,6 +23,18 @@ impl Table {
         self.rows.push(row);
     }
 
+    /// The table with a row per item of `items`, its cells from `cells`.
+    pub fn with_rows<T, C, S>(mut self, items: impl IntoIterator<Item = T>, mut cells: impl FnMut(T) -> C) -> Self
+    where
+        C: IntoIterator<Item = S>,
+        S: Into<String>,
+    {
+        for item in items {
+            self.row(cells(item));
+        }
+        self
+    }
+
     /// Rows so far.
     pub fn len(&self) -> usize {
         self.rows.len()
@@ -89,7 +101,7 @@ pub fn opt(x: Option<f32>, digits: usize) -> String {
 
 /// Per-agent metrics of an episode.
 pub fn agent_table(m: &EpisodeMetrics) -> Table {
-    let mut t = Table::new([
+    Table::new([
         "agent",
         "v* m/s",
         "δ",
@@ -100,9 +112,9 @@ pub fn agent_table(m: &EpisodeMetrics) -> Table {
         "ER>δ",
         "min TTC s",
         "mean THW s",
-    ]);
-    for a in &m.agents {
-        t.row([
+    ])
+    .with_rows(&m.agents, |a| {
+        [
             a.agent.to_string(),
             format!("{:.2}", a.desired_speed),
             format!("{:.2}", a.risk_threshold),
@@ -113,9 +125,8 @@ pub fn agent_table(m: &EpisodeMetrics) -> Table {
             format!("{:.1}%", 100.0 * a.share_over_risk),
             opt(a.min_ttc_s, 1),
             opt(a.mean_thw_s, 2),
-        ]);
-    }
-    t
+        ]
+    })
 }
 
 /// Per-segment metrics of an episode, with the mean and worst agent scores.

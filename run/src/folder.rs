@@ -29,6 +29,16 @@ pub fn check_out_dir(out: &Path, overwrite: bool) -> Result<()> {
     Ok(())
 }
 
+/// The folder a fresh run writes to: `out`, or a new folder under `runs/` named after its time, agents,
+/// sharing and seed; refused ([`check_out_dir`]) when it holds a run already, unless `overwrite`.
+pub fn fresh_run_folder(out: Option<&Path>, cfg: &crate::Config, overwrite: bool) -> Result<PathBuf> {
+    let out = out.map(Path::to_owned).unwrap_or_else(|| {
+        genepi_learner::folder::fresh_run_dir(Path::new("runs"), cfg.run.agents, cfg.run.sharing, cfg.run.seed)
+    });
+    check_out_dir(&out, overwrite)?;
+    Ok(out)
+}
+
 /// The `config.toml` of the run in `run`, to resume it: refused when `run` holds no run or no learner
 /// checkpoint to continue from.
 pub fn resumable(run: &Path) -> Result<PathBuf> {

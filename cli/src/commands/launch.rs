@@ -1,10 +1,9 @@
 //! `genepi launch`: the run's plan as supervised local processes ([`genepi_run::launch`]).
 
-use crate::run_flags::{TrainArgs, resumed_config};
+use crate::run_flags::{TrainArgs, config_and_folder};
 use anyhow::{Result, bail};
-use genepi_learner::folder::fresh_run_dir;
 use genepi_run::launch::{self, LaunchOptions};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Flags of `genepi launch`.
 #[derive(clap::Args, Debug, Clone)]
@@ -42,10 +41,7 @@ pub struct LaunchArgs {
 
 /// Runs `genepi launch`.
 pub fn run(args: &LaunchArgs) -> Result<()> {
-    let mut cfg = match &args.resume {
-        Some(run) => resumed_config(run, &args.train)?,
-        None => args.train.resolve()?,
-    };
+    let (mut cfg, out) = config_and_folder(&args.train, args.resume.as_deref(), args.overwrite)?;
     if args.actors == 0 || args.actors > cfg.run.agents {
         bail!("--actors must be between 1 and the {} agents", cfg.run.agents);
     }
@@ -53,18 +49,6 @@ pub fn run(args: &LaunchArgs) -> Result<()> {
         bail!("--shards must be at least 1");
     }
     (cfg.run.actors, cfg.run.shards) = (args.actors, args.shards);
-    let out = match &args.resume {
-        Some(run) => run.clone(),
-        None => {
-            let out = args
-                .train
-                .out
-                .clone()
-                .unwrap_or_else(|| fresh_run_dir(Path::new("runs"), cfg.run.agents, cfg.run.sharing, cfg.run.seed));
-            genepi_run::folder::check_out_dir(&out, args.overwrite)?;
-            out
-        }
-    };
     let opts = options(args, out, std::env::current_exe()?);
     match launch::run(&genepi_run::plan(&cfg)?, &opts) {
         Ok(s) => {

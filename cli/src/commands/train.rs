@@ -1,9 +1,8 @@
 //! `genepi train`: trains the shared policy (or the per-agent baseline) in one process and writes a run
 //! folder.
 
-use crate::run_flags::{TrainArgs, resumed_config};
+use crate::run_flags::{TrainArgs, config_and_folder};
 use anyhow::Result;
-use genepi_learner::folder::fresh_run_dir;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -34,17 +33,7 @@ pub struct TrainCommand {
 /// Runs `genepi train`.
 pub fn run(cmd: &TrainCommand) -> Result<()> {
     let args = &cmd.train;
-    let (cfg, out) = match &cmd.resume {
-        Some(run) => (resumed_config(run, args)?, run.clone()),
-        None => {
-            let cfg = args.resolve()?;
-            let out = args.out.clone().unwrap_or_else(|| {
-                fresh_run_dir(std::path::Path::new("runs"), cfg.run.agents, cfg.run.sharing, cfg.run.seed)
-            });
-            genepi_run::folder::check_out_dir(&out, cmd.overwrite)?;
-            (cfg, out)
-        }
-    };
+    let (cfg, out) = config_and_folder(args, cmd.resume.as_deref(), cmd.overwrite)?;
     if !(cmd.checkpoint_every_s.is_finite() && cmd.checkpoint_every_s > 0.0) {
         anyhow::bail!("--checkpoint-every-s {}: must be a positive number of seconds", cmd.checkpoint_every_s);
     }

@@ -1,11 +1,11 @@
 //! Noise-free episodes with full recording and the readings `genepi eval` prints: trajectories, metrics,
 //! the heterogeneity and queue readings, and the human-driver (IDM) reference.
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::evaluator::ordered_as;
-use genepi_actor::{Driver, rollout};
+use genepi_actor::{Driver, IdmDriver, PolicyDriver, rollout};
 use genepi_policy::PolicySet;
-use genepi_sim::{EpisodeMetrics, Segment, SegmentConfig};
+use genepi_sim::{Dist, EpisodeMetrics, Idm, Scenario, Segment, SegmentConfig};
 use serde::Serialize;
 
 /// `road` as `set` was trained on it: its speed limit (which scales the observation), acceleration of
@@ -61,6 +61,58 @@ pub fn run_episode(cfg: &SegmentConfig, seed: u64, driver: &mut dyn Driver) -> R
     let mut samples: Vec<Sample> = samples_of(&segments[0]).collect();
     let mut metrics = rollout(&mut segments, &[0], driver, |_, seg| samples.extend(samples_of(seg)))?;
     Ok(Episode { seed, samples, metrics: metrics.remove(0) })
+}
+
+/// The episodes `genepi eval` reads on a scenario of the road.
+#[derive(Debug, Clone)]
+pub struct Evaluation {
+    /// The scenario's road as driven.
+    pub cfg: SegmentConfig,
+    /// The policy's episodes, one per seed.
+    pub policy: Vec<Episode>,
+    /// IDM's on the same seeds, where the scenario compares the two (`idm`, `queue`); else none.
+    pub idm: Vec<Episode>,
+    /// The policy's decisions, and the share of them the safety envelope lowered.
+    pub decisions: u64,
+    /// See [`Evaluation::decisions`].
+    pub envelope_share: f32,
+}
+
+/// Noise-free episodes of `scenario` on `road` (the road `set` was trained on: [`policy_road`]), one per
+/// seed of `seeds`, with `agents` agents (default 10, the queue scenario's own 20) and, for the
+/// heterogeneity and genericity rows, the accepted risks `risk_thresholds` front vehicle first instead
+/// of the scenario's; the policy drives each, and IDM with `idm` too where the scenario compares them.
+pub fn evaluate(
+    set: &PolicySet,
+    road: &SegmentConfig,
+    idm: &Idm,
+    scenario: Scenario,
+    agents: Option<usize>,
+    risk_thresholds: Option<&[f64]>,
+    seeds: &[u64],
+) -> Result<Evaluation> {
+    let refuse = |field: &str, problem: &str| Error::Config { field: field.into(), problem: problem.into() };
+    if seeds.is_empty() {
+        return Err(refuse("episodes", "must be at least 1"));
+    }
+    let agents = agents.unwrap_or(if scenario == Scenario::Queue { genepi_sim::scenario::QUEUE_AGENTS } else { 10 });
+    let mut cfg = scenario.config(road, agents);
+    if let Some(d) = risk_thresholds {
+        if !matches!(scenario, Scenario::Heterogeneity | Scenario::Genericity) {
+            return Err(refuse("risk_thresholds", "only for the heterogeneity and genericity scenarios"));
+        }
+        cfg.motivation.risk_threshold = Dist::PerAgent { values: d.to_vec() };
+    }
+    cfg.validate()?;
+    let mut driver = PolicyDriver::new(set);
+    let policy = seeds.iter().map(|&s| run_episode(&cfg, s, &mut driver)).collect::<Result<_>>()?;
+    let mut reference = IdmDriver { idm: idm.clone(), max_acceleration: cfg.road.max_acceleration };
+    let idm = if matches!(scenario, Scenario::Idm | Scenario::Queue) {
+        seeds.iter().map(|&s| run_episode(&cfg, s, &mut reference)).collect::<Result<_>>()?
+    } else {
+        Vec::new()
+    };
+    Ok(Evaluation { cfg, policy, idm, decisions: driver.decisions, envelope_share: driver.envelope_share() })
 }
 
 /// Columns of an episode recording (`genepi eval`'s `trajectories.csv`).

@@ -8,7 +8,7 @@ use anyhow::{Context, Result, bail};
 use genepi_actor::{IdmDriver, PolicyDriver};
 use genepi_learner::checkpoint::load_policy;
 use genepi_qualify::readings::{
-    Episode, Reference, ordered_as_delta, policy_road, queue_readings, reference, risk_readings, run_episode,
+    Episode, Reference, evaluate, ordered_as_delta, policy_road, queue_readings, reference, risk_readings,
 };
 use genepi_report::episodes::{
     comparison_figures, episode_figures, lane_figures, platoon_table, queue_table, reference_table, ring_table,
@@ -100,27 +100,12 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     if args.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let agents =
-        args.agents.unwrap_or(if scenario == Scenario::Queue { genepi_sim::scenario::QUEUE_AGENTS } else { 10 });
-    let mut cfg = scenario.config(&road, agents);
-    if let Some(d) = &args.risk_thresholds {
-        if !matches!(scenario, Scenario::Heterogeneity | Scenario::Genericity) {
-            bail!("--risk-thresholds: only for the heterogeneity and genericity scenarios");
-        }
-        cfg.motivation.risk_threshold = genepi_sim::Dist::PerAgent { values: d.clone() };
-    }
-    cfg.validate()?;
+    let seeds: Vec<u64> = (args.seed..args.seed.saturating_add(args.episodes)).collect();
+    let thresholds = args.risk_thresholds.as_deref();
+    let ev = evaluate(&set, &road, &base.idm, scenario, args.agents, thresholds, &seeds)
+        .context("--scenario, --agents or --risk-thresholds")?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating --out {}", args.out.display()))?;
-    let seeds: Vec<u64> = (args.seed..args.seed + args.episodes).collect();
-    let mut driver = PolicyDriver::new(&set);
-    let policy_eps: Vec<Episode> =
-        seeds.iter().map(|&s| run_episode(&cfg, s, &mut driver)).collect::<Result<_, _>>()?;
-    let mut idm = IdmDriver { idm: base.idm.clone(), max_acceleration: cfg.road.max_acceleration };
-    let idm_eps: Vec<Episode> = if matches!(scenario, Scenario::Idm | Scenario::Queue) {
-        seeds.iter().map(|&s| run_episode(&cfg, s, &mut idm)).collect::<Result<_, _>>()?
-    } else {
-        Vec::new()
-    };
+    let (cfg, policy_eps, idm_eps) = (&ev.cfg, &ev.policy, &ev.idm);
     println!(
         "scenario {} with policy version {} ({}), {} vehicles, seeds {}..={}\n",
         scenario,
@@ -133,8 +118,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     if set.envelope().is_some() {
         println!(
             "the safety envelope lowered {:.2} % of the policy's {} actions\n",
-            100.0 * driver.envelope_share(),
-            driver.decisions
+            100.0 * ev.envelope_share,
+            ev.decisions
         );
     }
     let first = &policy_eps[0];

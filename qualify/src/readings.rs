@@ -296,3 +296,29 @@ pub fn queue_readings(ep: &Episode, vehicle_length_m: f32) -> Vec<QueueReading> 
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use genepi_policy::{NetworkConfig, Sharing};
+
+    #[test]
+    fn evaluate_drives_idm_beside_the_policy_where_the_scenario_compares_them() {
+        let set = PolicySet::init(&NetworkConfig::default(), Sharing::Shared, 1, 3, &candle_core::Device::Cpu).unwrap();
+        let road = policy_road(SegmentConfig::default(), &set);
+        let idm = Idm::default();
+        let e = evaluate(&set, &road, &idm, Scenario::Idm, Some(3), None, &[1, 2]).unwrap();
+        assert_eq!((e.policy.len(), e.idm.len(), e.cfg.traffic.vehicles), (2, 2, 3));
+        assert_eq!((e.policy[1].seed, e.idm[1].seed), (2, 2));
+        assert!(e.decisions > 0);
+        let risks = [1.5, 2.8, 2.6, 2.4, 2.2];
+        let h = evaluate(&set, &road, &idm, Scenario::Heterogeneity, None, Some(&risks), &[1]).unwrap();
+        assert!(h.idm.is_empty(), "the heterogeneity scenario reads the policy alone");
+        assert_eq!(h.cfg.motivation.risk_threshold, Dist::PerAgent { values: risks.to_vec() });
+        let q = evaluate(&set, &road, &idm, Scenario::Queue, None, None, &[1]).unwrap();
+        assert_eq!(q.cfg.traffic.vehicles, genepi_sim::scenario::QUEUE_AGENTS);
+        let refused = evaluate(&set, &road, &idm, Scenario::Idm, None, Some(&risks), &[1]).unwrap_err();
+        assert!(refused.to_string().contains("risk_thresholds"), "{refused}");
+        assert!(evaluate(&set, &road, &idm, Scenario::Idm, None, None, &[]).is_err());
+    }
+}

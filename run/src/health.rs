@@ -85,8 +85,8 @@ impl Target {
         }
         Err(bad(
             "URL",
-            "nothing to check: give a URL, or set one of GENEPI_REPLAY_LISTEN, GENEPI_LEARNER_LISTEN, \
-             GENEPI_POLICY_LISTEN, GENEPI_METRICS_LISTEN",
+            "none given and nothing to check in the environment: give one, or set one of GENEPI_REPLAY_LISTEN, \
+             GENEPI_LEARNER_LISTEN, GENEPI_POLICY_LISTEN, GENEPI_METRICS_LISTEN",
         ))
     }
 

@@ -7,8 +7,8 @@
 //! - [`plan`]: [`plan()`], the only place role configs, seeds and defaults come from ([`RunPlan`]).
 //! - [`embedded`]: the in-process runner (`genepi train`): every part of a plan in one process over
 //!   in-process gRPC; tests reuse it instead of their own start-up code.
-//! - [`folder`]: what a run folder must hold to be written into (never replacing a run silently) or
-//!   resumed.
+//! - [`folder`]: where a run writes (a fresh folder never replacing a run silently) and what it must
+//!   hold to be resumed; where a learner role checkpoints and whether it resumes.
 //! - [`lockstep`]: the deterministic trainer (actor and learner taking turns on one thread).
 //! - [`launch`]: the same plan as supervised local processes (`genepi launch`): command lines,
 //!   tokens, restarts.

@@ -102,8 +102,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     }
     let seeds: Vec<u64> = (args.seed..args.seed.saturating_add(args.episodes)).collect();
     let thresholds = args.risk_thresholds.as_deref();
-    let ev = evaluate(&set, &road, &base.idm, scenario, args.agents, thresholds, &seeds)
-        .context("--scenario, --agents or --risk-thresholds")?;
+    let ev = evaluate(&set, &road, &base.idm, scenario, args.agents, thresholds, &seeds)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating --out {}", args.out.display()))?;
     let (cfg, policy_eps, idm_eps) = (&ev.cfg, &ev.policy, &ev.idm);
     println!(
@@ -153,7 +152,7 @@ the standing queue and its discharge (start: 1 m/s after standing below 0.1 m/s)
         std::fs::write(args.out.join("queue_readings.json"), serde_json::to_string_pretty(&all)? + "\n")?;
     }
     if scenario == Scenario::Idm {
-        let rows: Vec<Reference> = vec![reference("learned policy", &policy_eps), reference("IDM", &idm_eps)];
+        let rows: Vec<Reference> = vec![reference("learned policy", policy_eps), reference("IDM", idm_eps)];
         let t = reference_table(&rows);
         println!("\nhuman-driver reference over {} episode(s):", seeds.len());
         print!("{}", t.render());
@@ -167,9 +166,9 @@ the standing queue and its discharge (start: 1 m/s after standing below 0.1 m/s)
         runs.iter().map(|(d, e)| serde_json::json!({"driver": d, "seed": e.seed, "metrics": e.metrics})).collect();
     std::fs::write(args.out.join("metrics.json"), serde_json::to_string_pretty(&metrics)? + "\n")?;
     if args.plot {
-        episode_figures(&args.out, "policy", first, &cfg)?;
+        episode_figures(&args.out, "policy", first, cfg)?;
         if let Some(e) = idm_eps.first() {
-            episode_figures(&args.out, "idm", e, &cfg)?;
+            episode_figures(&args.out, "idm", e, cfg)?;
             comparison_figures(&args.out, first, e)?;
         }
     }

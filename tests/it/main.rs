@@ -5,6 +5,7 @@
 
 mod access;
 mod build;
+mod commands;
 mod common;
 mod deploy;
 mod distributed;

@@ -1,30 +1,9 @@
 //! `genepi traffic` and `genepi eval --scenario ring|platoon` end to end, through the binary: files,
 //! their columns, determinism, the lane invariants in what is written, and refusals that name the flag.
 
-use genepi_policy::PolicySet;
-use genepi_run::config::Config;
+use crate::common::{genepi, ok, policy_file};
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn genepi(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_genepi")).args(args).output().unwrap()
-}
-
-fn ok(out: Output) -> String {
-    assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    String::from_utf8(out.stdout).unwrap()
-}
-
-/// An untrained policy of the default profile (monotone actor, envelope), as a file.
-fn policy_file(dir: &Path) -> String {
-    let cfg = Config::default();
-    let mut set =
-        PolicySet::init(&cfg.network, genepi_policy::Sharing::Shared, 1, 7, &candle_core::Device::Cpu).unwrap();
-    set.training = Some(cfg.training_info());
-    let path = dir.join("policy.safetensors");
-    std::fs::write(&path, set.to_bytes().unwrap()).unwrap();
-    path.to_str().unwrap().to_owned()
-}
+use std::process::Output;
 
 fn rows(path: &Path) -> (String, Vec<Vec<String>>) {
     let text = std::fs::read_to_string(path).unwrap();

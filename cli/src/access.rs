@@ -5,9 +5,10 @@
 //! (`GENEPI_TOKEN`, `GENEPI_ACTOR_TOKEN`, ...) or a TOML file (`--tokens-file`: `actor = "..."`, ...).
 //! A client presents one token (`--token`, or `--token-file` holding it).
 
-use anyhow::{Context, Result, anyhow};
-use genepi_proto::access::{ClientOptions, Role, ServerOptions};
-use std::path::{Path, PathBuf};
+use anyhow::{Result, anyhow};
+use genepi_proto::access::{ClientOptions, ServerOptions};
+use genepi_run::access::Tokens;
+use std::path::PathBuf;
 
 /// How a server role accepts calls.
 #[derive(clap::Args, Debug, Clone, Default)]
@@ -88,58 +89,23 @@ impl PolicyServerAccess {
     }
 }
 
-/// A `--tokens-file`.
-#[derive(serde::Deserialize, Debug, Default)]
-#[serde(deny_unknown_fields)]
-struct TokensFile {
-    token: Option<String>,
-    actor: Option<String>,
-    evaluator: Option<String>,
-    learner: Option<String>,
-    operator: Option<String>,
-}
-
-fn read_tokens_file(path: &Path) -> Result<TokensFile> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("--tokens-file {}", path.display()))?;
-    toml::from_str(&text)
-        .with_context(|| format!("--tokens-file {}: expected token/actor/evaluator/learner/operator", path.display()))
-}
-
 impl ServerAccess {
-    /// The server options, every token checked (empty, unsendable or shared between roles: an error
-    /// naming the flag).
+    /// The server options: the flags' tokens over the tokens file's, every one checked.
     pub fn options(&self) -> Result<ServerOptions> {
-        let file = match &self.tokens_file {
-            Some(p) => read_tokens_file(p)?,
-            None => TokensFile::default(),
+        let flags = Tokens {
+            token: self.token.clone(),
+            actor: self.actor_token.clone(),
+            evaluator: self.evaluator_token.clone(),
+            learner: self.learner_token.clone(),
+            operator: self.operator_token.clone(),
         };
-        let pick = |flag: &Option<String>, f: Option<String>| flag.clone().or(f);
-        let mut role_tokens = Vec::new();
-        for (role, t) in [
-            (Role::Actor, pick(&self.actor_token, file.actor)),
-            (Role::Evaluator, pick(&self.evaluator_token, file.evaluator)),
-            (Role::Learner, pick(&self.learner_token, file.learner)),
-            (Role::Operator, pick(&self.operator_token, file.operator)),
-        ] {
-            if let Some(t) = t {
-                role_tokens.push((role, t));
-            }
-        }
-        let opts = ServerOptions {
-            token: pick(&self.token, file.token),
-            role_tokens,
-            token_all: self.token_all,
-            tls_cert: self.tls.tls_cert.clone(),
-            tls_key: self.tls.tls_key.clone(),
-        };
-        opts.tokens().map_err(|e| anyhow!(e))?;
-        Ok(opts)
+        let file = self.tokens_file.as_deref().map(Tokens::read).transpose()?.unwrap_or_default();
+        Ok(flags.or(file).server(self.token_all, self.tls.tls_cert.clone(), self.tls.tls_key.clone())?)
     }
 
     /// The token this process presents to replay as the learner: its role token, else the shared one.
     pub fn learner_client_token(&self) -> Result<Option<String>> {
-        let o = self.options()?;
-        Ok(o.role_tokens.iter().find(|(r, _)| *r == Role::Learner).map(|(_, t)| t.clone()).or(o.token))
+        Ok(genepi_run::access::learner_client_token(&self.options()?))
     }
 }
 
@@ -160,16 +126,6 @@ pub struct ClientAccess {
 impl ClientAccess {
     /// The client options.
     pub fn options(&self) -> Result<ClientOptions> {
-        let token = match (&self.token, &self.token_file) {
-            (Some(t), _) => Some(t.clone()),
-            (None, Some(p)) => Some(
-                std::fs::read_to_string(p).with_context(|| format!("--token-file {}", p.display()))?.trim().to_owned(),
-            ),
-            (None, None) => None,
-        };
-        if let Some(t) = &token {
-            genepi_proto::access::check_token("--token", t).map_err(|e| anyhow!(e))?;
-        }
-        Ok(ClientOptions { token, tls_ca: self.tls_ca.clone() })
+        Ok(genepi_run::access::client(self.token.as_deref(), self.token_file.as_deref(), self.tls_ca.clone())?)
     }
 }

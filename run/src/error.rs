@@ -41,6 +41,9 @@ pub enum Error {
         /// What is wrong.
         problem: String,
     },
+    /// A token or TLS option that cannot work (the message names the flag).
+    #[error("{0}")]
+    Access(String),
     /// A file or folder that could not be read or written.
     #[error("{what} {}: {source}", path.display())]
     Io {

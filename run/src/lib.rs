@@ -3,6 +3,7 @@
 //! flags into a [`Config`] and calls this crate.
 //!
 //! # Layout
+//! - [`access`]: a role's tokens from its flags and a tokens file, and the one a client presents.
 //! - [`config`]: the run's TOML configuration, [`Config`], and its validation.
 //! - [`plan`]: [`plan()`], the only place role configs, seeds and defaults come from ([`RunPlan`]).
 //! - [`embedded`]: the in-process runner (`genepi train`): every part of a plan in one process over
@@ -20,6 +21,7 @@
 //! - [`runtime`], [`shutdown`], [`logging`]: the one runtime builder, SIGINT/SIGTERM, and every
 //!   process's log lines (its role and id on each, text or JSON).
 
+pub mod access;
 pub mod bench;
 pub mod config;
 pub mod embedded;

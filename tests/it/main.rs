@@ -10,6 +10,7 @@ mod common;
 mod deploy;
 mod distributed;
 mod hardening;
+mod launch_plan;
 mod learning;
 mod metrics;
 mod policy_service;

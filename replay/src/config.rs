@@ -36,6 +36,19 @@ impl SamplerConfig {
     }
 }
 
+impl std::str::FromStr for SamplerConfig {
+    type Err = String;
+
+    /// `uniform`, or `prioritized` with the defaults of [`SamplerConfig::prioritized`].
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "uniform" => Ok(SamplerConfig::Uniform),
+            "prioritized" => Ok(SamplerConfig::prioritized()),
+            _ => Err(format!("{s:?}: expected uniform or prioritized")),
+        }
+    }
+}
+
 /// Reverb's rate limiting: no sample before `min_size_to_sample` items, and, with a
 /// `samples_per_insert` ratio, `samples_per_insert × inserts − samples` kept within
 /// `[SPI·min_size − error_buffer, SPI·min_size + error_buffer]`. Inserts and samples are admitted item
@@ -233,6 +246,16 @@ impl TableConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn samplers_parse_by_name_with_their_defaults() {
+        assert_eq!("uniform".parse::<SamplerConfig>().unwrap(), SamplerConfig::Uniform);
+        assert_eq!("prioritized".parse::<SamplerConfig>().unwrap(), SamplerConfig::prioritized());
+        assert!("fifo".parse::<SamplerConfig>().unwrap_err().contains("expected uniform or prioritized"));
+        for s in [SamplerConfig::Uniform, SamplerConfig::prioritized()] {
+            assert_eq!(s.name().parse::<SamplerConfig>().unwrap(), s);
+        }
+    }
 
     fn field_of(c: &TableConfig) -> String {
         match c.validate() {

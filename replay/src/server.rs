@@ -38,6 +38,17 @@ pub struct TableSpec {
     pub rate_limiter: RateLimiterConfig,
 }
 
+impl TableSpec {
+    /// This spec under another name: `name`, or `name:count` for a numbered pattern (`agent-*:10`).
+    pub fn named(&self, pattern: &str) -> std::result::Result<TableSpec, String> {
+        let (name, count) = match pattern.split_once(':') {
+            Some((n, c)) => (n, Some(c.parse().map_err(|e| format!("{pattern:?}: bad count: {e}"))?)),
+            None => (pattern, None),
+        };
+        Ok(TableSpec { name: name.to_owned(), count, ..self.clone() })
+    }
+}
+
 impl Default for TableSpec {
     fn default() -> Self {
         let t = TableConfig::default();
@@ -288,4 +299,19 @@ pub async fn serve(
         }
     }
     result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::TableSpec;
+
+    #[test]
+    fn a_spec_is_renamed_by_a_name_or_a_numbered_pattern() {
+        let base = TableSpec { capacity: 77, ..TableSpec::default() };
+        let one = base.named("shared").unwrap();
+        assert_eq!((one.name.as_str(), one.count, one.capacity), ("shared", None, 77));
+        let many = base.named("agent-*:10").unwrap();
+        assert_eq!((many.name.as_str(), many.count), ("agent-*", Some(10)));
+        assert!(base.named("agent-*:ten").unwrap_err().contains("bad count"));
+    }
 }

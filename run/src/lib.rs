@@ -11,6 +11,8 @@
 //! - [`folder`]: where a run writes (a fresh folder never replacing a run silently) and what it must
 //!   hold to be resumed; where a learner role checkpoints and whether it resumes.
 //! - [`lockstep`]: the deterministic trainer (actor and learner taking turns on one thread).
+//! - [`roles`]: a learner, actor or evaluator as a process of its own (`genepi learner`, `actor`,
+//!   `evaluator`): its runtime, peers over TCP, metrics, signals.
 //! - [`launch`]: the same plan as supervised local processes (`genepi launch`): command lines,
 //!   tokens, restarts.
 //! - [`health`]: whether a role is serving (`genepi health`), the target from a URL or the container's
@@ -33,6 +35,7 @@ pub mod lockstep;
 pub mod logging;
 pub mod metrics;
 pub mod plan;
+pub mod roles;
 pub mod runtime;
 pub mod shutdown;
 

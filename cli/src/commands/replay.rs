@@ -1,10 +1,9 @@
 //! `genepi replay`: one replay shard (tables, samplers, rate limiters, checkpoints) over gRPC.
 
 use anyhow::{Context, Result};
-use genepi_replay::{RateLimiterConfig, ReplayServerConfig, SamplerConfig, TableSet, TableSpec, serve};
+use genepi_replay::{RateLimiterConfig, ReplayServerConfig, SamplerConfig};
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::Arc;
 
 /// Flags of `genepi replay` (each overrides the TOML file).
 #[derive(clap::Args, Debug, Clone)]
@@ -33,8 +32,8 @@ pub struct ReplayArgs {
     #[arg(long)]
     pub capacity: Option<usize>,
     /// `uniform` or `prioritized` (α 0.6, β 0.4).
-    #[arg(long)]
-    pub sampler: Option<String>,
+    #[arg(long, value_parser = clap::builder::ValueParser::new(str::parse::<SamplerConfig>))]
+    pub sampler: Option<SamplerConfig>,
     /// Samples wait until a table holds this many items.
     #[arg(long)]
     pub min_size: Option<u64>,
@@ -77,28 +76,15 @@ impl ReplayArgs {
         };
         let template = cfg.tables.first().cloned().unwrap_or_default();
         if !self.tables.is_empty() {
-            cfg.tables = self
-                .tables
-                .iter()
-                .map(|t| {
-                    let (name, count) = match t.split_once(':') {
-                        Some((n, c)) => (n, Some(c.parse().with_context(|| format!("--tables {t:?}: bad count"))?)),
-                        None => (t.as_str(), None),
-                    };
-                    Ok(TableSpec { name: name.to_owned(), count, ..template.clone() })
-                })
-                .collect::<Result<_>>()?;
+            let named = |t: &String| template.named(t).map_err(|e| anyhow::anyhow!("--tables {e}"));
+            cfg.tables = self.tables.iter().map(named).collect::<Result<_>>()?;
         }
         for spec in &mut cfg.tables {
             if let Some(c) = self.capacity {
                 spec.capacity = c;
             }
             if let Some(s) = &self.sampler {
-                spec.sampler = match s.as_str() {
-                    "uniform" => SamplerConfig::Uniform,
-                    "prioritized" => SamplerConfig::prioritized(),
-                    other => anyhow::bail!("--sampler {other:?}: expected uniform or prioritized"),
-                };
+                spec.sampler = s.clone();
             }
             let rl: &mut RateLimiterConfig = &mut spec.rate_limiter;
             if let Some(m) = self.min_size {
@@ -131,26 +117,6 @@ impl ReplayArgs {
 /// Runs `genepi replay` until SIGINT or SIGTERM.
 pub fn run(args: &ReplayArgs) -> Result<()> {
     let cfg = args.resolve()?;
-    let access = args.access.options()?;
-    access.warn_if_open(args.listen, "this replay shard");
-    let tables = Arc::new(TableSet::open(&cfg)?);
-    let rt = genepi_run::runtime::build("genepi-io")?;
-    rt.block_on(async {
-        let listener =
-            tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
-        let registry = args.metrics.start().await?;
-        let id = genepi_run::logging::expand_id(&args.id).map_err(|e| anyhow::anyhow!("--id: {e}"))?;
-        genepi_run::metrics::sources::replay(&registry, &id, tables.clone());
-        let names: Vec<String> = tables.iter().map(|t| t.name().to_owned()).collect();
-        tracing::info!(
-            listen = %listener.local_addr()?,
-            tables = ?names,
-            planned_mib = cfg.memory_bytes()?.div_ceil(1 << 20),
-            budget_mib = cfg.memory_budget_mib,
-            "replay shard serving"
-        );
-        serve(&cfg, tables, &access, listener, genepi_run::shutdown::signal()).await?;
-        tracing::info!("replay shard stopped");
-        Ok(())
-    })
+    let id = genepi_run::logging::expand_id(&args.id).map_err(|e| anyhow::anyhow!("--id: {e}"))?;
+    Ok(genepi_run::roles::replay(&cfg, &id, args.listen, &args.access.options()?, args.metrics.metrics_listen)?)
 }

@@ -2,13 +2,12 @@
 
 use crate::access::{ClientAccess, ServerAccess};
 use crate::run_flags::TrainArgs;
-use anyhow::{Context, Result, anyhow};
-use genepi_actor::role::{ActorRoleConfig, run_actor};
-use genepi_qualify::role::run_evaluator;
-use genepi_replay::{ClientConfig, ShardedClient};
+use anyhow::{Result, anyhow};
+use genepi_actor::role::ActorRoleConfig;
+use genepi_proto::access::ClientOptions;
 use genepi_run::config::Config;
 use genepi_run::plan;
-use genepi_run::runtime::build as runtime;
+use genepi_run::roles::{self, Peers};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
@@ -88,29 +87,10 @@ pub fn learner(args: &LearnerArgs) -> Result<()> {
     (lcfg.run_dir, lcfg.checkpoint_dir, lcfg.resume) = (run_dir, ckpt, resume);
     lcfg.checkpoint_every_s = args.checkpoint_every_s;
     lcfg.server = args.access.options()?;
-    lcfg.server.warn_if_open(args.listen, "this learner");
-    let client =
-        genepi_proto::access::ClientOptions { token: args.access.learner_client_token()?, tls_ca: args.tls_ca.clone() };
-    runtime("genepi-io")?.block_on(async {
-        let replay = ShardedClient::connect_lazy(&args.replay, ClientConfig::default(), &client)?;
-        let listener = tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
-        tracing::info!(listen = %listener.local_addr()?, shards = args.replay.len(), agents = cfg.run.agents, sharing = %cfg.run.sharing, "learner serving");
-        let registry = args.metrics.start().await?;
-        let (started, handle) = tokio::sync::oneshot::channel::<genepi_learner::role::LearnerHandle>();
-        tokio::spawn(async move {
-            if let Ok(h) = handle.await {
-                genepi_run::metrics::sources::learner(&registry, h.shared);
-                genepi_run::metrics::sources::policy(&registry, h.policy);
-            }
-        });
-        let s = genepi_learner::role::run(lcfg, replay, listener, genepi_run::shutdown::signal(), Some(started)).await?;
-        let stopped_by = s.stopped_by.map_or("", |r| r.name());
-        tracing::info!(stopped_by, converged = s.converged, time_to_convergence_s = ?s.time_to_convergence_s, learner_steps = s.learner_steps, "learner done");
-        if s.stopped_by == Some(genepi_learner::summary::StopReason::Error) {
-            return Err(anyhow!("the learner stopped on an error"));
-        }
-        Ok(())
-    })
+    let client = ClientOptions { token: args.access.learner_client_token()?, tls_ca: args.tls_ca.clone() };
+    let peers = Peers { replay: args.replay.clone(), learner: None, client, metrics: args.metrics.metrics_listen };
+    roles::learner(lcfg, args.listen, &peers)?;
+    Ok(())
 }
 
 /// Flags of `genepi actor`.
@@ -183,16 +163,10 @@ pub fn actor_config(args: &ActorArgs) -> Result<ActorRoleConfig> {
 /// Runs `genepi actor` until SIGINT/SIGTERM.
 pub fn actor(args: &ActorArgs) -> Result<()> {
     let a = actor_config(args)?;
-    let (id, agents) = (a.id.clone(), a.agents);
-    runtime("genepi-io")?.block_on(async {
-        genepi_run::metrics::sources::actor(&*args.client.metrics.start().await?, &id, a.stats.clone());
-        let opts = args.client.access.options()?;
-        let replay = ShardedClient::connect_lazy(&args.replay, ClientConfig::default(), &opts)?;
-        let learner = opts.peer(&args.learner).map_err(|e| anyhow!(e))?;
-        tracing::info!(actor = %id, agents, segments = args.segments, learner = %args.learner, "actor starting; waiting for parameters");
-        run_actor(a, learner, replay, genepi_run::shutdown::signal()).await?;
-        Ok(())
-    })
+    let client = args.client.access.options()?;
+    let metrics = args.client.metrics.metrics_listen;
+    let peers = Peers { replay: args.replay.clone(), learner: Some(args.learner.clone()), client, metrics };
+    Ok(roles::actor(a, &peers)?)
 }
 
 /// Flags of `genepi evaluator`.
@@ -222,11 +196,8 @@ pub fn evaluator(args: &EvaluatorArgs) -> Result<()> {
         cfg.eval.every_s = e;
     }
     let e = plan::evaluator_role_config(&cfg)?;
-    runtime("genepi-io")?.block_on(async {
-        genepi_run::metrics::sources::evaluator(&*args.client.metrics.start().await?, e.stats.clone());
-        let learner = args.client.access.options()?.peer(&args.learner).map_err(|e| anyhow!(e))?;
-        tracing::info!(learner = %args.learner, agents = cfg.run.agents, "evaluator starting; waiting for parameters");
-        run_evaluator(e, learner, genepi_run::shutdown::signal()).await?;
-        Ok(())
-    })
+    let client = args.client.access.options()?;
+    let metrics = args.client.metrics.metrics_listen;
+    let peers = Peers { replay: Vec::new(), learner: Some(args.learner.clone()), client, metrics };
+    Ok(roles::evaluator(e, &peers)?)
 }

@@ -1,11 +1,12 @@
 //! The tables of `genepi bench`: learner steps per second with their FLOP rate, actor decisions per
-//! second, and the convergence table (the paper's Table 2 for this project: a row per agent count and
+//! second, the replay and policy services' rates, and the convergence table (the paper's Table 2 for this project: a row per agent count and
 //! sharing with the runs' times and learner steps to each milestone).
 
 use crate::table::Table;
 use genepi_learner::summary::Summary;
 use genepi_policy::{NetworkConfig, Sharing};
 use genepi_proto::Milestone;
+use genepi_run::bench::services::{Load, PolicyRates, ReplayRate};
 use genepi_run::bench::{ActorRate, step_macs};
 
 /// One measured learner configuration.
@@ -141,4 +142,44 @@ pub fn convergence_table(rows: &[Row]) -> Table {
         t.row(r.cells());
     }
     t
+}
+
+/// Replay's rates per path and operation.
+pub fn replay_table(rates: &[ReplayRate]) -> Table {
+    Table::new(["path", "operation", "rate"]).with_rows(rates, |r| {
+        let rate = if r.batches {
+            format!("{:.1} k batches/s", r.per_second / 1e3)
+        } else {
+            format!("{:.2} M transitions/s", r.per_second / 1e6)
+        };
+        [r.path.to_owned(), r.operation.clone(), rate]
+    })
+}
+
+/// The policy service's latency and throughput.
+pub fn policy_table(r: &PolicyRates) -> Table {
+    Table::new(["measurement", "value"]).with_rows(
+        [
+            ("single-driver Act, p50".to_owned(), format!("{:.0} µs", r.p50_us)),
+            ("single-driver Act, p99".to_owned(), format!("{:.0} µs", r.p99_us)),
+            ("single-driver Act, calls/s (one client)".to_owned(), format!("{:.0}", r.calls_per_second)),
+            (format!("actions/s, batches of 100, {} clients", r.clients), format!("{:.0}", r.actions_per_second)),
+        ],
+        |(k, v)| [k, v],
+    )
+}
+
+/// A load run on a shard: `streams` insert streams for `seconds`.
+pub fn load_table(l: &Load, streams: usize, seconds: f64) -> Table {
+    Table::new(["measurement", "value"]).with_rows(
+        [
+            ("insert streams", streams.to_string()),
+            ("transitions stored", l.stored.to_string()),
+            ("transitions/s", format!("{:.0}", l.stored as f64 / seconds)),
+            ("insert calls refused or failed", l.failed.to_string()),
+            ("hostile sample streams held open", l.hostile_held.to_string()),
+            ("hostile sample streams refused", l.hostile_refused.to_string()),
+        ],
+        |(k, v)| [k.to_owned(), v],
+    )
 }

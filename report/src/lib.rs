@@ -13,12 +13,14 @@
 //! - [`drive_test`]: the driving test's report and its case figures.
 //! - [`bench`], [`scalability`]: `genepi bench convergence`'s table, and `genepi report`'s Table 2 and
 //!   Figure 6 of a bench folder.
-//! - [`status`]: `genepi status`'s JSON of a learner or a shard.
+//! - [`status`]: `genepi status`'s JSON of a learner or a shard; [`policy`]: what `genepi export` says of
+//!   the model it wrote.
 
 pub mod bench;
 pub mod drive_test;
 pub mod episodes;
 pub mod figure;
+pub mod policy;
 pub mod progress;
 pub mod scalability;
 pub mod status;

@@ -57,6 +57,48 @@ impl Gap {
     }
 }
 
+/// The live display of a run: a spinner with [`Watch::line`] redrawn at most once a second, or, when
+/// quiet (or when stderr is not a terminal), that line as a log line every 10 s.
+pub struct Display {
+    bar: indicatif::ProgressBar,
+    watch: Watch,
+    quiet: bool,
+    last: f64,
+    last_log: f64,
+}
+
+impl Display {
+    /// A display for a run with these goals; `quiet` logs instead of drawing.
+    pub fn new(goals: Goals, quiet: bool) -> Self {
+        let bar = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new_spinner() };
+        if let Ok(style) = indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}") {
+            bar.set_style(style);
+        }
+        bar.enable_steady_tick(std::time::Duration::from_millis(200));
+        let quiet = quiet || bar.is_hidden();
+        Self { bar, watch: Watch::new(goals), quiet, last: 0.0, last_log: 0.0 }
+    }
+
+    /// Shows `p` (at most once a second).
+    pub fn update(&mut self, p: &Progress) {
+        if p.elapsed_s - self.last < 1.0 && self.last != 0.0 {
+            return;
+        }
+        self.last = p.elapsed_s;
+        let msg = self.watch.line(p);
+        if self.quiet && p.elapsed_s - self.last_log >= 10.0 {
+            tracing::info!("{}", one_line(&msg));
+            self.last_log = p.elapsed_s;
+        }
+        self.bar.set_message(msg);
+    }
+
+    /// Clears the display.
+    pub fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+}
+
 /// The live line's memory: throughput since the last line, and the rounds seen.
 #[derive(Debug, Clone)]
 pub struct Watch {

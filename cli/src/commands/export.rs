@@ -40,30 +40,6 @@ pub fn run(args: &ExportArgs) -> Result<()> {
     let source = [("genepi.source", args.checkpoint.display().to_string())];
     let bytes = genepi_policy::onnx::export(&set, args.agent, &training, &source).map_err(|e| anyhow!("{e}"))?;
     std::fs::write(&args.onnx, &bytes).with_context(|| format!("--onnx {}: writing", args.onnx.display()))?;
-    println!(
-        "wrote {} ({} bytes): policy version {}, {} sharing, agent {}; input `{}` [batch, {}], output `{}` [batch, 1] in m/s² (max {} m/s²)",
-        args.onnx.display(),
-        bytes.len(),
-        set.version,
-        set.sharing(),
-        args.agent,
-        genepi_policy::onnx::INPUT,
-        set.config().observation_dim,
-        genepi_policy::onnx::OUTPUT,
-        training.max_acceleration
-    );
-    println!(
-        "observation layout {} ({})",
-        set.layout(),
-        if set.config().monotone() { "monotone actor" } else { "D2RL actor" }
-    );
-    if let Some(e) = set.envelope() {
-        println!(
-            "note: the policy drives with the safety envelope (leader braking {} m/s², standstill margin {} m), which needs \
-             the physical gap and speeds: the ONNX graph leaves it out; apply acceleration = min(acceleration, a_safe) \
-             as docs/DRIVING.md gives it (Policy.Act and genepi.load_policy(...).act_states apply it)",
-            e.leader_deceleration, e.margin_m
-        );
-    }
+    print!("{}", genepi_report::policy::exported(&args.onnx, bytes.len(), &set, args.agent, &training));
     Ok(())
 }

@@ -3,9 +3,8 @@
 
 use crate::run_flags::{TrainArgs, config_and_folder};
 use anyhow::Result;
-use indicatif::{ProgressBar, ProgressStyle};
+use genepi_report::progress::{Display, Goals};
 use std::path::PathBuf;
-use std::time::Duration;
 
 /// Flags of `genepi train`: the training flags and metrics.
 #[derive(clap::Args, Debug, Clone)]
@@ -39,31 +38,15 @@ pub fn run(cmd: &TrainCommand) -> Result<()> {
     }
     let resume = cmd.resume.is_some();
     tracing::info!(agents = cfg.run.agents, sharing = %cfg.run.sharing, seed = cfg.run.seed, out = %out.display(), resume, "training");
-    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
-    bar.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}").expect("a valid template"));
-    bar.enable_steady_tick(Duration::from_millis(200));
-    let mut watch = genepi_report::progress::Watch::new(genepi_report::progress::Goals::of(&cfg));
-    let mut last = 0.0;
-    let mut last_log = 0.0;
-    let quiet = args.quiet || bar.is_hidden();
+    let mut display = Display::new(Goals::of(&cfg), args.quiet);
     let opts = genepi_run::TrainOptions {
         metrics: cmd.metrics.metrics_listen,
         checkpoint_every_s: Some(cmd.checkpoint_every_s),
         resume,
         stop_on_signal: true,
     };
-    let summary = genepi_run::train_with(&cfg, &out, &opts, |p| {
-        if p.elapsed_s - last >= 1.0 || last == 0.0 {
-            last = p.elapsed_s;
-            let msg = watch.line(p);
-            if quiet && p.elapsed_s - last_log >= 10.0 {
-                tracing::info!("{}", genepi_report::progress::one_line(&msg));
-                last_log = p.elapsed_s;
-            }
-            bar.set_message(msg);
-        }
-    })?;
-    bar.finish_and_clear();
+    let summary = genepi_run::train_with(&cfg, &out, &opts, |p| display.update(p))?;
+    display.finish();
     print!("{}", genepi_report::summary::text(&out, &summary));
     Ok(())
 }

@@ -4,10 +4,10 @@
 
 use crate::table::Table;
 use genepi_learner::summary::Summary;
-use genepi_policy::{NetworkConfig, Sharing};
+use genepi_policy::NetworkConfig;
 use genepi_proto::Milestone;
 use genepi_run::bench::services::{Load, PolicyRates, ReplayRate};
-use genepi_run::bench::{ActorRate, step_macs};
+use genepi_run::bench::{ActorRate, ConvergenceRow, step_macs};
 
 /// One measured learner configuration.
 #[derive(Debug, Clone, Copy)]
@@ -71,17 +71,6 @@ pub fn actor_table(rates: &[(usize, ActorRate)]) -> Table {
     })
 }
 
-/// One row of the convergence table: the runs of one agent count and sharing.
-#[derive(Debug, Clone)]
-pub struct Row {
-    /// Agents of every run.
-    pub agents: usize,
-    /// Their sharing.
-    pub sharing: Sharing,
-    /// Their summaries, one per seed.
-    pub runs: Vec<Summary>,
-}
-
 fn fmt_stat(mut xs: Vec<f64>, digits: usize) -> String {
     if xs.is_empty() {
         return "-".into();
@@ -92,31 +81,26 @@ fn fmt_stat(mut xs: Vec<f64>, digits: usize) -> String {
     format!("{m:.digits$} [{lo:.digits$}–{hi:.digits$}]")
 }
 
-impl Row {
-    fn cells(&self) -> Vec<String> {
-        let n = self.runs.len();
-        let conv: Vec<&Summary> = self.runs.iter().filter(|s| s.converged).collect();
-        let disc: Vec<&Summary> = self.runs.iter().filter(|s| s.time_to_discrimination_s.is_some()).collect();
-        let qual: Vec<&Summary> = self.runs.iter().filter(|s| s.time_to_qualification_s.is_some()).collect();
-        vec![
-            self.agents.to_string(),
-            self.sharing.to_string(),
-            format!("{}/{n}", conv.len()),
-            fmt_stat(conv.iter().filter_map(|s| s.time_to_convergence_s).collect(), 1),
-            fmt_stat(conv.iter().filter_map(|s| s.steps_to_convergence.map(|v| v as f64)).collect(), 0),
-            format!("{}/{n}", disc.len()),
-            fmt_stat(disc.iter().filter_map(|s| s.time_to_discrimination_s).collect(), 1),
-            fmt_stat(disc.iter().filter_map(|s| s.steps_to_discrimination.map(|v| v as f64)).collect(), 0),
-            format!("{}/{n}", qual.len()),
-            fmt_stat(qual.iter().filter_map(|s| s.time_to_qualification_s).collect(), 1),
-            fmt_stat(qual.iter().filter_map(|s| s.steps_to_qualification.map(|v| v as f64)).collect(), 0),
-            fmt_stat(self.runs.iter().filter_map(|s| s.last_probe_braked_share.map(|v| 100.0 * v as f64)).collect(), 1),
-            fmt_stat(
-                self.runs.iter().filter_map(|s| s.last_probe_violation_share.map(|v| 100.0 * v as f64)).collect(),
-                1,
-            ),
-        ]
-    }
+fn cells(row: &ConvergenceRow) -> Vec<String> {
+    let n = row.runs.len();
+    let conv: Vec<&Summary> = row.runs.iter().filter(|s| s.converged).collect();
+    let disc: Vec<&Summary> = row.runs.iter().filter(|s| s.time_to_discrimination_s.is_some()).collect();
+    let qual: Vec<&Summary> = row.runs.iter().filter(|s| s.time_to_qualification_s.is_some()).collect();
+    vec![
+        row.agents.to_string(),
+        row.sharing.to_string(),
+        format!("{}/{n}", conv.len()),
+        fmt_stat(conv.iter().filter_map(|s| s.time_to_convergence_s).collect(), 1),
+        fmt_stat(conv.iter().filter_map(|s| s.steps_to_convergence.map(|v| v as f64)).collect(), 0),
+        format!("{}/{n}", disc.len()),
+        fmt_stat(disc.iter().filter_map(|s| s.time_to_discrimination_s).collect(), 1),
+        fmt_stat(disc.iter().filter_map(|s| s.steps_to_discrimination.map(|v| v as f64)).collect(), 0),
+        format!("{}/{n}", qual.len()),
+        fmt_stat(qual.iter().filter_map(|s| s.time_to_qualification_s).collect(), 1),
+        fmt_stat(qual.iter().filter_map(|s| s.steps_to_qualification.map(|v| v as f64)).collect(), 0),
+        fmt_stat(row.runs.iter().filter_map(|s| s.last_probe_braked_share.map(|v| 100.0 * v as f64)).collect(), 1),
+        fmt_stat(row.runs.iter().filter_map(|s| s.last_probe_violation_share.map(|v| 100.0 * v as f64)).collect(), 1),
+    ]
 }
 
 const HEADER: [&str; 13] = [
@@ -136,12 +120,8 @@ const HEADER: [&str; 13] = [
 ];
 
 /// The convergence table of `rows`.
-pub fn convergence_table(rows: &[Row]) -> Table {
-    let mut t = Table::new(HEADER);
-    for r in rows {
-        t.row(r.cells());
-    }
-    t
+pub fn convergence_table(rows: &[ConvergenceRow]) -> Table {
+    Table::new(HEADER).with_rows(rows, cells)
 }
 
 /// Replay's rates per path and operation.

@@ -152,6 +152,51 @@ pub fn convergence_config(
     cfg
 }
 
+/// One row of the convergence benchmark: the runs of one agent count and sharing.
+#[derive(Debug, Clone)]
+pub struct ConvergenceRow {
+    /// Agents of every run.
+    pub agents: usize,
+    /// Their sharing.
+    pub sharing: Sharing,
+    /// Their summaries, one per seed.
+    pub runs: Vec<Summary>,
+}
+
+/// The convergence benchmark: for each `(agents, sharing, seeds)` of `plan`, runs of seeds 1..=seeds
+/// from `base` ([`convergence_config`]: capped at `cap_minutes`, stopped as `stop` says), each in
+/// `out/<sharing>-<agents>a-s<seed>`; `each_row` gets the rows so far after every row (to write the
+/// tables as they grow).
+pub fn convergence(
+    base: &Config,
+    plan: &[(usize, Sharing, u64)],
+    cap_minutes: f64,
+    stop: Milestones,
+    out: &std::path::Path,
+    mut each_row: impl FnMut(&[ConvergenceRow]) -> Result<()>,
+) -> Result<Vec<ConvergenceRow>> {
+    let mut rows = Vec::new();
+    for &(agents, sharing, seeds) in plan {
+        let mut row = ConvergenceRow { agents, sharing, runs: Vec::new() };
+        for seed in 1..=seeds {
+            let cfg = convergence_config(base, agents, sharing, seed, cap_minutes, stop);
+            let dir = out.join(format!("{sharing}-{agents}a-s{seed}"));
+            tracing::info!(agents, %sharing, seed, dir = %dir.display(), "benchmark run");
+            let s = crate::train(&cfg, &dir, |_| {})?;
+            tracing::info!(
+                converged = s.converged,
+                time_to_convergence_s = ?s.time_to_convergence_s,
+                time_to_discrimination_s = ?s.time_to_discrimination_s,
+                "benchmark run done"
+            );
+            row.runs.push(s);
+        }
+        rows.push(row);
+        each_row(&rows)?;
+    }
+    Ok(rows)
+}
+
 /// The per-run CSV of the convergence benchmark (`table.csv`).
 pub fn summaries_csv(runs: &[&Summary]) -> String {
     let mut csv = String::from(

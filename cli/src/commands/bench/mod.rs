@@ -10,9 +10,8 @@ mod replay;
 
 use anyhow::{Context, Result, bail};
 use genepi_learner::folder::utc_stamp;
-use genepi_learner::summary::Summary;
 use genepi_policy::{NetworkConfig, Sharing};
-use genepi_report::bench::{LearnerRate, Row, actor_table, convergence_table, learner_figures, learner_table};
+use genepi_report::bench::{LearnerRate, actor_table, convergence_table, learner_figures, learner_table};
 use genepi_run::bench::{self, learner_rate, matmul_peak, matmul_rate, step_macs};
 use genepi_run::config::Config;
 use std::path::PathBuf;
@@ -201,28 +200,15 @@ fn convergence(a: &ConvergenceArgs) -> Result<()> {
             plan.push((n, Sharing::Individual, a.individual_seeds));
         }
     }
-    let mut rows = Vec::new();
-    for (agents, sharing, seeds) in plan {
-        let mut row = Row { agents, sharing, runs: Vec::new() };
-        for seed in 1..=seeds {
-            let stop = bench::Milestones { discrimination: a.discrimination, qualification: a.qualification };
-            let cfg = bench::convergence_config(&base, agents, sharing, seed, a.cap_minutes, stop);
-            let dir = out.join(format!("{sharing}-{agents}a-s{seed}"));
-            tracing::info!(agents, %sharing, seed, dir = %dir.display(), "benchmark run");
-            let s = genepi_run::train(&cfg, &dir, |_| {})?;
-            tracing::info!(
-                converged = s.converged,
-                time_to_convergence_s = ?s.time_to_convergence_s,
-                time_to_discrimination_s = ?s.time_to_discrimination_s,
-                "benchmark run done"
-            );
-            row.runs.push(s);
-        }
-        rows.push(row);
-        std::fs::write(out.join("table.md"), convergence_table(&rows).markdown())?;
-        let runs: Vec<&Summary> = rows.iter().flat_map(|r| &r.runs).collect();
-        std::fs::write(out.join("table.csv"), bench::summaries_csv(&runs))?;
-    }
+    let stop = bench::Milestones { discrimination: a.discrimination, qualification: a.qualification };
+    let rows = bench::convergence(&base, &plan, a.cap_minutes, stop, &out, |rows| {
+        let write = |name: &str, text: String| {
+            let path = out.join(name);
+            std::fs::write(&path, text).map_err(genepi_run::Error::io("writing", path))
+        };
+        write("table.md", convergence_table(rows).markdown())?;
+        write("table.csv", bench::summaries_csv(&rows.iter().flat_map(|r| &r.runs).collect::<Vec<_>>()))
+    })?;
     print!("{}", convergence_table(&rows).render());
     println!("\nruns, table.md and table.csv in {}", out.display());
     Ok(())

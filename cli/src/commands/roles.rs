@@ -1,4 +1,5 @@
-//! The roles as processes: `genepi learner`, `genepi actor`, `genepi evaluator`.
+//! The flags of the role commands (`genepi learner`, `genepi actor`, `genepi evaluator`) and the role
+//! configs they resolve to; the processes themselves are `genepi_run::roles`.
 
 use crate::access::{ClientAccess, ServerAccess};
 use crate::run_flags::TrainArgs;

@@ -2,7 +2,6 @@
 //! the table unchanged, checkpoints over restarts, and the sharded client across a lost shard.
 
 use genepi_proto::pb::replay_client::ReplayClient;
-use genepi_proto::transitions::TransitionRef;
 use genepi_proto::{Transitions, pb};
 use genepi_replay::{ClientConfig, RateLimiterConfig, ReplayServerConfig, ShardedClient, TableSet, TableSpec, serve};
 use std::sync::Arc;
@@ -151,18 +150,12 @@ async fn bad_input_gets_its_code_and_changes_nothing() {
         ),
         (
             {
-                let mut t = Transitions::with_capacity(3, 1, 1);
-                t.push(TransitionRef {
-                    observation: &[0.0; 3],
-                    action: &[0.0],
-                    reward: 0.0,
-                    discount: 1.0,
-                    next_observation: &[0.0; 3],
-                    agent_id: 0,
-                    policy_version: 0,
-                })
-                .unwrap();
-                t.to_proto("shared")
+                // A well-formed batch of another observation size than the table's.
+                let mut b = batch(1, 0).to_proto("shared");
+                b.observation_dim = 3;
+                b.observation.truncate(3);
+                b.next_observation.truncate(3);
+                b
             },
             Code::InvalidArgument,
             "observation_dim",

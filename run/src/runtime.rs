@@ -71,3 +71,19 @@ pub fn with_process_env() -> Option<u8> {
         }
     }
 }
+
+/// Makes a closed stdout (`genepi sim | head -1`) end the process quietly with a SIGPIPE's status (141),
+/// as for other Unix tools, instead of a panic: `print!` panics with this message when stdout is gone,
+/// and the binary may not restore SIGPIPE's default action (no unsafe code). Other panics go to the
+/// hook that was installed before.
+pub fn quiet_on_closed_stdout() {
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let p = info.payload();
+        let msg = p.downcast_ref::<String>().map(String::as_str).or_else(|| p.downcast_ref::<&str>().copied());
+        if msg.is_some_and(|m| m.starts_with("failed printing to stdout") && m.contains("Broken pipe")) {
+            std::process::exit(141);
+        }
+        default_hook(info);
+    }));
+}

@@ -40,7 +40,7 @@ pub use error::{Error, Result};
 pub use human::{HumanConfig, HumanReport, distributions};
 pub use platoon::{StringCell, StringConfig, measure_platoon, string_stability};
 pub use population::Population;
-pub use report::{TrafficPlan, TrafficReport, measure};
+pub use report::{TrafficPlan, TrafficReport, measure, measure_all};
 pub use wave::{WaveConfig, WaveReport, ring_wave, ring_wave_with};
 
 #[cfg(test)]

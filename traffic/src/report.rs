@@ -106,3 +106,27 @@ pub fn measure(
         seconds: [t1, t2 - t1, t3 - t2, t4 - t3],
     })
 }
+
+/// [`measure`] for each driver and population of `populations`, in order: a driver that reads no δ
+/// (IDM: no observation layout) on the first population only, since every population draws the same
+/// v*. `each` sees every report as it is made.
+pub fn measure_all(
+    drivers: &mut [Box<dyn Driver + '_>],
+    base: &SegmentConfig,
+    populations: &[Population],
+    plan: &TrafficPlan,
+    seed: u64,
+    mut each: impl FnMut(&TrafficReport),
+) -> Result<Vec<TrafficReport>> {
+    let mut reports = Vec::new();
+    for driver in drivers {
+        let populations =
+            if driver.layout().is_none() { &populations[..populations.len().min(1)] } else { populations };
+        for &population in populations {
+            let r = measure(driver.as_mut(), base, population, plan, seed)?;
+            each(&r);
+            reports.push(r);
+        }
+    }
+    Ok(reports)
+}

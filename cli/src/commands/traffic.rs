@@ -9,7 +9,7 @@ use genepi_qualify::readings::policy_road;
 use genepi_report::traffic::{figures, summary};
 use genepi_run::config::Config;
 use genepi_traffic::files::{self, Compared};
-use genepi_traffic::{Population, TrafficPlan, TrafficReport, measure};
+use genepi_traffic::{Population, TrafficPlan, TrafficReport, measure_all};
 use std::path::{Path, PathBuf};
 
 /// Flags of `genepi traffic`.
@@ -96,19 +96,12 @@ pub fn run(args: &TrafficArgs) -> Result<()> {
     if !args.no_idm {
         drivers.push(Box::new(IdmDriver { idm: base.idm.clone(), max_acceleration: road.road.max_acceleration }));
     }
-    let mut reports = Vec::new();
-    for driver in &mut drivers {
-        // IDM reads v* but not δ, and every population draws the same v*: one population says it all.
-        let populations = if driver.layout().is_none() { &args.populations[..1] } else { &args.populations[..] };
-        for &population in populations {
-            let r = measure(driver.as_mut(), &road, population, &plan, args.seed)?;
-            eprintln!(
-                "{} / {}: string {:.1} s, diagram {:.1} s, waves {:.1} s, distributions {:.1} s",
-                r.driver, r.population, r.seconds[0], r.seconds[1], r.seconds[2], r.seconds[3]
-            );
-            reports.push(r);
-        }
-    }
+    let reports = measure_all(&mut drivers, &road, &args.populations, &plan, args.seed, |r| {
+        eprintln!(
+            "{} / {}: string {:.1} s, diagram {:.1} s, waves {:.1} s, distributions {:.1} s",
+            r.driver, r.population, r.seconds[0], r.seconds[1], r.seconds[2], r.seconds[3]
+        )
+    })?;
     let compared = match &args.compare {
         Some(dir) => Compared::load(dir).context("--compare")?,
         None => Compared::default(),

@@ -5,7 +5,7 @@
 //! (`GENEPI_TOKEN`, `GENEPI_ACTOR_TOKEN`, ...) or a TOML file (`--tokens-file`: `actor = "..."`, ...).
 //! A client presents one token (`--token`, or `--token-file` holding it).
 
-use anyhow::{Result, anyhow};
+use anyhow::Result;
 use genepi_proto::access::{ClientOptions, ServerOptions};
 use genepi_run::access::Tokens;
 use std::path::PathBuf;
@@ -77,15 +77,8 @@ impl PolicyServerAccess {
                  open unless --token-all"
             );
         }
-        let opts = ServerOptions {
-            token: self.token.clone(),
-            token_all: self.token_all,
-            tls_cert: self.tls.tls_cert.clone(),
-            tls_key: self.tls.tls_key.clone(),
-            ..Default::default()
-        };
-        opts.tokens().map_err(|e| anyhow!(e))?;
-        Ok(opts)
+        let tokens = Tokens { token: self.token.clone(), ..Tokens::default() };
+        Ok(tokens.server(self.token_all, self.tls.tls_cert.clone(), self.tls.tls_key.clone())?)
     }
 }
 
@@ -101,11 +94,6 @@ impl ServerAccess {
         };
         let file = self.tokens_file.as_deref().map(Tokens::read).transpose()?.unwrap_or_default();
         Ok(flags.or(file).server(self.token_all, self.tls.tls_cert.clone(), self.tls.tls_key.clone())?)
-    }
-
-    /// The token this process presents to replay as the learner: its role token, else the shared one.
-    pub fn learner_client_token(&self) -> Result<Option<String>> {
-        Ok(genepi_run::access::learner_client_token(&self.options()?))
     }
 }
 

@@ -9,11 +9,9 @@ use std::path::Path;
 /// `training`.
 pub fn exported(onnx: &Path, bytes: usize, set: &PolicySet, agent: usize, training: &TrainingInfo) -> String {
     let mut t = String::new();
-    // Writing into a String cannot fail.
-    macro_rules! line {
-        ($($arg:tt)*) => {{ let _ = writeln!(t, $($arg)*); }};
-    }
-    line!(
+    // Writing into a String cannot fail: the results are dropped.
+    let _ = writeln!(
+        t,
         "wrote {} ({} bytes): policy version {}, {} sharing, agent {}; input `{}` [batch, {}], output `{}` [batch, 1] in m/s² (max {} m/s²)",
         onnx.display(),
         bytes,
@@ -25,18 +23,19 @@ pub fn exported(onnx: &Path, bytes: usize, set: &PolicySet, agent: usize, traini
         genepi_policy::onnx::OUTPUT,
         training.max_acceleration
     );
-    line!(
+    let _ = writeln!(
+        t,
         "observation layout {} ({})",
         set.layout(),
         if set.config().monotone() { "monotone actor" } else { "D2RL actor" }
     );
     if let Some(e) = set.envelope() {
-        line!(
+        let _ = writeln!(
+            t,
             "note: the policy drives with the safety envelope (leader braking {} m/s², standstill margin {} m), which needs \
              the physical gap and speeds: the ONNX graph leaves it out; apply acceleration = min(acceleration, a_safe) \
              as docs/DRIVING.md gives it (Policy.Act and genepi.load_policy(...).act_states apply it)",
-            e.leader_deceleration,
-            e.margin_m
+            e.leader_deceleration, e.margin_m
         );
     }
     t

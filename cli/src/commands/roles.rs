@@ -88,7 +88,8 @@ pub fn learner(args: &LearnerArgs) -> Result<()> {
     (lcfg.run_dir, lcfg.checkpoint_dir, lcfg.resume) = (run_dir, ckpt, resume);
     lcfg.checkpoint_every_s = args.checkpoint_every_s;
     lcfg.server = args.access.options()?;
-    let client = ClientOptions { token: args.access.learner_client_token()?, tls_ca: args.tls_ca.clone() };
+    let token = genepi_run::access::learner_client_token(&lcfg.server);
+    let client = ClientOptions { token, tls_ca: args.tls_ca.clone() };
     let peers = Peers { replay: args.replay.clone(), learner: None, client, metrics: args.metrics.metrics_listen };
     roles::learner(lcfg, args.listen, &peers)?;
     Ok(())

@@ -8,13 +8,7 @@ use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
     // A small network keeps each accepted input cheap.
-    let net = NetworkConfig { hidden: 8, layers: 2, atoms: 5, ..Default::default() };
-    let _ = checkpoint::decode(
-        data,
-        std::path::Path::new("fuzz.safetensors"),
-        LearnerConfig::default(),
-        net,
-        Sharing::Shared,
-        1,
-    );
+    let network = NetworkConfig { hidden: 8, layers: 2, atoms: 5, ..Default::default() };
+    let expected = checkpoint::Expected { network, sharing: Sharing::Shared, agents: 1 };
+    let _ = checkpoint::decode(data, std::path::Path::new("fuzz.safetensors"), LearnerConfig::default(), &expected);
 });

@@ -4,31 +4,16 @@
 //! `cargo run --release --manifest-path fuzz/Cargo.toml --bin seeds`
 
 use genepi_policy::{NetworkConfig, PolicySet, Sharing};
-use genepi_proto::transitions::TransitionRef;
-use genepi_proto::{Transitions, pb};
+use genepi_proto::pb;
 use genepi_replay::RateLimiterConfig;
 use prost::Message;
 use std::path::{Path, PathBuf};
 
+#[path = "../../tests/it/transitions.rs"]
+mod transitions;
+
 type Result<T> = std::result::Result<T, Box<dyn std::error::Error>>;
 
-fn batch(n: usize) -> Transitions {
-    let mut t = Transitions::with_capacity(11, 1, n);
-    for k in 0..n {
-        let o = [k as f32 * 0.01; 11];
-        let r = TransitionRef {
-            observation: &o,
-            action: &[0.5],
-            reward: 1.0,
-            discount: 0.85,
-            next_observation: &o,
-            agent_id: k as u32,
-            policy_version: 1,
-        };
-        t.push(r).expect("the batch's own sizes");
-    }
-    t
-}
 
 /// One input of the `requests` target: its kind byte, then the message.
 fn request(kind: u8, message: impl Message) -> Vec<u8> {
@@ -37,7 +22,7 @@ fn request(kind: u8, message: impl Message) -> Vec<u8> {
 
 fn seeds(scratch: &Path) -> Result<Vec<(&'static str, &'static str, Vec<u8>)>> {
     let mut out = Vec::new();
-    let mut b = batch(4).to_proto("shared");
+    let mut b = transitions::transitions(4, 0).to_proto("shared");
     (b.writer, b.sequence, b.offset) = ("actor-0#1".into(), 3, 0);
     out.push(("requests", "insert", request(0, b)));
     let up = pb::UpdatePrioritiesRequest { table: "shared".into(), key: vec![0, 1], priority: vec![0.0, 2.5] };
@@ -92,7 +77,7 @@ fn seeds(scratch: &Path) -> Result<Vec<(&'static str, &'static str, Vec<u8>)>> {
     let cfg =
         genepi_replay::TableConfig { capacity: 64, rate_limiter: RateLimiterConfig::min_size(1), ..Default::default() };
     let t = genepi_replay::Table::new(cfg, 1)?;
-    t.insert(&batch(10), None)?;
+    t.insert(&transitions::transitions(10, 0), None)?;
     let path = scratch.join("table.replay");
     genepi_replay::checkpoint::write(&t, &path)?;
     out.push(("replay_checkpoint", "ten-items", std::fs::read(&path)?));

@@ -75,28 +75,27 @@ pub fn save(
     Ok(())
 }
 
-/// Reads a checkpoint into a fresh learner built from `cfg`; the networks, sharing and agents must be
-/// the ones it was written with. Returns the learner and the policy version to continue from.
-pub fn load(
-    path: &Path,
-    cfg: LearnerConfig,
-    net: NetworkConfig,
-    sharing: Sharing,
-    agents: usize,
-) -> Result<(Learner, u64)> {
+/// What a checkpoint must have been written for to be restored into a run: its networks, sharing and
+/// agents.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Expected {
+    /// The run's networks.
+    pub network: NetworkConfig,
+    /// Its sharing.
+    pub sharing: Sharing,
+    /// Its agents.
+    pub agents: usize,
+}
+
+/// Reads a checkpoint into a fresh learner built from `cfg`; it must have been written for what
+/// `expected` says. Returns the learner and the policy version to continue from.
+pub fn load(path: &Path, cfg: LearnerConfig, expected: &Expected) -> Result<(Learner, u64)> {
     let bytes = std::fs::read(path).map_err(Error::io(path))?;
-    decode(&bytes, path, cfg, net, sharing, agents)
+    decode(&bytes, path, cfg, expected)
 }
 
 /// [`load`] of bytes read from `path` (named in errors).
-pub fn decode(
-    bytes: &[u8],
-    path: &Path,
-    cfg: LearnerConfig,
-    net: NetworkConfig,
-    sharing: Sharing,
-    agents: usize,
-) -> Result<(Learner, u64)> {
+pub fn decode(bytes: &[u8], path: &Path, cfg: LearnerConfig, expected: &Expected) -> Result<(Learner, u64)> {
     // Checksum and finiteness of every tensor checked here: a corrupt or diverged checkpoint loads nothing.
     let (tensors, meta) = genepi_policy::params::from_safetensors(bytes, &candle_core::Device::Cpu)
         .map_err(|e| bad(path, e.to_string()))?;
@@ -105,7 +104,8 @@ pub fn decode(
     if h.format != FORMAT {
         return Err(bad(path, format!("format {:?}, expected {FORMAT:?}", h.format)));
     }
-    if h.sharing != sharing || h.agents != agents || h.network != net {
+    let Expected { network, sharing, agents } = expected;
+    if h.sharing != *sharing || h.agents != *agents || h.network != *network {
         return Err(bad(
             path,
             format!(
@@ -173,6 +173,10 @@ pub fn load_policy(path: &Path, layout: Option<genepi_sim::Layout>) -> Result<ge
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn expect(network: &NetworkConfig, sharing: Sharing, agents: usize) -> Expected {
+        Expected { network: network.clone(), sharing, agents }
+    }
     use genepi_proto::Transitions;
     use genepi_proto::transitions::TransitionRef;
 
@@ -231,7 +235,7 @@ mod tests {
             let nan = candle_core::Tensor::from_vec(v, t.shape(), t.device()).unwrap();
             tensors.insert(name.clone(), nan);
         });
-        let Err(e) = load(&path, cfg, net, Sharing::Shared, 1) else { panic!("NaN refused") };
+        let Err(e) = load(&path, cfg, &expect(&net, Sharing::Shared, 1)) else { panic!("NaN refused") };
         assert!(e.to_string().contains("NaN") && e.to_string().contains(&name), "{e}");
     }
 
@@ -243,7 +247,9 @@ mod tests {
         rewrite(&path, |tensors| {
             tensors.remove(&name);
         });
-        let Err(e) = load(&path, cfg, net, Sharing::Shared, 1) else { panic!("a checkpoint missing {name} refused") };
+        let Err(e) = load(&path, cfg, &expect(&net, Sharing::Shared, 1)) else {
+            panic!("a checkpoint missing {name} refused")
+        };
         assert!(matches!(&e, Error::Checkpoint { path: p, .. } if *p == path), "{e:?}");
         assert!(e.to_string().contains("misses") && e.to_string().contains(&name), "{e}");
     }
@@ -276,7 +282,7 @@ mod tests {
             a.step(k, &b, None).unwrap();
         }
         save(&a, 2, 17, None, &path).unwrap();
-        let (mut r, version) = load(&path, cfg.clone(), net.clone(), Sharing::Individual, 2).unwrap();
+        let (mut r, version) = load(&path, cfg.clone(), &expect(&net, Sharing::Individual, 2)).unwrap();
         assert_eq!((version, r.steps(), r.next_policy()), (17, 5, a.next_policy()));
         for _ in 0..4 {
             let k = a.next_policy();
@@ -285,14 +291,14 @@ mod tests {
             assert_eq!((x.policy, x.critic_loss, x.actor_loss), (y.policy, y.critic_loss, y.actor_loss));
         }
         assert_eq!(a.policy_set().unwrap().to_bytes().unwrap(), r.policy_set().unwrap().to_bytes().unwrap());
-        assert!(load(&path, cfg.clone(), net.clone(), Sharing::Shared, 2).is_err(), "other sharing");
+        assert!(load(&path, cfg.clone(), &expect(&net, Sharing::Shared, 2)).is_err(), "other sharing");
         // One flipped bit anywhere in the tensor data: refused, naming the checksum.
         let good = std::fs::read(&path).unwrap();
         for at in [good.len() - 1, good.len() / 2, good.len() - 1000] {
             let mut bad = good.clone();
             bad[at] ^= 0x10;
             std::fs::write(&path, &bad).unwrap();
-            let Err(e) = load(&path, cfg.clone(), net.clone(), Sharing::Individual, 2) else {
+            let Err(e) = load(&path, cfg.clone(), &expect(&net, Sharing::Individual, 2)) else {
                 panic!("corrupt file refused")
             };
             assert!(e.to_string().contains("checksum"), "{e}");

@@ -46,7 +46,8 @@ fn build_learner(cfg: &LearnerRoleConfig) -> Result<(Learner, u64)> {
                 problem: format!("there is no learner checkpoint at {}", path.display()),
             });
         }
-        let (l, v) = checkpoint::load(&path, cfg.learner.clone(), cfg.network.clone(), cfg.sharing, cfg.agents)?;
+        let expected = checkpoint::Expected { network: cfg.network.clone(), sharing: cfg.sharing, agents: cfg.agents };
+        let (l, v) = checkpoint::load(&path, cfg.learner.clone(), &expected)?;
         tracing::info!(path = %path.display(), step = l.steps(), version = v, "resumed from checkpoint");
         return Ok((l, v));
     }

@@ -5,7 +5,7 @@ use crate::error::{Error, Result};
 use crate::evaluator::ordered_as;
 use genepi_actor::{Driver, IdmDriver, PolicyDriver, rollout};
 use genepi_policy::PolicySet;
-use genepi_sim::{Dist, EpisodeMetrics, Idm, Scenario, Segment, SegmentConfig};
+use genepi_sim::{Dist, EpisodeMetrics, Idm, Scenario, ScriptKind, Segment, SegmentConfig};
 use serde::Serialize;
 
 /// `road` as `set` was trained on it: its speed limit (which scales the observation), acceleration of
@@ -39,8 +39,8 @@ pub struct Sample {
     pub delta: f32,
     /// v*, m/s (a scripted vehicle's cruise speed).
     pub desired: f32,
-    /// A scripted vehicle of a training event (not an agent).
-    pub scripted: bool,
+    /// The family of a scripted vehicle of a training event (not an agent); `None` for an agent.
+    pub scripted: Option<ScriptKind>,
 }
 
 /// A recorded episode.
@@ -127,9 +127,37 @@ pub fn samples_csv(runs: &[(&str, &Episode)], w: &mut dyn std::io::Write) -> std
             writeln!(
                 w,
                 "{driver},{},{:.1},{},{:.3},{:.3},{:.3},{er},{:.3},{:.3},{}",
-                ep.seed, s.t, s.agent, s.x, s.v, s.a, s.delta, s.desired, s.scripted as u8
+                ep.seed,
+                s.t,
+                s.agent,
+                s.x,
+                s.v,
+                s.a,
+                s.delta,
+                s.desired,
+                s.scripted.is_some() as u8
             )?;
         }
+    }
+    Ok(())
+}
+
+/// Columns of one episode's recording (`genepi sim --csv`): units in the names, a scripted vehicle's
+/// family named.
+pub const EPISODE_COLUMNS: &str =
+    "time_s,vehicle,x_m,speed_mps,acceleration_mps2,evaluated_risk,risk_threshold,desired_speed_mps,scripted";
+
+/// Writes the recording of `ep` as CSV with [`EPISODE_COLUMNS`].
+pub fn episode_csv(ep: &Episode, w: &mut dyn std::io::Write) -> std::io::Result<()> {
+    writeln!(w, "{EPISODE_COLUMNS}")?;
+    for s in &ep.samples {
+        let er = s.er.map_or(String::new(), |e| format!("{e:.4}"));
+        let kind = s.scripted.map_or("", |k| k.name());
+        writeln!(
+            w,
+            "{:.1},{},{:.3},{:.3},{:.3},{er},{:.3},{:.3},{kind}",
+            s.t, s.agent, s.x, s.v, s.a, s.delta, s.desired
+        )?;
     }
     Ok(())
 }
@@ -146,7 +174,7 @@ fn samples_of(seg: &Segment) -> impl Iterator<Item = Sample> + '_ {
         er: v.evaluated_risk,
         delta: v.risk_threshold,
         desired: v.desired_speed,
-        scripted: v.scripted.is_some(),
+        scripted: v.scripted,
     })
 }
 
@@ -171,7 +199,7 @@ pub struct RiskReading {
 pub fn risk_readings(ep: &Episode, window: usize) -> Vec<RiskReading> {
     let n = ep.metrics.agents.len();
     let mut ers: Vec<Vec<f32>> = vec![Vec::new(); n];
-    for s in ep.samples.iter().filter(|s| !s.scripted) {
+    for s in ep.samples.iter().filter(|s| s.scripted.is_none()) {
         if let Some(er) = s.er {
             ers[s.agent as usize].push(er);
         }
@@ -268,19 +296,19 @@ pub fn queue_readings(ep: &Episode, vehicle_length_m: f32) -> Vec<QueueReading> 
     for vs in at.values_mut() {
         vs.sort_by(|a, b| b.x.total_cmp(&a.x));
     }
-    let head_stands = |vs: &[&Sample]| vs.iter().any(|s| s.scripted && s.v < 0.1);
+    let head_stands = |vs: &[&Sample]| vs.iter().any(|s| s.scripted.is_some() && s.v < 0.1);
     let Some((&t0, _)) = at.iter().skip_while(|(_, vs)| !head_stands(vs)).find(|(_, vs)| !head_stands(vs)) else {
         return Vec::new();
     };
     let Some((_, before)) = at.range(..t0).next_back() else { return Vec::new() };
-    let Some(head) = before.iter().position(|s| s.scripted && s.v < 0.1) else { return Vec::new() };
+    let Some(head) = before.iter().position(|s| s.scripted.is_some() && s.v < 0.1) else { return Vec::new() };
     let queue: Vec<&Sample> = before[head..].iter().take_while(|s| s.v < 0.1).copied().collect();
     let start = |key: (bool, u32)| {
         at.range(t0..).find_map(|(&t, vs)| {
-            vs.iter().any(|s| (s.scripted, s.agent) == key && s.v >= 1.0).then_some(t as f32 / 1000.0)
+            vs.iter().any(|s| (s.scripted.is_some(), s.agent) == key && s.v >= 1.0).then_some(t as f32 / 1000.0)
         })
     };
-    let starts: Vec<Option<f32>> = queue.iter().map(|s| start((s.scripted, s.agent))).collect();
+    let starts: Vec<Option<f32>> = queue.iter().map(|s| start((s.scripted.is_some(), s.agent))).collect();
     queue
         .iter()
         .enumerate()

@@ -7,8 +7,7 @@ use crate::table::{Table, opt};
 use crate::traffic::{RING_COLUMNS, ring_cells};
 use genepi_qualify::readings::{Episode, QueueReading, Reference, RiskReading};
 use genepi_sim::SegmentConfig;
-use genepi_traffic::files::LaneSample;
-use genepi_traffic::{StringCell, WaveReport};
+use genepi_traffic::{LaneExperiment, LaneReading, LaneRun};
 use std::path::Path;
 
 /// Per-agent series of an episode: evaluated risk, speed, and the trajectory.
@@ -72,6 +71,19 @@ pub fn episode_figures(out: &Path, name: &str, ep: &Episode, cfg: &SegmentConfig
         cfg.road.length_m,
     )?;
     Ok(())
+}
+
+/// The time–space diagram of every vehicle of `ep`, scripted ones included, on a road of `length_m`.
+pub fn time_space(path: &Path, title: &str, ep: &Episode, length_m: f32) -> figure::Result {
+    let mut tracks: Vec<Trajectory> = Vec::new();
+    for x in &ep.samples {
+        let k = x.agent as usize;
+        if k >= tracks.len() {
+            tracks.resize(k + 1, Vec::new());
+        }
+        tracks[k].push((x.t, x.x, x.v));
+    }
+    figure::time_space(path, title, &tracks, length_m)
 }
 
 /// The policy and IDM on the same road and seed, overlaid: each agent in its colour, the policy solid
@@ -183,44 +195,78 @@ pub fn reference_table(rows: &[Reference]) -> Table {
     })
 }
 
-/// A ring reading per driver.
-pub fn ring_table(rows: &[(&str, &WaveReport)]) -> Table {
-    let mut t = Table::new(std::iter::once("driver").chain(RING_COLUMNS));
-    for (name, w) in rows {
-        t.row(std::iter::once(name.to_string()).chain(ring_cells(w)));
+/// The heading of a lane experiment's table.
+pub fn lane_title(experiment: &LaneExperiment, version: u64, seed: u64) -> String {
+    match experiment {
+        LaneExperiment::Ring(wave) => format!(
+            "ring: {} vehicles on {} m ({:.1} veh/km), {} s (the last {} s read), policy version {version}, seed {seed}",
+            wave.ring.vehicles,
+            wave.ring.length_m,
+            wave.ring.density_per_km(),
+            wave.duration_s,
+            wave.measure_s.min(wave.duration_s)
+        ),
+        LaneExperiment::Platoon { platoon, .. } => {
+            let head = match platoon.disturbance {
+                Some(d) => format!(
+                    "{} m/s × sin at {} Hz from {} s (peak {:.2} m/s²)",
+                    d.amplitude,
+                    d.frequency_hz,
+                    d.start_s,
+                    d.peak_acceleration()
+                ),
+                None => "no disturbance".to_owned(),
+            };
+            format!(
+                "platoon: a head at {} m/s, {head}, {} followers, policy version {version}, seed {seed}",
+                platoon.base_speed, platoon.followers
+            )
+        }
+    }
+}
+
+/// A lane reading per driver: a ring's speeds and wave, or a platoon's ratio of each follower to the
+/// vehicle ahead and its verdict.
+pub fn lane_table(runs: &[LaneRun]) -> Table {
+    let ring = matches!(runs.first().map(|r| &r.reading), Some(LaneReading::Ring(_)));
+    let mut t = if ring {
+        Table::new(std::iter::once("driver").chain(RING_COLUMNS))
+    } else {
+        Table::new([
+            "driver",
+            "ratios to the vehicle ahead, front first",
+            "largest",
+            "head→tail",
+            "string stable",
+            "min gap m",
+            "collisions",
+        ])
+    };
+    for run in runs {
+        let name = run.driver.clone();
+        match &run.reading {
+            LaneReading::Ring(w) => t.row(std::iter::once(name).chain(ring_cells(w))),
+            LaneReading::Platoon(c) => {
+                let ratios: Vec<String> = c.ratios.iter().map(|r| format!("{r:.3}")).collect();
+                t.row([
+                    name,
+                    ratios.join(" "),
+                    format!("{:.3}", c.max_ratio),
+                    format!("{:.3}", c.head_to_tail),
+                    if c.stable { "yes" } else { "no" }.to_owned(),
+                    format!("{:.2}", c.min_gap_m),
+                    c.collisions.to_string(),
+                ])
+            }
+        }
     }
     t
 }
 
-/// A platoon reading per driver: each follower's ratio to the vehicle ahead and the verdict.
-pub fn platoon_table(rows: &[(&str, &StringCell)]) -> Table {
-    let mut t = Table::new([
-        "driver",
-        "ratios to the vehicle ahead, front first",
-        "largest",
-        "head→tail",
-        "string stable",
-        "min gap m",
-        "collisions",
-    ]);
-    for (name, c) in rows {
-        let ratios: Vec<String> = c.ratios.iter().map(|r| format!("{r:.3}")).collect();
-        t.row([
-            name.to_string(),
-            ratios.join(" "),
-            format!("{:.3}", c.max_ratio),
-            format!("{:.3}", c.head_to_tail),
-            if c.stable { "yes" } else { "no" }.to_owned(),
-            format!("{:.2}", c.min_gap_m),
-            c.collisions.to_string(),
-        ]);
-    }
-    t
-}
-
-/// The figures of one driver's lane in `out` (`<name>-time-space.png`, `<name>-speed.png`): on a ring of
-/// `ring_length` m a line per vehicle and lap; else the odometer, vehicle 0 the scripted head.
-pub fn lane_figures(out: &Path, name: &str, recorded: &[LaneSample], ring_length: Option<f32>) -> figure::Result {
+/// The figures of one driver's lane in `out` (`<driver>-time-space.png`, `<driver>-speed.png`): on a
+/// ring of `ring_length` m a line per vehicle and lap; else the odometer, vehicle 0 the scripted head.
+pub fn lane_figures(out: &Path, run: &LaneRun, ring_length: Option<f32>) -> figure::Result {
+    let (name, recorded) = (&run.driver, &run.samples);
     let n = recorded.iter().map(|r| r.v.index + 1).max().unwrap_or(0);
     let tracks = if ring_length.is_some() {
         figure::ring_laps(recorded.iter().map(|r| (r.v.index, r.t, r.v.position as f32, r.v.speed)), n)

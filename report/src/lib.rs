@@ -6,6 +6,8 @@
 //! # Layout
 //! - [`table`]: aligned text and markdown tables, and the episode tables of `sim` and `eval`.
 //! - [`figure`]: time–space diagrams, time series and line charts, with their colours.
+//! - [`out`]: a command's output folder ([`out::OutDir`]), every file in it written whole, its path in
+//!   every error.
 //! - [`progress`]: the live display of `genepi train` (its line: throughput, the latest round, what the
 //!   run waits for next); [`summary`]: what `train` and `launch` print at the end.
 //! - [`episodes`]: `genepi eval`'s tables and figures (episodes, readings, ring and platoon lanes).
@@ -20,6 +22,7 @@ pub mod bench;
 pub mod drive_test;
 pub mod episodes;
 pub mod figure;
+pub mod out;
 pub mod policy;
 pub mod progress;
 pub mod scalability;

@@ -4,21 +4,8 @@
 
 use crate::figure::{self, Curve};
 use crate::table::Table;
-use genepi_learner::summary::Summary;
-use std::collections::BTreeMap;
+use genepi_run::bench::BenchRuns;
 use std::path::{Path, PathBuf};
-
-/// One benchmark run: its summary and its evaluation curve `(wall s, worst score)`.
-#[derive(Debug, Clone)]
-pub struct BenchRun {
-    /// The run's summary.json.
-    pub summary: Summary,
-    /// `(wall_time_s, eval/worst_score)` of its metrics.csv.
-    pub worst: Vec<(f32, f32)>,
-}
-
-/// A bench folder's runs by `(sharing, agents)`.
-pub type BenchRuns = BTreeMap<(String, usize), Vec<BenchRun>>;
 
 /// The median of `xs` (`genepi_run::bench::median`), none when empty.
 fn median(mut xs: Vec<f64>) -> Option<f64> {

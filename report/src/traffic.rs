@@ -145,18 +145,8 @@ pub fn summary(
         }
     }
     for w in &compared.waves {
-        t.row([
-            w.driver.clone(),
-            w.population.clone(),
-            format!("{} on {} m", w.vehicles, w.length_m),
-            format!("{:.2}", w.mean_speed),
-            format!("{:.0}", w.flow_per_h),
-            format!("{:.2}", w.speed_spread),
-            format!("{:.2}", w.min_speed),
-            w.wave.name().to_owned(),
-            w.wave_speed_km_h.map_or("-".to_owned(), |v| format!("{v:.1}")),
-            w.collisions.to_string(),
-        ]);
+        let ring = format!("{} on {} m", w.ring.vehicles, w.ring.length_m);
+        t.row([w.driver.clone(), w.population.clone(), ring].into_iter().chain(ring_cells(&w.ring)));
     }
     let _ = writeln!(out, "## Ring-road experiment\n\n{}", t.markdown());
 

@@ -92,7 +92,7 @@ fn batch(n: usize) -> pb::TransitionBatch {
 }
 
 fn transitions(n: usize) -> Transitions {
-    crate::common::transitions(n, 0)
+    crate::transitions::transitions(n, 0)
 }
 
 fn replay_client(p: &Peer) -> ReplayClient<AuthChannel> {

@@ -1,8 +1,7 @@
 //! Fixtures the test modules share: retrying until a server answers, free ports, rebinding a port,
-//! batches of transitions, running the binary, an untrained policy file.
+//! running the binary, an untrained policy file; batches of transitions are [`crate::transitions`] (a file
+//! of its own, which the fuzz seeds also use).
 
-use genepi_proto::Transitions;
-use genepi_proto::transitions::TransitionRef;
 use std::future::Future;
 use std::time::Duration;
 
@@ -49,24 +48,4 @@ pub fn free_port() -> u16 {
 /// Binds `addr` again once its previous listener is gone.
 pub async fn bind_retry(addr: std::net::SocketAddr) -> tokio::net::TcpListener {
     retry(&format!("rebinding {addr}"), 100, || async move { tokio::net::TcpListener::bind(addr).await.ok() }).await
-}
-
-/// `n` transitions of the road's sizes (11 observation floats, one action) from agents `first..first + n`,
-/// each row's observation `0.01 × agent` so that rows can be told apart.
-pub fn transitions(n: usize, first: usize) -> Transitions {
-    let mut t = Transitions::with_capacity(11, 1, n);
-    for k in first..first + n {
-        let o = [k as f32 * 0.01; 11];
-        t.push(TransitionRef {
-            observation: &o,
-            action: &[0.5],
-            reward: 1.0,
-            discount: 0.85,
-            next_observation: &o,
-            agent_id: k as u32,
-            policy_version: 1,
-        })
-        .unwrap();
-    }
-    t
 }

@@ -53,7 +53,7 @@ fn replay_client(p: &Peer) -> ReplayClient<AuthChannel> {
 }
 
 fn batch(n: usize, first: usize) -> Transitions {
-    crate::common::transitions(n, first)
+    crate::transitions::transitions(n, first)
 }
 
 fn shard_config(capacity: usize, limiter: RateLimiterConfig) -> ReplayServerConfig {

@@ -18,3 +18,4 @@ mod replay_service;
 mod run_folder;
 mod sim_command;
 mod traffic;
+mod transitions;

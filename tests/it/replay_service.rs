@@ -63,7 +63,7 @@ fn config(min_size: u64) -> ReplayServerConfig {
 }
 
 fn batch(n: usize, first: usize) -> Transitions {
-    crate::common::transitions(n, first)
+    crate::transitions::transitions(n, first)
 }
 
 async fn size(c: &mut ReplayClient<Channel>) -> (u64, u64) {

@@ -1,10 +1,10 @@
 //! The CSV files of a traffic run (`string.csv`, `diagram.csv`, `waves.csv`, `ring-samples.csv`): one
 //! schema for [`csv`], which writes them from reports, and [`Compared::load`], which reads another
-//! model's folder of them back (`genepi traffic --compare DIR`, e.g. the SUMO bridge's Krauss runs);
-//! and a lane's recording ([`lane_csv`]).
+//! model's folder of them back (`genepi traffic --compare DIR`, e.g. the SUMO bridge's Krauss runs).
 
 use crate::error::{Error, Result};
 use crate::report::TrafficReport;
+use crate::wave::WaveReport;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -91,43 +91,6 @@ pub fn csv(reports: &[TrafficReport]) -> Csv {
     Csv { string: s, diagram: d, waves: w, samples }
 }
 
-/// One vehicle of a lane at one decision (a row of a lane's `trajectories.csv`).
-#[derive(Debug, Clone, PartialEq)]
-pub struct LaneSample {
-    /// Lane time, s.
-    pub t: f32,
-    /// The vehicle.
-    pub v: genepi_sim::LaneVehicle,
-}
-
-/// Columns of a lane recording (`genepi eval --scenario ring|platoon`'s `trajectories.csv`).
-pub const LANE_COLUMNS: &str = "driver,t,vehicle,position,odometer,v,a,gap,desired_speed,delta,scripted";
-
-/// Writes the recordings of `runs` (a driver's name and its samples) as CSV with [`LANE_COLUMNS`].
-pub fn lane_csv(runs: &[(&str, Vec<LaneSample>)], w: &mut dyn std::io::Write) -> std::io::Result<()> {
-    writeln!(w, "{LANE_COLUMNS}")?;
-    for (name, samples) in runs {
-        for r in samples {
-            let v = &r.v;
-            let gap = v.gap.map_or(String::new(), |g| format!("{g:.3}"));
-            writeln!(
-                w,
-                "{name},{:.1},{},{:.3},{:.3},{:.3},{:.3},{gap},{:.3},{:.3},{}",
-                r.t,
-                v.index,
-                v.position,
-                v.odometer,
-                v.speed,
-                v.acceleration,
-                v.desired_speed,
-                v.risk_threshold,
-                v.scripted as u8
-            )?;
-        }
-    }
-    Ok(())
-}
-
 /// Another model's reading of one disturbance (a row of `string.csv`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ComparedString {
@@ -160,56 +123,16 @@ pub struct ComparedPoint {
     pub collisions: u64,
 }
 
-/// What a ring of the ring-road experiment showed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Wave {
-    /// No wave formed.
-    No,
-    /// A wave formed.
-    Yes,
-    /// Vehicles stopped in it.
-    StopAndGo,
-    /// Everyone stopped.
-    Gridlock,
-}
-
-impl Wave {
-    /// Its word in the tables.
-    pub fn name(self) -> &'static str {
-        match self {
-            Wave::No => "no",
-            Wave::Yes => "yes",
-            Wave::StopAndGo => "stop-and-go",
-            Wave::Gridlock => "gridlock",
-        }
-    }
-}
-
-/// Another model's ring of the ring-road experiment (a row of `waves.csv`).
+/// Another model's ring of the ring-road experiment (a row of `waves.csv`): its reading, without the
+/// samples.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ComparedWave {
     /// Its driver.
     pub driver: String,
     /// Its population.
     pub population: String,
-    /// Vehicles on the ring.
-    pub vehicles: usize,
-    /// The ring's length, m.
-    pub length_m: f32,
-    /// Mean speed, m/s.
-    pub mean_speed: f32,
-    /// Vehicles per hour.
-    pub flow_per_h: f32,
-    /// Spread of the vehicles' speeds, m/s.
-    pub speed_spread: f32,
-    /// The lowest speed, m/s.
-    pub min_speed: f32,
-    /// Whether and how a wave formed.
-    pub wave: Wave,
-    /// How fast it travelled, km/h (none without a wave).
-    pub wave_speed_km_h: Option<f32>,
-    /// Collisions.
-    pub collisions: u64,
+    /// What its ring did.
+    pub ring: WaveReport,
 }
 
 /// Another model's readings, from a folder of the files above.
@@ -295,25 +218,24 @@ impl Compared {
         let file = dir.join("waves.csv");
         for r in rows(&file, WAVES_COLUMNS)? {
             let f = |column: &str, cell: &str| number::<f32>(&file, column, cell);
-            let wave = match (r[8].as_str(), r[9].as_str(), r[10].as_str()) {
-                (_, _, "true") => Wave::Gridlock,
-                (_, "true", _) => Wave::StopAndGo,
-                ("true", _, _) => Wave::Yes,
-                _ => Wave::No,
+            let flag = |column: &str, cell: &str| {
+                cell.parse::<bool>().map_err(|_| bad(&file, format!("column {column}: {cell:?} is not true or false")))
             };
-            c.waves.push(ComparedWave {
-                driver: r[0].clone(),
-                population: r[1].clone(),
+            let ring = WaveReport {
                 vehicles: number(&file, "vehicles", &r[2])?,
                 length_m: f("length_m", &r[3])?,
                 mean_speed: f("mean_speed", &r[4])?,
                 flow_per_h: f("flow_per_h", &r[5])?,
                 speed_spread: f("speed_spread", &r[6])?,
                 min_speed: f("min_speed", &r[7])?,
-                wave,
+                wave_forms: flag("wave_forms", &r[8])?,
+                stop_and_go: flag("stop_and_go", &r[9])?,
+                gridlock: flag("gridlock", &r[10])?,
                 wave_speed_km_h: if r[11].is_empty() { None } else { Some(f("wave_speed_km_h", &r[11])?) },
                 collisions: number(&file, "collisions", &r[12])?,
-            });
+                samples: Vec::new(),
+            };
+            c.waves.push(ComparedWave { driver: r[0].clone(), population: r[1].clone(), ring });
         }
         Ok(c)
     }
@@ -346,7 +268,7 @@ mod tests {
         assert_eq!(points[1].flow_per_h, 1800.0);
         assert_eq!(points[1].collisions, 1);
         let w = &c.waves[0];
-        assert_eq!((w.vehicles, w.wave, w.wave_speed_km_h), (22, Wave::StopAndGo, Some(-19.5)));
+        assert_eq!((w.ring.vehicles, w.ring.verdict(), w.ring.wave_speed_km_h), (22, "stop-and-go", Some(-19.5)));
         std::fs::write(dir.join("waves.csv"), "driver,population\nkrauss,mixed\n").unwrap();
         let e = Compared::load(&dir).unwrap_err().to_string();
         assert!(e.contains("waves.csv") && e.contains("expected the columns"), "{e}");
@@ -357,6 +279,13 @@ mod tests {
         .unwrap();
         let e = Compared::load(&dir).unwrap_err().to_string();
         assert!(e.contains("column mean_speed: \"fast\" is not a number"), "{e}");
+        std::fs::write(
+            dir.join("waves.csv"),
+            format!("{WAVES_COLUMNS}\nkrauss,mixed,22,230,5.1,400.0,1.2,0.0,yes,true,false,,0\n"),
+        )
+        .unwrap();
+        let e = Compared::load(&dir).unwrap_err().to_string();
+        assert!(e.contains("column wave_forms: \"yes\" is not true or false"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -21,6 +21,7 @@
 //! - [`stats`]: quantiles, shares, norms, histograms.
 //! - [`report`]: [`TrafficPlan`] (every measurement's config) and [`measure`], one driver's [`TrafficReport`].
 //! - [`files`]: the CSV files of a run, and another model's read back for comparison.
+//! - [`lanes`]: one ring or platoon driven by several drivers on one seed, every vehicle recorded.
 //! - [`error`]: the [`Error`] of every measurement.
 
 pub mod diagram;
@@ -28,6 +29,7 @@ pub mod drive;
 pub mod error;
 pub mod files;
 pub mod human;
+pub mod lanes;
 pub mod platoon;
 pub mod population;
 pub mod report;
@@ -38,6 +40,7 @@ pub mod wave;
 pub use diagram::{Diagram, DiagramConfig, DiagramPoint, fundamental_diagram};
 pub use error::{Error, Result};
 pub use human::{HumanConfig, HumanReport, distributions};
+pub use lanes::{LaneExperiment, LaneReading, LaneRun};
 pub use platoon::{StringCell, StringConfig, measure_platoon, string_stability};
 pub use population::Population;
 pub use report::{TrafficPlan, TrafficReport, measure, measure_all};

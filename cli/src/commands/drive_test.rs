@@ -1,12 +1,13 @@
 //! `genepi drive-test`: the driving test (docs/ROAD.md, "Qualified") of a saved policy or of IDM: state
 //! probes and closed-loop cases with a verdict each, a table, JSON, and time–space figures of the cases.
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use genepi_actor::{Driver, IdmDriver, PolicyDriver};
 use genepi_learner::checkpoint::load_policy;
 use genepi_qualify::drive_test::drive_test;
 use genepi_qualify::readings::policy_road;
 use genepi_report::drive_test::{case_figures, render};
+use genepi_report::out::OutDir;
 use genepi_run::config::{Config, Profile};
 use std::path::PathBuf;
 
@@ -60,14 +61,13 @@ pub fn run(args: &DriveTestArgs) -> Result<()> {
         drive_test(&cfg.drive_test, &road, driver.as_mut(), !args.probes_only, want_traces.then_some(&mut traces))?;
     print!("{}", render(&report, &cfg.drive_test));
     if let Some(p) = &args.json {
-        std::fs::write(p, serde_json::to_string_pretty(&report)? + "\n")
-            .with_context(|| format!("writing {}", p.display()))?;
+        genepi_report::out::json(p, &report)?;
         println!("report written to {}", p.display());
     }
     if let Some(dir) = &args.plot {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        case_figures(dir, &report.driver, cfg.drive_test.case_seeds[0], &traces)?;
-        println!("figures written to {}", dir.display());
+        let dir = OutDir::create(dir, "--plot")?;
+        case_figures(dir.path(), &report.driver, cfg.drive_test.case_seeds[0], &traces)?;
+        println!("figures written to {}", dir.path().display());
     }
     if !report.passed {
         bail!("{} did not pass the driving test", report.driver);

@@ -4,21 +4,22 @@
 //! learned policy next to IDM drivers on the same roads.
 
 use crate::eval::EvalScenario;
-use anyhow::{Context, Result, bail};
-use genepi_actor::{IdmDriver, PolicyDriver};
+use anyhow::{Result, bail};
+use genepi_actor::{Driver, IdmDriver, PolicyDriver};
 use genepi_learner::checkpoint::load_policy;
+use genepi_policy::PolicySet;
 use genepi_qualify::readings::{
     Episode, Reference, evaluate, ordered_as_delta, policy_road, queue_readings, reference, risk_readings,
 };
 use genepi_report::episodes::{
-    comparison_figures, episode_figures, lane_figures, platoon_table, queue_table, reference_table, ring_table,
-    risk_table,
+    comparison_figures, episode_figures, lane_figures, lane_table, lane_title, queue_table, reference_table, risk_table,
 };
+use genepi_report::out::OutDir;
 use genepi_report::table::{agent_table, segment_table};
 use genepi_run::config::Config;
-use genepi_sim::{Scenario, SegmentConfig};
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use genepi_sim::{RingConfig, Scenario, SegmentConfig};
+use genepi_traffic::{LaneExperiment, StringConfig, WaveConfig, lanes};
+use std::path::PathBuf;
 
 /// Flags of `genepi eval`.
 #[derive(clap::Args, Debug, Clone)]
@@ -80,13 +81,6 @@ pub struct EvalArgs {
     pub window: usize,
 }
 
-/// Writes `write` into the file at `path`, buffered.
-fn write_file(path: &Path, write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<()> {
-    let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    let mut w = std::io::BufWriter::new(f);
-    write(&mut w).and_then(|()| w.flush()).with_context(|| format!("writing {}", path.display()))
-}
-
 /// Runs `genepi eval`.
 pub fn run(args: &EvalArgs) -> Result<()> {
     let mut set = load_policy(&args.checkpoint, None)?;
@@ -103,7 +97,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let seeds: Vec<u64> = (args.seed..args.seed.saturating_add(args.episodes)).collect();
     let thresholds = args.risk_thresholds.as_deref();
     let ev = evaluate(&set, &road, &base.idm, scenario, args.agents, thresholds, &seeds)?;
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating --out {}", args.out.display()))?;
+    let out = OutDir::create(&args.out, "--out")?;
     let (cfg, policy_eps, idm_eps) = (&ev.cfg, &ev.policy, &ev.idm);
     println!(
         "scenario {} with policy version {} ({}), {} vehicles, seeds {}..={}\n",
@@ -133,7 +127,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         println!("\nmean evaluated risk over each follower's last {} decisions with a leader:", args.window);
         print!("{}", t.render());
         println!("ordered as their δ: {}", if ordered_as_delta(&followers) { "yes" } else { "no" });
-        std::fs::write(args.out.join("risk_readings.json"), serde_json::to_string_pretty(&readings)? + "\n")?;
+        out.json("risk_readings.json", &readings)?;
     }
     if scenario == Scenario::Queue {
         let len = cfg.road.vehicle_length_m;
@@ -149,27 +143,27 @@ pub fn run(args: &EvalArgs) -> Result<()> {
 the standing queue and its discharge (start: 1 m/s after standing below 0.1 m/s):"
         );
         print!("{}", t.render());
-        std::fs::write(args.out.join("queue_readings.json"), serde_json::to_string_pretty(&all)? + "\n")?;
+        out.json("queue_readings.json", &all)?;
     }
     if scenario == Scenario::Idm {
         let rows: Vec<Reference> = vec![reference("learned policy", policy_eps), reference("IDM", idm_eps)];
         let t = reference_table(&rows);
         println!("\nhuman-driver reference over {} episode(s):", seeds.len());
         print!("{}", t.render());
-        std::fs::write(args.out.join("reference.json"), serde_json::to_string_pretty(&rows)? + "\n")?;
-        std::fs::write(args.out.join("reference.md"), t.markdown())?;
+        out.json("reference.json", &rows)?;
+        out.write("reference.md", t.markdown())?;
     }
     let mut runs: Vec<(&str, &Episode)> = policy_eps.iter().map(|e| ("policy", e)).collect();
     runs.extend(idm_eps.iter().map(|e| ("idm", e)));
-    write_file(&args.out.join("trajectories.csv"), |w| genepi_qualify::readings::samples_csv(&runs, w))?;
+    out.stream("trajectories.csv", |w| genepi_qualify::readings::samples_csv(&runs, w))?;
     let metrics: Vec<_> =
         runs.iter().map(|(d, e)| serde_json::json!({"driver": d, "seed": e.seed, "metrics": e.metrics})).collect();
-    std::fs::write(args.out.join("metrics.json"), serde_json::to_string_pretty(&metrics)? + "\n")?;
+    out.json("metrics.json", &metrics)?;
     if args.plot {
-        episode_figures(&args.out, "policy", first, cfg)?;
+        episode_figures(out.path(), "policy", first, cfg)?;
         if let Some(e) = idm_eps.first() {
-            episode_figures(&args.out, "idm", e, cfg)?;
-            comparison_figures(&args.out, first, e)?;
+            episode_figures(out.path(), "idm", e, cfg)?;
+            comparison_figures(out.path(), first, e)?;
         }
     }
     println!("\nwritten to {}", args.out.display());
@@ -177,86 +171,38 @@ the standing queue and its discharge (start: 1 m/s after standing below 0.1 m/s)
 }
 
 /// `genepi eval --scenario ring|platoon`: the policy and IDM on the same lane and seed.
-fn run_lane(
-    args: &EvalArgs,
-    set: &genepi_policy::PolicySet,
-    road: &SegmentConfig,
-    idm: &genepi_sim::Idm,
-) -> Result<()> {
-    use genepi_traffic::files::{LaneSample, lane_csv};
-    use genepi_traffic::{StringConfig, WaveConfig, measure_platoon, ring_wave_with};
-    let ring = args.scenario == EvalScenario::Ring;
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating --out {}", args.out.display()))?;
-    let mut policy = PolicyDriver::new(set);
-    let mut idm = IdmDriver { idm: idm.clone(), max_acceleration: road.road.max_acceleration };
-    let drivers: [(&str, &mut dyn genepi_actor::Driver); 2] = [("policy", &mut policy), ("idm", &mut idm)];
-    let mut readings = Vec::new();
-    let (mut waves, mut cells) = (Vec::new(), Vec::new());
-    let mut rows: Vec<(&str, Vec<LaneSample>)> = Vec::new();
-    let wave = WaveConfig {
-        ring: genepi_sim::RingConfig {
+fn run_lane(args: &EvalArgs, set: &PolicySet, road: &SegmentConfig, idm: &genepi_sim::Idm) -> Result<()> {
+    let experiment = if args.scenario == EvalScenario::Ring {
+        let ring = RingConfig {
             length_m: args.ring_length,
             vehicles: args.agents.unwrap_or(22),
             noise_m_s2: args.noise,
             ..WaveConfig::sugiyama().ring
-        },
-        duration_s: args.seconds,
-        measure_s: 0.5 * args.seconds,
-    };
-    let string =
-        StringConfig { followers: args.agents.unwrap_or(10), base_speed: args.base_speed, ..StringConfig::default() };
-    let platoon = string.platoon(args.amplitude, args.frequency);
-    for (name, driver) in drivers {
-        let mut recorded = Vec::new();
-        let record = |lane: &genepi_sim::Lane| {
-            let t = lane.time_s() as f32;
-            recorded.extend(lane.vehicles().map(|v| LaneSample { t, v }));
         };
-        if ring {
-            let w = ring_wave_with(driver, &road.road, &road.motivation, &wave, args.seed, record)?;
-            readings.push(serde_json::json!({"driver": name, "ring": w}));
-            waves.push((name, w));
-        } else {
-            let c =
-                measure_platoon(driver, &road.road, &road.motivation, &platoon, string.settle_s, args.seed, record)?;
-            readings.push(serde_json::json!({"driver": name, "platoon": c}));
-            cells.push((name, c));
-        }
-        rows.push((name, recorded));
-    }
-    let t = if ring {
-        println!(
-            "ring: {} vehicles on {} m ({:.1} veh/km), {} s (the last half read), policy version {}, seed {}\n",
-            wave.ring.vehicles,
-            wave.ring.length_m,
-            wave.ring.density_per_km(),
-            args.seconds,
-            set.version,
-            args.seed
-        );
-        ring_table(&waves.iter().map(|(n, w)| (*n, w)).collect::<Vec<_>>())
+        LaneExperiment::Ring(WaveConfig { ring, duration_s: args.seconds, measure_s: 0.5 * args.seconds })
     } else {
-        let d = platoon.disturbance.expect("a disturbance");
-        println!(
-            "platoon: a head at {} m/s, {} m/s × sin at {} Hz from {} s (peak {:.2} m/s²), {} followers, policy version {}, seed {}\n",
-            platoon.base_speed,
-            d.amplitude,
-            d.frequency_hz,
-            d.start_s,
-            d.peak_acceleration(),
-            platoon.followers,
-            set.version,
-            args.seed
-        );
-        platoon_table(&cells.iter().map(|(n, c)| (*n, c)).collect::<Vec<_>>())
+        let string = StringConfig {
+            followers: args.agents.unwrap_or(10),
+            base_speed: args.base_speed,
+            ..StringConfig::default()
+        };
+        LaneExperiment::Platoon { platoon: string.platoon(args.amplitude, args.frequency), settle_s: string.settle_s }
     };
+    let out = OutDir::create(&args.out, "--out")?;
+    let mut policy = PolicyDriver::new(set);
+    let mut idm = IdmDriver { idm: idm.clone(), max_acceleration: road.road.max_acceleration };
+    let drivers: Vec<(&str, &mut dyn Driver)> = vec![("policy", &mut policy), ("idm", &mut idm)];
+    let runs = lanes::record(drivers, &road.road, &road.motivation, &experiment, args.seed)?;
+    let t = lane_table(&runs);
+    println!("{}\n", lane_title(&experiment, set.version, args.seed));
     print!("{}", t.render());
-    std::fs::write(args.out.join("lane.json"), serde_json::to_string_pretty(&readings)? + "\n")?;
-    std::fs::write(args.out.join("lane.md"), t.markdown())?;
-    write_file(&args.out.join("trajectories.csv"), |w| lane_csv(&rows, w))?;
+    out.json("lane.json", &runs)?;
+    out.write("lane.md", t.markdown())?;
+    out.stream("trajectories.csv", |w| lanes::lane_csv(&runs, w))?;
     if args.plot {
-        for (name, recorded) in &rows {
-            lane_figures(&args.out, name, recorded, ring.then_some(args.ring_length))?;
+        let ring_length = matches!(experiment, LaneExperiment::Ring(_)).then_some(args.ring_length);
+        for run in &runs {
+            lane_figures(out.path(), run, ring_length)?;
         }
     }
     println!("\nwritten to {}", args.out.display());

@@ -1,13 +1,13 @@
 //! `genepi sim`: one episode of a scenario driven by IDM drivers, with its metrics as a table, the
 //! trajectories as CSV and a time–space diagram.
 
-use anyhow::{Context, Result};
-use genepi_actor::{IdmDriver, rollout};
-use genepi_report::figure::{self, Trajectory};
+use anyhow::Result;
+use genepi_actor::IdmDriver;
+use genepi_qualify::readings::{episode_csv, run_episode};
+use genepi_report::episodes::time_space;
 use genepi_report::table::{agent_table, segment_table};
 use genepi_run::config::Config;
-use genepi_sim::{Scenario, Segment};
-use std::fmt::Write;
+use genepi_sim::Scenario;
 use std::path::PathBuf;
 
 /// Flags of `genepi sim`.
@@ -42,51 +42,24 @@ pub struct SimArgs {
 pub fn run(args: &SimArgs) -> Result<()> {
     let cfg = Config::load_or_default(args.config.as_deref(), args.profile)?;
     let base = cfg.segment();
-    let vehicles = args.vehicles.unwrap_or(base.traffic.vehicles);
-    let seg_cfg = args.scenario.config(&base, vehicles);
-    let mut segments = [Segment::new(seg_cfg, args.seed)?];
-    let n = segments[0].agents();
-    let (max_a, length_m) = (segments[0].config().road.max_acceleration, segments[0].config().road.length_m);
-    let mut trajectories: Vec<Trajectory> = vec![Vec::new(); n];
-    let mut rows = String::new();
-    let mut record = |seg: &Segment| {
-        let t = seg.time_s();
-        for v in seg.vehicles() {
-            if v.agent as usize >= trajectories.len() {
-                trajectories.resize(v.agent as usize + 1, Vec::new());
-            }
-            trajectories[v.agent as usize].push((t, v.x, v.speed));
-            if args.csv.is_some() {
-                let er = v.evaluated_risk.map_or(String::new(), |e| format!("{e:.4}"));
-                let kind = v.scripted.map_or("", |k| k.name());
-                // Writing into a String cannot fail.
-                let _ = writeln!(
-                    rows,
-                    "{t:.1},{},{:.3},{:.3},{:.3},{er},{:.3},{:.3},{kind}",
-                    v.agent, v.x, v.speed, v.acceleration, v.risk_threshold, v.desired_speed
-                );
-            }
-        }
-    };
+    let seg_cfg = args.scenario.config(&base, args.vehicles.unwrap_or(base.traffic.vehicles));
     // The one rollout, with IDM drivers.
-    record(&segments[0]);
-    let mut idm = IdmDriver { idm: cfg.idm.clone(), max_acceleration: max_a };
-    let metrics = rollout(&mut segments, &[0], &mut idm, |_, seg| record(seg))?.remove(0);
+    let mut idm = IdmDriver { idm: cfg.idm.clone(), max_acceleration: seg_cfg.road.max_acceleration };
+    let ep = run_episode(&seg_cfg, args.seed, &mut idm)?;
     if let Some(p) = &args.csv {
-        let header =
-            "time_s,vehicle,x_m,speed_mps,acceleration_mps2,evaluated_risk,risk_threshold,desired_speed_mps,scripted\n";
-        std::fs::write(p, header.to_owned() + &rows).with_context(|| format!("writing {}", p.display()))?;
+        genepi_report::out::stream(p, |w| episode_csv(&ep, w))?;
     }
+    let n = ep.metrics.agents.len();
     println!("scenario {} (IDM drivers), {n} vehicles, seed {}\n", args.scenario, args.seed);
-    print!("{}", agent_table(&metrics).render());
+    print!("{}", agent_table(&ep.metrics).render());
     println!();
-    print!("{}", segment_table(&metrics).render());
+    print!("{}", segment_table(&ep.metrics).render());
     if let Some(p) = &args.csv {
         println!("\ntrajectories written to {}", p.display());
     }
     if let Some(p) = &args.plot {
         let title = format!("{} scenario, IDM drivers, {n} vehicles, seed {}", args.scenario, args.seed);
-        figure::time_space(p, &title, &trajectories, length_m)?;
+        time_space(p, &title, &ep, seg_cfg.road.length_m)?;
         println!("time–space diagram written to {}", p.display());
     }
     Ok(())

@@ -6,11 +6,12 @@ use anyhow::{Context, Result, bail};
 use genepi_actor::{Driver, IdmDriver, PolicyDriver};
 use genepi_learner::checkpoint::load_policy;
 use genepi_qualify::readings::policy_road;
+use genepi_report::out::OutDir;
 use genepi_report::traffic::{figures, summary};
 use genepi_run::config::Config;
 use genepi_traffic::files::{self, Compared};
 use genepi_traffic::{Population, TrafficPlan, TrafficReport, measure_all};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Flags of `genepi traffic`.
 #[derive(clap::Args, Debug, Clone)]
@@ -88,7 +89,7 @@ pub fn run(args: &TrafficArgs) -> Result<()> {
         Some(set) => policy_road(base.segment(), set),
         None => base.segment(),
     };
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating --out {}", args.out.display()))?;
+    let out = OutDir::create(&args.out, "--out")?;
     let mut drivers: Vec<Box<dyn Driver + '_>> = Vec::new();
     if let Some(set) = &set {
         drivers.push(Box::new(PolicyDriver::new(set)));
@@ -108,28 +109,21 @@ pub fn run(args: &TrafficArgs) -> Result<()> {
     };
     let summary = summary(&reports, &compared, &plan, &road, &base.idm);
     print!("{summary}");
-    write_files(&args.out, &reports, &plan, &summary)?;
+    write_files(&out, &reports, &plan, &summary)?;
     if args.plot {
-        figures(&args.out, &reports, &compared, &road, &base.idm)?;
+        figures(out.path(), &reports, &compared, &road, &base.idm)?;
     }
     println!("\nwritten to {}", args.out.display());
     Ok(())
 }
 
-fn write_files(out: &Path, reports: &[TrafficReport], plan: &TrafficPlan, summary: &str) -> Result<()> {
-    let write = |name: &str, text: String| {
-        let path = out.join(name);
-        std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
-    };
-    write(
-        "traffic.json",
-        serde_json::to_string_pretty(&serde_json::json!({"plan": plan, "reports": reports}))? + "\n",
-    )?;
-    write("summary.md", summary.to_owned())?;
+fn write_files(out: &OutDir, reports: &[TrafficReport], plan: &TrafficPlan, summary: &str) -> Result<()> {
+    out.json("traffic.json", &serde_json::json!({"plan": plan, "reports": reports}))?;
+    out.write("summary.md", summary)?;
     let csv = files::csv(reports);
-    write("string.csv", csv.string)?;
-    write("diagram.csv", csv.diagram)?;
-    write("waves.csv", csv.waves)?;
-    write("ring-samples.csv", csv.samples)?;
+    out.write("string.csv", csv.string)?;
+    out.write("diagram.csv", csv.diagram)?;
+    out.write("waves.csv", csv.waves)?;
+    out.write("ring-samples.csv", csv.samples)?;
     Ok(())
 }

@@ -3,11 +3,14 @@
 //! services' figures in [`services`]. The command line renders them as tables.
 
 use crate::config::Config;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use genepi_actor::Actor;
+use genepi_learner::metrics_csv::MetricsTable;
 use genepi_learner::summary::Summary;
 use genepi_learner::{Learner, LearnerConfig, random_batch};
 use genepi_policy::{NetworkConfig, PolicySet, Sharing};
+use std::collections::BTreeMap;
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 pub mod services;
@@ -163,6 +166,26 @@ pub struct ConvergenceRow {
     pub runs: Vec<Summary>,
 }
 
+/// The rows of a convergence benchmark: `shared` runs of `seeds` seeds for each of `shared`'s agent
+/// counts, then `individual` runs of `individual_seeds` seeds for each of `individual`'s.
+pub fn convergence_plan(
+    shared: &[usize],
+    seeds: u64,
+    individual: &[usize],
+    individual_seeds: u64,
+) -> Vec<(usize, Sharing, u64)> {
+    let shared = shared.iter().map(|&n| (n, Sharing::Shared, seeds));
+    let individual =
+        individual.iter().filter(|_| individual_seeds > 0).map(|&n| (n, Sharing::Individual, individual_seeds));
+    shared.chain(individual).collect()
+}
+
+/// Where a convergence benchmark goes without `--out`: `runs/bench-convergence-<UTC time>`.
+pub fn default_convergence_folder() -> std::path::PathBuf {
+    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    Path::new("runs").join(format!("bench-convergence-{}", genepi_learner::folder::utc_stamp(secs)))
+}
+
 /// The convergence benchmark: for each `(agents, sharing, seeds)` of `plan`, runs of seeds 1..=seeds
 /// from `base` ([`convergence_config`]: capped at `cap_minutes`, stopped as `stop` says), each in
 /// `out/<sharing>-<agents>a-s<seed>`; `each_row` gets the rows so far after every row (to write the
@@ -195,6 +218,45 @@ pub fn convergence(
         each_row(&rows)?;
     }
     Ok(rows)
+}
+
+/// One run of a bench folder: its summary and its evaluation curve.
+#[derive(Debug, Clone)]
+pub struct BenchRun {
+    /// The run's summary.json.
+    pub summary: Summary,
+    /// `(wall_time_s, eval/worst_score)` of its metrics.csv, rows with both.
+    pub worst: Vec<(f32, f32)>,
+}
+
+/// A bench folder's runs by `(sharing, agents)`.
+pub type BenchRuns = BTreeMap<(String, usize), Vec<BenchRun>>;
+
+/// The runs of a `genepi bench convergence` folder (`--bench DIR`): its sub-folders that hold a
+/// summary.json and a metrics.csv; refused when there is none.
+pub fn bench_runs(dir: &Path) -> Result<BenchRuns> {
+    let refuse = |path: &Path, problem: String| Error::Folder { flag: "--bench", path: path.to_path_buf(), problem };
+    if !dir.is_dir() {
+        return Err(refuse(dir, "no such folder (a `genepi bench convergence --out DIR` folder)".into()));
+    }
+    let mut runs = BenchRuns::new();
+    for entry in std::fs::read_dir(dir).map_err(Error::io("reading", dir))? {
+        let run = entry.map_err(Error::io("reading", dir))?.path();
+        let (summary, metrics) = (run.join("summary.json"), run.join("metrics.csv"));
+        if !summary.exists() || !metrics.exists() {
+            continue;
+        }
+        let s = Summary::read(&summary).map_err(Error::io("reading", &summary))?;
+        let table = MetricsTable::read(&metrics).map_err(Error::io("reading", &metrics))?;
+        let col = |name: &str| table.column::<f32>(name).ok_or_else(|| refuse(&metrics, format!("no column {name}")));
+        let (t, w) = (col("wall_time_s")?, col("eval/worst_score")?);
+        let worst = t.into_iter().zip(w).filter_map(|(t, w)| Some((t?, w?))).collect();
+        runs.entry((s.sharing.to_string(), s.agents)).or_default().push(BenchRun { summary: s, worst });
+    }
+    if runs.is_empty() {
+        return Err(refuse(dir, "holds no benchmark runs (folders with summary.json and metrics.csv)".into()));
+    }
+    Ok(runs)
 }
 
 /// The per-run CSV of the convergence benchmark (`table.csv`).

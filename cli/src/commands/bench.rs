@@ -5,17 +5,17 @@
 //! - `actor`: agent decisions per second of one actor with the real policy and batched inference.
 //! - `convergence`: the paper's Table 2 for this project (time and learner steps to convergence and to
 //!   discrimination), one training run per row and seed.
+//! - `replay`, `policy`, `replay-load`: the services' figures ([`genepi_run::bench::services`]).
 
-mod replay;
-
-use anyhow::{Context, Result, bail};
-use genepi_learner::folder::utc_stamp;
-use genepi_policy::{NetworkConfig, Sharing};
-use genepi_report::bench::{LearnerRate, actor_table, convergence_table, learner_figures, learner_table};
-use genepi_run::bench::{self, learner_rate, matmul_peak, matmul_rate, step_macs};
+use anyhow::{Result, bail};
+use genepi_policy::NetworkConfig;
+use genepi_report::bench::{
+    LearnerRate, actor_table, convergence_table, learner_figures, learner_table, load_table, policy_table, replay_table,
+};
+use genepi_report::out::OutDir;
+use genepi_run::bench::{self, learner_rate, matmul_peak, matmul_rate, services, step_macs};
 use genepi_run::config::Config;
 use std::path::PathBuf;
-use std::time::{SystemTime, UNIX_EPOCH};
 
 /// `genepi bench <what>`.
 #[derive(clap::Args, Debug, Clone)]
@@ -138,10 +138,10 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         BenchWhat::Learner(a) => learner(a),
         BenchWhat::Actor { agents, seconds } => actor(agents, *seconds),
         BenchWhat::Convergence(a) => convergence(a),
-        BenchWhat::Replay { seconds } => replay::run(*seconds),
-        BenchWhat::Policy { seconds, clients } => replay::policy(*seconds, *clients),
+        BenchWhat::Replay { seconds } => replay(*seconds),
+        BenchWhat::Policy { seconds, clients } => policy(*seconds, *clients),
         BenchWhat::ReplayLoad { target, streams, hostile, seconds, table } => {
-            replay::load(target, *streams, *hostile, *seconds, table)
+            replay_load(target, *streams, *hostile, *seconds, table)
         }
     }
 }
@@ -188,20 +188,10 @@ fn convergence(a: &ConvergenceArgs) -> Result<()> {
         bail!("--seeds must be at least 1");
     }
     let base = Config::load_or_default(a.config.as_deref(), a.profile)?;
-    let secs = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
-    let out = a.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/bench-convergence-{}", utc_stamp(secs))));
-    std::fs::create_dir_all(&out).with_context(|| format!("creating --out {}", out.display()))?;
-    let mut plan: Vec<(usize, Sharing, u64)> = Vec::new();
-    for &n in &a.agents {
-        plan.push((n, Sharing::Shared, a.seeds));
-    }
-    if a.individual_seeds > 0 {
-        for &n in &a.individual_agents {
-            plan.push((n, Sharing::Individual, a.individual_seeds));
-        }
-    }
+    let out = OutDir::create(&a.out.clone().unwrap_or_else(bench::default_convergence_folder), "--out")?;
+    let plan = bench::convergence_plan(&a.agents, a.seeds, &a.individual_agents, a.individual_seeds);
     let stop = bench::Milestones { discrimination: a.discrimination, qualification: a.qualification };
-    let rows = bench::convergence(&base, &plan, a.cap_minutes, stop, &out, |rows| {
+    let rows = bench::convergence(&base, &plan, a.cap_minutes, stop, out.path(), |rows| {
         let write = |name: &str, text: String| {
             let path = out.join(name);
             std::fs::write(&path, text).map_err(genepi_run::Error::io("writing", path))
@@ -210,6 +200,26 @@ fn convergence(a: &ConvergenceArgs) -> Result<()> {
         write("table.csv", bench::summaries_csv(&rows.iter().flat_map(|r| &r.runs).collect::<Vec<_>>()))
     })?;
     print!("{}", convergence_table(&rows).render());
-    println!("\nruns, table.md and table.csv in {}", out.display());
+    println!("\nruns, table.md and table.csv in {}", out.path().display());
+    Ok(())
+}
+
+/// `genepi bench replay`: transitions inserted and batches of 64 sampled per second, in-process and over
+/// loopback gRPC with one shard (100-byte transitions: 11 + 1 + 1 + 1 + 11 floats, ids).
+fn replay(seconds: f64) -> Result<()> {
+    print!("{}", replay_table(&services::replay(seconds)?).render());
+    Ok(())
+}
+
+/// `genepi bench policy`: the policy service's latency and throughput on loopback.
+fn policy(seconds: f64, clients: usize) -> Result<()> {
+    print!("{}", policy_table(&services::policy(seconds, clients)?).render());
+    Ok(())
+}
+
+/// `genepi bench replay-load`: many insert streams beside hostile readers on a running shard.
+fn replay_load(target: &str, streams: usize, hostile: usize, seconds: f64, table: &str) -> Result<()> {
+    let l = services::replay_load(target, streams, hostile, seconds, table)?;
+    print!("{}", load_table(&l, streams, seconds).render());
     Ok(())
 }

@@ -7,7 +7,7 @@
 //! - [`commands`]: one module per subcommand.
 //! - [`access`]: the token and TLS flags; [`flags`]: listen addresses and `--metrics-listen`.
 //! - [`eval`]: the scenarios of `genepi eval` (the road's, a ring, a platoon); the episodes and readings
-//!   are `genepi_qualify::readings`.
+//!   are `genepi_qualify::readings`, the lanes `genepi_traffic::lanes`.
 //! - [`run_flags`]: the training flags `train`, `launch` and `learner` share, and the end-of-run summary.
 //!
 //! What the commands print and draw (tables, figures, the live line of `genepi train`) is

@@ -13,8 +13,9 @@
 //!   ([`sort_by_delta`], [`evaluator::ordered_as`]).
 //! - [`drive_test`]: the battery ([`DriveTestConfig`], [`DriveTestReport`], [`drive_test()`]), with the
 //!   state probes and the closed-loop cases in modules of their own.
-//! - [`readings`]: recorded episodes, the episodes of a scenario `genepi eval` drives
-//!   ([`readings::evaluate`]) and the readings it prints (risk, queue, the IDM reference).
+//! - [`readings`]: recorded episodes and their CSV files (`genepi sim` and `genepi eval` record through
+//!   [`readings::run_episode`]), the episodes of a scenario `genepi eval` drives ([`readings::evaluate`])
+//!   and the readings it prints (risk, queue, the IDM reference).
 //! - [`role`]: the evaluator process ([`role::run_evaluator`], its config and counters).
 //! - [`wire`]: an evaluation round on the wire.
 //! - [`threads`]: the evaluator's one thread.

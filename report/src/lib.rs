@@ -6,8 +6,8 @@
 //! # Layout
 //! - [`table`]: aligned text and markdown tables, and the episode tables of `sim` and `eval`.
 //! - [`figure`]: time–space diagrams, time series and line charts, with their colours.
-//! - [`out`]: a command's output folder ([`out::OutDir`]), every file in it written whole, its path in
-//!   every error.
+//! - [`out`]: a command's output folder ([`out::OutDir`]) and the files it writes, each written whole,
+//!   its path in every error.
 //! - [`progress`]: the live display of `genepi train` (its line: throughput, the latest round, what the
 //!   run waits for next); [`summary`]: what `train` and `launch` print at the end.
 //! - [`episodes`]: `genepi eval`'s tables and figures (episodes, readings, ring and platoon lanes).

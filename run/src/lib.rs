@@ -18,7 +18,7 @@
 //! - [`health`]: whether a role is serving (`genepi health`), the target from a URL or the container's
 //!   environment.
 //! - [`metrics`]: the Prometheus registry, its HTTP endpoint and every role's [`metrics::sources`].
-//! - [`bench`]: the measurements behind `genepi bench`.
+//! - [`bench`]: the measurements behind `genepi bench`, and a bench folder's runs read back (`genepi report`).
 //! - [`error`]: the errors of this crate, by kind.
 //! - [`runtime`], [`shutdown`], [`logging`]: the one runtime builder, SIGINT/SIGTERM, and every
 //!   process's log lines (its role and id on each, text or JSON).

@@ -1,6 +1,7 @@
 //! The measurements behind `genepi bench` (docs/BENCHMARKS.md): learner step rates and FLOPs, the
-//! machine's matmul peak, one actor's decision rate, and the runs of the convergence benchmark; the
-//! services' figures in [`services`]. The command line renders them as tables.
+//! machine's matmul peak, one actor's decision rate, the runs of the convergence benchmark and a bench
+//! folder's runs read back ([`bench_runs`], for `genepi report`); the services' figures in [`services`].
+//! The command line renders them as tables.
 
 use crate::config::Config;
 use crate::error::{Error, Result};

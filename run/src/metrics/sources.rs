@@ -137,12 +137,6 @@ pub fn actor(registry: &Registry, id: &str, stats: Arc<ActorStats>) {
                 .value(s.transitions_dropped.load(Relaxed) as f64),
             Family::counter("genepi_actor_transitions_generated_total", "Transitions made (put into the outbox).")
                 .value(s.account.generated.load(Relaxed) as f64),
-            Family::counter("genepi_actor_reports_dropped_total", "Episode reports dropped (learner away).")
-                .value(s.reports_dropped.load(Relaxed) as f64),
-            Family::gauge("genepi_actor_pending_batches", "Transition batches waiting for replay.")
-                .value(s.pending_batches.load(Relaxed) as f64),
-            Family::gauge("genepi_actor_policy_version", "Policy version it drives with.")
-                .value(s.policy_version.load(Relaxed) as f64),
             {
                 let a = &s.account;
                 let mut f = Family::counter(
@@ -160,6 +154,12 @@ pub fn actor(registry: &Registry, id: &str, stats: Arc<ActorStats>) {
                 }
                 f
             },
+            Family::counter("genepi_actor_reports_dropped_total", "Episode reports dropped (learner away).")
+                .value(s.reports_dropped.load(Relaxed) as f64),
+            Family::gauge("genepi_actor_pending_batches", "Transition batches waiting for replay.")
+                .value(s.pending_batches.load(Relaxed) as f64),
+            Family::gauge("genepi_actor_policy_version", "Policy version it drives with.")
+                .value(s.policy_version.load(Relaxed) as f64),
         ];
         if parameters_at > 0 {
             let age = unix_ms().saturating_sub(parameters_at) as f64 / 1e3;

@@ -108,3 +108,35 @@ fn a_wave_forms_on_an_unstable_ring_and_travels_upstream() {
     let stable = ring_wave(&mut driver(stable_idm(), &road), &road, &homogeneous(), &cfg, 2).unwrap();
     assert!(!stable.wave_forms && stable.wave_speed_km_h.is_none() && !stable.gridlock, "{}", brief(&stable));
 }
+
+#[test]
+fn a_lane_recording_reads_what_the_measurement_alone_reads_for_every_driver() {
+    use crate::lanes::{LaneExperiment, LaneReading, lane_csv, record};
+    let road = RoadConfig::default();
+    let wave = WaveConfig { duration_s: 60.0, measure_s: 30.0, ..WaveConfig::sugiyama() };
+    let (mut a, mut b) = (driver(stable_idm(), &road), driver(unstable_idm(), &road));
+    let drivers: Vec<(&str, &mut dyn genepi_actor::Driver)> = vec![("stable", &mut a), ("unstable", &mut b)];
+    let runs = record(drivers, &road, &homogeneous(), &LaneExperiment::Ring(wave.clone()), 3).unwrap();
+    assert_eq!(runs.iter().map(|r| r.driver.as_str()).collect::<Vec<_>>(), ["stable", "unstable"]);
+    for (run, idm) in runs.iter().zip([stable_idm(), unstable_idm()]) {
+        let alone = ring_wave(&mut driver(idm, &road), &road, &homogeneous(), &wave, 3).unwrap();
+        assert_eq!(run.reading, LaneReading::Ring(alone), "{}: recording changes nothing", run.driver);
+        let decisions = (60.0 / road.decision_interval_s).round() as usize;
+        assert_eq!(run.samples.len(), 22 * decisions, "{}: every vehicle at every decision", run.driver);
+    }
+    let json = serde_json::to_value(&runs).unwrap();
+    assert_eq!(json[1]["driver"], "unstable");
+    assert!(json[1]["ring"]["mean_speed"].is_number() && json[1].get("samples").is_none(), "{json}");
+    let mut csv = Vec::new();
+    lane_csv(&runs, &mut csv).unwrap();
+    assert_eq!(
+        String::from_utf8(csv).unwrap().lines().count(),
+        1 + runs.iter().map(|r| r.samples.len()).sum::<usize>()
+    );
+    // A platoon without a disturbance has nothing to read.
+    let platoon = StringConfig::default().platoon(0.0, 0.1);
+    let undisturbed = genepi_sim::PlatoonConfig { disturbance: None, ..platoon };
+    let experiment = LaneExperiment::Platoon { platoon: undisturbed, settle_s: 10.0 };
+    let e = record(vec![("stable", &mut a)], &road, &homogeneous(), &experiment, 3).unwrap_err();
+    assert!(e.to_string().contains("platoon.disturbance"), "{e}");
+}

@@ -296,6 +296,31 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_bench_folder_gives_its_runs_by_sharing_and_agents_and_is_refused_naming_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let e = bench_runs(&dir.path().join("none")).unwrap_err().to_string();
+        assert!(e.starts_with("--bench ") && e.contains("no such folder"), "{e}");
+        let e = bench_runs(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("holds no benchmark runs"), "{e}");
+        for (name, sharing, curve) in
+            [("a", Sharing::Shared, "1.5,0.2\n3.0,\n4.5,0.9"), ("b", Sharing::Individual, "2.0,0.1")]
+        {
+            let run = dir.path().join(name);
+            std::fs::create_dir_all(&run).unwrap();
+            Summary::new(3, sharing, 1).write(&run.join("summary.json")).unwrap();
+            std::fs::write(run.join("metrics.csv"), format!("wall_time_s,eval/worst_score\n{curve}\n")).unwrap();
+        }
+        // A folder without both files is not a run.
+        std::fs::create_dir_all(dir.path().join("notes")).unwrap();
+        let runs = bench_runs(dir.path()).unwrap();
+        assert_eq!(runs.keys().cloned().collect::<Vec<_>>(), [("individual".into(), 3), ("shared".to_string(), 3)]);
+        assert_eq!(runs[&("shared".into(), 3)][0].worst, [(1.5, 0.2), (4.5, 0.9)], "rows with both cells");
+        std::fs::write(dir.path().join("b/metrics.csv"), "wall_time_s\n2.0\n").unwrap();
+        let e = bench_runs(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("b/metrics.csv") && e.contains("no column eval/worst_score"), "{e}");
+    }
+
+    #[test]
     fn medians_and_flops() {
         assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
         assert_eq!(median(&mut [4.0, 1.0, 2.0, 3.0]), 2.5);

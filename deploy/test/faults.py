@@ -356,7 +356,9 @@ class StepRate:
 
 
 def converged_summary(p: Project, timeout: float = 480) -> dict:
-    s = wait("the learner's summary.json", p.summary, timeout, every=2)
+    # The learner also writes summary.json when a milestone is reached, still running (`stopped_by`
+    # empty): judge the run only once it has said why it stopped.
+    s = wait("the learner's final summary.json", lambda: (s := p.summary()) and s.get("stopped_by") and s, timeout, every=2)
     if not (s.get("converged") and s.get("stopped_by") == "converged"):
         raise Failed(f"the run did not converge: {s}")
     return s

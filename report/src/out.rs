@@ -68,15 +68,12 @@ impl OutDir {
 
     /// Writes `text` into the file `name`.
     pub fn write(&self, name: &str, text: impl AsRef<[u8]>) -> Result {
-        let path = self.join(name);
-        std::fs::write(&path, text).map_err(|source| Error::Write { path, source })
+        write(&self.join(name), text)
     }
 
     /// Writes `value` as pretty JSON (and a final newline) into the file `name`.
     pub fn json(&self, name: &str, value: &impl Serialize) -> Result {
-        let text =
-            serde_json::to_string_pretty(value).map_err(|source| Error::Json { path: self.join(name), source })?;
-        self.write(name, text + "\n")
+        json(&self.join(name), value)
     }
 
     /// Writes the file `name` through `write`, buffered.

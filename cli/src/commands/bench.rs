@@ -191,13 +191,9 @@ fn convergence(a: &ConvergenceArgs) -> Result<()> {
     let out = OutDir::create(&a.out.clone().unwrap_or_else(bench::default_convergence_folder), "--out")?;
     let plan = bench::convergence_plan(&a.agents, a.seeds, &a.individual_agents, a.individual_seeds);
     let stop = bench::Milestones { discrimination: a.discrimination, qualification: a.qualification };
-    let rows = bench::convergence(&base, &plan, a.cap_minutes, stop, out.path(), |rows| {
-        let write = |name: &str, text: String| {
-            let path = out.join(name);
-            std::fs::write(&path, text).map_err(genepi_run::Error::io("writing", path))
-        };
-        write("table.md", convergence_table(rows).markdown())?;
-        write("table.csv", bench::summaries_csv(&rows.iter().flat_map(|r| &r.runs).collect::<Vec<_>>()))
+    let rows = bench::convergence(&base, &plan, a.cap_minutes, stop, out.path(), |rows| -> Result<()> {
+        out.write("table.md", convergence_table(rows).markdown())?;
+        Ok(out.write("table.csv", bench::summaries_csv(&rows.iter().flat_map(|r| &r.runs).collect::<Vec<_>>()))?)
     })?;
     print!("{}", convergence_table(&rows).render());
     println!("\nruns, table.md and table.csv in {}", out.path().display());

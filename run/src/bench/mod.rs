@@ -190,15 +190,15 @@ pub fn default_convergence_folder() -> std::path::PathBuf {
 /// The convergence benchmark: for each `(agents, sharing, seeds)` of `plan`, runs of seeds 1..=seeds
 /// from `base` ([`convergence_config`]: capped at `cap_minutes`, stopped as `stop` says), each in
 /// `out/<sharing>-<agents>a-s<seed>`; `each_row` gets the rows so far after every row (to write the
-/// tables as they grow).
-pub fn convergence(
+/// tables as they grow), and its error type is the caller's.
+pub fn convergence<E: From<Error>>(
     base: &Config,
     plan: &[(usize, Sharing, u64)],
     cap_minutes: f64,
     stop: Milestones,
     out: &std::path::Path,
-    mut each_row: impl FnMut(&[ConvergenceRow]) -> Result<()>,
-) -> Result<Vec<ConvergenceRow>> {
+    mut each_row: impl FnMut(&[ConvergenceRow]) -> std::result::Result<(), E>,
+) -> std::result::Result<Vec<ConvergenceRow>, E> {
     let mut rows = Vec::new();
     for &(agents, sharing, seeds) in plan {
         let mut row = ConvergenceRow { agents, sharing, runs: Vec::new() };
